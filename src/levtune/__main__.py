@@ -1,0 +1,3 @@
+from levtune.cli import main
+
+main()
