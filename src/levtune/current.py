@@ -1,0 +1,33 @@
+"""Inner current-loop designs: PI on the coil 1/(L s + R)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class CurrentPI:
+    """PI current controller v = kp (1 + 1/(tn s)) e, e = i_ref - i.
+
+    kp [V/A = Ohm], tn [s]; ki = kp/tn [V/(A s)].
+    """
+
+    method: str
+    kp: float
+    tn: float
+
+    @property
+    def ki(self) -> float:
+        return self.kp / self.tn
+
+
+def magnitude_optimum(inductance, resistance, small_time_constant):
+    """Magnitude-optimum PI for 1/(L s + R) with one small lag 1/(T_s s + 1).
+
+    T_N,el = L/R (paper 000 Eq. 12), K_P,el = L/(2 T_s) (Eq. 14; ERRATA 000-2: one small lag,
+    T_s = 1/f_PWM). Returns (kp [Ohm], tn [s]).
+    """
+    inductance = np.asarray(inductance, dtype=float)
+    return inductance / (2.0 * np.asarray(small_time_constant, dtype=float)), inductance / resistance
