@@ -1,0 +1,113 @@
+"""The cascaded loop of paper 000 Fig. 2/5 in its three models.
+
+(a) paper: ideal current loop, ideal PID with the derivative on the error (corrected Eq. 40);
+(b) continuous: the applied current PI on the coil with one small lag 1/(T_s s + 1) and the
+    motional voltage, the PID with its derivative filter, the zero-current integrator;
+(c) as run: the current loop discrete at its sample time (ZOH of coil and mechanics, one sample
+    of computation delay), the gap loop discrete at its own (lifted inner loop, the discrete PID,
+    one sample of delay), the zero-current integrator discrete. Model (c) decides every verdict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from levtune import discrete as dsc
+from levtune.gap import eq40_polynomials
+from levtune.loops import LoopModel, controller_high_frequency_gain, polynomial_loop, state_space_loop
+from levtune.lti import c2d, interconnect, lift, unit_delay
+
+
+@dataclass(frozen=True)
+class CascadeGains:
+    """Everything the cascade needs (SI). zero_current_gain = 0 leaves that loop out."""
+
+    mass: float
+    k_i: float
+    k_x: float
+    inductance: float
+    resistance: float
+    current_kp: float
+    current_tn: float
+    small_time_constant: float
+    k_pid: float
+    tn: float
+    tv: float
+    filter_n: float
+    derivative_on: str
+    zero_current_gain: float
+    current_dt: float
+    gap_dt: float
+    method: str = "tustin"
+
+
+def paper_model(g: CascadeGains) -> LoopModel:
+    """Model (a): L(s) = K(1 + 1/(T_N s) + T_V s) (-k_I)/(m s^2 + k_delta); its closed loop is the
+    corrected Eq. (40) (ERRATA 000-1). The ideal derivative has unbounded noise gain."""
+    num, den = eq40_polynomials(g.mass, g.k_i, g.k_x, g.k_pid, g.tn, g.tv)
+    open_den = np.array([g.tn * g.mass, 0.0, g.tn * g.k_x, 0.0])
+    return polynomial_loop("paper", num, open_den, np.inf)
+
+
+def _pid(g: CascadeGains):
+    return dsc.pid_block(g.k_pid, g.tn, g.tv, g.filter_n, g.derivative_on)
+
+
+def _outer_blocks(g: CascadeGains, dt: float, inner):
+    """Gap PID and zero-current integrator around ``inner`` (inputs inner.i_cmd; outputs gap,
+    current), with their wiring; discrete when dt > 0."""
+    pid = _pid(g)
+    blocks = [inner, dsc.discretize(pid, dt, g.method) if dt else pid]
+    wiring = {"pid.meas": [(1.0, "gap")], "pid.ref": [(1.0, "gap_ref")]}
+    if g.zero_current_gain:
+        zc = dsc.integrator_block(-g.zero_current_gain, "zc", "gap_corr")
+        blocks.append(dsc.discretize(zc, dt, g.method) if dt else zc)
+        wiring["zc.in"] = [(1.0, "current")]
+        wiring["pid.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
+    return blocks, wiring, pid
+
+
+def continuous_model(g: CascadeGains) -> LoopModel:
+    """Model (b), continuous (see module docstring)."""
+    plant = dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance)
+    pi = dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v")
+    lag = dsc.first_order_lag(g.small_time_constant, "lag", "v_coil")
+    inner = interconnect(
+        [plant, pi, lag],
+        {"plant.v": [(1.0, "v_coil")], "lag.in": [(1.0, "v")], "pi.meas": [(1.0, "current")],
+         "pi.ref": [(1.0, "inner.i_cmd")]},
+        ["inner.i_cmd"], ["gap", "current"],
+    )
+    blocks, wiring, pid = _outer_blocks(g, 0.0, inner)
+    wiring["inner.i_cmd"] = [(1.0, "i_ref")]
+    return state_space_loop("continuous", blocks, wiring, "i_ref", "inner.i_cmd",
+                            controller_high_frequency_gain(pid))
+
+
+def inner_loop_discrete(g: CascadeGains):
+    """Current loop with mechanics at the current-loop rate: ZOH plant, discrete PI, one sample
+    of computation delay on the voltage. Input inner.i_cmd, outputs gap, current."""
+    plant = c2d(dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance), g.current_dt)
+    pi = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
+                        g.current_dt, g.method)
+    delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
+    return interconnect(
+        [plant, pi, delay],
+        {"plant.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")], "pi.meas": [(1.0, "current")],
+         "pi.ref": [(1.0, "inner.i_cmd")]},
+        ["inner.i_cmd"], ["gap", "current"],
+    )
+
+
+def as_run_model(g: CascadeGains) -> LoopModel:
+    """Model (c), sampled as the MCU runs it (see module docstring)."""
+    factor = round(g.gap_dt / g.current_dt)
+    inner = lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
+    blocks, wiring, pid = _outer_blocks(g, inner.dt, inner)
+    blocks.append(unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",)))
+    wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
+    wiring["delay_i.in"] = [(1.0, "i_ref")]
+    return state_space_loop("as-run", blocks, wiring, "i_ref", "delay_i.in",
+                            controller_high_frequency_gain(blocks[1]))

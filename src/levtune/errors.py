@@ -1,0 +1,25 @@
+"""The one exception type for user mistakes, and warnings for marginal designs."""
+
+from __future__ import annotations
+
+
+class ConfigError(Exception):
+    """A user mistake: bad file, key or value. The CLI prints it in one or two lines, exit 2.
+
+    file: the config path as given; key: dotted key path ("gap_loop.kc"), or "" for the file;
+    message: what is wrong and what would be valid.
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, key: str = "") -> None:
+        super().__init__(message)
+        self.message = message
+        self.file = file
+        self.key = key
+
+    def with_file(self, file: str) -> "ConfigError":
+        """The same error, attributed to ``file`` unless it already names one."""
+        return self if self.file else ConfigError(self.message, file=file, key=self.key)
+
+    def __str__(self) -> str:
+        where = ": ".join(part for part in (self.file, self.key) if part)
+        return f"{where}: {self.message}" if where else self.message

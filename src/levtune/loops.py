@@ -1,0 +1,273 @@
+"""Closed-loop assembly and analysis: poles, damping, margins, delay margin, peak sensitivity.
+
+A loop model is reduced to two functions: the closed-loop poles with the loop gain scaled by k
+at the break point (the gap controller's output), and the loop gain L(jw) there (negative
+feedback convention: the closed loop is stable when 1 + k L has no unstable zeros). Everything
+else (gain margins as the k-interval of stability, phase and delay margin from |L| = 1, Ms from
+max |1/(1 + L)|) is computed the same way for every model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from levtune.lti import StateSpace, frequency_response, interconnect, is_stable, poles_to_s
+
+ISO_14839_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
+"""ISO 14839-3 zone limits of the peak sensitivity Ms (A < 3, B < 4, C < 5, D beyond)."""
+
+
+@dataclass(frozen=True)
+class LoopModel:
+    """A closed loop reduced to what the analysis needs (see module docstring).
+
+    closed_poles(k): poles for each gain factor in the 1-D array k, shape (len(k), n) (z-plane
+    when dt > 0). loop_gain(w): L at angular frequencies w [rad/s]. noise_gain: |controller| from
+    gap measurement to current reference at high frequency (Nyquist when sampled) [A/m].
+    """
+
+    name: str
+    dt: float
+    closed_poles: Callable[[np.ndarray], np.ndarray]
+    loop_gain: Callable[[np.ndarray], np.ndarray]
+    noise_gain: float
+
+
+@dataclass(frozen=True)
+class Dominant:
+    """Dominant closed-loop mode: zeta [-], natural frequency fn [Hz], damped frequency fd [Hz]."""
+
+    zeta: float
+    fn: float
+    fd: float
+
+
+@dataclass(frozen=True)
+class LoopAnalysis:
+    """Closed-loop figures of one model. Margins are NaN where the loop is unstable.
+
+    gain margins are positive dB: the gain reduction (lower) and increase (upper) that
+    destabilise; delay_margin [s]; crossover [rad/s]; noise_gain [A/m].
+    """
+
+    model: str
+    dt: float
+    stable: bool
+    poles: np.ndarray
+    poles_z: np.ndarray | None
+    dominant: Dominant
+    phase_margin_deg: float
+    crossover: float
+    gain_margin_lower_db: float
+    gain_margin_upper_db: float
+    gain_interval: tuple[float, float]
+    delay_margin_s: float
+    peak_sensitivity: float
+    peak_sensitivity_freq: float
+    iso14839_zone: str
+    noise_gain: float
+
+
+# ---------------------------------------------------------------------------------------------
+# Building models
+
+
+def state_space_loop(name, blocks, wiring, break_signal, consumer, noise_gain) -> LoopModel:
+    """A LoopModel from blocks wired as in ``lti.interconnect``, broken where ``consumer`` reads
+    ``break_signal`` (e.g. the delay or current loop reading the gap controller's i_ref)."""
+    open_wiring = dict(wiring)
+    open_wiring[consumer] = [(1.0, "brk")]
+    outputs = {name for b in blocks for name in b.outputs}
+    references = sorted({sig for feeds in open_wiring.values() for _, sig in feeds} - outputs - {"brk"})
+    opened = interconnect(blocks, open_wiring, ["brk", *references], [break_signal])
+    A, B, C, D = opened.A, opened.B[:, 0], opened.C[0], opened.D[0, 0]
+
+    def closed_poles(k):
+        k = np.atleast_1d(np.asarray(k, dtype=float))
+        gain = (k / (1.0 - k * D))[:, None, None]
+        return np.linalg.eigvals(A + gain * np.outer(B, C))
+
+    def loop_gain(omega):
+        return -frequency_response(opened, omega)
+
+    return LoopModel(name, opened.dt, closed_poles, loop_gain, noise_gain)
+
+
+def polynomial_loop(name, num, den, noise_gain) -> LoopModel:
+    """A continuous LoopModel from L(s) = num(s)/den(s) (highest power first)."""
+    num, den = np.asarray(num, float), np.asarray(den, float)
+    num = np.concatenate([np.zeros(len(den) - len(num)), num])
+
+    def closed_poles(k):
+        k = np.atleast_1d(np.asarray(k, dtype=float))
+        return polynomial_roots(den[None, :] + k[:, None] * num[None, :])
+
+    def loop_gain(omega):
+        s = 1j * np.asarray(omega, float)
+        return np.polyval(num, s) / np.polyval(den, s)
+
+    return LoopModel(name, 0.0, closed_poles, loop_gain, noise_gain)
+
+
+def polynomial_roots(coeffs) -> np.ndarray:
+    """Roots of a batch of polynomials (..., n+1), highest power first, via companion matrices."""
+    coeffs = np.asarray(coeffs, dtype=float)
+    n = coeffs.shape[-1] - 1
+    companion = np.zeros(coeffs.shape[:-1] + (n, n))
+    companion[..., 0, :] = -coeffs[..., 1:] / coeffs[..., :1]
+    companion[..., np.arange(1, n), np.arange(n - 1)] = 1.0
+    return np.linalg.eigvals(companion)
+
+
+# ---------------------------------------------------------------------------------------------
+# Analysis
+
+
+def analyse(model: LoopModel) -> LoopAnalysis:
+    """Poles, dominant mode, margins and peak sensitivity of ``model`` at nominal gain."""
+    poles_raw = model.closed_poles(np.array([1.0]))[0]
+    stable = is_stable(poles_raw, model.dt)
+    poles = _sort_poles(poles_to_s(poles_raw, model.dt))
+    omega = _frequency_grid(model.dt)
+    L = model.loop_gain(omega)
+    if stable:
+        lower, upper = gain_interval(model)
+        pm, wc, dm = _phase_margin(model, omega, L)
+        ms, ms_w = _peak_sensitivity(model, omega, L)
+    else:
+        lower = upper = pm = wc = dm = ms = ms_w = np.nan
+    return LoopAnalysis(
+        model=model.name, dt=model.dt, stable=stable, poles=poles,
+        poles_z=_sort_poles(poles_raw) if model.dt else None, dominant=dominant_mode(poles),
+        phase_margin_deg=pm, crossover=wc,
+        gain_margin_lower_db=-20 * np.log10(lower) if lower > 0 else np.inf,
+        gain_margin_upper_db=20 * np.log10(upper),
+        gain_interval=(lower, upper), delay_margin_s=dm,
+        peak_sensitivity=ms, peak_sensitivity_freq=ms_w, iso14839_zone=iso14839_zone(ms),
+        noise_gain=model.noise_gain,
+    )
+
+
+def iso14839_zone(peak_sensitivity) -> str:
+    """ISO 14839-3 zone of a peak sensitivity (A < 3, B < 4, C < 5, D beyond; '' if NaN)."""
+    if not np.isfinite(peak_sensitivity):
+        return "" if np.isnan(peak_sensitivity) else "D"
+    for zone, limit in ISO_14839_ZONES:
+        if peak_sensitivity < limit:
+            return zone
+    return "D"
+
+
+def dominant_mode(poles_s) -> Dominant:
+    """The least-damped oscillatory pole pair (the resonance that governs ringing and robustness),
+    or the slowest real pole when all poles are real: zeta = -Re/|s|, fn = |s|/2pi, fd = |Im|/2pi.
+    Unstable poles give negative zeta."""
+    poles_s = np.asarray(poles_s)
+    poles_s = poles_s[np.isfinite(poles_s)]
+    if not poles_s.size:
+        return Dominant(np.nan, np.nan, np.nan)
+    magnitude = np.maximum(np.abs(poles_s), 1e-300)
+    oscillatory = np.abs(poles_s.imag) > 1e-9 * np.maximum(magnitude, 1.0)
+    if oscillatory.any():
+        zeta = np.where(oscillatory, -poles_s.real / magnitude, np.inf)
+        i = int(np.argmin(zeta))
+    else:
+        i = int(np.argmax(poles_s.real))
+    p = poles_s[i]
+    return Dominant(-p.real / abs(p) if abs(p) else np.nan, abs(p) / (2 * np.pi), abs(p.imag) / (2 * np.pi))
+
+
+def gain_interval(model: LoopModel, k_min=1e-4, k_max=1e4, tol=1e-10) -> tuple[float, float]:
+    """The interval (k_lo, k_hi) around 1 of loop-gain factors for which the loop is stable.
+
+    Scanned on a log grid, then each edge refined by multisection on the exact eigenvalue test.
+    k_lo = 0 / k_hi = inf where the loop stays stable to the end of the scan range.
+    """
+    def stable(k):
+        poles = model.closed_poles(k)
+        if model.dt:
+            return np.all(np.abs(poles) < 1.0, axis=-1)
+        return np.all(poles.real < 0.0, axis=-1)
+
+    grid = np.concatenate([np.geomspace(k_min, 1.0, 81)[:-1], [1.0], np.geomspace(1.0, k_max, 81)[1:]])
+    ok = stable(grid)
+    centre = 80
+    lo_idx = centre
+    while lo_idx > 0 and ok[lo_idx - 1]:
+        lo_idx -= 1
+    hi_idx = centre
+    while hi_idx < grid.size - 1 and ok[hi_idx + 1]:
+        hi_idx += 1
+    lower = 0.0 if lo_idx == 0 else _refine_edge(stable, grid[lo_idx - 1], grid[lo_idx], tol)
+    upper = np.inf if hi_idx == grid.size - 1 else _refine_edge(stable, grid[hi_idx + 1], grid[hi_idx], tol)
+    return lower, upper
+
+
+def _refine_edge(stable, bad, good, tol, points=15):
+    """Shrink [bad, good] (either order) around the stability edge to relative width ``tol``."""
+    while abs(good - bad) > tol * abs(good):
+        trial = np.linspace(bad, good, points + 2)[1:-1]
+        ok = stable(trial)
+        first_good = int(np.argmax(ok)) if ok.any() else points
+        good = trial[first_good] if first_good < points else good
+        bad = trial[first_good - 1] if first_good > 0 else bad
+    return float(good)
+
+
+def _frequency_grid(dt, points=3000):
+    top = np.pi / dt * (1 - 1e-9) if dt else 1e6
+    return np.geomspace(1e-2, top, points)
+
+
+def _bisect_crossings(f, omega, values, iterations=50):
+    """Frequencies where ``values`` (= f(omega)) changes sign, refined by bisection on f."""
+    idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
+    lo, hi = omega[idx], omega[idx + 1]
+    f_lo = values[idx]
+    for _ in range(iterations):
+        mid = np.sqrt(lo * hi)
+        f_mid = f(mid)
+        left = np.sign(f_mid) == np.sign(f_lo)
+        lo, f_lo = np.where(left, mid, lo), np.where(left, f_mid, f_lo)
+        hi = np.where(left, hi, mid)
+    return np.sqrt(lo * hi)
+
+
+def _phase_margin(model, omega, L):
+    """Smallest phase margin over all gain crossovers [deg], its crossover [rad/s], and the delay
+    margin = min over crossovers of PM/w_c [s]."""
+    crossings = _bisect_crossings(lambda w: np.log(np.abs(model.loop_gain(w))), omega, np.log(np.abs(L)))
+    if crossings.size == 0:
+        return np.inf, np.nan, np.inf
+    margins = np.angle(-model.loop_gain(crossings))  # 180 deg + arg L, wrapped to (-pi, pi]
+    i = int(np.argmin(margins))
+    delay = np.where(margins > 0, margins / crossings, 0.0)
+    return float(np.degrees(margins[i])), float(crossings[i]), float(np.min(delay))
+
+
+def _peak_sensitivity(model, omega, L):
+    """max |1/(1 + L)| over frequency [-] and where [rad/s], refined around the grid maximum."""
+    s = np.abs(1.0 / (1.0 + L))
+    i = int(np.argmax(s))
+    lo, hi = omega[max(i - 1, 0)], omega[min(i + 1, omega.size - 1)]
+    fine = np.geomspace(lo, hi, 201)
+    s_fine = np.abs(1.0 / (1.0 + model.loop_gain(fine)))
+    j = int(np.argmax(s_fine))
+    return float(s_fine[j]), float(fine[j])
+
+
+def _sort_poles(poles):
+    poles = np.asarray(poles, dtype=complex)
+    order = np.lexsort((-poles.imag, -np.where(np.isfinite(poles.real), poles.real, -np.inf)))
+    return poles[order]
+
+
+def controller_high_frequency_gain(block: StateSpace, input_index: int = 1) -> float:
+    """|controller| from its measurement input at the top frequency: Nyquist when sampled,
+    s -> infinity (the feedthrough D) when continuous [output unit per input unit]."""
+    if block.dt:
+        return float(np.abs(frequency_response(block, [np.pi / block.dt], input=input_index))[0])
+    return float(abs(block.D[0, input_index]))

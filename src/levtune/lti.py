@@ -1,0 +1,192 @@
+"""Small numpy state-space toolkit: blocks, interconnection, discretisation, frequency response.
+
+python-control does all of this too, but costs ~1 s to import; levtune's fast commands use these
+few functions and the tests cross-check them against python-control.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    """x' = A x + B u, y = C x + D u; ``dt`` = 0 for continuous time, else the sample period [s].
+
+    ``inputs`` and ``outputs`` name the signals (used by ``interconnect``).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float = 0.0
+    inputs: tuple[str, ...] = field(default=())
+    outputs: tuple[str, ...] = field(default=())
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    def named(self, inputs, outputs) -> "StateSpace":
+        """The same system with new signal names."""
+        return StateSpace(self.A, self.B, self.C, self.D, self.dt, tuple(inputs), tuple(outputs))
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of A (z-plane for discrete systems)."""
+        return np.linalg.eigvals(self.A) if self.n_states else np.zeros(0, complex)
+
+
+def ss(A, B, C, D, dt=0.0, inputs=(), outputs=()) -> StateSpace:
+    """Build a StateSpace from array-likes, shaping empty state dimensions correctly."""
+    D = np.atleast_2d(np.asarray(D, dtype=float))
+    n_out, n_in = D.shape
+    A = np.asarray(A, dtype=float).reshape(-1, int(np.sqrt(np.size(A))) if np.size(A) else 0)
+    n = A.shape[0]
+    B = np.asarray(B, dtype=float).reshape(n, n_in)
+    C = np.asarray(C, dtype=float).reshape(n_out, n)
+    return StateSpace(A, B, C, D, float(dt), tuple(inputs), tuple(outputs))
+
+
+def gain_block(k, dt, inputs, outputs) -> StateSpace:
+    """A static gain y = k u (no states)."""
+    return ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[k]], dt, inputs, outputs)
+
+
+def unit_delay(dt, inputs, outputs) -> StateSpace:
+    """One sample of delay y[k] = u[k-1] (the computation delay of a sampled controller)."""
+    return ss([[0.0]], [[1.0]], [[1.0]], [[0.0]], dt, inputs, outputs)
+
+
+def interconnect(blocks, wiring, inputs, outputs) -> StateSpace:
+    """Connect named blocks into one system (all blocks share one ``dt``).
+
+    wiring: {block input name: [(gain, signal), ...]} where signal is a block output or an
+    external input; an unlisted block input is the external input of the same name.
+    outputs: names of block outputs, block inputs or external inputs.
+    Algebraic loops are solved exactly (I - D W) y = C x + D E r; they must be well posed.
+    """
+    dts = {b.dt for b in blocks}
+    if len(dts) != 1:
+        raise ValueError(f"blocks mix sample times {sorted(dts)}")
+    A = _block_diag([b.A for b in blocks])
+    B = _block_diag([b.B for b in blocks])
+    C = _block_diag([b.C for b in blocks])
+    D = _block_diag([b.D for b in blocks])
+    u_names = [n for b in blocks for n in b.inputs]
+    y_names = [n for b in blocks for n in b.outputs]
+    y_index = {n: i for i, n in enumerate(y_names)}
+    r_index = {n: i for i, n in enumerate(inputs)}
+    W = np.zeros((len(u_names), len(y_names)))
+    E = np.zeros((len(u_names), len(inputs)))
+    for row, name in enumerate(u_names):
+        for gain, signal in wiring.get(name, [(1.0, name)]):
+            if signal in y_index:
+                W[row, y_index[signal]] += gain
+            elif signal in r_index:
+                E[row, r_index[signal]] += gain
+            else:
+                raise KeyError(f"signal {signal!r} (feeding {name!r}) is neither an output nor an input")
+    M = np.linalg.inv(np.eye(len(y_names)) - D @ W)
+    Y_x, Y_r = M @ C, M @ D @ E  # block outputs as functions of state and external inputs
+    U_x, U_r = W @ Y_x, W @ Y_r + E  # block inputs likewise
+    n = A.shape[0]
+    rows_x, rows_r = [], []
+    u_index = {name: i for i, name in enumerate(u_names)}
+    for name in outputs:
+        if name in y_index:
+            rows_x.append(Y_x[y_index[name]]), rows_r.append(Y_r[y_index[name]])
+        elif name in u_index:
+            rows_x.append(U_x[u_index[name]]), rows_r.append(U_r[u_index[name]])
+        else:
+            rows_x.append(np.zeros(n)), rows_r.append(np.eye(len(inputs))[r_index[name]])
+    return StateSpace(
+        A + B @ U_x, B @ U_r, np.array(rows_x).reshape(len(outputs), n),
+        np.array(rows_r).reshape(len(outputs), len(inputs)), dts.pop(), tuple(inputs), tuple(outputs),
+    )
+
+
+def _block_diag(mats) -> np.ndarray:
+    rows = sum(m.shape[0] for m in mats)
+    cols = sum(m.shape[1] for m in mats)
+    out = np.zeros((rows, cols))
+    r = c = 0
+    for m in mats:
+        out[r:r + m.shape[0], c:c + m.shape[1]] = m
+        r, c = r + m.shape[0], c + m.shape[1]
+    return out
+
+
+def c2d(sys: StateSpace, dt: float, method: str = "zoh") -> StateSpace:
+    """Discretise a continuous system at period ``dt`` [s].
+
+    "zoh": exact zero-order hold, exp([[A, B], [0, 0]] dt) (scipy.linalg.expm);
+    "tustin": bilinear s = (2/T)(z - 1)/(z + 1); "backward-euler": s = (z - 1)/(T z).
+    """
+    n, m = sys.B.shape
+    if method == "zoh":
+        from scipy.linalg import expm
+
+        block = np.zeros((n + m, n + m))
+        block[:n, :n], block[:n, n:] = sys.A * dt, sys.B * dt
+        phi = expm(block)
+        return StateSpace(phi[:n, :n], phi[:n, n:], sys.C, sys.D, dt, sys.inputs, sys.outputs)
+    if method == "tustin":
+        P = np.linalg.inv(np.eye(n) - sys.A * dt / 2)
+        return StateSpace(
+            P @ (np.eye(n) + sys.A * dt / 2), P @ sys.B * dt, sys.C @ P,
+            sys.D + sys.C @ P @ sys.B * dt / 2, dt, sys.inputs, sys.outputs,
+        )
+    if method == "backward-euler":
+        P = np.linalg.inv(np.eye(n) - sys.A * dt)
+        return StateSpace(P, P @ sys.B * dt, sys.C @ P, sys.D + sys.C @ P @ sys.B * dt, dt,
+                          sys.inputs, sys.outputs)
+    raise ValueError(f"unknown discretisation method {method!r}: use zoh, tustin or backward-euler")
+
+
+def lift(sys: StateSpace, factor: int, inputs_held=True) -> StateSpace:
+    """The same discrete system seen every ``factor`` samples, inputs held over the whole period.
+
+    x[k+M] = A^M x[k] + sum_j A^j B u; outputs sampled at the slow instants (D kept).
+    """
+    A_pow = np.eye(sys.n_states)
+    B_sum = np.zeros_like(sys.B)
+    for _ in range(factor):
+        B_sum = B_sum + A_pow @ sys.B
+        A_pow = A_pow @ sys.A
+    return StateSpace(A_pow, B_sum, sys.C, sys.D, sys.dt * factor, sys.inputs, sys.outputs)
+
+
+def frequency_response(sys: StateSpace, omega, output=0, input=0) -> np.ndarray:
+    """Complex response of one channel at angular frequencies ``omega`` [rad/s].
+
+    Continuous: C (jw I - A)^-1 B + D; discrete: the same at z = exp(j w dt).
+    """
+    omega = np.asarray(omega, dtype=float)
+    point = np.exp(1j * omega * sys.dt) if sys.dt else 1j * omega
+    n = sys.n_states
+    b = sys.B[:, input]
+    if n == 0:
+        return np.full(omega.shape, sys.D[output, input], dtype=complex)
+    mats = point[..., None, None] * np.eye(n) - sys.A
+    x = np.linalg.solve(mats, np.broadcast_to(b, point.shape + (n,))[..., None])[..., 0]
+    return x @ sys.C[output] + sys.D[output, input]
+
+
+def poles_to_s(poles, dt: float) -> np.ndarray:
+    """Map poles to the s-plane: identity for continuous, ln(z)/dt for discrete [rad/s]."""
+    poles = np.asarray(poles, dtype=complex)
+    if not dt:
+        return poles
+    with np.errstate(divide="ignore"):
+        return np.log(poles) / dt
+
+
+def is_stable(poles, dt: float, margin: float = 0.0) -> bool:
+    """All poles strictly inside the stability region (Re s < 0, or |z| < 1)."""
+    poles = np.asarray(poles)
+    if dt:
+        return bool(np.all(np.abs(poles) < 1.0 - margin))
+    return bool(np.all(poles.real < -margin))
