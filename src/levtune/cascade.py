@@ -16,8 +16,11 @@ import numpy as np
 
 from levtune import discrete as dsc
 from levtune.gap import eq40_polynomials
-from levtune.loops import LoopModel, controller_high_frequency_gain, polynomial_loop, state_space_loop
-from levtune.lti import c2d, interconnect, lift, unit_delay
+from levtune.loops import (
+    LoopModel, analyse, closed_loop_bandwidth, controller_high_frequency_gain, polynomial_loop,
+    state_space_loop,
+)
+from levtune.lti import c2d, interconnect, lift, ss, unit_delay
 
 
 @dataclass(frozen=True)
@@ -111,3 +114,19 @@ def as_run_model(g: CascadeGains) -> LoopModel:
     wiring["delay_i.in"] = [(1.0, "i_ref")]
     return state_space_loop("as-run", blocks, wiring, "i_ref", "delay_i.in",
                             controller_high_frequency_gain(blocks[1]))
+
+
+def current_loop_analysis(g: CascadeGains):
+    """The discrete current loop alone (coil 1/(L s + R), gap held, ZOH, one sample of delay):
+    its LoopAnalysis (broken at the PI output) and closed-loop bandwidth [rad/s]."""
+    coil = c2d(ss([[-g.resistance / g.inductance]], [[1.0 / g.inductance]], [[1.0]], [[0.0]],
+                  inputs=("coil.v",), outputs=("current",)), g.current_dt)
+    pi = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
+                        g.current_dt, g.method)
+    delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
+    blocks = [coil, pi, delay]
+    wiring = {"coil.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")],
+              "pi.meas": [(1.0, "current")], "pi.ref": [(1.0, "i_ref")]}
+    model = state_space_loop("current", blocks, wiring, "v", "delay_v.in", np.nan)
+    closed = interconnect(blocks, wiring, ["i_ref"], ["current"])
+    return analyse(model), closed_loop_bandwidth(closed)

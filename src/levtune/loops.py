@@ -130,7 +130,9 @@ def analyse(model: LoopModel) -> LoopAnalysis:
     """Poles, dominant mode, margins and peak sensitivity of ``model`` at nominal gain."""
     poles_raw = model.closed_poles(np.array([1.0]))[0]
     stable = is_stable(poles_raw, model.dt)
-    poles = _sort_poles(poles_to_s(poles_raw, model.dt))
+    order = _pole_order(poles_to_s(poles_raw, model.dt))
+    poles_raw = poles_raw[order]
+    poles = poles_to_s(poles_raw, model.dt)
     omega = _frequency_grid(model.dt)
     L = model.loop_gain(omega)
     if stable:
@@ -141,7 +143,7 @@ def analyse(model: LoopModel) -> LoopAnalysis:
         lower = upper = pm = wc = dm = ms = ms_w = np.nan
     return LoopAnalysis(
         model=model.name, dt=model.dt, stable=stable, poles=poles,
-        poles_z=_sort_poles(poles_raw) if model.dt else None, dominant=dominant_mode(poles),
+        poles_z=poles_raw if model.dt else None, dominant=dominant_mode(poles),
         phase_margin_deg=pm, crossover=wc,
         gain_margin_lower_db=-20 * np.log10(lower) if lower > 0 else np.inf,
         gain_margin_upper_db=20 * np.log10(upper),
@@ -180,6 +182,26 @@ def dominant_mode(poles_s) -> Dominant:
     return Dominant(-p.real / abs(p) if abs(p) else np.nan, abs(p) / (2 * np.pi), abs(p.imag) / (2 * np.pi))
 
 
+def stable_at(model: LoopModel, k) -> np.ndarray:
+    """Whether the closed loop is stable for each loop-gain factor in ``k`` (bool array)."""
+    poles = model.closed_poles(k)
+    if model.dt:
+        return np.all(np.abs(poles) < 1.0, axis=-1)
+    return np.all(poles.real < 0.0, axis=-1)
+
+
+def closed_loop_bandwidth(sys: StateSpace, dc_gain: float = 1.0) -> float:
+    """First frequency where |T| falls below |T(0)|/sqrt(2) [rad/s]; NaN if it never does."""
+    omega = _frequency_grid(sys.dt)
+    magnitude = np.abs(frequency_response(sys, omega))
+    below = np.flatnonzero(magnitude < abs(dc_gain) / np.sqrt(2))
+    if not below.size:
+        return np.nan
+    f = lambda w: np.abs(frequency_response(sys, w)) - abs(dc_gain) / np.sqrt(2)
+    window = omega[max(below[0] - 1, 0):below[0] + 1]
+    return float(_bisect_crossings(f, window, f(window))[0]) if window.size == 2 else float(omega[0])
+
+
 def gain_interval(model: LoopModel, k_min=1e-4, k_max=1e4, tol=1e-10) -> tuple[float, float]:
     """The interval (k_lo, k_hi) around 1 of loop-gain factors for which the loop is stable.
 
@@ -187,10 +209,7 @@ def gain_interval(model: LoopModel, k_min=1e-4, k_max=1e4, tol=1e-10) -> tuple[f
     k_lo = 0 / k_hi = inf where the loop stays stable to the end of the scan range.
     """
     def stable(k):
-        poles = model.closed_poles(k)
-        if model.dt:
-            return np.all(np.abs(poles) < 1.0, axis=-1)
-        return np.all(poles.real < 0.0, axis=-1)
+        return stable_at(model, k)
 
     grid = np.concatenate([np.geomspace(k_min, 1.0, 81)[:-1], [1.0], np.geomspace(1.0, k_max, 81)[1:]])
     ok = stable(grid)
@@ -259,10 +278,10 @@ def _peak_sensitivity(model, omega, L):
     return float(s_fine[j]), float(fine[j])
 
 
-def _sort_poles(poles):
-    poles = np.asarray(poles, dtype=complex)
-    order = np.lexsort((-poles.imag, -np.where(np.isfinite(poles.real), poles.real, -np.inf)))
-    return poles[order]
+def _pole_order(poles_s):
+    """Slowest first (largest real part), the positive-imaginary member of a pair first."""
+    poles_s = np.asarray(poles_s, dtype=complex)
+    return np.lexsort((-poles_s.imag, -np.where(np.isfinite(poles_s.real), poles_s.real, -np.inf)))
 
 
 def controller_high_frequency_gain(block: StateSpace, input_index: int = 1) -> float:

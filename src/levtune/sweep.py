@@ -70,7 +70,7 @@ def _monic_quadratic_parts(e, f):
     lo = np.minimum(q, other)
     half_e = -0.5 * e
     im = np.where(real, 0.0, 0.5 * root_disc)
-    return np.where(real, hi, half_e), im, np.where(real, lo, half_e), -im
+    return np.where(real, hi, half_e), im, np.where(real, lo, half_e), 0.0 - im  # +0, not -0
 
 
 def quadratic_roots(a2, a1, a0):
@@ -170,7 +170,7 @@ def cubic_roots(a3, a2, a1, a0):
         s = _real_cubic_root(b, c, d)
         e, f = _deflate(b, c, d, s)
         re1, im1, re2, im2 = _monic_quadratic_parts(e, f)
-    return _pack((s, np.zeros_like(s), re1, im1, re2, im2), a3.shape, 3)
+    return _pack((s, s - s, re1, im1, re2, im2), a3.shape, 3)  # s - s: 0, NaN for NaN
 
 
 def cubic_discriminant(a3, a2, a1, a0):

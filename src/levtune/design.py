@@ -1,0 +1,271 @@
+"""The design pipeline: Config -> operating point -> loop designs -> closed-loop analyses.
+
+Pure: no file access, no printing. User mistakes that only the design reveals (a gain that
+cannot be stable as run, a zero-current loop with nowhere to settle) raise ConfigError; marginal
+but valid designs collect warnings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from levtune import cascade, plant
+from levtune.config import Config
+from levtune.current import magnitude_optimum
+from levtune.errors import ConfigError
+from levtune.gap import OscillatorPID, eq40_stability_limit, oscillator_pid, pd_double_pole, pd_static_error
+from levtune.loops import LoopAnalysis, analyse, stable_at
+from levtune.zeropower import zero_current_pole
+
+EQUILIBRIUM_TOLERANCE = 0.01
+"""Relative force imbalance |F(I_0, x0) - m g| / (m g) above which the operating point is not
+called an equilibrium."""
+
+MARGINAL_PHASE_MARGIN = 30.0
+MARGINAL_PEAK_SENSITIVITY = 2.0
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """Linearisation point and its coefficients (SI). zero_current_gap is NaN without magnets."""
+
+    gap: float
+    bias_current: float
+    holding_current: float
+    force: float
+    weight: float
+    k_i: float
+    k_x: float
+    inductance: float
+    resistance: float
+    mass: float
+    open_loop_pole: float
+    zero_current_gap: float
+    circuit_inductance: float
+
+    @property
+    def is_equilibrium(self) -> bool:
+        return abs(self.force - self.weight) <= EQUILIBRIUM_TOLERANCE * self.weight
+
+
+@dataclass(frozen=True)
+class CurrentLoopDesign:
+    """Current PI: computed kp [Ohm], tn [s]; applied_* are what the MCU runs."""
+
+    method: str
+    kp: float
+    tn: float
+    applied_kp: float
+    applied_tn: float
+    small_time_constant: float
+    sample_time: float
+
+    @property
+    def ki(self) -> float:
+        return self.kp / self.tn
+
+    @property
+    def applied_ki(self) -> float:
+        return self.applied_kp / self.applied_tn
+
+
+@dataclass(frozen=True)
+class GapLoopDesign:
+    """Air-gap PID and its idealised PD figures (ERRATA 000-4, 000-5)."""
+
+    method: str
+    pid: OscillatorPID
+    sample_time: float
+    derivative_filter_n: float
+    derivative_on: str
+    pd_double_pole: float
+    pd_static_error: float
+
+
+@dataclass(frozen=True)
+class ZeroCurrentDesign:
+    """Zero-current integrator K_r [m/(A s)] and the slow pole it adds (closed-form estimate)."""
+
+    gain: float
+    pole_estimate: float
+
+
+@dataclass(frozen=True)
+class Design:
+    """A complete design with its three closed-loop analyses; ``closed_loop`` (as run) decides."""
+
+    config: Config
+    operating_point: OperatingPoint
+    current_loop: CurrentLoopDesign
+    gap_loop: GapLoopDesign
+    zero_current: ZeroCurrentDesign | None
+    closed_loop: LoopAnalysis
+    closed_loop_paper: LoopAnalysis
+    closed_loop_continuous: LoopAnalysis
+    current_loop_analysis: LoopAnalysis
+    current_loop_bandwidth: float
+    kc_stability_limit: float
+    kc_stability_interval: tuple[float, float]
+    kc_stability_interval_continuous: tuple[float, float]
+    gains: cascade.CascadeGains
+    warnings: tuple[str, ...] = field(default=())
+
+
+def operating_point(config: Config) -> OperatingPoint:
+    """Linearise the configured actuator at its design gap and bias current."""
+    a = config.actuator
+    weight = a.mass * config.environment.gravity
+    circuit = hybrid_circuit(config)
+    bias = 0.0 if a.bias_current is None else a.bias_current
+    k_x = float(plant.hybrid_k_x(circuit, bias, a.gap))
+    return OperatingPoint(
+        gap=a.gap, bias_current=bias,
+        holding_current=float(plant.hybrid_holding_current(circuit, weight, a.gap)),
+        force=float(plant.hybrid_force(circuit, bias, a.gap)), weight=weight,
+        k_i=float(plant.hybrid_k_i(circuit, bias, a.gap)), k_x=k_x,
+        inductance=a.coil.inductance, resistance=a.coil.resistance, mass=a.mass,
+        open_loop_pole=float(plant.open_loop_pole(a.mass, k_x)),
+        zero_current_gap=float(plant.hybrid_zero_current_gap(circuit, weight)),
+        circuit_inductance=float(plant.hybrid_coil_inductance(circuit, a.gap)),
+    )
+
+
+def hybrid_circuit(config: Config) -> plant.HybridCircuit:
+    """The magnetic circuit of a "hybrid-circuit" actuator."""
+    m, coil = config.actuator.magnet, config.actuator.coil
+    return plant.HybridCircuit(m.remanence, m.relative_permeability, m.thickness, m.area, coil.turns)
+
+
+def current_loop_design(config: Config) -> CurrentLoopDesign:
+    """Magnitude-optimum PI (paper 000 Eqs. 12, 14) and the gains actually applied."""
+    c = config.current_loop
+    small = c.small_time_constant or 1.0 / config.drive.pwm_frequency
+    kp, tn = (float(v) for v in magnitude_optimum(config.actuator.coil.inductance,
+                                                  config.actuator.coil.resistance, small))
+    return CurrentLoopDesign(c.method, kp, tn, c.applied_kp or kp, c.applied_tn or tn, small, c.sample_time)
+
+
+def gap_loop_design(config: Config, op: OperatingPoint) -> GapLoopDesign:
+    """Oscillator PID of paper 000 Sec. 3.2; refuses K_c <= 2 (no real d in Eq. 32)."""
+    g = config.gap_loop
+    if g.kc <= 2.0:
+        raise ConfigError(
+            f"kc = {g.kc:g}: the damping constant d of Eq. 32 exists only for kc > 2 "
+            "(c = kc k_x must be stiffer than 2 k_x); the paper uses 2.5 to 4.5",
+            key="gap_loop.kc",
+        )
+    pid = oscillator_pid(op.mass, op.k_i, op.k_x, g.kc, g.tn_over_tv)
+    pid = OscillatorPID(**{k: float(v) for k, v in vars(pid).items()})
+    return GapLoopDesign(g.method, pid, g.sample_time, g.derivative_filter_n, g.derivative_on,
+                         float(pd_double_pole(op.mass, pid.d)), float(pd_static_error(g.kc)))
+
+
+def cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign, gap: GapLoopDesign):
+    """The numbers the cascade models need, with the applied current gains."""
+    zc = config.zero_current.gain if config.zero_current else 0.0
+    return cascade.CascadeGains(
+        mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance, resistance=op.resistance,
+        current_kp=cur.applied_kp, current_tn=cur.applied_tn, small_time_constant=cur.small_time_constant,
+        k_pid=gap.pid.k_pid, tn=gap.pid.tn, tv=gap.pid.tv, filter_n=gap.derivative_filter_n,
+        derivative_on=gap.derivative_on, zero_current_gain=zc,
+        current_dt=cur.sample_time, gap_dt=gap.sample_time,
+    )
+
+
+def kc_interval(kc: float, gains: tuple[float, float]) -> tuple[float, float]:
+    """K_c interval from a loop-gain interval with T_N, T_V held: K_PID is proportional to
+    (K_c - 1) (Eq. 38 with c = K_c k_delta), so K_c = 1 + (K_c,design - 1) k."""
+    return (1.0 + (kc - 1.0) * gains[0], 1.0 + (kc - 1.0) * gains[1])
+
+
+def design(config: Config) -> Design:
+    """Run the whole pipeline on a validated config."""
+    op = operating_point(config)
+    warnings = list(_operating_point_checks(config, op))
+    cur = current_loop_design(config)
+    gap = gap_loop_design(config, op)
+    zc = _zero_current_design(config, op)
+    gains = cascade_gains(config, op, cur, gap)
+    paper = analyse(cascade.paper_model(gains))
+    continuous = analyse(cascade.continuous_model(gains))
+    as_run_model = cascade.as_run_model(gains)
+    as_run = analyse(as_run_model)
+    kc = config.gap_loop.kc
+    if not as_run.stable:
+        raise ConfigError(_unstable_message(config, as_run_model), key="gap_loop.kc")
+    current_analysis, bandwidth = cascade.current_loop_analysis(gains)
+    if not current_analysis.stable:
+        raise ConfigError(
+            f"the discrete current loop (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s at "
+            f"{cur.sample_time:g} s with one sample of delay) is unstable; lower applied_kp",
+            key="current_loop.applied_kp" if config.current_loop.applied_kp else "current_loop",
+        )
+    if as_run.phase_margin_deg < MARGINAL_PHASE_MARGIN or as_run.peak_sensitivity > MARGINAL_PEAK_SENSITIVITY:
+        warnings.append(
+            f"marginal as run: phase margin {as_run.phase_margin_deg:.1f} deg (want >= "
+            f"{MARGINAL_PHASE_MARGIN:g}), peak sensitivity Ms {as_run.peak_sensitivity:.2f} (want <= "
+            f"{MARGINAL_PEAK_SENSITIVITY:g}); the idealised paper model shows "
+            f"{paper.phase_margin_deg:.1f} deg"
+        )
+    return Design(
+        config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
+        closed_loop=as_run, closed_loop_paper=paper, closed_loop_continuous=continuous,
+        current_loop_analysis=current_analysis, current_loop_bandwidth=bandwidth,
+        kc_stability_limit=float(eq40_stability_limit(op.mass, op.k_x, gap.pid.tn, gap.pid.tv)),
+        kc_stability_interval=kc_interval(kc, as_run.gain_interval),
+        kc_stability_interval_continuous=kc_interval(kc, continuous.gain_interval),
+        gains=gains, warnings=tuple(warnings),
+    )
+
+
+def _operating_point_checks(config: Config, op: OperatingPoint):
+    low, high = config.drive.current_limits
+    if not low <= op.bias_current <= high:
+        raise ConfigError(
+            f"bias current {op.bias_current:g} A lies outside drive.current_limits [{low:g}, {high:g}] A",
+            key="actuator.bias_current",
+        )
+    if not op.is_equilibrium:
+        yield (
+            f"bias current {op.bias_current:g} A is not an equilibrium at gap {op.gap * 1e3:g} mm: "
+            f"force {op.force:.2f} N vs weight {op.weight:.2f} N (holding current "
+            f"{op.holding_current:.3g} A); linearised there anyway"
+        )
+
+
+def _zero_current_design(config: Config, op: OperatingPoint) -> ZeroCurrentDesign | None:
+    if config.zero_current is None:
+        return None
+    low, high = config.actuator.gap_range
+    if not low <= op.zero_current_gap <= high:
+        where = "not even at" if op.zero_current_gap < low else "already beyond"
+        raise ConfigError(
+            f"the magnets alone hold the weight ({op.weight:.3g} N) {where} the gap limit: zero-current "
+            f"gap {op.zero_current_gap * 1e3:.3g} mm lies outside gap_range [{low * 1e3:g}, {high * 1e3:g}] mm, "
+            "so a zero-current loop has nowhere to settle; remove [zero_current] or change the magnets/mass",
+            key="zero_current",
+        )
+    gain = config.zero_current.gain
+    return ZeroCurrentDesign(gain, float(zero_current_pole(gain, op.k_i, op.k_x)))
+
+
+def _unstable_message(config: Config, model) -> str:
+    kc = config.gap_loop.kc
+    intervals = stable_kc_intervals(kc, model)
+    timing = (f"the sampled loop (gap {config.gap_loop.sample_time:g} s, current "
+              f"{config.current_loop.sample_time:g} s, one sample of delay each)")
+    if not intervals:
+        return (f"{timing} is unstable for every kc with this timing; shorten the sample times or "
+                "lower the current-loop gains")
+    shown = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in intervals)
+    return f"{timing} is unstable at kc = {kc:g}; with T_N, T_V held it is stable for kc in {shown}"
+
+
+def stable_kc_intervals(kc: float, model) -> list[tuple[float, float]]:
+    """All K_c intervals (held timing) in which ``model`` is stable, on a scan of loop gains."""
+    k = np.geomspace(1e-3, 1e3, 601)
+    ok = stable_at(model, k)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
+    return [kc_interval(kc, (k[a], k[b - 1])) for a, b in zip(edges[::2], edges[1::2])]

@@ -1,0 +1,58 @@
+"""Output files: written atomically (temp file + rename), byte-identical for the same input."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+from levtune.errors import ConfigError
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename, so a
+    reader never sees a partial file and a failure leaves the old file untouched."""
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+    except OSError as exc:
+        raise ConfigError(f"cannot write here ({exc.strerror})", file=str(path)) from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_new(path: Path, text: str) -> None:
+    """Write a file that must not exist yet (atomic, refuses to overwrite)."""
+    if Path(path).exists():
+        raise ConfigError("file exists; refusing to overwrite", file=str(path))
+    write_atomic(path, text)
+
+
+def write_toml(path: Path, data: dict, header: str = "") -> None:
+    """Write a JSON-like dict as TOML (tomli-w); None values are left out (TOML has no null)."""
+    import tomli_w
+
+    text = tomli_w.dumps(_drop_none(data), multiline_strings=False)
+    if header:
+        text = "".join(f"# {line}\n" for line in header.splitlines()) + "\n" + text
+    write_atomic(path, text)
+
+
+def _drop_none(value):
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list):
+        return [_drop_none(v) if v is not None else float("nan") for v in value]
+    return value
+
+
+def starter_config() -> str:
+    """The commented starter config written by ``levtune init`` (the paper's actuator)."""
+    return resources.files("levtune").joinpath("starter.toml").read_text(encoding="utf-8")
