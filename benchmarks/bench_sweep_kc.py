@@ -1,0 +1,88 @@
+"""Benchmark: K_c sweep of corrected paper 000 Eq. (40) against python-control.
+
+Run from the repository root:
+
+    python benchmarks/bench_sweep_kc.py [--points 1000000] [--control-points 2000]
+
+levtune side: sweep_eq40 over 10^6 K_c values (poles, zeros, damping/frequency classification,
+stability), best of --repeat runs. python-control side: control.tf(num, den).poles() per point on a
+subsample, scaled to points per second. Both measured in the same run; prints the ratio.
+Goals: >= 2e6 points/s and >= 500x python-control. No asserts (timing goals are not tests).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+from levtune.gap import eq40_polynomials, oscillator_pid  # noqa: E402
+from levtune.plant import HybridCircuit, hybrid_k_i, hybrid_k_x  # noqa: E402
+from levtune.sweep import sweep_eq40  # noqa: E402
+
+PAPER = HybridCircuit(remanence=0.87, relative_permeability=1.04, thickness=1e-3,
+                      pole_area=4e-4, turns=140)
+MASS, GAP, RATIO, KC_DESIGN = 5.3, 1.1e-3, 9.0, 3.5
+
+
+def _best_of(fn, repeat):
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--points", type=int, default=10**6)
+    parser.add_argument("--control-points", type=int, default=2000)
+    parser.add_argument("--repeat", type=int, default=5)
+    args = parser.parse_args(argv)
+
+    k_i = float(hybrid_k_i(PAPER, 0.0, GAP))
+    k_x = float(hybrid_k_x(PAPER, 0.0, GAP))
+    design = oscillator_pid(MASS, k_i, k_x, KC_DESIGN, RATIO)
+    held = dict(tv_held=float(design.tv), tn_held=float(design.tn))
+    kc = np.linspace(1.5, 10.0, args.points)
+
+    figures = {}
+    for label, timing in (("held", held), ("retuned", {})):
+        sweep_eq40(MASS, k_i, k_x, kc[:1000], RATIO, **timing)  # warm-up
+        t, table = _best_of(lambda: sweep_eq40(MASS, k_i, k_x, kc, RATIO, **timing), args.repeat)
+        figures[label] = args.points / t
+        print(f"eq40 rows ({label} timing): {args.points:.0e} K_c in {t * 1e3:.0f} ms = "
+              f"{figures[label]:.2e} points/s  [{int(table.stable.sum())} stable, "
+              f"{int(table.all_real.sum())} all-real]")
+
+    import control  # noqa: E402  (import cost not counted)
+
+    sub = kc[:: max(1, args.points // args.control_points)][: args.control_points]
+    num, den = eq40_polynomials(MASS, k_i, k_x, sweep_eq40(MASS, k_i, k_x, sub, RATIO, **held).k_pid,
+                                held["tn_held"], held["tv_held"])
+
+    def run_control():
+        return [control.tf(n, d).poles() for n, d in zip(num, den)]
+
+    control.tf(num[0], den[0]).poles()  # warm-up
+    t_ctrl, ref = _best_of(run_control, max(1, args.repeat // 2))
+    ctrl_rate = sub.size / t_ctrl
+    ours = sweep_eq40(MASS, k_i, k_x, sub, RATIO, **held).poles
+    worst = max(np.max(np.min(np.abs(o[:, None] - np.asarray(r)[None, :]), axis=1) / np.abs(o))
+                for o, r in zip(ours, ref))
+    print(f"python-control (tf + poles() per point, {sub.size} points): {ctrl_rate:.2e} points/s"
+          f"  [max rel. pole difference {worst:.1e}]")
+    for label, rate in figures.items():
+        print(f"eq40 rows ({label}): {rate:.2e} points/s; python-control: {ctrl_rate:.2e} "
+              f"points/s; ratio {rate / ctrl_rate:.0f}x  (goals: 2e6 points/s, 500x)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
