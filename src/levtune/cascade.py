@@ -43,7 +43,9 @@ class CascadeGains:
     zero_current_gain: float
     current_dt: float
     gap_dt: float
-    method: str = "tustin"
+    current_method: str = "tustin"
+    gap_method: str = "tustin"
+    zero_current_method: str = "tustin"
 
 
 def paper_model(g: CascadeGains) -> LoopModel:
@@ -62,11 +64,11 @@ def _outer_blocks(g: CascadeGains, dt: float, inner):
     """Gap PID and zero-current integrator around ``inner`` (inputs inner.i_cmd; outputs gap,
     current), with their wiring; discrete when dt > 0."""
     pid = _pid(g)
-    blocks = [inner, dsc.discretize(pid, dt, g.method) if dt else pid]
+    blocks = [inner, dsc.discretize(pid, dt, g.gap_method) if dt else pid]
     wiring = {"pid.meas": [(1.0, "gap")], "pid.ref": [(1.0, "gap_ref")]}
     if g.zero_current_gain:
         zc = dsc.integrator_block(-g.zero_current_gain, "zc", "gap_corr")
-        blocks.append(dsc.discretize(zc, dt, g.method) if dt else zc)
+        blocks.append(dsc.discretize(zc, dt, g.zero_current_method) if dt else zc)
         wiring["zc.in"] = [(1.0, "current")]
         wiring["pid.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
     return blocks, wiring, pid
@@ -94,7 +96,7 @@ def inner_loop_discrete(g: CascadeGains):
     of computation delay on the voltage. Input inner.i_cmd, outputs gap, current."""
     plant = c2d(dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance), g.current_dt)
     pi = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
-                        g.current_dt, g.method)
+                        g.current_dt, g.current_method)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
     return interconnect(
         [plant, pi, delay],
@@ -122,7 +124,7 @@ def current_loop_analysis(g: CascadeGains):
     coil = c2d(ss([[-g.resistance / g.inductance]], [[1.0 / g.inductance]], [[1.0]], [[0.0]],
                   inputs=("coil.v",), outputs=("current",)), g.current_dt)
     pi = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
-                        g.current_dt, g.method)
+                        g.current_dt, g.current_method)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
     blocks = [coil, pi, delay]
     wiring = {"coil.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")],

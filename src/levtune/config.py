@@ -40,6 +40,8 @@ def Quantity(unit: str, **constraints: Any) -> Any:
 
 
 Positive = dict(gt=0)
+Discretization = Literal["tustin", "backward-euler", "zoh"]
+DISCRETIZATION_HELP = "how the MCU's difference equations are derived from the continuous controller"
 Length = Quantity("m", **Positive)
 Current = Quantity("A")
 Time = Quantity("s", **Positive)
@@ -141,6 +143,7 @@ class CurrentLoop(Section):
         None, description="gain the MCU runs when it differs from the computed one [V/A]"
     )
     applied_tn: Time | None = Field(None, description="reset time the MCU runs [s]")
+    discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
 
 
 class GapLoop(Section):
@@ -156,12 +159,14 @@ class GapLoop(Section):
     derivative_on: Literal["measurement", "error"] = Field(
         "measurement", description='"measurement" (no kick on set-point steps) or "error" (Eq. 37)'
     )
+    discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
 
 
 class ZeroCurrent(Section):
     """[zero_current]: the integral loop of paper 000 Fig. 5."""
 
     gain: Quantity("m/(A*s)", **Positive) = Field(description="K_r [m/(A s)]")
+    discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
 
 
 class Environment(Section):

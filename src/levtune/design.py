@@ -171,6 +171,8 @@ def cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign, ga
         k_pid=gap.pid.k_pid, tn=gap.pid.tn, tv=gap.pid.tv, filter_n=gap.derivative_filter_n,
         derivative_on=gap.derivative_on, zero_current_gain=zc,
         current_dt=cur.sample_time, gap_dt=gap.sample_time,
+        current_method=config.current_loop.discretization, gap_method=config.gap_loop.discretization,
+        zero_current_method=config.zero_current.discretization if config.zero_current else "tustin",
     )
 
 
