@@ -45,13 +45,18 @@ def default_stability_indices(order):
 def target_polynomial(tau, order, gammas=None, *, monic=True):
     """CDM target polynomial coefficients, highest power first, thesis Eqs. (3.9)-(3.12).
 
-    tau [s] (array-like), order n >= 1, gammas: n-1 stability indices (each may be an array;
-    default Manabe's 2.5, 2, 2, ...). monic=True scales to a_n = 1 (the form the thesis matches
+    tau [s] (array-like), order n >= 1, gammas: n-1 stability indices, a sequence whose entries
+    may be arrays or an array whose last axis is i = 1..n-1 (default Manabe's 2.5, 2, 2, ...). monic=True scales to a_n = 1 (the form the thesis matches
     gains against, Sec. 3.1.1 "a_n = 1"); monic=False keeps a_0 = 1 (Eqs. 4.18 and 4.20 form).
     Returns an array of shape broadcast(tau, gammas) + (n + 1,).
     """
     order = int(order)
-    g = default_stability_indices(order) if gammas is None else list(gammas)
+    if gammas is None:
+        gammas = default_stability_indices(order)
+    if isinstance(gammas, np.ndarray) and gammas.ndim > 1:
+        g = [gammas[..., j] for j in range(gammas.shape[-1])]  # batch, last axis = index i
+    else:
+        g = list(gammas)
     if len(g) != order - 1:
         raise ValueError(f"order {order} needs {order - 1} stability indices, got {len(g)}")
     tau, *g = np.broadcast_arrays(_f(tau), *(_f(v) for v in g))

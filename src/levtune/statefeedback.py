@@ -34,7 +34,9 @@ def three_state_model(mass, k_i, k_x, inductance, resistance):
 
     Returns A (..., 3, 3) and B (..., 3, 1).
     """
-    m, ki, kx, L0, R = np.broadcast_arrays(*(_f(v) for v in (mass, k_i, k_x, inductance, resistance)))
+    m, ki, kx, L0, R = np.broadcast_arrays(
+        *(_f(v) for v in (mass, k_i, k_x, inductance, resistance))
+    )
     A = np.zeros(m.shape + (3, 3))
     A[..., 0, 1] = 1.0
     A[..., 1, 0] = -kx / m
