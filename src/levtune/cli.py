@@ -30,7 +30,9 @@ def _console(stderr: bool = False):
 
 def warn(message: str) -> None:
     """Print a warning on stderr (the command still exits 0)."""
-    _console(stderr=True).print(f"[yellow]warning:[/yellow] {message}", soft_wrap=True)
+    from rich.markup import escape
+
+    _console(stderr=True).print(f"[yellow]warning:[/yellow] {escape(message)}", soft_wrap=True)
 
 
 @app.command()
@@ -105,5 +107,7 @@ def main() -> None:
     try:
         app()
     except ConfigError as exc:
-        _console(stderr=True).print(f"[red]error:[/red] {exc}", soft_wrap=True, markup=True)
+        from rich.markup import escape
+
+        _console(stderr=True).print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)
         sys.exit(2)

@@ -14,7 +14,9 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, field_validator, model_validator,
+)
 
 from levtune.errors import ConfigError
 
@@ -104,14 +106,12 @@ class Actuator(Section):
     magnet: Magnet | None = None
     coil: Coil
 
-    @model_validator(mode="after")
-    def _gap_in_range(self) -> "Actuator":
-        low, high = self.gap_range
-        if not low < high:
-            raise ValueError(f"gap_range must be [min, max] with min < max, got [{low:g}, {high:g}] m")
-        if not low <= self.gap <= high:
-            raise ValueError(f"gap {self.gap:g} m lies outside gap_range [{low:g}, {high:g}] m")
-        return self
+    @field_validator("gap_range")
+    @classmethod
+    def _range_ordered(cls, value):
+        if not value[0] < value[1]:
+            raise ValueError(f"gap_range must be [min, max] with min < max, got [{value[0]:g}, {value[1]:g}] m")
+        return value
 
 
 class Drive(Section):
@@ -123,12 +123,12 @@ class Drive(Section):
         description="[min, max] current reference [A]; may be asymmetric (demagnetisation)"
     )
 
-    @model_validator(mode="after")
-    def _limits_ordered(self) -> "Drive":
-        low, high = self.current_limits
-        if not low < high:
-            raise ValueError(f"current_limits must be [min, max] with min < max, got [{low:g}, {high:g}] A")
-        return self
+    @field_validator("current_limits")
+    @classmethod
+    def _limits_ordered(cls, value):
+        if not value[0] < value[1]:
+            raise ValueError(f"current_limits must be [min, max] with min < max, got [{value[0]:g}, {value[1]:g}] A")
+        return value
 
 
 class CurrentLoop(Section):
@@ -185,22 +185,6 @@ class Config(Section):
     zero_current: ZeroCurrent | None = None
     environment: Environment = Environment()
 
-    @model_validator(mode="after")
-    def _consistent(self) -> "Config":
-        ratio = self.gap_loop.sample_time / self.current_loop.sample_time
-        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
-            raise ValueError(
-                f"gap_loop.sample_time ({self.gap_loop.sample_time:g} s) must be an integer multiple "
-                f"(>= 1) of current_loop.sample_time ({self.current_loop.sample_time:g} s)"
-            )
-        a = self.actuator
-        if a.model == "hybrid-circuit":
-            if a.magnet is None:
-                raise ValueError('model "hybrid-circuit" needs an [actuator.magnet] section')
-            if a.coil.turns is None or a.coil.inductance is None:
-                raise ValueError('model "hybrid-circuit" needs actuator.coil.turns and actuator.coil.inductance')
-        return self
-
     @property
     def oversampling(self) -> int:
         """Current-loop samples per gap-loop sample [-]."""
@@ -230,13 +214,38 @@ def parse_config(text: str, *, file: str = "<config>") -> Config:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"TOML syntax error: {exc}", file=file) from None
     try:
-        return Config.model_validate(data)
+        config = Config.model_validate(data)
     except ValidationError as exc:
         raise _translate(exc, file) from None
+    for key, message in consistency_problems(config):
+        raise ConfigError(message, file=file, key=key)
+    return config
+
+
+def consistency_problems(config: Config):
+    """Cross-section rules, each as (key, message)."""
+    a = config.actuator
+    low, high = a.gap_range
+    if not low <= a.gap <= high:
+        yield "actuator.gap", f"gap {a.gap:g} m lies outside gap_range [{low:g}, {high:g}] m"
+    ratio = config.gap_loop.sample_time / config.current_loop.sample_time
+    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+        yield "gap_loop.sample_time", (
+            f"{config.gap_loop.sample_time:g} s must be an integer multiple (>= 1) of "
+            f"current_loop.sample_time ({config.current_loop.sample_time:g} s)"
+        )
+    if a.model == "hybrid-circuit":
+        if a.magnet is None:
+            yield "actuator.magnet", 'model "hybrid-circuit" needs an [actuator.magnet] section'
+        for name in ("turns", "inductance"):
+            if getattr(a.coil, name) is None:
+                yield f"actuator.coil.{name}", f'model "hybrid-circuit" needs actuator.coil.{name}'
 
 
 def _translate(exc: ValidationError, file: str) -> ConfigError:
     errors = exc.errors(include_url=False)
+    # An unknown key usually explains a "missing" one (a typo): report it first.
+    errors.sort(key=lambda e: e["type"] != "extra_forbidden")
     first = errors[0]
     loc = tuple(str(part) for part in first["loc"])
     key = ".".join(loc)

@@ -37,6 +37,6 @@ def to_si(text: str, unit: str) -> float:
     if quantity.dimensionality != target.dimensionality:
         raise ValueError(
             f"{text!r} has dimension {quantity.dimensionality}, expected {unit or 'dimensionless'} "
-            f"({target.dimensionality}); for example {example}"
+            f"{target.dimensionality}; for example {example}"
         )
     return float(quantity.to(target.units).magnitude)
