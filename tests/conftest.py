@@ -26,3 +26,28 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run ``python -m levtune ARGS`` in a subprocess (exit codes and stderr as a user sees them)."""
     return subprocess.run([sys.executable, "-m", "levtune", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, timeout=120)
+
+
+def paper_config_data() -> dict:
+    """The paper config as a dict (tomllib), for building variants in tests."""
+    import tomllib
+
+    return tomllib.loads(PAPER_CONFIG.read_text(encoding="utf-8"))
+
+
+def config_variant(**changes):
+    """A Config from the paper config with dotted-key changes, e.g.
+    config_variant(**{"gap_loop.kc": 3.0, "zero_current": None})."""
+    from levtune.config import Config
+
+    data = paper_config_data()
+    for dotted, value in changes.items():
+        *parents, leaf = dotted.split(".")
+        node = data
+        for part in parents:
+            node = node.setdefault(part, {})
+        if value is None:
+            node.pop(leaf, None)
+        else:
+            node[leaf] = value
+    return Config.model_validate(data)
