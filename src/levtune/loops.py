@@ -14,7 +14,9 @@ from typing import Callable
 
 import numpy as np
 
-from levtune.lti import StateSpace, frequency_response, interconnect, is_stable, poles_to_s
+from levtune.lti import (
+    StateSpace, frequency_response, frequency_response_function, interconnect, is_stable, poles_to_s,
+)
 
 ISO_14839_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
 """ISO 14839-3 zone limits of the peak sensitivity Ms (A < 3, B < 4, C < 5, D beyond)."""
@@ -84,6 +86,7 @@ def state_space_loop(name, blocks, wiring, break_signal, consumer, noise_gain) -
     references = sorted({sig for feeds in open_wiring.values() for _, sig in feeds} - outputs - {"brk"})
     opened = interconnect(blocks, open_wiring, ["brk", *references], [break_signal])
     A, B, C, D = opened.A, opened.B[:, 0], opened.C[0], opened.D[0, 0]
+    response = frequency_response_function(opened)
 
     def closed_poles(k):
         k = np.atleast_1d(np.asarray(k, dtype=float))
@@ -91,7 +94,7 @@ def state_space_loop(name, blocks, wiring, break_signal, consumer, noise_gain) -
         return np.linalg.eigvals(A + gain * np.outer(B, C))
 
     def loop_gain(omega):
-        return -frequency_response(opened, omega)
+        return -response(omega)
 
     return LoopModel(name, opened.dt, closed_poles, loop_gain, noise_gain)
 
@@ -193,11 +196,12 @@ def stable_at(model: LoopModel, k) -> np.ndarray:
 def closed_loop_bandwidth(sys: StateSpace, dc_gain: float = 1.0) -> float:
     """First frequency where |T| falls below |T(0)|/sqrt(2) [rad/s]; NaN if it never does."""
     omega = _frequency_grid(sys.dt)
-    magnitude = np.abs(frequency_response(sys, omega))
+    response = frequency_response_function(sys)
+    magnitude = np.abs(response(omega))
     below = np.flatnonzero(magnitude < abs(dc_gain) / np.sqrt(2))
     if not below.size:
         return np.nan
-    f = lambda w: np.abs(frequency_response(sys, w)) - abs(dc_gain) / np.sqrt(2)
+    f = lambda w: np.abs(response(w)) - abs(dc_gain) / np.sqrt(2)
     window = omega[max(below[0] - 1, 0):below[0] + 1]
     return float(_bisect_crossings(f, window, f(window))[0]) if window.size == 2 else float(omega[0])
 
