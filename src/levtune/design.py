@@ -7,14 +7,14 @@ but valid designs collect warnings.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from levtune import cascade, plant
 from levtune.config import Config
 from levtune.current import magnitude_optimum
-from levtune.errors import ConfigError
+from levtune.errors import ConfigError, UnstableDesignError
 from levtune.gap import OscillatorPID, eq40_stability_limit, oscillator_pid, pd_double_pole, pd_static_error
 from levtune.loops import LoopAnalysis, analyse, stable_at
 from levtune.zeropower import zero_current_pole
@@ -102,8 +102,8 @@ class Design:
     gap_loop: GapLoopDesign
     zero_current: ZeroCurrentDesign | None
     closed_loop: LoopAnalysis
-    closed_loop_paper: LoopAnalysis
-    closed_loop_continuous: LoopAnalysis
+    closed_loop_paper: LoopAnalysis | None
+    closed_loop_continuous: LoopAnalysis | None
     current_loop_analysis: LoopAnalysis
     current_loop_bandwidth: float
     kc_stability_limit: float
@@ -182,24 +182,29 @@ def kc_interval(kc: float, gains: tuple[float, float]) -> tuple[float, float]:
     return (1.0 + (kc - 1.0) * gains[0], 1.0 + (kc - 1.0) * gains[1])
 
 
-def design(config: Config) -> Design:
-    """Run the whole pipeline on a validated config."""
+def design(config: Config, *, reference_models: bool = True) -> Design:
+    """Run the whole pipeline on a validated config.
+
+    reference_models=False skips the idealised models (a) paper and (b) continuous, which are
+    shown beside the as-run model but decide nothing (closed_loop_paper, closed_loop_continuous
+    are then None and kc_stability_interval_continuous NaN); ``levtune check`` uses it.
+    """
     op = operating_point(config)
     warnings = list(_operating_point_checks(config, op))
     cur = current_loop_design(config)
     gap = gap_loop_design(config, op)
     zc = _zero_current_design(config, op)
     gains = cascade_gains(config, op, cur, gap)
-    paper = analyse(cascade.paper_model(gains))
-    continuous = analyse(cascade.continuous_model(gains))
+    paper = analyse(cascade.paper_model(gains)) if reference_models else None
+    continuous = analyse(cascade.continuous_model(gains)) if reference_models else None
     as_run_model = cascade.as_run_model(gains)
     as_run = analyse(as_run_model)
     kc = config.gap_loop.kc
     if not as_run.stable:
-        raise ConfigError(_unstable_message(config, as_run_model), key="gap_loop.kc")
+        raise UnstableDesignError(_unstable_message(config, as_run_model), key="gap_loop.kc")
     current_analysis, bandwidth = cascade.current_loop_analysis(gains)
     if not current_analysis.stable:
-        raise ConfigError(
+        raise UnstableDesignError(
             f"the discrete current loop (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s at "
             f"{cur.sample_time:g} s with one sample of delay) is unstable; lower applied_kp",
             key="current_loop.applied_kp" if config.current_loop.applied_kp else "current_loop",
@@ -208,8 +213,8 @@ def design(config: Config) -> Design:
         warnings.append(
             f"marginal as run: phase margin {as_run.phase_margin_deg:.1f} deg (want >= "
             f"{MARGINAL_PHASE_MARGIN:g}), peak sensitivity Ms {as_run.peak_sensitivity:.2f} (want <= "
-            f"{MARGINAL_PEAK_SENSITIVITY:g}); the idealised paper model shows "
-            f"{paper.phase_margin_deg:.1f} deg"
+            f"{MARGINAL_PEAK_SENSITIVITY:g})"
+            + (f"; the idealised paper model shows {paper.phase_margin_deg:.1f} deg" if paper else "")
         )
     return Design(
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
@@ -217,7 +222,8 @@ def design(config: Config) -> Design:
         current_loop_analysis=current_analysis, current_loop_bandwidth=bandwidth,
         kc_stability_limit=float(eq40_stability_limit(op.mass, op.k_x, gap.pid.tn, gap.pid.tv)),
         kc_stability_interval=kc_interval(kc, as_run.gain_interval),
-        kc_stability_interval_continuous=kc_interval(kc, continuous.gain_interval),
+        kc_stability_interval_continuous=(kc_interval(kc, continuous.gain_interval) if continuous
+                                          else (float("nan"), float("nan"))),
         gains=gains, warnings=tuple(warnings),
     )
 
@@ -253,21 +259,50 @@ def _zero_current_design(config: Config, op: OperatingPoint) -> ZeroCurrentDesig
     return ZeroCurrentDesign(gain, float(zero_current_pole(gain, op.k_i, op.k_x)))
 
 
-def _unstable_message(config: Config, model) -> str:
+def _unstable_message(config: Config, gains: cascade.CascadeGains, op: OperatingPoint) -> str:
     kc = config.gap_loop.kc
-    intervals = stable_kc_intervals(kc, model)
     timing = (f"the sampled loop (gap {config.gap_loop.sample_time:g} s, current "
               f"{config.current_loop.sample_time:g} s, one sample of delay each)")
+    intervals = retuned_kc_intervals(config, gains, op)
     if not intervals:
-        return (f"{timing} is unstable for every kc with this timing; shorten the sample times or "
-                "lower the current-loop gains")
-    shown = ", ".join(f"[{lo:.4g}, {hi:.4g}]" for lo, hi in intervals)
-    return f"{timing} is unstable at kc = {kc:g}; with T_N, T_V held it is stable for kc in {shown}"
+        return (f"{timing} is unstable at kc = {kc:g} and at every kc from 2 to 100 (T_V, T_N retuned); "
+                "shorten the sample times or lower the current-loop gains")
+    shown = " or ".join(f"{lo:.3g} < kc < {hi:.3g}" for lo, hi in intervals)
+    return f"{timing} is unstable at kc = {kc:g}; designs with {shown} are stable as run (T_V, T_N retuned)"
 
 
-def stable_kc_intervals(kc: float, model) -> list[tuple[float, float]]:
-    """All K_c intervals (held timing) in which ``model`` is stable, on a scan of loop gains."""
-    k = np.geomspace(1e-3, 1e3, 601)
-    ok = stable_at(model, k)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(int), [0]])))
-    return [kc_interval(kc, (k[a], k[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: OperatingPoint,
+                         kc_range=(2.0, 100.0), points=60) -> list[tuple[float, float]]:
+    """K_c intervals whose full redesign (T_V, T_N retuned, Eqs. 28, 32) is stable as run,
+    from a log scan refined by bisection to 3 significant digits (error-path only)."""
+
+    def stable(kc: float) -> bool:
+        pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, config.gap_loop.tn_over_tv)
+        trial = replace(gains, k_pid=float(pid.k_pid), tn=float(pid.tn), tv=float(pid.tv))
+        return bool(stable_at(cascade.as_run_model(trial), [1.0])[0])
+
+    grid = kc_range[0] + np.geomspace(1e-3, kc_range[1] - kc_range[0], points)
+    ok = [stable(kc) for kc in grid]
+    edges = [i for i in range(1, points) if ok[i] != ok[i - 1]]
+    refined = {i: _bisect_kc(stable, grid[i - 1], grid[i], ok[i]) for i in edges}
+    bounds, start = [], grid[0] if ok[0] else None
+    for i in edges:
+        if ok[i]:
+            start = refined[i]
+        else:
+            bounds.append((start, refined[i]))
+    if ok[-1] and start is not None:
+        bounds.append((start, grid[-1]))
+    return bounds
+
+
+def _bisect_kc(stable, lo, hi, hi_is_stable, rel=1e-4):
+    while hi - lo > rel * hi:
+        mid = 0.5 * (lo + hi)
+        if stable(mid) == hi_is_stable:
+            hi = mid
+        else:
+            lo = mid
+    return hi if hi_is_stable else lo
+
+

@@ -23,3 +23,12 @@ class ConfigError(Exception):
     def __str__(self) -> str:
         where = ": ".join(part for part in (self.file, self.key) if part)
         return f"{where}: {self.message}" if where else self.message
+
+
+class UnstableDesignError(ConfigError):
+    """A valid config whose loop, as the MCU runs it, is unstable. ``levtune design`` refuses it
+    like any user mistake (exit 2); ``levtune check`` reports it as the failed stability
+    requirement (exit 1)."""
+
+    def with_file(self, file: str) -> "UnstableDesignError":
+        return self if self.file else UnstableDesignError(self.message, file=file, key=self.key)
