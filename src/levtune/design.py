@@ -201,7 +201,7 @@ def design(config: Config, *, reference_models: bool = True) -> Design:
     as_run = analyse(as_run_model)
     kc = config.gap_loop.kc
     if not as_run.stable:
-        raise UnstableDesignError(_unstable_message(config, as_run_model), key="gap_loop.kc")
+        raise UnstableDesignError(_unstable_message(config, gains, op), key="gap_loop.kc")
     current_analysis, bandwidth = cascade.current_loop_analysis(gains)
     if not current_analysis.stable:
         raise UnstableDesignError(

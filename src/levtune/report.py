@@ -65,21 +65,23 @@ def jsonable(value: Any) -> Any:
 
 
 def pole_rows(poles_s, poles_z=None):
-    """Rows for a damp() table: pole, damping ratio, natural frequency [Hz] (python-control's
-    damp() layout), conjugate pairs shown once as re ± j·im."""
+    """Rows for a damp() table: pole, z, damping ratio, natural frequency [Hz] (python-control's
+    damp() layout); conjugate pairs shown once as re ± j·im. A negative real z maps to a single
+    s-plane pole at the Nyquist frequency (re + j·pi/T), shown as such."""
     rows = []
-    shown = []
     for i, p in enumerate(poles_s):
-        if not np.isfinite(p):
+        if not np.isfinite(p) or p.imag < 0:
             continue
-        if p.imag < 0 and any(np.isclose(q, np.conj(p)) for q in shown):
-            continue
-        shown.append(p)
         magnitude = abs(p)
         zeta = -p.real / magnitude if magnitude else float("nan")
-        text = f"{p.real:.4g}" if abs(p.imag) < 1e-9 * max(magnitude, 1) else f"{p.real:.4g} ± j{abs(p.imag):.4g}"
-        z = "" if poles_z is None else _z_text(poles_z[i])
-        rows.append((text, z, f"{zeta:.3f}", eng(magnitude / (2 * np.pi), "Hz")))
+        z = None if poles_z is None else poles_z[i]
+        if z is not None and abs(z.imag) < 1e-12 and z.real < 0:
+            text = f"{p.real:.4g} + j{p.imag:.4g} (Nyquist)"
+        elif abs(p.imag) < 1e-9 * max(magnitude, 1):
+            text = f"{p.real:.4g}"
+        else:
+            text = f"{p.real:.4g} ± j{p.imag:.4g}"
+        rows.append((text, "" if z is None else _z_text(z), f"{zeta:.3f}", eng(magnitude / (2 * np.pi), "Hz")))
     return rows
 
 
