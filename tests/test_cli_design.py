@@ -1,0 +1,125 @@
+"""`levtune design`, `schema`, `init` as a user runs them (issue 2, sections 2 and 5)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from conftest import PAPER_CONFIG, run_cli
+
+LOOP_KEYS = {"stable", "poles", "dominant", "phase_margin_deg", "gain_margin_lower_db",
+             "gain_margin_upper_db", "delay_margin_s", "peak_sensitivity", "iso14839_zone",
+             "kc_stability_limit", "kc_stability_interval"}
+
+
+@pytest.fixture(scope="module")
+def design_json():
+    result = run_cli("design", PAPER_CONFIG, "--json")
+    assert result.returncode == 0, result.stderr
+    return json.loads(result.stdout)
+
+
+def test_json_has_the_contract_keys(design_json):
+    d = design_json
+    assert {"gap", "bias_current", "holding_current", "force", "weight", "k_i", "k_x",
+            "open_loop_pole", "zero_current_gap"} <= set(d["operating_point"])
+    assert {"method", "kp", "tn", "ki", "applied"} <= set(d["current_loop"])
+    assert {"kp", "tn"} <= set(d["current_loop"]["applied"])
+    assert {"method", "kc", "k_pid", "tn", "tv", "c", "d", "target_zeta", "target_f0",
+            "target_fd"} <= set(d["gap_loop"])
+    assert set(d["zero_current"]) >= {"gain"}
+    for key in ("closed_loop", "closed_loop_paper", "closed_loop_continuous"):
+        assert LOOP_KEYS <= set(d[key]), key
+        assert {"zeta", "fn", "fd"} <= set(d[key]["dominant"])
+
+
+def test_json_values_are_si_and_match_table2(design_json):
+    d = design_json
+    assert d["gap_loop"]["k_pid"] == pytest.approx(-11530, rel=0.01)
+    assert d["current_loop"]["kp"] == pytest.approx(1.945, rel=0.01)
+    assert d["current_loop"]["applied"] == pytest.approx({"kp": 1.0, "tn": 1.5e-3, "ki": 1.0 / 1.5e-3})
+    assert d["operating_point"]["gap"] == 1.1e-3
+    assert d["zero_current"]["gain"] == 0.5e-3
+
+
+def test_json_poles_are_re_im_pairs_and_infinities_are_null(design_json):
+    poles = design_json["closed_loop"]["poles"]
+    assert all(isinstance(p, list) and len(p) == 2 for p in poles)
+    # Model (a) has an ideal derivative: unbounded noise gain and upper gain margin -> null.
+    assert design_json["closed_loop_paper"]["noise_gain"] is None
+    assert design_json["closed_loop_paper"]["gain_margin_upper_db"] is None
+    lo, hi = design_json["closed_loop"]["kc_stability_interval"]
+    assert lo < design_json["gap_loop"]["kc"] < hi
+
+
+def test_json_closed_loop_limits(design_json):
+    # kc_stability_limit is the held-timing lower limit of (a) (ERRATA 000-6) in every loop object.
+    limit = design_json["closed_loop"]["kc_stability_limit"]
+    assert 2 < limit < 2.2
+    assert design_json["closed_loop_paper"]["kc_stability_interval"] == [limit, None]
+
+
+def test_output_toml_is_written_atomically_and_reproducibly(tmp_path):
+    first, second = tmp_path / "a.toml", tmp_path / "b.toml"
+    for path in (first, second):
+        result = run_cli("design", PAPER_CONFIG, "--output", path)
+        assert result.returncode == 0, result.stderr
+    assert first.read_bytes() == second.read_bytes()
+    data = tomllib.loads(first.read_text())
+    assert data["gap_loop"]["k_pid"] == pytest.approx(-11530, rel=0.01)
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_tables_show_units_and_label_the_target_oscillator():
+    result = run_cli("design", PAPER_CONFIG)
+    assert result.returncode == 0
+    text = result.stdout
+    for expected in ("389 µH", "22.05 Hz", "-11.53 kA/m", "1.945 Ω", "365.6 µs", "NOT a closed-loop"):
+        assert expected in text, expected
+    assert "verdict (model (c), as run)" in text
+
+
+def test_schema_is_json_schema_of_the_config():
+    result = run_cli("schema")
+    assert result.returncode == 0
+    schema = json.loads(result.stdout)
+    assert schema["$schema"].startswith("https://json-schema.org/")
+    assert {"actuator", "drive", "current_loop", "gap_loop"} <= set(schema["properties"])
+    inductance = schema["$defs"]["Coil"]["properties"]["inductance"]
+    assert "string" in json.dumps(inductance)  # unit strings accepted
+
+
+def test_init_writes_a_starter_that_designs_and_never_overwrites(tmp_path):
+    path = tmp_path / "mine.toml"
+    assert run_cli("init", path).returncode == 0
+    assert "[actuator]" in path.read_text()
+    assert run_cli("design", path).returncode == 0
+    again = run_cli("init", path)
+    assert again.returncode == 2 and "never overwrites" in again.stderr
+
+
+def test_python_m_and_help():
+    result = run_cli("--help")
+    assert result.returncode == 0
+    for command in ("design", "schema", "init"):
+        assert command in result.stdout
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["design", str(PAPER_CONFIG)]])
+def test_fast_commands_do_not_import_heavy_modules(argv):
+    # DESIGN.md "Fast start": python-control, scipy.signal, scipy.optimize, matplotlib and pint
+    # (no unit strings in this config) stay off the path of --help and design.
+    probe = (
+        "import sys, runpy; sys.argv = ['levtune'] + sys.argv[1:]\n"
+        "try:\n    runpy.run_module('levtune', run_name='__main__')\n"
+        "except SystemExit:\n    pass\n"
+        "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib', 'pint')"
+        " if m in sys.modules]\n"
+        "print('HEAVY', heavy, file=sys.stderr)"
+    )
+    result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)
+    assert "HEAVY []" in result.stderr, result.stderr[-500:]
