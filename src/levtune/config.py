@@ -90,20 +90,117 @@ class Coil(Section):
     )
 
 
+class Inductance(Section):
+    """[actuator.inductance]: the coil inductance profile L(x) of thesis 001 Eq. 2.23 (model
+    "inductance-profile"): either the rational fit's coefficients or measured points to fit."""
+
+    p1: Quantity("H") | None = Field(
+        None, description="p1 of L(x) = (p1 x + p2)/(x + q1) [H] (thesis Eq. 2.23; the thesis fit: 0.0151)"
+    )
+    p2: Quantity("H*m") | None = Field(
+        None, description="p2 [H m] (thesis fit: 9.267e-5; printed 9.267e-3, ERRATA 001-1)"
+    )
+    q1: Quantity("m") | None = Field(None, description="q1 [m] (thesis fit: 0.0008391)")
+    points: list[tuple[Quantity("m", ge=0), Quantity("H", **Positive)]] | None = Field(
+        None, description="measured [[gap, inductance], ...] [m, H], at least 3, L falling with the "
+        "gap; levtune fits p1, p2, q1 (linear least squares refined by Gauss-Newton)"
+    )
+    magnet_current: Quantity("A", ge=0) = Field(
+        0.0, description="magnet equivalent current i_m [A], thesis Sec. 5.2 (force "
+        "-1/2 L'(x) (i + i_m)^2); 0 = no magnet"
+    )
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "Inductance":
+        given = [name for name in ("p1", "p2", "q1") if getattr(self, name) is not None]
+        if self.points is not None and given:
+            raise ValueError("give either p1, p2, q1 or points, not both")
+        if self.points is None and len(given) != 3:
+            missing = ", ".join(n for n in ("p1", "p2", "q1") if n not in given)
+            raise ValueError(f"give p1, p2 and q1 (missing {missing}) or measured points = [[gap, L], ...]")
+        return self
+
+
+class CCore(Section):
+    """[actuator.c_core]: the ideal C-core electromagnet of thesis 001 Eq. 2.6 (model "c-core"),
+    optionally with a magnet on each pole (Eq. 5.3); the turns N are actuator.coil.turns."""
+
+    pole_area: Quantity("m^2", **Positive) = Field(description="A, area of one pole [m^2]")
+    core_length: Length = Field(description="l_c, magnetic path length in the core [m]")
+    core_permeability: Quantity("", **Positive) = Field(description="mu_r of the core [-]")
+    magnet_thickness: Quantity("m", ge=0) = Field(
+        0.0, description="l_m of the magnet on each pole [m] (Eq. 5.3); 0 = no magnet"
+    )
+    coercivity: Quantity("A/m", **Positive) | None = Field(
+        None, description="H_c of the magnets [A/m]; i_m = 2 H_c l_m / N (ERRATA 001-6)"
+    )
+    magnet_current: Quantity("A", **Positive) | None = Field(
+        None, description="magnet equivalent current i_m [A]; alternative to coercivity"
+    )
+
+    @model_validator(mode="after")
+    def _magnet(self) -> "CCore":
+        if self.coercivity is not None and self.magnet_current is not None:
+            raise ValueError("give either coercivity or magnet_current for the magnet, not both")
+        has_source = self.coercivity is not None or self.magnet_current is not None
+        if has_source and self.magnet_thickness == 0:
+            raise ValueError("a magnet needs its thickness: give magnet_thickness (l_m > 0)")
+        if self.magnet_thickness > 0 and not has_source:
+            raise ValueError("magnet_thickness > 0 needs the magnet's coercivity (H_c) or magnet_current (i_m)")
+        return self
+
+
+class Linearized(Section):
+    """[actuator.linearized]: the linearised coefficients given directly, as the thesis tables
+    print them (model "linearized"); the resistance is actuator.coil.resistance."""
+
+    k_i: Quantity("N/A", **Positive) = Field(description="current coefficient k_i = dF/di [N/A] (> 0)")
+    k_x: Quantity("N/m") = Field(
+        description="gap coefficient k_x = dF/dx [N/m] (< 0: negative stiffness, ERRATA common)"
+    )
+    inductance: Quantity("H", **Positive) = Field(description="coil inductance L0 at the operating point [H]")
+    magnet_current: Quantity("A", ge=0) = Field(
+        0.0, description="magnet equivalent current i_m [A] if the actuator has magnets (then the "
+        "coefficients must describe the zero-power point); 0 = no magnet"
+    )
+
+    @field_validator("k_x")
+    @classmethod
+    def _negative_stiffness(cls, value):
+        if not value < 0:
+            raise ValueError(f"k_x must be negative (an attractive magnet has negative stiffness; "
+                             f"sign convention of ERRATA, common), got {value:g} N/m")
+        return value
+
+
+ACTUATOR_MODELS = {
+    "hybrid-circuit": "magnet", "inductance-profile": "inductance", "c-core": "c_core",
+    "linearized": "linearized",
+}
+"""Each force model and the [actuator.*] section that describes it."""
+
+
 class Actuator(Section):
     """[actuator]: the moving mass, the operating point and the force model."""
 
     name: str = Field(description="free text, shown in reports and headers")
-    model: Literal["hybrid-circuit"] = Field(
-        description='force model: "hybrid-circuit" = magnetic circuit of paper 000 Sec. 2'
+    model: Literal["hybrid-circuit", "inductance-profile", "c-core", "linearized"] = Field(
+        description='force model: "hybrid-circuit" = magnetic circuit of paper 000 Sec. 2 '
+        '([actuator.magnet]); "inductance-profile" = -1/2 L\'(x) (i + i_m)^2 with L(x) of thesis '
+        'Eq. 2.23 ([actuator.inductance]); "c-core" = thesis Eq. 2.6 / 5.3 ([actuator.c_core]); '
+        '"linearized" = k_i, k_x, L0 given ([actuator.linearized])'
     )
     mass: Quantity("kg", **Positive) = Field(description="moving mass m [kg]")
     gap: Length = Field(description="design air gap x0 / delta_L,0 [m]")
     gap_range: tuple[Length, Length] = Field(description="mechanical limits [min, max] [m]")
     bias_current: Current | None = Field(
-        None, description="I_0 [A]; hybrid-circuit default 0 (the magnets hold the load)"
+        None, description="I_0 [A]; hybrid-circuit default 0 (the magnets hold the load); "
+        "inductance-profile and c-core default: the force balance F(I_0, x0) = m g, solved"
     )
     magnet: Magnet | None = None
+    inductance: Inductance | None = None
+    c_core: CCore | None = None
+    linearized: Linearized | None = None
     coil: Coil
 
     @field_validator("gap_range")
@@ -134,10 +231,20 @@ class Drive(Section):
 class CurrentLoop(Section):
     """[current_loop]: the inner PI current loop."""
 
-    method: Literal["magnitude-optimum"] = Field(description="paper 000 Eqs. 12, 14")
+    method: Literal["magnitude-optimum", "cdm"] = Field(
+        description='"magnitude-optimum" = paper 000 Eqs. 12, 14; "cdm" = coefficient diagram, '
+        "K_P = 2.5 L0/tau - R, K_I = 2.5 L0/tau^2 (thesis Table 4.3, ERRATA 001-3)"
+    )
     sample_time: Time = Field(description="current-loop sample period [s]")
+    tau: Time | None = Field(
+        None, description="method cdm: equivalent time constant tau_c [s] (thesis Table 4.3: 0.01)"
+    )
+    gammas: list[Quantity("", **Positive)] | None = Field(
+        None, description="method cdm: stability index [gamma_1] [-]; default [2.5] (Manabe)"
+    )
     small_time_constant: Time | None = Field(
-        None, description="T_s of paper 000 Eq. 14 [s]; default 1/pwm_frequency (ERRATA 000-2)"
+        None, description="T_s of paper 000 Eq. 14 [s] (magnitude-optimum), also the small lag of "
+        "the continuous model (b); default 1/pwm_frequency (ERRATA 000-2)"
     )
     applied_kp: Quantity("ohm", **Positive) | None = Field(
         None, description="gain the MCU runs when it differs from the computed one [V/A]"
@@ -147,17 +254,35 @@ class CurrentLoop(Section):
 
 
 class GapLoop(Section):
-    """[gap_loop]: the outer air-gap PID of paper 000 Sec. 3.2."""
+    """[gap_loop]: the air-gap controller: the PID of paper 000 Sec. 3.2, or the CDM PD or
+    three-state feedback of thesis 001 Ch. 3."""
 
-    method: Literal["oscillator-pid"] = Field(description="paper 000 Eqs. 27, 28, 32, 38")
+    method: Literal["oscillator-pid", "cdm-pd", "state-feedback"] = Field(
+        description='"oscillator-pid" = paper 000 Eqs. 27, 28, 32, 38; "cdm-pd" = PD with '
+        'approximate derivative, thesis Eqs. 3.2-3.5 (needs [current_loop]); "state-feedback" = '
+        "three states (dx, dx', di), voltage output, thesis Eqs. 3.16-3.20 (no [current_loop])"
+    )
     sample_time: Time = Field(description="gap-loop sample period [s]")
-    kc: Quantity("", **Positive) = Field(description="spring-constant factor, c = kc k_x [-]")
-    tn_over_tv: Quantity("", **Positive) = Field(9.0, description="T_N = tn_over_tv T_V [-]")
+    kc: Quantity("", **Positive) | None = Field(
+        None, description="oscillator-pid: spring-constant factor, c = kc k_x [-]"
+    )
+    tau: Time | None = Field(
+        None, description="cdm-pd, state-feedback: CDM equivalent time constant tau [s] (thesis: "
+        "0.05 for the PD, tau_3 = 0.035 for state feedback)"
+    )
+    gammas: list[Quantity("", **Positive)] | None = Field(
+        None, description="cdm-pd, state-feedback: stability indices [gamma_1, gamma_2] [-]; "
+        "default [2.5, 2] (Manabe)"
+    )
+    tn_over_tv: Quantity("", **Positive) = Field(
+        9.0, description="oscillator-pid: T_N = tn_over_tv T_V [-]"
+    )
     derivative_filter_n: Quantity("", **Positive) = Field(
-        10.0, description="derivative filter T_f = T_V / N [-]"
+        10.0, description="oscillator-pid: derivative filter T_f = T_V / N [-]"
     )
     derivative_on: Literal["measurement", "error"] = Field(
-        "measurement", description='"measurement" (no kick on set-point steps) or "error" (Eq. 37)'
+        "measurement", description='oscillator-pid: "measurement" (no kick on set-point steps) or '
+        '"error" (Eq. 37)'
     )
     discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
 
@@ -169,10 +294,125 @@ class ZeroCurrent(Section):
     discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
 
 
+class ZeroPower(Section):
+    """[zero_power]: the zero-power loop of thesis 001 Sec. 5.3, the whole controller: four states
+    (dx, dx', di, x_e with x_e' = i_ref - di), voltage output (replaces [gap_loop], [current_loop])."""
+
+    method: Literal["state-feedback-integral"] = Field(
+        description="four-state feedback with the current integral, thesis Eqs. 5.6-5.9 (ERRATA 001-4, 001-5)"
+    )
+    sample_time: Time = Field(description="zero-power loop sample period [s] (thesis: T_pwm = 2e-3)")
+    tau: Time = Field(description="CDM equivalent time constant tau_z [s] (Table 5.1: 0.075)")
+    gammas: list[Quantity("", **Positive)] | None = Field(
+        None, description="stability indices [gamma_1, gamma_2, gamma_3] [-]; default [2.5, 2, 2]"
+    )
+    ke: Quantity("V/(A*s)") | None = Field(
+        None, description="integral gain k_e the MCU runs [V/(A s)]; default the Sec. 5.3 formula "
+        "(ERRATA 001-4: about -40; Table 5.1 prints a hand-tuned -5)"
+    )
+    discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP + " (the integrator)")
+
+
+class Observer(Section):
+    """[observer]: Luenberger observer of (dx, dx') on the two-state mechanical model, thesis 001
+    Eqs. 4.17-4.18; fed by the measured gap and current, it runs at the rate of the loop it feeds."""
+
+    method: Literal["luenberger"] = Field("luenberger", description="thesis Eqs. 4.15-4.18")
+    tau: Time = Field(
+        description="tau_O [s], target 1 + tau_O s + tau_O^2/gamma_1 s^2 (Table 4.3: 0.012; the "
+        "text says 0.01, ERRATA 001-7); rule tau_O <= 0.4 tau (Eq. 4.21)"
+    )
+    gammas: list[Quantity("", **Positive)] | None = Field(
+        None, description="stability index [gamma_1] [-]; default [2.5]"
+    )
+    discretization: Discretization = Field("zoh", description=DISCRETIZATION_HELP)
+
+
+class DOB(Section):
+    """[dob]: disturbance observer with the Q filter of thesis 001 Eq. 4.20 on the nominal plant
+    of Eq. 2.15; compensates the current command of a cascade (u = u_c - d_hat), at its rate."""
+
+    tau: Time = Field(
+        description="tau_Q [s], Q(s) = 1/(tau_Q^2/gamma_1 s^2 + tau_Q s + 1) (Table 4.3: 0.01); "
+        "rule tau_Q <= 0.4 tau (Sec. 4.2.2)"
+    )
+    gammas: list[Quantity("", **Positive)] | None = Field(
+        None, description="stability index [gamma_1] [-]; default [2.5]"
+    )
+    discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
+
+
 class Environment(Section):
     """[environment]."""
 
     gravity: Quantity("m/s^2", **Positive) = Field(9.80665, description="g [m/s^2]")
+
+
+# ---------------------------------------------------------------------------------------------
+# [requirements]: what ``levtune check`` demands (evaluated in check.py)
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0,
+                "rad": 180.0 / math.pi, "radian": 180.0 / math.pi, "radians": 180.0 / math.pi}
+
+
+def _parse_angle(value: Any) -> Any:
+    """Degrees: a number, or a string "30 deg" / "30°" / "0.5 rad" (a bare number means deg).
+    Not via pint, which treats an angle as dimensionless and would read "30" as 30 rad."""
+    if not isinstance(value, str):
+        return value
+    import re
+
+    match = re.fullmatch(rf"\s*({_NUMBER})\s*([a-z°]*)\s*", value)
+    unit = match.group(2) if match else None
+    if unit is not None and (unit == "" or unit in _ANGLE_UNITS):
+        return float(match.group(1)) * _ANGLE_UNITS.get(unit, 1.0)
+    raise ValueError(f"cannot read {value!r} as an angle; write degrees: 30 or \"30 deg\" (or \"0.5 rad\")")
+
+
+def _parse_decibel(value: Any) -> Any:
+    """Decibels: a number, or a string "6 dB" (pint cannot convert logarithmic units)."""
+    if not isinstance(value, str):
+        return value
+    import re
+
+    match = re.fullmatch(rf"\s*({_NUMBER})\s*(dB)?\s*", value)
+    if match is None:
+        raise ValueError(f"cannot read {value!r} as a gain margin; write decibels: 6 or \"6 dB\"")
+    return float(match.group(1))
+
+
+Angle = Annotated[float, BeforeValidator(_parse_angle, json_schema_input_type=float | str),
+                  Field(allow_inf_nan=False, ge=0, json_schema_extra={"unit": "deg"})]
+Decibel = Annotated[float, BeforeValidator(_parse_decibel, json_schema_input_type=float | str),
+                    Field(allow_inf_nan=False, ge=0, json_schema_extra={"unit": "dB"})]
+
+
+class Requirements(Section):
+    """[requirements]: what ``levtune check`` demands of the loop as run (model (c)).
+
+    A key left out keeps its default (phase margin >= 30 deg, both gain margins >= 6 dB, ISO
+    14839-3 zone A; discrete stability is always required); the others are checked only when set.
+    """
+
+    min_phase_margin: Angle = Field(30.0, description="phase margin as run [deg]")
+    min_gain_margin_lower: Decibel = Field(
+        6.0, description="gain reduction that destabilises (positive) [dB]")
+    min_gain_margin_upper: Decibel = Field(
+        6.0, description="gain increase that destabilises (positive) [dB]")
+    min_delay_margin: Quantity("s", ge=0) | None = Field(None, description="extra loop delay tolerated [s]")
+    max_peak_sensitivity: float | None = Field(None, gt=0, allow_inf_nan=False,
+                                               description="Ms = max |1/(1 + L)| [-]")
+    max_iso14839_zone: Literal["A", "B", "C", "D"] = Field(
+        "A", description="ISO 14839-3 sensitivity zone (A: Ms < 3, B: < 4, C: < 5)")
+    min_damping: float | None = Field(None, ge=-1, le=1, allow_inf_nan=False, description=(
+        "zeta of the least-damped closed-loop pole pair [-] (never the target oscillator's)"))
+    min_bandwidth_separation: float | None = Field(None, gt=0, allow_inf_nan=False, description=(
+        "current-loop closed-loop bandwidth / gap-loop crossover frequency [-]"))
+    step_gap: Quantity("m") | None = Field(None, description=(
+        "gap step simulated for the current check [m], signed (+ opens the gap)"))
+    max_step_current: Quantity("A", **Positive) | None = Field(None, description=(
+        "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
 
 
 class Config(Section):
@@ -180,14 +420,20 @@ class Config(Section):
 
     actuator: Actuator
     drive: Drive
-    current_loop: CurrentLoop
-    gap_loop: GapLoop
+    current_loop: CurrentLoop | None = None
+    gap_loop: GapLoop | None = None
     zero_current: ZeroCurrent | None = None
+    zero_power: ZeroPower | None = None
+    observer: Observer | None = None
+    dob: DOB | None = None
     environment: Environment = Environment()
+    requirements: Requirements | None = None
 
     @property
     def oversampling(self) -> int:
-        """Current-loop samples per gap-loop sample [-]."""
+        """Current-loop samples per gap-loop sample [-] (1 without a separate current loop)."""
+        if self.gap_loop is None or self.current_loop is None:
+            return 1
         return round(self.gap_loop.sample_time / self.current_loop.sample_time)
 
 
@@ -228,18 +474,118 @@ def consistency_problems(config: Config):
     low, high = a.gap_range
     if not low <= a.gap <= high:
         yield "actuator.gap", f"gap {a.gap:g} m lies outside gap_range [{low:g}, {high:g}] m"
-    ratio = config.gap_loop.sample_time / config.current_loop.sample_time
-    if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
-        yield "gap_loop.sample_time", (
-            f"{config.gap_loop.sample_time:g} s must be an integer multiple (>= 1) of "
-            f"current_loop.sample_time ({config.current_loop.sample_time:g} s)"
-        )
+    yield from _controller_problems(config)
+    if config.gap_loop is not None and config.current_loop is not None:
+        ratio = config.gap_loop.sample_time / config.current_loop.sample_time
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            yield "gap_loop.sample_time", (
+                f"{config.gap_loop.sample_time:g} s must be an integer multiple (>= 1) of "
+                f"current_loop.sample_time ({config.current_loop.sample_time:g} s)"
+            )
+    yield from _model_section_problems(a)
     if a.model == "hybrid-circuit":
         if a.magnet is None:
             yield "actuator.magnet", 'model "hybrid-circuit" needs an [actuator.magnet] section'
         for name in ("turns", "inductance"):
             if getattr(a.coil, name) is None:
                 yield f"actuator.coil.{name}", f'model "hybrid-circuit" needs actuator.coil.{name}'
+    r = config.requirements
+    if r is not None and r.step_gap is not None and r.step_gap == 0:
+        yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""
+    if r is not None and r.max_step_current is not None and r.step_gap is None:
+        yield "requirements.max_step_current", (
+            'needs requirements.step_gap, the gap step to simulate (e.g. step_gap = "0.1 mm")')
+
+
+def _model_section_problems(a: Actuator):
+    """Exactly the [actuator.*] section that ``model`` reads (thesis 001 models, issue 3)."""
+    needed = ACTUATOR_MODELS[a.model]
+    for model, section in ACTUATOR_MODELS.items():
+        if section != needed and getattr(a, section) is not None:
+            yield f"actuator.{section}", (
+                f'[actuator.{section}] describes model "{model}", but model = "{a.model}" reads '
+                f"[actuator.{needed}]; remove it or change actuator.model"
+            )
+    if a.model != "hybrid-circuit" and getattr(a, needed) is None:
+        yield f"actuator.{needed}", f'model "{a.model}" needs an [actuator.{needed}] section'
+    if a.model != "hybrid-circuit" and a.coil.inductance is not None:
+        source = "L(x0) of the profile" if a.model != "linearized" else "actuator.linearized.inductance"
+        yield "actuator.coil.inductance", (
+            f'model "{a.model}" takes the inductance from {source}; remove actuator.coil.inductance'
+        )
+    if a.model == "c-core" and a.coil.turns is None:
+        yield "actuator.coil.turns", 'model "c-core" needs actuator.coil.turns (N of Eq. 2.6)'
+    if a.model == "inductance-profile" and a.inductance is not None and a.inductance.points is not None:
+        if len(a.inductance.points) < 3:
+            yield "actuator.inductance.points", (
+                f"{len(a.inductance.points)} point(s) cannot fix the 3 parameters p1, p2, q1 of "
+                "L(x) = (p1 x + p2)/(x + q1); give at least 3"
+            )
+
+
+_PID_ONLY = ("kc", "tn_over_tv", "derivative_filter_n", "derivative_on")
+
+
+def _gammas_problem(key: str, gammas, order: int):
+    if gammas is not None and len(gammas) != order - 1:
+        names = ", ".join(f"gamma_{i}" for i in range(1, order))
+        return key, (f"the order-{order} CDM polynomial has {order - 1} stability "
+                     f"ind{'ices' if order > 2 else 'ex'} [{names}], got {len(gammas)}")
+    return None
+
+
+def _controller_problems(config: Config):
+    """Which loop sections a design needs, and keys that only one method reads."""
+    cur, gap, zp = config.current_loop, config.gap_loop, config.zero_power
+    if zp is not None:
+        if gap is not None:
+            yield "gap_loop", ("[zero_power] (state-feedback-integral) is the whole controller: four "
+                               "states, voltage output; remove [gap_loop]")
+        if cur is not None:
+            yield "current_loop", ("[zero_power] commands the coil voltage itself (centralised state "
+                                   "feedback, no separate current loop); remove [current_loop]")
+        if config.zero_current is not None:
+            yield "zero_current", "use either [zero_current] (paper 000 Fig. 5) or [zero_power], not both"
+        yield from filter(None, [_gammas_problem("zero_power.gammas", zp.gammas, 4)])
+    elif gap is None:
+        yield "gap_loop", "required section [gap_loop] is missing (or give [zero_power])"
+    if gap is not None:
+        if gap.method == "oscillator-pid":
+            if gap.kc is None:
+                yield "gap_loop.kc", 'method "oscillator-pid" needs kc (c = kc k_x, the paper uses 2.5 to 4.5)'
+            for name in ("tau", "gammas"):
+                if getattr(gap, name) is not None:
+                    yield f"gap_loop.{name}", f'{name} is read by the CDM methods only, not by "oscillator-pid"'
+        else:
+            if gap.tau is None:
+                yield "gap_loop.tau", f'method "{gap.method}" needs tau, the CDM equivalent time constant [s]'
+            for name in _PID_ONLY:
+                if name in gap.model_fields_set:
+                    yield f"gap_loop.{name}", f'{name} is read by "oscillator-pid" only, not by "{gap.method}"'
+            yield from filter(None, [_gammas_problem("gap_loop.gammas", gap.gammas, 3)])
+        if gap.method == "state-feedback" and cur is not None:
+            yield "current_loop", ('gap_loop method "state-feedback" commands the coil voltage itself '
+                                   "(centralised: the current is a fed-back state, thesis Sec. 3.2), so "
+                                   "there is no separate current loop; remove [current_loop]")
+        if gap.method != "state-feedback" and cur is None:
+            yield "current_loop", (f'gap_loop method "{gap.method}" commands a current: it needs a '
+                                   "[current_loop] section")
+        if gap.method == "state-feedback" and config.zero_current is not None:
+            yield "zero_current", ("[zero_current] shifts the set point of a current-commanding cascade; "
+                                   'with "state-feedback" use [zero_power] instead')
+    if cur is not None:
+        if cur.method == "cdm":
+            if cur.tau is None:
+                yield "current_loop.tau", 'method "cdm" needs tau, the current loop\'s tau_c [s]'
+            yield from filter(None, [_gammas_problem("current_loop.gammas", cur.gammas, 2)])
+        else:
+            for name in ("tau", "gammas"):
+                if getattr(cur, name) is not None:
+                    yield f"current_loop.{name}", f'{name} is read by method "cdm" only, not by "{cur.method}"'
+    for name in ("observer", "dob"):
+        section = getattr(config, name)
+        if section is not None:
+            yield from filter(None, [_gammas_problem(f"{name}.gammas", section.gammas, 2)])
 
 
 def _translate(exc: ValidationError, file: str) -> ConfigError:
