@@ -125,3 +125,12 @@ def test_zero_current_slow_pole(paper_design):
     slow = paper_design.closed_loop.poles[0]
     assert abs(slow.imag) < 1e-9
     assert rel(slow.real, paper_design.zero_current.pole_estimate) < 0.15
+
+
+def test_current_loop_settling_time_matches_the_model_figure(paper_design):
+    # Paper Sec. 4.2 measured "the current settles after about 8 ms" with the applied 1.0 Ohm /
+    # 1.5 ms gains; ERRATA 000-12: a model gives about 9.3 ms. The as-run discrete current loop
+    # (50 us, one sample of delay), 2 % band:
+    assert paper_design.current_step_applied.settling_time == pytest.approx(9.3e-3, rel=0.03)
+    # The computed magnitude-optimum gains settle an order of magnitude faster.
+    assert paper_design.current_step_computed.settling_time < 1e-3

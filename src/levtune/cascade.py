@@ -118,17 +118,49 @@ def as_run_model(g: CascadeGains) -> LoopModel:
                             controller_high_frequency_gain(blocks[1]))
 
 
-def current_loop_analysis(g: CascadeGains):
-    """The discrete current loop alone (coil 1/(L s + R), gap held, ZOH, one sample of delay):
-    its LoopAnalysis (broken at the PI output) and closed-loop bandwidth [rad/s]."""
+@dataclass(frozen=True)
+class CurrentStep:
+    """Unit step of the discrete current loop as run: overshoot [-], 2 % settling time [s],
+    peak voltage per ampere of step [V/A]."""
+
+    overshoot: float
+    settling_time: float
+    peak_voltage: float
+
+
+def _current_loop_blocks(g: CascadeGains, kp: float, tn: float):
+    """Coil 1/(L s + R) (gap held, ZOH), discrete PI and one sample of delay, wired."""
     coil = c2d(ss([[-g.resistance / g.inductance]], [[1.0 / g.inductance]], [[1.0]], [[0.0]],
                   inputs=("coil.v",), outputs=("current",)), g.current_dt)
-    pi = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
-                        g.current_dt, g.current_method)
+    pi = dsc.discretize(dsc.pi_block(kp, kp / tn, "pi", "v"), g.current_dt, g.current_method)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
-    blocks = [coil, pi, delay]
     wiring = {"coil.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")],
               "pi.meas": [(1.0, "current")], "pi.ref": [(1.0, "i_ref")]}
+    return [coil, pi, delay], wiring
+
+
+def current_loop_analysis(g: CascadeGains):
+    """The discrete current loop alone with the applied gains: its LoopAnalysis (broken at the
+    PI output) and closed-loop bandwidth [rad/s]."""
+    blocks, wiring = _current_loop_blocks(g, g.current_kp, g.current_tn)
     model = state_space_loop("current", blocks, wiring, "v", "delay_v.in", np.nan)
     closed = interconnect(blocks, wiring, ["i_ref"], ["current"])
     return analyse(model), closed_loop_bandwidth(closed)
+
+
+def current_step(g: CascadeGains, kp: float, tn: float, duration: float = 0.05) -> CurrentStep:
+    """Unit current-reference step of the discrete current loop with gains (kp, tn), simulated
+    sample by sample (linear: the voltage limit is not reached for steps below V_dc/peak)."""
+    blocks, wiring = _current_loop_blocks(g, kp, tn)
+    closed = interconnect(blocks, wiring, ["i_ref"], ["current", "v"])
+    x = np.zeros(closed.n_states)
+    outputs = np.empty((int(round(duration / g.current_dt)), 2))
+    for k in range(outputs.shape[0]):
+        outputs[k] = closed.C @ x + closed.D[:, 0]
+        x = closed.A @ x + closed.B[:, 0]
+    current = outputs[:, 0]
+    outside = np.flatnonzero(np.abs(current - 1.0) > 0.02)
+    settling = (outside[-1] + 1) * g.current_dt if outside.size else 0.0
+    if outside.size and outside[-1] == current.size - 1:
+        settling = np.inf
+    return CurrentStep(max(current.max() - 1.0, 0.0), float(settling), float(np.abs(outputs[:, 1]).max()))

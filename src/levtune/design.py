@@ -106,6 +106,8 @@ class Design:
     closed_loop_continuous: LoopAnalysis | None
     current_loop_analysis: LoopAnalysis
     current_loop_bandwidth: float
+    current_step_applied: cascade.CurrentStep
+    current_step_computed: cascade.CurrentStep
     kc_stability_limit: float
     kc_stability_interval: tuple[float, float]
     kc_stability_interval_continuous: tuple[float, float]
@@ -220,6 +222,8 @@ def design(config: Config, *, reference_models: bool = True) -> Design:
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
         closed_loop=as_run, closed_loop_paper=paper, closed_loop_continuous=continuous,
         current_loop_analysis=current_analysis, current_loop_bandwidth=bandwidth,
+        current_step_applied=cascade.current_step(gains, cur.applied_kp, cur.applied_tn),
+        current_step_computed=cascade.current_step(gains, cur.kp, cur.tn),
         kc_stability_limit=float(eq40_stability_limit(op.mass, op.k_x, gap.pid.tn, gap.pid.tv)),
         kc_stability_interval=kc_interval(kc, as_run.gain_interval),
         kc_stability_interval_continuous=(kc_interval(kc, continuous.gain_interval) if continuous

@@ -136,7 +136,9 @@ def design_json(d) -> dict:
             "applied": {"kp": cur.applied_kp, "tn": cur.applied_tn, "ki": cur.applied_ki},
             "as_run": {"phase_margin_deg": d.current_loop_analysis.phase_margin_deg,
                        "gain_margin_upper_db": d.current_loop_analysis.gain_margin_upper_db,
-                       "bandwidth_hz": d.current_loop_bandwidth / (2 * np.pi)},
+                       "bandwidth_hz": d.current_loop_bandwidth / (2 * np.pi),
+                       "step": vars(d.current_step_applied),
+                       "step_computed_gains": vars(d.current_step_computed)},
         },
         "gap_loop": {
             "method": gap.method, "kc": pid.kc, "k_pid": pid.k_pid, "tn": pid.tn, "tv": pid.tv,
@@ -194,6 +196,10 @@ def design_tables(d):
     ca = d.current_loop_analysis
     t.add_row("as run: phase margin / bandwidth", "",
               f"{ca.phase_margin_deg:.1f}° / {eng(d.current_loop_bandwidth / (2 * np.pi), 'Hz')}")
+    steps = (d.current_step_computed, d.current_step_applied)
+    t.add_row("as run: unit step overshoot", *(f"{s.overshoot * 100:.1f} %" for s in steps))
+    t.add_row("as run: 2 % settling time", *(eng(s.settling_time, "s") for s in steps))
+    t.add_row("as run: peak voltage per A of step", *(eng(s.peak_voltage, "V/A") for s in steps))
     tables.append(t)
 
     t = Table(title="Air-gap loop (oscillator PID)", title_justify="left")
