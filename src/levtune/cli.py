@@ -40,6 +40,11 @@ def design(
     config: Path = CONFIG_ARG,
     json: bool = typer.Option(False, "--json", help="print one JSON object (SI units) instead of tables"),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="write the resolved design as TOML"),
+    plot: Optional[Path] = typer.Option(
+        None, "--plot", help="draw the as-run loop gain (Bode, gain/phase margins), |S| with Ms and the "
+        "gap/current step responses to FILE.png or FILE.svg (imports matplotlib only then)"),
+    step: float = typer.Option(1e-4, "--step", help="gap set-point step for --plot [m] (0.1 mm as in "
+                               "Figs. 9/12; negative moves toward the stator)"),
 ) -> None:
     """Design the current loop, the air-gap PID and the zero-current loop; analyse the closed
     loop as it will run."""
@@ -47,6 +52,10 @@ def design(
     from levtune.design import design as run_design
     from levtune import report
 
+    if plot is not None:
+        from levtune.plots import plot_format
+
+        plot_format(plot)
     cfg = load_config(config)
     try:
         result = run_design(cfg)
@@ -66,13 +75,117 @@ def design(
         for table in report.design_tables(result):
             console.print(table)
         console.print(report.design_verdict(result))
+    if plot is not None:
+        from levtune.plots import design_plots
+
+        design_plots(result, plot, step)
+        typer.echo(f"wrote {plot}", err=True)
     for message in result.warnings:
         warn(message)
 
 
+@app.command("sweep-kc")
+def sweep_kc(
+    config: Path = CONFIG_ARG,
+    kc_from: Optional[float] = typer.Option(None, "--from", help="first K_c of the range [default: 2.5]",
+                                            show_default=False),
+    kc_to: Optional[float] = typer.Option(None, "--to", help="last K_c of the range [default: 4.5]",
+                                          show_default=False),
+    step: Optional[float] = typer.Option(None, "--step", help="K_c step [default: 0.5, Fig. 11]",
+                                         show_default=False),
+    points: Optional[int] = typer.Option(None, "--points", help="number of K_c values from --from to "
+                                         "--to (instead of --step)", show_default=False),
+    kc: Optional[str] = typer.Option(None, "--kc", help="explicit K_c values, e.g. 2.5,3,3.5 (instead "
+                                     "of a range)", show_default=False),
+    retune: bool = typer.Option(False, "--retune", help="recompute T_V (Eqs. 28, 32) and T_N = "
+                                "tn_over_tv T_V at every K_c instead of holding the design's"),
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units, NaN as null)"),
+    csv: Optional[Path] = typer.Option(None, "--csv", help="write the rows to FILE (complex values as "
+                                       "re/im columns)", show_default=False),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="draw the pole-zero map (like Fig. 11) "
+                                        "to FILE.png or FILE.svg", show_default=False),
+    summary: bool = typer.Option(False, "--summary", help="compute every Eq. 40 row and all "
+                                 "boundaries, print only the boundaries (for timing large sweeps)"),
+) -> None:
+    """Sweep the spring-constant factor K_c (c = K_c k_x, paper 000 Sec. 4.2, Figs. 10-11).
+
+    For each K_c: the design (c, d, K_PID, T_V, T_N), its target oscillator (zeta, f0, f_d of
+    Eqs. 33-35 -- not closed-loop poles), the poles and zeros of corrected Eq. 40 (ideal current
+    loop and PID), the damping and frequencies of its complex pair, the dominant pole, and the
+    poles and verdict of the as-run model (c). Below the table: the K_c stability limit of
+    Eq. 40, the as-run stability interval and the K_c at which the pair turns real, each
+    located to 1e-6 by root finding.
+
+    By default T_V and T_N are held at the configured design (Fig. 11: the zeros stay fixed) and
+    the as-run poles are the design's sampled loop with K_PID scaled, batched for any number of
+    rows. With --retune the sampled loop is rebuilt for every K_c (about 1 ms each), so as-run
+    columns are computed for at most 10^4 rows and left out (null, with a note) beyond; the
+    boundaries then follow the retuned timing. --summary skips the as-run poles per row.
+    Up to 10^8 points; rows are computed and written in blocks (bounded memory); the terminal
+    table shows at most 200 evenly spaced rows (--json/--csv hold all).
+    """
+    from levtune import sweep_report as sr
+
+    grid = sr.kc_grid(kc_from, kc_to, step, points, kc)
+    if json and csv is not None:
+        from levtune.errors import ConfigError
+
+        raise ConfigError("choose one of --json and --csv", key="--csv")
+    if summary and csv is not None:
+        from levtune.errors import ConfigError
+
+        raise ConfigError("--summary prints only the boundaries; leave out --csv", key="--summary")
+    if plot is not None:
+        from levtune.plots import plot_format
+
+        plot_format(plot)
+    from levtune.config import load_config
+    from levtune.design import design as run_design
+
+    cfg = load_config(config)
+    try:
+        result = run_design(cfg)
+    except Exception as exc:
+        _reraise_with_file(exc, config)
+    sweeper = sr.Sweeper(result, retune=retune)
+    bounds = sweeper.boundaries()
+    counts = sr.summary_counts(sweeper, grid) if summary else None
+    if json:
+        sr.write_json(sys.stdout, sweeper, grid, bounds, summary=counts)
+    elif csv is not None:
+        from levtune.files import open_atomic
+
+        with open_atomic(csv) as handle:
+            as_run = sr.write_csv(handle, sweeper, grid)
+        typer.echo(f"wrote {csv}: {len(grid)} rows" + ("" if as_run else " (as-run columns empty: see note)"))
+    elif not summary:
+        console = _console()
+        idx = sr.shown_indices(len(grid))
+        for table in sr.sweep_tables(sweeper.rows(grid.at(idx)), len(grid), sweeper):
+            console.print(table)
+    if not json:
+        if summary:
+            typer.echo(f"{grid.describe()}: Eq. 40 stable in {counts['stable_rows']}, all poles real in "
+                       f"{counts['all_real_rows']} rows ({sweeper.timing_name} timing)")
+        for line in sr.boundary_lines(bounds):
+            typer.echo(line)
+        for note in sr.notes(sweeper, len(grid), sweeper.as_run_available(len(grid)), summary)[:-1]:
+            typer.echo(f"note: {note}")
+    if plot is not None:
+        sr.plot_pole_zero(sweeper, grid, bounds, plot)
+        typer.echo(f"wrote {plot}", err=True)
+
+
 @app.command()
-def schema() -> None:
+def schema(
+    markdown: bool = typer.Option(False, "--markdown", help="print the config reference as Markdown tables"),
+) -> None:
     """Print the JSON Schema of the config (for editors such as Even Better TOML)."""
+    if markdown:
+        from levtune.config import reference_markdown
+
+        typer.echo(reference_markdown(), nl=False)
+        return
     import json as json_module
 
     from levtune.config import json_schema
