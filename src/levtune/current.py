@@ -1,26 +1,11 @@
-"""Inner current-loop designs: PI on the coil 1/(L s + R)."""
+"""Inner current-loop designs: PI on the coil 1/(L s + R).
+
+The coefficient-diagram PI of thesis 001 (Table 4.3) lives in cdm.py with the other CDM designs.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-
-
-@dataclass(frozen=True)
-class CurrentPI:
-    """PI current controller v = kp (1 + 1/(tn s)) e, e = i_ref - i.
-
-    kp [V/A = Ohm], tn [s]; ki = kp/tn [V/(A s)].
-    """
-
-    method: str
-    kp: float
-    tn: float
-
-    @property
-    def ki(self) -> float:
-        return self.kp / self.tn
 
 
 def magnitude_optimum(inductance, resistance, small_time_constant):
