@@ -74,18 +74,23 @@ def _outer_blocks(g: CascadeGains, dt: float, inner):
     return blocks, wiring, pid
 
 
-def continuous_model(g: CascadeGains) -> LoopModel:
-    """Model (b), continuous (see module docstring)."""
+def inner_loop_continuous(g: CascadeGains):
+    """Current loop of model (b): applied PI on the coil with one small lag 1/(T_s s + 1) and
+    the motional voltage. Input inner.i_cmd, outputs gap, current."""
     plant = dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance)
     pi = dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v")
     lag = dsc.first_order_lag(g.small_time_constant, "lag", "v_coil")
-    inner = interconnect(
+    return interconnect(
         [plant, pi, lag],
         {"plant.v": [(1.0, "v_coil")], "lag.in": [(1.0, "v")], "pi.meas": [(1.0, "current")],
          "pi.ref": [(1.0, "inner.i_cmd")]},
         ["inner.i_cmd"], ["gap", "current"],
     )
-    blocks, wiring, pid = _outer_blocks(g, 0.0, inner)
+
+
+def continuous_model(g: CascadeGains) -> LoopModel:
+    """Model (b), continuous (see module docstring)."""
+    blocks, wiring, pid = _outer_blocks(g, 0.0, inner_loop_continuous(g))
     wiring["inner.i_cmd"] = [(1.0, "i_ref")]
     return state_space_loop("continuous", blocks, wiring, "i_ref", "inner.i_cmd",
                             controller_high_frequency_gain(pid))

@@ -62,6 +62,57 @@ def integrator_block(gain, name, out) -> StateSpace:
     return ss([[0.0]], [[gain]], [[1.0]], [[0.0]], inputs=(f"{name}.in",), outputs=(out,))
 
 
+def pd_block(k_p, k_d, tau_d, k_ref, name="pd", out="i_ref") -> StateSpace:
+    """Air-gap PD with approximate derivative in the feedback path (thesis 001 Fig. 3.1, Eq. 3.2).
+
+    u = k_ref ref - (k_P + k_D s/(tau_D s + 1)) meas; inputs (name.ref, name.meas), output ``out``.
+    State: w = meas/(tau_D s + 1), so k_D s/(tau_D s + 1) meas = (k_D/tau_D)(meas - w).
+    k_p [A/m], k_d [A s/m], tau_d [s], k_ref [A/m] (signs as the thesis prints them, ERRATA common).
+    """
+    return ss([[-1.0 / tau_d]], [[0.0, 1.0 / tau_d]], [[k_d / tau_d]], [[k_ref, -k_p - k_d / tau_d]],
+              inputs=(f"{name}.ref", f"{name}.meas"), outputs=(out,))
+
+
+def pd_velocity_block(k_p, k_d, tau_d, k_ref, name="pd", out="i_ref") -> StateSpace:
+    """The PD of ``pd_block`` fed by an observer's estimates (thesis 001 Sec. 4.2):
+    u = k_ref ref - k_P pos - k_D vel/(tau_D s + 1); inputs (name.ref, name.pos, name.vel).
+
+    With pos = dx and vel = dx' this is exactly ``pd_block`` (k_D s/(tau_D s + 1) dx =
+    k_D dx'/(tau_D s + 1)), so the designed loop of Eq. 3.3 is kept when the estimate is exact.
+    State: the filtered velocity.
+    """
+    return ss([[-1.0 / tau_d]], [[0.0, 0.0, 1.0 / tau_d]], [[-k_d]], [[k_ref, -k_p, 0.0]],
+              inputs=(f"{name}.ref", f"{name}.pos", f"{name}.vel"), outputs=(out,))
+
+
+def static_block(gains, inputs, outputs, dt=0.0) -> StateSpace:
+    """A memoryless block y = gains u (no states), e.g. a state-feedback law or a summing point."""
+    D = np.atleast_2d(np.asarray(gains, dtype=float))
+    n_out, n_in = D.shape
+    return StateSpace(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((n_out, 0)), D, float(dt),
+                      tuple(inputs), tuple(outputs))
+
+
+def state_feedback_block(gain, name="sf", out="v", integral_gain=None) -> StateSpace:
+    """State feedback dv = -(k1 dx + k2 dx' + k3 di) [+ k_e x_e] (thesis 001 Eqs. 3.14, 5.6).
+
+    gain (k1 [V/m], k2 [V s/m], k3 [V/A]); inputs (name.x, name.v, name.i[, name.e]); with
+    ``integral_gain`` k_e [V/(A s)] the fourth input is the integral state x_e [A s].
+    """
+    row = [-float(g) for g in gain]
+    inputs = [f"{name}.x", f"{name}.v", f"{name}.i"]
+    if integral_gain is not None:
+        row.append(float(integral_gain))
+        inputs.append(f"{name}.e")
+    return static_block([row], inputs, (out,))
+
+
+def backward_difference(dt, name, out) -> StateSpace:
+    """Discrete derivative y[k] = (u[k] - u[k-1])/T [input unit/s]: the velocity the MCU gets from
+    the sampled gap without an observer (thesis 001 Sec. 3.2, "first order derivative")."""
+    return ss([[0.0]], [[1.0]], [[-1.0 / dt]], [[1.0 / dt]], dt, inputs=(f"{name}.in",), outputs=(out,))
+
+
 def first_order_lag(time_constant, name, out) -> StateSpace:
     """1/(T s + 1); input ``name.in``."""
     return ss([[-1.0 / time_constant]], [[1.0 / time_constant]], [[1.0]], [[0.0]],
