@@ -6,6 +6,7 @@ Heavy modules are imported inside the commands so that ``levtune --help`` stays 
 from __future__ import annotations
 
 import sys
+from enum import Enum
 from pathlib import Path
 from typing import Optional
 
@@ -150,6 +151,7 @@ def sweep_kc(
     sweeper = sr.Sweeper(result, retune=retune)
     bounds = sweeper.boundaries()
     counts = sr.summary_counts(sweeper, grid) if summary else None
+    written = len(grid)
     if json:
         sr.write_json(sys.stdout, sweeper, grid, bounds, summary=counts)
     elif csv is not None:
@@ -161,6 +163,7 @@ def sweep_kc(
     elif not summary:
         console = _console()
         idx = sr.shown_indices(len(grid))
+        written = idx.size
         for table in sr.sweep_tables(sweeper.rows(grid.at(idx)), len(grid), sweeper):
             console.print(table)
     if not json:
@@ -169,7 +172,7 @@ def sweep_kc(
                        f"{counts['all_real_rows']} rows ({sweeper.timing_name} timing)")
         for line in sr.boundary_lines(bounds):
             typer.echo(line)
-        for note in sr.notes(sweeper, len(grid), sweeper.as_run_available(len(grid)), summary)[:-1]:
+        for note in sr.notes(sweeper, written, sweeper.as_run_available(written), summary)[:-1]:
             typer.echo(f"note: {note}")
     if plot is not None:
         sr.plot_pole_zero(sweeper, grid, bounds, plot)
@@ -203,6 +206,47 @@ def init(path: Path = typer.Argument(Path("actuator.toml"), help="where to write
         raise ConfigError("file exists; levtune init never overwrites (choose another path)", file=str(path))
     write_new(path, starter_config())
     typer.echo(f"wrote {path}")
+
+
+class CheckFormat(str, Enum):
+    text = "text"
+    json = "json"
+    github = "github"
+    junit = "junit"
+
+
+@app.command()
+def check(
+    paths: list[Path] = typer.Argument(
+        ..., help="configs (TOML) and directories, searched recursively for *.toml", show_default=False
+    ),
+    format: CheckFormat = typer.Option(
+        CheckFormat.text, "--format", "-f",
+        help="text (one finding per line), json (one object per config), github (workflow "
+        "annotations at the TOML line), junit (JUnit XML)",
+    ),
+    output: Optional[Path] = typer.Option(
+        None, "--output", "-o", help="write the report to FILE; the text report then goes to stdout"
+    ),
+    headers: Optional[Path] = typer.Option(
+        None, "--headers", help="directory of committed headers: each must equal what export-header "
+        "writes (unified diff when not)",
+    ),
+) -> None:
+    """Check configs against their [requirements] (defaults: phase margin >= 30 deg, gain
+    margins >= 6 dB, ISO 14839-3 zone A, discrete stability) on the loop as run. Exit 0 all
+    pass, 1 a requirement or header failed, 2 a config is invalid."""
+    from levtune import check as checker
+
+    reports = checker.check_paths(paths, headers=headers)
+    text = checker.render(reports, format.value)
+    if output is not None:
+        from levtune.files import write_atomic
+
+        write_atomic(output, text)
+        text = checker.render(reports, "text")
+    typer.echo(text, nl=False)
+    raise typer.Exit(checker.exit_code(reports))
 
 
 def _reraise_with_file(exc: Exception, config: Path):
