@@ -233,7 +233,7 @@ def check(
         "writes (unified diff when not)",
     ),
 ) -> None:
-    """Check configs against their [requirements] (defaults: phase margin >= 30 deg, gain
+    r"""Check configs against their \[requirements] (defaults: phase margin >= 30 deg, gain
     margins >= 6 dB, ISO 14839-3 zone A, discrete stability) on the loop as run. Exit 0 all
     pass, 1 a requirement or header failed, 2 a config is invalid."""
     from levtune import check as checker
