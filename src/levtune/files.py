@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 
@@ -13,6 +14,14 @@ from levtune.errors import ConfigError
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file in the same folder and a rename, so a
     reader never sees a partial file and a failure leaves the old file untouched."""
+    with open_atomic(path) as handle:
+        handle.write(text)
+
+
+@contextmanager
+def open_atomic(path: Path, binary: bool = False):
+    """A file handle for ``path`` written like :func:`write_atomic` (temp file + rename on
+    success), for output that is streamed in pieces (large CSV/JSON tables, images)."""
     path = Path(path)
     directory = path.parent if str(path.parent) else Path(".")
     try:
@@ -20,8 +29,12 @@ def write_atomic(path: Path, text: str) -> None:
     except OSError as exc:
         raise ConfigError(f"cannot write here ({exc.strerror})", file=str(path)) from None
     try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
+        if binary:
+            handle = os.fdopen(fd, "wb")
+        else:
+            handle = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+        with handle:
+            yield handle
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

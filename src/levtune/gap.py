@@ -111,6 +111,19 @@ def eq40_stability_limit(mass, k_x, tn, tv):
     return 2.0 + mass / (np.abs(k_x) * np.asarray(tv, dtype=float) * tn)
 
 
+def eq40_stability_limit_retuned(tn_over_tv):
+    """Lowest K_c for which corrected Eq. (40) is stable when T_V, T_N are retuned at every K_c [-].
+
+    The Hurwitz condition of :func:`eq40_stability_limit`, (K_c - 2)|k_delta| T_V T_N > m, with
+    T_V = 2 sqrt(m (K_c - 2)|k_delta|)/((K_c - 1)|k_delta|) (Eqs. 28, 32) and T_N = r T_V reads
+    4 r (K_c - 2)^2 > (K_c - 1)^2, i.e. K_c > (4 sqrt(r) - 1)/(2 sqrt(r) - 1), independent of the
+    plant (r = 9: K_c > 2.2). No K_c is stable for r <= 1/4 (returns inf).
+    """
+    root = np.sqrt(np.asarray(tn_over_tv, dtype=float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(2.0 * root > 1.0, (4.0 * root - 1.0) / (2.0 * root - 1.0), np.inf)
+
+
 def pd_double_pole(mass, d):
     """Closed PD loop pole of Eq. (30) with the design's gains [rad/s] (ERRATA 000-4).
 

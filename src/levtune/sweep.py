@@ -27,6 +27,7 @@ import numpy as np
 from levtune.gap import (
     eq40_polynomials,
     eq40_stability_limit,
+    eq40_stability_limit_retuned,
     oscillator_pid,
 )
 
@@ -336,19 +337,6 @@ def sweep_eq40(mass, k_i, k_x, kc, tn_over_tv, *, tv_held=None, tn_held=None,
 # --------------------------------------------------------------------------------------------
 # Boundaries
 # --------------------------------------------------------------------------------------------
-
-
-def eq40_stability_limit_retuned(tn_over_tv):
-    """Lowest K_c for which corrected Eq. (40) is stable when T_V, T_N are retuned at every K_c [-].
-
-    The Hurwitz condition of gap.eq40_stability_limit, (K_c - 2)|k_delta| T_V T_N > m, with
-    T_V = 2 sqrt(m (K_c - 2)|k_delta|)/((K_c - 1)|k_delta|) (Eqs. 28, 32) and T_N = r T_V reads
-    4 r (K_c - 2)^2 > (K_c - 1)^2, i.e. K_c > (4 sqrt(r) - 1)/(2 sqrt(r) - 1), independent of the
-    plant (r = 9: K_c > 2.2). No K_c is stable for r <= 1/4 (returns inf).
-    """
-    root = np.sqrt(np.asarray(tn_over_tv, dtype=float))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(2.0 * root > 1.0, (4.0 * root - 1.0) / (2.0 * root - 1.0), np.inf)
 
 
 def eq40_discriminant(mass, k_i, k_x, kc, tn_over_tv, *, tv_held=None, tn_held=None):
