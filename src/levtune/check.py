@@ -1,0 +1,564 @@
+"""``levtune check``: the CI gate for config changes.
+
+Each config is loaded, validated and designed, then its ``[requirements]`` (config.Requirements;
+a key left out keeps its default) are evaluated on the as-run loop, model (c): discrete
+stability at the configured sample times (always), phase margin, lower and upper gain margins,
+delay margin, peak sensitivity, ISO 14839-3 zone, damping of the least-damped closed-loop pair,
+current-loop/gap-loop bandwidth separation, and the peak current of a simulated gap step against
+the current limits. With ``headers`` the committed C header of each config must equal the one
+``levtune export-header`` would write.
+
+Pure apart from reading the configs and headers it is given: it returns reports, the formatters
+turn them into text, JSON, GitHub workflow annotations or JUnit XML, and ``exit_code`` gives
+ruff's convention (0 clean, 1 a requirement failed, 2 a config is invalid; 2 wins).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from levtune.errors import ConfigError, UnstableDesignError
+
+DESIGN_KEY = "gap_loop.kc"
+"""Where a finding about a default requirement points: the gain that trades these margins."""
+
+ZONES = "ABCD"
+
+
+@dataclass(frozen=True)
+class Result:
+    """One evaluated requirement (or the header gate, or the error that stopped a config).
+
+    key: the requirement's key ("requirements.min_phase_margin"), "header", or for an error the
+    config key at fault; status: "pass", "fail" or "error"; measured / required: the values in
+    ``unit`` (SI, degrees or dB; None when not applicable); relation: ">=", "<=", "<", "within"
+    or "equal"; default: the required value is levtune's default (the config does not set it);
+    message: one line for people; file, line: where an annotation points (the config's TOML line,
+    or the header's first differing line); diff: unified diff of a header.
+    """
+
+    key: str
+    name: str
+    status: str
+    measured: object
+    required: object
+    unit: str
+    relation: str
+    default: bool
+    message: str
+    file: str
+    line: int
+    diff: str = ""
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "pass"
+
+
+@dataclass(frozen=True)
+class ConfigReport:
+    """Everything ``check`` found about one config file."""
+
+    file: str
+    actuator: str | None
+    results: tuple[Result, ...] = field(default=())
+
+    @property
+    def status(self) -> str:
+        statuses = {r.status for r in self.results}
+        return "error" if "error" in statuses else "fail" if "fail" in statuses else "pass"
+
+    @property
+    def failures(self) -> tuple[Result, ...]:
+        return tuple(r for r in self.results if not r.passed)
+
+
+# ---------------------------------------------------------------------------------------------
+# Finding the configs
+
+
+def config_paths(paths) -> list[tuple[str, ConfigError | None]]:
+    """The config files named by ``paths``: files as given, directories searched recursively
+    for ``*.toml`` (sorted). A missing path or a directory without configs is an error entry."""
+    found: list[tuple[str, ConfigError | None]] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            files = sorted(p for p in path.rglob("*.toml") if p.is_file()
+                           and not any(part.startswith(".") for part in p.relative_to(path).parts))
+            if not files:
+                found.append((str(path), ConfigError(f"no *.toml config under this directory", file=str(path))))
+            found.extend((str(p), None) for p in files)
+        elif path.exists():
+            found.append((str(path), None))
+        else:
+            found.append((str(path), ConfigError("no such file or directory", file=str(path))))
+    return found
+
+
+def check_paths(paths, headers: Path | None = None) -> list[ConfigReport]:
+    """Check every config named by ``paths`` (see config_paths); ``headers``: the directory
+    holding the committed headers, or None to skip the header gate."""
+    if headers is not None and not Path(headers).is_dir():
+        raise ConfigError("--headers must be an existing directory holding the committed headers",
+                          file=str(headers))
+    reports = []
+    for file, error in config_paths(paths):
+        if error is not None:
+            reports.append(ConfigReport(file, None, (_error_result(error, file, {}),)))
+        else:
+            reports.append(check_file(file, headers))
+    return reports
+
+
+def check_file(file: str, headers: Path | None = None) -> ConfigReport:
+    """Load, validate, design and check one config file."""
+    from levtune.config import parse_config
+
+    lines: dict[str, int] = {}
+    try:
+        text = Path(file).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        return ConfigReport(file, None, (_error_result(ConfigError(f"cannot read the file ({exc})", file=file),
+                                                       file, lines),))
+    lines = key_lines(text)
+    try:
+        config = parse_config(text, file=file)
+    except ConfigError as exc:
+        return ConfigReport(file, None, (_error_result(exc, file, lines),))
+    results = check_config(config, file=file, lines=lines)
+    if headers is not None and not any(r.status == "error" for r in results):
+        results.append(header_result(config, file, Path(headers)))
+    return ConfigReport(file, config.actuator.name, tuple(results))
+
+
+def _error_result(error: ConfigError, file: str, lines: dict[str, int]) -> Result:
+    return Result(key=error.key, name="config", status="error", measured=None, required=None, unit="",
+                  relation="", default=False, message=error.message, file=error.file or file,
+                  line=lookup_line(lines, error.key))
+
+
+# ---------------------------------------------------------------------------------------------
+# Requirements
+
+
+def check_config(config, *, file: str = "<config>", lines: dict[str, int] | None = None) -> list[Result]:
+    """Evaluate the requirements of a validated ``config`` on its as-run design."""
+    from levtune.config import Requirements
+    from levtune.design import design
+
+    lines = lines or {}
+    req = config.requirements or Requirements()
+    explicit = set(config.requirements.model_fields_set) if config.requirements else set()
+
+    def where(name: str, fallback: str = DESIGN_KEY) -> tuple[str, int, bool]:
+        key = f"requirements.{name}"
+        if name in explicit:
+            return key, lookup_line(lines, key), False
+        return key, lookup_line(lines, fallback), True
+
+    try:
+        d = design(config, reference_models=False)
+    except UnstableDesignError as exc:
+        line = lookup_line(lines, exc.key)
+        return [Result("stability", "discrete stability", "fail", False, True, "", "equal", True,
+                       f"not stable as run: {exc.message}", file, line)]
+    except ConfigError as exc:
+        return [_error_result(exc.with_file(file), file, lines)]
+
+    loop = d.closed_loop
+    out: list[Result] = []
+
+    def add(name, label, measured, required, unit, relation, text_measured, text_required,
+            fallback=DESIGN_KEY):
+        key, line, default = where(name, fallback)
+        ok = _compare(measured, required, relation)
+        suffix = " (default)" if default else ""
+        message = f"{text_measured}, required {_RELATION_TEXT[relation]} {text_required}{suffix}"
+        out.append(Result(key, label, "pass" if ok else "fail", measured, required, unit, relation,
+                          default, message, file, line))
+
+    radius = max(_spectral_radius(loop.poles_z), _spectral_radius(d.current_loop_analysis.poles_z))
+    out.append(Result("stability", "discrete stability", "pass", True, True, "", "equal", True,
+                      f"stable as run at gap {_eng(d.gains.gap_dt, 's')} / current "
+                      f"{_eng(d.gains.current_dt, 's')} sampling (largest |z| {radius:.4f} < 1)",
+                      file, lookup_line(lines, DESIGN_KEY)))
+    add("min_phase_margin", "phase margin", loop.phase_margin_deg, req.min_phase_margin, "deg", ">=",
+        f"phase margin {_deg(loop.phase_margin_deg)} as run", _deg(req.min_phase_margin, "g"))
+    add("min_gain_margin_lower", "lower gain margin", loop.gain_margin_lower_db, req.min_gain_margin_lower,
+        "dB", ">=", f"lower gain margin {_db(loop.gain_margin_lower_db)} (gain reduction that destabilises)",
+        _db(req.min_gain_margin_lower, "g"))
+    add("min_gain_margin_upper", "upper gain margin", loop.gain_margin_upper_db, req.min_gain_margin_upper,
+        "dB", ">=", f"upper gain margin {_db(loop.gain_margin_upper_db)} (gain increase that destabilises)",
+        _db(req.min_gain_margin_upper, "g"))
+    if req.min_delay_margin is not None:
+        add("min_delay_margin", "delay margin", loop.delay_margin_s, req.min_delay_margin, "s", ">=",
+            f"delay margin {_eng(loop.delay_margin_s, 's')}", _eng(req.min_delay_margin, "s"))
+    if req.max_peak_sensitivity is not None:
+        add("max_peak_sensitivity", "peak sensitivity", loop.peak_sensitivity, req.max_peak_sensitivity, "",
+            "<=", f"peak sensitivity Ms {loop.peak_sensitivity:.3g}", f"{req.max_peak_sensitivity:g}")
+    zone = loop.iso14839_zone or "D"
+    add("max_iso14839_zone", "ISO 14839-3 zone", zone, req.max_iso14839_zone, "", "<=",
+        f"ISO 14839-3 zone {zone} (Ms {loop.peak_sensitivity:.3g})",
+        f"zone {req.max_iso14839_zone}{_zone_limit(req.max_iso14839_zone)}")
+    if req.min_damping is not None:
+        dom = loop.dominant
+        add("min_damping", "damping", dom.zeta, req.min_damping, "", ">=",
+            f"damping {dom.zeta:.3f} of the least-damped closed-loop pair ({_eng(dom.fn, 'Hz', 3)})",
+            f"{req.min_damping:g}")
+    if req.min_bandwidth_separation is not None:
+        ratio = d.current_loop_bandwidth / loop.crossover if loop.crossover > 0 else math.inf
+        add("min_bandwidth_separation", "bandwidth separation", ratio, req.min_bandwidth_separation, "",
+            ">=", f"bandwidth separation {ratio:.3g} (current loop {_eng(d.current_loop_bandwidth / (2 * math.pi), 'Hz', 3)}"
+            f" / gap-loop crossover {_eng(loop.crossover / (2 * math.pi), 'Hz', 3)})",
+            f"{req.min_bandwidth_separation:g}")
+    if req.step_gap is not None:
+        out.append(step_current_result(d, req, where("max_step_current" if req.max_step_current is not None
+                                                      else "step_gap"), file))
+    return out
+
+
+def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Result:
+    """Peak current of the simulated gap step (simulate.gap_step: the reference controllers with
+    the configured derivative form, clamps included) against the drive's current limits and
+    max_step_current. A current reference that reaches its clamp fails too: the loop saturated."""
+    from levtune.simulate import gap_step
+
+    key, line, _ = where
+    low, high = d.config.drive.current_limits
+    if req.max_step_current is not None:
+        low, high = max(low, -req.max_step_current), min(high, req.max_step_current)
+    response = gap_step(d, req.step_gap)
+    i_min, i_max = float(response.current.min()), float(response.current.max())
+    clamp_low, clamp_high = d.config.drive.current_limits
+    tol = 1e-6 * max(abs(clamp_low), abs(clamp_high))
+    saturated = (float(response.i_ref.max()) >= clamp_high - tol or float(response.i_ref.min()) <= clamp_low + tol)
+    ok = low <= i_min and i_max <= high and not saturated
+    peak = max(abs(i_min), abs(i_max))
+    note = "; the current reference hit drive.current_limits (saturated)" if saturated else ""
+    message = (f"step of {_eng(req.step_gap, 'm')}: current {_eng(i_min, 'A', 3)} to {_eng(i_max, 'A', 3)} "
+               f"(peak |i| {_eng(peak, 'A', 3)}){note}, required within [{_eng(low, 'A', 3)}, {_eng(high, 'A', 3)}]")
+    return Result(key, "step current", "pass" if ok else "fail", [i_min, i_max], [low, high], "A", "within",
+                  False, message, file, line)
+
+
+def header_result(config, file: str, headers: Path) -> Result:
+    """The committed header must equal the one export-header writes (same name rule)."""
+    import difflib
+
+    from levtune import header as header_module
+
+    name = header_module.header_filename(config, Path(file))
+    path = headers / name
+    expected = header_module.render_header(config, source=Path(file))
+    shown = str(path)
+    if not path.is_file():
+        return Result("header", "header", "fail", None, name, "", "equal", False,
+                      f"header {shown} is missing; run levtune export-header {file} -o {shown}", shown, 1)
+    actual = path.read_text(encoding="utf-8")
+    if actual == expected:
+        return Result("header", "header", "pass", shown, name, "", "equal", False,
+                      f"header {shown} is up to date", shown, 1)
+    old, new = actual.splitlines(keepends=True), expected.splitlines(keepends=True)
+    diff = "".join(difflib.unified_diff(old, new, f"{shown} (committed)", f"{shown} (from {file})"))
+    first = next((i for i, (a, b) in enumerate(zip(old, new)) if a != b), min(len(old), len(new)))
+    return Result("header", "header", "fail", shown, name, "", "equal", False,
+                  f"header {shown} differs from the one {file} generates; run levtune export-header "
+                  f"{file} -o {shown}", shown, first + 1, diff)
+
+
+_RELATION_TEXT = {">=": "≥", "<=": "≤", "<": "<", "within": "within", "equal": "="}
+
+
+def _compare(measured, required, relation: str) -> bool:
+    if relation == "<=" and isinstance(measured, str):
+        return ZONES.index(measured) <= ZONES.index(required)
+    if measured is None or (isinstance(measured, float) and math.isnan(measured)):
+        return False
+    if relation == ">=":
+        return measured >= required
+    if relation == "<=":
+        return measured <= required
+    raise ValueError(relation)
+
+
+def _spectral_radius(poles_z) -> float:
+    import numpy as np
+
+    return float(np.max(np.abs(poles_z))) if poles_z is not None and len(poles_z) else 0.0
+
+
+def _zone_limit(zone: str) -> str:
+    from levtune.loops import ISO_14839_ZONES
+
+    limits = dict(ISO_14839_ZONES)
+    return f" (Ms < {limits[zone]:g})" if zone in limits else ""
+
+
+def _eng(value, unit: str, digits: int = 4) -> str:
+    from levtune.report import eng
+
+    return eng(value, unit, digits)
+
+
+def _deg(value, fmt: str = ".1f") -> str:
+    return "∞" if math.isinf(value) else "n/a" if math.isnan(value) else f"{value:{fmt}}°"
+
+
+def _db(value, fmt: str = ".2f") -> str:
+    return "∞ dB" if math.isinf(value) else "n/a" if math.isnan(value) else f"{value:{fmt}} dB"
+
+
+def exit_code(reports) -> int:
+    """0 all pass, 1 a requirement or header failed, 2 a config is invalid (2 wins)."""
+    statuses = {r.status for r in reports}
+    return 2 if "error" in statuses or not reports else 1 if "fail" in statuses else 0
+
+
+# ---------------------------------------------------------------------------------------------
+# TOML key -> line (tomllib gives no positions)
+
+_BARE = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def key_lines(text: str) -> dict[str, int]:
+    """Dotted key path -> 1-based line where it is defined: table headers ("actuator.magnet"),
+    keys ("gap_loop.kc") and the tables that dotted keys imply. A small scanner over the TOML
+    text: strings, comments and multi-line arrays, strings and inline tables are skipped."""
+    lines: dict[str, int] = {}
+    table: list[str] = []
+    rows = text.splitlines()
+    i = 0
+    while i < len(rows):
+        row = rows[i].strip()
+        number = i + 1
+        i += 1
+        if not row or row.startswith("#"):
+            continue
+        if row.startswith("["):
+            array = row.startswith("[[")
+            parts, rest = _parse_key(row[2 if array else 1:])
+            if parts is not None:
+                table = parts
+                _record(lines, table, number)
+            continue
+        parts, rest = _parse_key(row)
+        if parts is None or not rest.lstrip().startswith("="):
+            continue
+        _record(lines, table + parts, number)
+        # Skip the continuation lines of a multi-line value.
+        state = _ValueState()
+        state.feed(rest.lstrip()[1:])
+        while state.open and i < len(rows):
+            state.feed("\n" + rows[i])
+            i += 1
+    return lines
+
+
+def _record(lines: dict[str, int], parts: list[str], number: int) -> None:
+    for n in range(1, len(parts) + 1):
+        lines.setdefault(".".join(parts[:n]), number)
+
+
+def _parse_key(text: str) -> tuple[list[str] | None, str]:
+    """Parse a (dotted) key at the start of ``text``; returns (parts, rest) or (None, text)."""
+    parts: list[str] = []
+    pos = 0
+    while True:
+        while pos < len(text) and text[pos] in " \t":
+            pos += 1
+        if pos >= len(text):
+            return None, text
+        ch = text[pos]
+        if ch in "\"'":
+            end = pos + 1
+            while end < len(text) and text[end] != ch:
+                end += 2 if ch == '"' and text[end] == "\\" else 1
+            if end >= len(text):
+                return None, text
+            raw = text[pos + 1:end]
+            parts.append(json.loads(f'"{raw}"') if ch == '"' else raw)
+            pos = end + 1
+        else:
+            match = _BARE.match(text, pos)
+            if not match:
+                return None, text
+            parts.append(match.group())
+            pos = match.end()
+        while pos < len(text) and text[pos] in " \t":
+            pos += 1
+        if pos < len(text) and text[pos] == ".":
+            pos += 1
+            continue
+        return parts, text[pos:]
+
+
+class _ValueState:
+    """Tracks whether a TOML value continues on the next line (open brackets or strings)."""
+
+    def __init__(self) -> None:
+        self.depth = 0
+        self.string: str | None = None  # the open multi-line string delimiter
+
+    @property
+    def open(self) -> bool:
+        return self.depth > 0 or self.string is not None
+
+    def feed(self, text: str) -> None:
+        pos = 0
+        while pos < len(text):
+            if self.string is not None:
+                end = text.find(self.string, pos)
+                if end < 0:
+                    return
+                pos, self.string = end + 3, None
+                continue
+            ch = text[pos]
+            if text.startswith(('"""', "'''"), pos):
+                self.string, pos = text[pos:pos + 3], pos + 3
+            elif ch in "\"'":
+                end = pos + 1
+                while end < len(text) and text[end] != ch and text[end] != "\n":
+                    end += 2 if ch == '"' and text[end] == "\\" else 1
+                pos = end + 1
+            elif ch == "#":
+                newline = text.find("\n", pos)
+                if newline < 0:
+                    return
+                pos = newline
+            elif ch in "[{":
+                self.depth, pos = self.depth + 1, pos + 1
+            elif ch in "]}":
+                self.depth, pos = max(self.depth - 1, 0), pos + 1
+            else:
+                pos += 1
+
+
+def lookup_line(lines: dict[str, int], key: str) -> int:
+    """Line of ``key``, else of its nearest enclosing table that appears, else 1."""
+    parts = key.split(".") if key else []
+    while parts:
+        found = lines.get(".".join(parts))
+        if found:
+            return found
+        parts.pop()
+    return 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Formats
+
+
+def format_text(reports) -> str:
+    """One line per finding (file:line: key: measured, required), one per passing config, and
+    a summary; header diffs follow their finding."""
+    out = []
+    for report in reports:
+        if report.status == "pass":
+            out.append(f"{report.file}: ok ({len(report.results)} checks passed)")
+            continue
+        for r in report.failures:
+            key = f" {r.key}:" if r.key else ""
+            kind = " error:" if r.status == "error" else ""
+            out.append(f"{r.file}:{r.line}:{key}{kind} {r.message}")
+            if r.diff:
+                out.extend(r.diff.rstrip("\n").splitlines())
+    out.append(summary(reports))
+    return "\n".join(out) + "\n"
+
+
+def summary(reports) -> str:
+    counts = {s: sum(r.status == s for r in reports) for s in ("pass", "fail", "error")}
+    n = len(reports)
+    text = (f"levtune check: {n} config{'s' if n != 1 else ''}, {counts['pass']} passed, "
+            f"{counts['fail']} failed, {counts['error']} invalid")
+    return text
+
+
+def format_json(reports) -> str:
+    """A JSON array, one object per config (SI units, degrees and dB; NaN and inf as null)."""
+    from levtune.report import jsonable
+
+    data = []
+    for report in reports:
+        data.append({
+            "file": report.file,
+            "actuator": report.actuator,
+            "status": report.status,
+            "results": [{
+                "key": r.key, "name": r.name, "status": r.status, "measured": r.measured,
+                "required": r.required, "unit": r.unit, "relation": r.relation, "default": r.default,
+                "message": r.message, "file": r.file, "line": r.line,
+                **({"diff": r.diff} if r.diff else {}),
+            } for r in report.results],
+        })
+    return json.dumps(jsonable(data), indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+
+
+def _escape_data(text: str) -> str:
+    return text.replace("%", "%25").replace("\r", "%0D").replace("\n", "%0A")
+
+
+def _escape_property(text: str) -> str:
+    return _escape_data(text).replace(":", "%3A").replace(",", "%2C")
+
+
+def format_github(reports) -> str:
+    """GitHub Actions workflow commands: ``::error file=…,line=…,title=…::message`` for each
+    finding (at the TOML line of its key, or the header line that differs), then the summary."""
+    out = []
+    for report in reports:
+        for r in report.failures:
+            title = f"levtune check: {r.key or 'config'}" + (" (invalid config)" if r.status == "error" else "")
+            out.append(f"::error file={_escape_property(r.file)},line={r.line},"
+                       f"title={_escape_property(title)}::{_escape_data(r.message)}")
+        if report.status == "pass":
+            out.append(f"{report.file}: ok ({len(report.results)} checks passed)")
+    for report in reports:
+        for r in report.failures:
+            if r.diff:
+                out.extend(r.diff.rstrip("\n").splitlines())
+    out.append(summary(reports))
+    return "\n".join(out) + "\n"
+
+
+def format_junit(reports) -> str:
+    """JUnit XML: one testsuite per config, one testcase per check (failure / error elements)."""
+    from xml.etree import ElementTree as ET
+
+    root = ET.Element("testsuites", name="levtune check")
+    totals = {"tests": 0, "failures": 0, "errors": 0}
+    for report in reports:
+        suite = ET.SubElement(root, "testsuite", name=report.file)
+        counts = {"tests": len(report.results),
+                  "failures": sum(r.status == "fail" for r in report.results),
+                  "errors": sum(r.status == "error" for r in report.results)}
+        for r in report.results:
+            case = ET.SubElement(suite, "testcase", classname=report.file, name=r.key or "config",
+                                 file=r.file, line=str(r.line))
+            if r.status == "pass":
+                ET.SubElement(case, "system-out").text = r.message
+            else:
+                tag = "error" if r.status == "error" else "failure"
+                element = ET.SubElement(case, tag, message=r.message,
+                                        type="invalid config" if r.status == "error" else "requirement")
+                element.text = f"{r.file}:{r.line}: {r.message}" + (f"\n{r.diff}" if r.diff else "")
+        for name, value in counts.items():
+            suite.set(name, str(value))
+            totals[name] += value
+    for name, value in totals.items():
+        root.set(name, str(value))
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+FORMATS = {"text": format_text, "json": format_json, "github": format_github, "junit": format_junit}
+
+
+def render(reports, fmt: str) -> str:
+    """The report in ``fmt`` (text, json, github, junit)."""
+    return FORMATS[fmt](reports)
