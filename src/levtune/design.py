@@ -8,6 +8,7 @@ but valid designs collect warnings.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +45,13 @@ class OperatingPoint:
     open_loop_pole: float
     zero_current_gap: float
     circuit_inductance: float
+    model: str = "hybrid-circuit"
+    configured_gap: float = float("nan")
+    bias_source: str = "configured"
+    magnet_current: float = float("nan")
+    """model: actuator.model; configured_gap: actuator.gap (differs from ``gap`` where a zero-power
+    loop settles elsewhere); bias_source: "configured", "force balance" (solved, bias omitted),
+    "zero power" or "not given"; magnet_current: i_m of the thesis models [A] (NaN: not used)."""
 
     @property
     def is_equilibrium(self) -> bool:
@@ -61,6 +69,9 @@ class CurrentLoopDesign:
     applied_tn: float
     small_time_constant: float
     sample_time: float
+    tau: float = float("nan")
+    cdm: Any = None
+    """tau: tau_c of a CDM PI [s] (NaN otherwise); cdm: its thesis.CDMInfo."""
 
     @property
     def ki(self) -> float:
@@ -73,15 +84,20 @@ class CurrentLoopDesign:
 
 @dataclass(frozen=True)
 class GapLoopDesign:
-    """Air-gap PID and its idealised PD figures (ERRATA 000-4, 000-5)."""
+    """Air-gap PID and its idealised PD figures (ERRATA 000-4, 000-5); for the thesis methods
+    pid is None and those figures NaN, tau is the CDM time constant [s], pd the CDM PD gains
+    (thesis.PDGains, method "cdm-pd") and cdm the thesis.CDMInfo."""
 
     method: str
-    pid: OscillatorPID
+    pid: OscillatorPID | None
     sample_time: float
     derivative_filter_n: float
     derivative_on: str
     pd_double_pole: float
     pd_static_error: float
+    tau: float = float("nan")
+    pd: Any = None
+    cdm: Any = None
 
 
 @dataclass(frozen=True)
@@ -111,12 +127,29 @@ class Design:
     kc_stability_limit: float
     kc_stability_interval: tuple[float, float]
     kc_stability_interval_continuous: tuple[float, float]
-    gains: cascade.CascadeGains
+    gains: cascade.CascadeGains | None
     warnings: tuple[str, ...] = field(default=())
+    kind: str = "paper-cascade"
+    state_feedback: Any = None
+    zero_power: Any = None
+    observer: Any = None
+    dob: Any = None
+    cdm: dict = field(default_factory=dict)
+    notes: tuple[str, ...] = field(default=())
+    """kind: "paper-cascade" (paper 000), or thesis 001's "cdm-cascade", "state-feedback",
+    "zero-power" (levtune.thesis): for those, gains is None, the kc fields NaN, closed_loop_paper
+    the idealised CDM design model, current_loop* None where there is no current loop, and
+    state_feedback, zero_power, observer, dob, cdm ({loop: CDMInfo}) hold the thesis designs.
+    notes: facts worth printing that are not warnings (a solved bias current, a settling gap)."""
 
 
 def operating_point(config: Config) -> OperatingPoint:
-    """Linearise the configured actuator at its design gap and bias current."""
+    """Linearise the configured actuator at its design gap and bias current (thesis models and
+    zero-power loops: levtune.thesis.operating_point)."""
+    if config.actuator.model != "hybrid-circuit" or config.zero_power is not None:
+        from levtune import thesis
+
+        return thesis.operating_point(config)
     a = config.actuator
     weight = a.mass * config.environment.gravity
     circuit = hybrid_circuit(config)
@@ -140,12 +173,17 @@ def hybrid_circuit(config: Config) -> plant.HybridCircuit:
     return plant.HybridCircuit(m.remanence, m.relative_permeability, m.thickness, m.area, coil.turns)
 
 
-def current_loop_design(config: Config) -> CurrentLoopDesign:
-    """Magnitude-optimum PI (paper 000 Eqs. 12, 14) and the gains actually applied."""
+def current_loop_design(config: Config, op: OperatingPoint | None = None) -> CurrentLoopDesign:
+    """Magnitude-optimum PI (paper 000 Eqs. 12, 14) or CDM PI (thesis Table 4.3, needs ``op``)
+    and the gains actually applied; L0 from ``op`` when given, else actuator.coil.inductance."""
     c = config.current_loop
+    if c.method == "cdm":
+        from levtune import thesis
+
+        return thesis.cdm_current_loop_design(config, op if op is not None else operating_point(config))
     small = c.small_time_constant or 1.0 / config.drive.pwm_frequency
-    kp, tn = (float(v) for v in magnitude_optimum(config.actuator.coil.inductance,
-                                                  config.actuator.coil.resistance, small))
+    inductance = op.inductance if op is not None else config.actuator.coil.inductance
+    kp, tn = (float(v) for v in magnitude_optimum(inductance, config.actuator.coil.resistance, small))
     return CurrentLoopDesign(c.method, kp, tn, c.applied_kp or kp, c.applied_tn or tn, small, c.sample_time)
 
 
@@ -191,33 +229,43 @@ def design(config: Config, *, reference_models: bool = True) -> Design:
     shown beside the as-run model but decide nothing (closed_loop_paper, closed_loop_continuous
     are then None and kc_stability_interval_continuous NaN); ``levtune check`` uses it.
     """
+    if config.gap_loop is None or config.gap_loop.method != "oscillator-pid":
+        from levtune import thesis
+
+        return thesis.design(config, reference_models=reference_models)
+    if config.observer is not None or config.dob is not None:
+        from levtune import thesis
+
+        thesis.check_structure(config, "paper-cascade")
     op = operating_point(config)
     warnings = list(_operating_point_checks(config, op))
-    cur = current_loop_design(config)
+    cur = current_loop_design(config, op)
     gap = gap_loop_design(config, op)
     zc = _zero_current_design(config, op)
     gains = cascade_gains(config, op, cur, gap)
     paper = analyse(cascade.paper_model(gains)) if reference_models else None
     continuous = analyse(cascade.continuous_model(gains)) if reference_models else None
-    as_run_model = cascade.as_run_model(gains)
-    as_run = analyse(as_run_model)
-    kc = config.gap_loop.kc
-    if not as_run.stable:
-        raise UnstableDesignError(_unstable_message(config, gains, op), key="gap_loop.kc")
+    # The current loop first: when it is unstable on its own, it (not kc) is to blame.
     current_analysis, bandwidth = cascade.current_loop_analysis(gains)
     if not current_analysis.stable:
+        if cur.method == "cdm":
+            from levtune import thesis
+
+            raise UnstableDesignError(thesis.current_unstable_message(config, cur, current_analysis),
+                                      key=thesis.current_key(config))
         raise UnstableDesignError(
             f"the discrete current loop (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s at "
             f"{cur.sample_time:g} s with one sample of delay) is unstable; lower applied_kp",
             key="current_loop.applied_kp" if config.current_loop.applied_kp else "current_loop",
         )
-    if as_run.phase_margin_deg < MARGINAL_PHASE_MARGIN or as_run.peak_sensitivity > MARGINAL_PEAK_SENSITIVITY:
-        warnings.append(
-            f"marginal as run: phase margin {as_run.phase_margin_deg:.1f} deg (want >= "
-            f"{MARGINAL_PHASE_MARGIN:g}), peak sensitivity Ms {as_run.peak_sensitivity:.2f} (want <= "
-            f"{MARGINAL_PEAK_SENSITIVITY:g})"
-            + (f"; the idealised paper model shows {paper.phase_margin_deg:.1f} deg" if paper else "")
-        )
+    as_run_model = cascade.as_run_model(gains)
+    as_run = analyse(as_run_model)
+    kc = config.gap_loop.kc
+    if not as_run.stable:
+        raise UnstableDesignError(_unstable_message(config, gains, op), key="gap_loop.kc")
+    message = marginal_warning(as_run, paper, "idealised paper model")
+    if message:
+        warnings.append(message)
     return Design(
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
         closed_loop=as_run, closed_loop_paper=paper, closed_loop_continuous=continuous,
@@ -232,14 +280,28 @@ def design(config: Config, *, reference_models: bool = True) -> Design:
     )
 
 
+def marginal_warning(as_run: LoopAnalysis, ideal: LoopAnalysis | None = None,
+                     ideal_name: str = "idealised paper model") -> str | None:
+    """The "marginal as run" warning (PM < 30 deg or Ms > 2 as run), or None."""
+    if not (as_run.phase_margin_deg < MARGINAL_PHASE_MARGIN
+            or as_run.peak_sensitivity > MARGINAL_PEAK_SENSITIVITY):
+        return None
+    return (
+        f"marginal as run: phase margin {as_run.phase_margin_deg:.1f} deg (want >= "
+        f"{MARGINAL_PHASE_MARGIN:g}), peak sensitivity Ms {as_run.peak_sensitivity:.2f} (want <= "
+        f"{MARGINAL_PEAK_SENSITIVITY:g})"
+        + (f"; the {ideal_name} shows {ideal.phase_margin_deg:.1f} deg" if ideal else "")
+    )
+
+
 def _operating_point_checks(config: Config, op: OperatingPoint):
     low, high = config.drive.current_limits
-    if not low <= op.bias_current <= high:
+    if np.isfinite(op.bias_current) and not low <= op.bias_current <= high:
         raise ConfigError(
             f"bias current {op.bias_current:g} A lies outside drive.current_limits [{low:g}, {high:g}] A",
             key="actuator.bias_current",
         )
-    if not op.is_equilibrium:
+    if np.isfinite(op.force) and not op.is_equilibrium:
         yield (
             f"bias current {op.bias_current:g} A is not an equilibrium at gap {op.gap * 1e3:g} mm: "
             f"force {op.force:.2f} N vs weight {op.weight:.2f} N (holding current "

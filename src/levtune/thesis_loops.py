@@ -1,0 +1,205 @@
+"""The closed loops of thesis 001's designs in the three models of the foundation.
+
+(a) ideal: the thesis's design model: ideal current source and continuous PD (Eq. 3.3), or
+    continuous state feedback on the three-state / four-state model (Eqs. 3.15, 5.7); its poles are
+    the roots of the CDM target polynomial. Observers are left out (exact estimates).
+(b) continuous: every block continuous: the CDM PD behind the applied current PI with one small
+    lag (cascade.inner_loop_continuous), the observer and DOB in the loop, ideal velocity for
+    state feedback without an observer.
+(c) as run: the loop the MCU runs. Cascade: the current loop discrete at its sample time (ZOH,
+    one sample of delay), the PD, observer, DOB and zero-current integrator discrete at the gap
+    loop's, one sample of delay on the current command (cascade.inner_loop_discrete, lifted).
+    State feedback / zero power: the coil with voltage input ZOH at the loop's sample time, the
+    gains on the sampled gap, the velocity from the observer (ZOH of its dynamics) or, without
+    one, the backward difference of the gap ("first order derivative", thesis Sec. 3.2), the
+    current integral discrete, one sample of delay on the voltage. Model (c) decides.
+
+Loops are broken for margins where the controller's command enters the plant: the current
+command (cascade) or the coil voltage (state feedback). The DOB reads the command actually
+applied (behind the break), so its path is part of the loop seen at the break.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from levtune import cascade
+from levtune import discrete as dsc
+from levtune.lti import StateSpace, c2d, frequency_response, interconnect, lift, unit_delay
+from levtune.loops import LoopModel, polynomial_loop, state_space_loop
+
+
+@dataclass(frozen=True)
+class ThesisLoop:
+    """What the thesis loop models need (SI).
+
+    kind: "cdm-cascade" (PD behind a current loop), "state-feedback" or "zero-power".
+    dt: sample period of the outer loop (gap loop / zero-power loop) [s].
+    cascade: the current loop and timing (CascadeGains; its PID fields unused) for "cdm-cascade".
+    pd: (k_P [A/m], k_D [A s/m], tau_D [s], k_ref [A/m]); gain: (k1 [V/m], k2 [V s/m], k3 [V/A]);
+    ke: integral gain [V/(A s)] of the zero-power loop. observer, dob: their continuous blocks
+    (inputs obs.i, obs.y -> x_hat, v_hat; dob.u, dob.y -> d_hat) or None; *_method: how each is
+    discretised. zero_current_gain: K_r [m/(A s)] of paper 000 Fig. 5 on the PD's set point.
+    """
+
+    kind: str
+    mass: float
+    k_i: float
+    k_x: float
+    inductance: float
+    resistance: float
+    dt: float
+    cascade: cascade.CascadeGains | None = None
+    pd: tuple[float, float, float, float] | None = None
+    pd_method: str = "tustin"
+    gain: tuple[float, float, float] | None = None
+    ke: float | None = None
+    ke_method: str = "tustin"
+    observer: StateSpace | None = None
+    observer_method: str = "zoh"
+    dob: StateSpace | None = None
+    dob_method: str = "tustin"
+    zero_current_gain: float = 0.0
+    zero_current_method: str = "tustin"
+
+    def without(self, *parts: str) -> "ThesisLoop":
+        """The same loop with "observer", "dob" and/or "ke" (the override) taken out."""
+        changes = {p: None for p in parts if p in ("observer", "dob")}
+        return replace(self, **changes)
+
+
+def _disc(block: StateSpace, dt: float, method: str) -> StateSpace:
+    return dsc.discretize(block, dt, method) if dt else block
+
+
+def _noise_gain(blocks, wiring, command: str, dt: float) -> float:
+    """|controller| from the gap measurement to the command at Nyquist (sampled) or at s -> inf
+    (continuous) [command unit per m], with the current measurement and set points held."""
+    controller = interconnect(blocks, wiring, ["gap", "current", "velocity", "gap_ref", "i_set",
+                                               "i_applied"], [command])
+    if dt:
+        return float(np.abs(frequency_response(controller, [np.pi / dt]))[0])
+    return float(abs(controller.D[0, 0]))
+
+
+def _gap_controller(p: ThesisLoop, dt: float):
+    """PD (optionally on observer estimates), DOB and zero-current integrator, continuous when
+    dt = 0. Reads gap, current, gap_ref and i_applied (the command the plant receives); returns
+    (blocks, wiring, command signal)."""
+    k_p, k_d, tau_d, k_ref = p.pd
+    wiring = {}
+    if p.observer is not None:
+        blocks = [_disc(p.observer, dt, p.observer_method),
+                  _disc(dsc.pd_velocity_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
+        wiring.update({"obs.i": [(1.0, "current")], "obs.y": [(1.0, "gap")],
+                       "pd.pos": [(1.0, "x_hat")], "pd.vel": [(1.0, "v_hat")]})
+    else:
+        blocks = [_disc(dsc.pd_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
+        wiring["pd.meas"] = [(1.0, "gap")]
+    wiring["pd.ref"] = [(1.0, "gap_ref")]
+    if p.zero_current_gain:
+        blocks.append(_disc(dsc.integrator_block(-p.zero_current_gain, "zc", "gap_corr"), dt,
+                            p.zero_current_method))
+        wiring["zc.in"] = [(1.0, "current")]
+        wiring["pd.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
+    command = "i_ref"
+    if p.dob is not None:
+        blocks += [_disc(p.dob, dt, p.dob_method),
+                   dsc.static_block([[1.0, -1.0]], ("comp.uc", "comp.d"), ("i_comp",), dt)]
+        wiring.update({"dob.u": [(1.0, "i_applied")], "dob.y": [(1.0, "gap")],
+                       "comp.uc": [(1.0, "i_ref")], "comp.d": [(1.0, "d_hat")]})
+        command = "i_comp"
+    return blocks, wiring, command
+
+
+def _cascade_model(p: ThesisLoop, name: str, discrete: bool) -> LoopModel:
+    g = p.cascade
+    if discrete:
+        factor = round(g.gap_dt / g.current_dt)
+        inner = lift(cascade.inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
+        dt = inner.dt
+        # one sample of computation delay: the command computed at k is applied from k + 1
+        hold = unit_delay(dt, ("apply.in",), ("i_applied",))
+    else:
+        inner = cascade.inner_loop_continuous(g)
+        dt = 0.0
+        hold = dsc.static_block([[1.0]], ("apply.in",), ("i_applied",))
+    ctrl_blocks, ctrl_wiring, command = _gap_controller(p, dt)
+    noise = _noise_gain(ctrl_blocks, ctrl_wiring, command, dt)
+    blocks = [inner, hold, *ctrl_blocks]
+    wiring = dict(ctrl_wiring)
+    wiring["apply.in"] = [(1.0, command)]
+    wiring["inner.i_cmd"] = [(1.0, "i_applied")]
+    return state_space_loop(name, blocks, wiring, command, "apply.in", noise)
+
+
+def _state_plant(p: ThesisLoop) -> StateSpace:
+    """The coil with voltage input, outputs (gap, velocity, current) (thesis Eq. 2.22)."""
+    coil = dsc.coil_plant(p.mass, p.k_i, p.k_x, p.inductance, p.resistance)
+    return StateSpace(coil.A, coil.B, np.eye(3), np.zeros((3, 1)), 0.0, coil.inputs,
+                      ("gap", "velocity", "current"))
+
+
+def _state_feedback_model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
+    dt = p.dt if discrete else 0.0
+    plant = _state_plant(p)
+    if discrete:
+        plant = c2d(plant, dt)
+        hold = unit_delay(dt, ("apply.in",), ("v_applied",))
+    else:
+        hold = dsc.static_block([[1.0]], ("apply.in",), ("v_applied",))
+    integral = p.ke if p.kind == "zero-power" else None
+    ctrl = [dsc.state_feedback_block(p.gain, integral_gain=integral)]
+    wiring = {"sf.i": [(1.0, "current")]}
+    if p.observer is not None and with_observer:
+        ctrl.append(_disc(p.observer, dt, p.observer_method))
+        wiring.update({"obs.i": [(1.0, "current")], "obs.y": [(1.0, "gap")],
+                       "sf.x": [(1.0, "x_hat")], "sf.v": [(1.0, "v_hat")]})
+    elif discrete:
+        ctrl.append(dsc.backward_difference(dt, "diff", "vel_est"))
+        wiring.update({"diff.in": [(1.0, "gap")], "sf.x": [(1.0, "gap")], "sf.v": [(1.0, "vel_est")]})
+    else:
+        wiring.update({"sf.x": [(1.0, "gap")], "sf.v": [(1.0, "velocity")]})
+    if integral is not None:
+        ctrl.append(_disc(dsc.integrator_block(1.0, "xe", "x_e"), dt, p.ke_method))
+        wiring.update({"xe.in": [(1.0, "i_set"), (-1.0, "current")], "sf.e": [(1.0, "x_e")]})
+    noise = _noise_gain(ctrl, wiring, "v", dt)
+    wiring["apply.in"] = [(1.0, "v")]
+    wiring["plant.v"] = [(1.0, "v_applied")]
+    return state_space_loop(name, [plant, hold, *ctrl], wiring, "v", "apply.in", noise)
+
+
+def ideal_model(p: ThesisLoop) -> LoopModel:
+    """Model (a), the thesis's design model (see module docstring)."""
+    if p.kind == "cdm-cascade":
+        k_p, k_d, tau_d, _ = p.pd
+        # L(s) = PD(s) G(s), G = -k_i/(m s^2 + k_x), PD = (k_P (tau_D s + 1) + k_D s)/(tau_D s + 1);
+        # 1 + L = 0 is the denominator of Eq. (3.3) (ERRATA 001-10).
+        num = -p.k_i * np.array([k_p * tau_d + k_d, k_p])
+        den = np.array([p.mass * tau_d, p.mass, p.k_x * tau_d, p.k_x])
+        return polynomial_loop("ideal", num, den, abs(k_p + k_d / tau_d))
+    return _state_feedback_model(p, "ideal", discrete=False, with_observer=False)
+
+
+def continuous_model(p: ThesisLoop) -> LoopModel:
+    """Model (b), continuous (see module docstring)."""
+    if p.kind == "cdm-cascade":
+        return _cascade_model(p, "continuous", discrete=False)
+    return _state_feedback_model(p, "continuous", discrete=False)
+
+
+def as_run_model(p: ThesisLoop) -> LoopModel:
+    """Model (c), sampled as the MCU runs it (see module docstring). It decides every verdict."""
+    if p.kind == "cdm-cascade":
+        return _cascade_model(p, "as-run", discrete=True)
+    return _state_feedback_model(p, "as-run", discrete=True)
+
+
+def q_bandwidth(q_den) -> float:
+    """-3 dB frequency [rad/s] of Q(s) = 1/(a s^2 + b s + 1) (thesis Eq. 4.20), closed form of
+    (1 - a w^2)^2 + (b w)^2 = 2."""
+    a, b, _ = (float(v) for v in q_den)
+    c = b * b - 2.0 * a
+    return float(np.sqrt((-c + np.sqrt(c * c + 4.0 * a * a)) / (2.0 * a * a)))
