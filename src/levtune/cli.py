@@ -36,6 +36,13 @@ def warn(message: str) -> None:
     _console(stderr=True).print(f"[yellow]warning:[/yellow] {escape(message)}", soft_wrap=True)
 
 
+def note(message: str) -> None:
+    """Print a note on stderr: a fact worth knowing that is not a warning."""
+    from rich.markup import escape
+
+    _console(stderr=True).print(f"[cyan]note:[/cyan] {escape(message)}", soft_wrap=True)
+
+
 @app.command()
 def design(
     config: Path = CONFIG_ARG,
@@ -81,8 +88,57 @@ def design(
 
         design_plots(result, plot, step)
         typer.echo(f"wrote {plot}", err=True)
+    for message in result.notes:
+        note(message)
     for message in result.warnings:
         warn(message)
+
+
+@app.command("fit-inductance")
+def fit_inductance(
+    data: Path = typer.Argument(..., help="CSV of (gap, inductance) points, header e.g. "
+                                "'gap [mm], inductance [mH]'", show_default=False),
+    output: Optional[Path] = typer.Option(
+        None, "--output", "-o", help="write the [actuator.inductance] section to FILE.toml (never "
+        "overwrites a file this command did not write)", show_default=False),
+    gap_unit: Optional[str] = typer.Option(None, "--gap-unit", help="unit of the gap column, e.g. mm "
+                                           "(overrides the header)", show_default=False),
+    inductance_unit: Optional[str] = typer.Option(None, "--inductance-unit", help="unit of the "
+                                                  "inductance column, e.g. mH (overrides the header)",
+                                                  show_default=False),
+    gap_range: Optional[str] = typer.Option(None, "--gap-range", help="min,max gap over which L must "
+                                            "be positive and falling (gap unit) [default: the data's]",
+                                            show_default=False),
+    refine_steps: int = typer.Option(5, "--refine-steps", min=0, help="Gauss-Newton steps after the "
+                                     "linear least-squares solution"),
+) -> None:
+    """Fit L(x) = (p1 x + p2)/(x + q1) (thesis Eq. 2.23) to measured points: coefficients,
+    residuals, the inverse x = f(L) for sensorless gap estimation, and the config section."""
+    from levtune import fit_inductance as fi
+    from levtune.errors import ConfigError
+
+    try:
+        text = data.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError("no such file", file=str(data)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the file ({exc})", file=str(data)) from None
+    points = fi.read_points(text, file=str(data), gap_unit=gap_unit, inductance_unit=inductance_unit)
+    limits = fi.parse_range(gap_range, points.gap_unit, str(data))
+    result = fi.fit(points, file=str(data), gap_range=limits, refine_steps=refine_steps)
+    limits = limits or (float(points.gap.min()), float(points.gap.max()))
+    if output is not None:
+        from levtune.files import write_toml
+
+        if output.exists() and fi.MARKER not in output.read_text(encoding="utf-8", errors="replace")[:200]:
+            raise ConfigError("file exists and was not written by fit-inductance; refusing to "
+                              "overwrite it (paste the section into your config instead)", file=str(output))
+        write_toml(output, fi.section(result), header=fi.header_text(data.name, result, limits))
+    console = _console()
+    for table in fi.tables(points, result, limits):
+        console.print(table)
+    if output is not None:
+        typer.echo(f"wrote {output}", err=True)
 
 
 @app.command("sweep-kc")
@@ -247,6 +303,90 @@ def check(
         text = checker.render(reports, "text")
     typer.echo(text, nl=False)
     raise typer.Exit(checker.exit_code(reports))
+
+
+@app.command("export-header")
+def export_header(
+    config: Path = CONFIG_ARG,
+    target: Optional[str] = typer.Option(
+        None, "--target", help="stm32 (+ CMSIS-DSP arm_pid, PWM timer), c2000 (+ TI DCL initialisers) "
+        "or generic; default: [export] target, else generic", show_default=False),
+    output: Optional[Path] = typer.Option(
+        None, "--output", "-o", help="header file ('-' = stdout); default: [export] file, else "
+        "<config stem>.h next to the config", show_default=False),
+    prefix: Optional[str] = typer.Option(
+        None, "--prefix", help="prefix of every C identifier; default: [export] prefix, else levtune_",
+        show_default=False),
+    fixed: Optional[str] = typer.Option(
+        None, "--fixed", help="q15 or q31: integer controllers for FPU-less parts", show_default=False),
+    timer_clock: Optional[str] = typer.Option(
+        None, "--timer-clock", help="stm32 timer clock [Hz], e.g. 216e6 or '216 MHz' (default 216 MHz)",
+        show_default=False),
+    force: bool = typer.Option(False, "--force", help="export even when the loop as run is unstable "
+                               "(the header then carries a warning)"),
+) -> None:
+    """Write the C99 header the firmware ships: the discrete controllers exactly as analysed."""
+    from levtune import header
+    from levtune.config import load_config
+    from levtune.errors import ConfigError
+    cfg = load_config(config)
+    try:
+        settings = header.settings_for(cfg, target=target, prefix=prefix, fixed=fixed,
+                                       timer_clock=timer_clock, force=force)
+        result = header.render(header.design_for_export(cfg, force), config_name=config.name,
+                               config_bytes=config.read_bytes(), settings=settings)
+    except Exception as exc:
+        _reraise_with_file(exc, config)
+    if output is not None and str(output) == "-":
+        typer.echo(result.text, nl=False)
+    else:
+        path = output if output is not None else config.parent / header.header_filename(cfg, config)
+        if path.is_dir():
+            raise ConfigError("is a directory; give the header's file name", file=str(path))
+        changed = header.write_header(path, result.text)
+        typer.echo(f"{'wrote' if changed else 'unchanged'} {path}", err=True)
+    for message in result.warnings:
+        warn(message)
+
+
+@app.command()
+def trace(
+    config: Path = CONFIG_ARG,
+    loop: str = typer.Option(..., "--loop", help="current, gap, zero-current, state-feedback, observer "
+                             "or dob", show_default=False),
+    input: Path = typer.Option(..., "--input", "-i", help="CSV with a header row naming the step "
+                               "function's arguments (current: i_ref, i_meas; gap: gap_ref, gap_meas; "
+                               "zero-current: i_meas), absolute SI values", show_default=False),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="write the CSV to FILE "
+                                          "instead of stdout", show_default=False),
+) -> None:
+    """Run levtune's reference difference equations (float32, exactly as the header computes)
+    on an input sequence; prints the inputs and the step function's outputs as CSV."""
+    from levtune import header, reference
+    from levtune.config import load_config
+    from levtune.errors import ConfigError
+
+    cfg = load_config(config)
+    try:
+        block = reference.block_for_loop(header.design_for_export(cfg), loop)
+    except Exception as exc:
+        _reraise_with_file(exc, config)
+    try:
+        text = input.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError("no such file", file=str(input)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the file ({exc})", file=str(input)) from None
+    columns = reference.parse_trace_csv(text, block, str(input))
+    result = reference.trace(block, columns, cfg.drive.dc_link)
+    csv_text = reference.format_trace_csv(columns, result)
+    if output is None:
+        typer.echo(csv_text, nl=False)
+    else:
+        from levtune.files import write_atomic
+
+        write_atomic(output, csv_text)
+        typer.echo(f"wrote {output}", err=True)
 
 
 def _reraise_with_file(exc: Exception, config: Path):

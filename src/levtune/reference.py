@@ -218,6 +218,18 @@ LOOPS = {"current": "current", "gap": "gap", "zero-current": "zero_current",
 """``levtune trace --loop`` names and the blocks they run."""
 
 
+def block_for_loop(design, loop: str) -> Block:
+    """The block ``levtune trace --loop LOOP`` runs; ConfigError for an unknown or absent loop."""
+    if loop not in LOOPS:
+        raise ConfigError(f"unknown loop {loop!r}; valid: {', '.join(LOOPS)}", key="--loop")
+    found = blocks(design)
+    name = LOOPS[loop]
+    if name not in found:
+        have = ", ".join(k for k, v in LOOPS.items() if v in found)
+        raise ConfigError(f"this config has no {loop} loop (it has: {have})", key="--loop")
+    return found[name]
+
+
 # ---------------------------------------------------------------------------------------------
 # The evaluation plan shared by the header and the reference
 

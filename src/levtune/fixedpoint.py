@@ -1,0 +1,526 @@
+"""Fixed-point controllers (``export-header --fixed q15|q31``) for parts without an FPU.
+
+Every signal is an integer q with value = q 2^E (a power-of-two LSB per quantity: metres,
+amperes, volts), every state an int32 with its own exponent (from a bound on its range), every
+coefficient an integer multiplier with a power-of-two divisor (a = M / 2^F, the form ST's MCSDK
+uses for its PID gains). One term is  rshift_round(M * v, F)  in int64, rounded half away from
+zero (portable: no right shift of a negative number). Outputs are clamped like the float blocks
+(same conditional integration) and saturated to their type; states saturate to int32.
+
+q15: int16 signals and multipliers; q31: int32 signals and multipliers; both: int32 states, int64
+products and sums. The coefficients come from the same analysed matrices as the float header
+(``reference.Block``); the gap loop with the quantised coefficients is analysed as run again.
+:class:`IntController` is the exact Python reference of the integer C (Python ints).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from levtune import reference
+from levtune.errors import ConfigError
+
+FORMATS = {"q15": (16, 16), "q31": (32, 32)}
+"""format: (signal bits, multiplier bits); states are int32 in both."""
+STATE_BITS = 32
+STATE_HEADROOM = 4.0
+"""Integrator states get this many times the range their output clamp needs."""
+
+
+@dataclass(frozen=True)
+class QTerm:
+    multiplier: int
+    shift: int
+    variable: tuple[str, int]
+    scaled: float
+    """The exact coefficient in integer units (a 2^(E_source - E_dest)); the term is
+    multiplier / 2^shift of it."""
+
+    @property
+    def identity(self) -> bool:
+        return self.multiplier == 1 and self.shift == 0
+
+    @property
+    def error(self) -> float:
+        """|coefficient rounding| in integer units per unit of the source."""
+        return abs(self.multiplier / 2.0 ** self.shift - self.scaled)
+
+
+@dataclass(frozen=True)
+class QBlock:
+    """A block in fixed point (see module docstring); exponents are value = q 2^E."""
+
+    block: reference.Block
+    fmt: str
+    arg_exp: tuple[int, ...]
+    signal_exp: tuple[int, ...]
+    signal_offset: tuple[int, ...]
+    state_exp: tuple[int, ...]
+    state_bound: tuple[float, ...]
+    output_exp: tuple[int, ...]
+    output_offset: tuple[int, ...]
+    output_clamp: tuple[tuple[int, int] | None, ...]
+    outputs: tuple[tuple[QTerm, ...], ...]
+    states: tuple[tuple[QTerm, ...], ...]
+    freeze: tuple[tuple[int, int, int], ...]
+    output_error: tuple[float, ...]
+    state_error: tuple[float, ...]
+    max_relative_coefficient_error: float
+
+
+@dataclass(frozen=True)
+class Quantised:
+    fmt: str
+    exponents: dict
+    blocks: dict
+    duty: tuple
+    gap_analysis: object
+    warnings: tuple[str, ...] = field(default=())
+
+
+def _bits(fmt: str) -> tuple[int, int]:
+    if fmt not in FORMATS:
+        raise ConfigError(f"unknown fixed-point format {fmt!r}; valid: {', '.join(FORMATS)}", key="--fixed")
+    return FORMATS[fmt]
+
+
+def exponent_for(full_scale: float, bits: int) -> int:
+    """Smallest E with full_scale <= (2^(bits-1) - 1) 2^E."""
+    return int(math.ceil(math.log2(full_scale / (2 ** (bits - 1) - 1))))
+
+
+def quantity_exponents(design, fmt: str) -> dict[str, int]:
+    """LSB exponent per unit: "m" covers twice the largest gap, "A" twice the largest current
+    limit, "V" the DC link (the clamp)."""
+    bits, _ = _bits(fmt)
+    cfg = design.config
+    return {
+        "m": exponent_for(2.0 * max(abs(v) for v in cfg.actuator.gap_range), bits),
+        "A": exponent_for(2.0 * max(abs(v) for v in cfg.drive.current_limits), bits),
+        "V": exponent_for(cfg.drive.dc_link, bits),
+    }
+
+
+def rshift_round(v: int, s: int) -> int:
+    """v / 2^s rounded half away from zero (the C helper, exactly)."""
+    if s == 0:
+        return v
+    half = 1 << (s - 1)
+    return (v + half) >> s if v >= 0 else -((half - v) >> s)
+
+
+def saturate(v: int, bits: int) -> int:
+    high = (1 << (bits - 1)) - 1
+    return high if v > high else (-high - 1 if v < -high - 1 else v)
+
+
+def to_q(value: float, exponent: int) -> int:
+    """Round a value to its integer representation (half away from zero)."""
+    x = value / 2.0 ** exponent
+    return int(math.floor(abs(x) + 0.5)) * (1 if x >= 0 else -1)
+
+
+def make_term(a: float, source_exp: int, dest_exp: int, variable, mult_bits: int, what: str) -> QTerm:
+    scaled = a * 2.0 ** (source_exp - dest_exp)
+    if scaled == 1.0:
+        return QTerm(1, 0, variable, scaled)
+    limit = 2 ** (mult_bits - 1) - 1
+    if abs(scaled) > limit:
+        raise ConfigError(f"fixed point: coefficient {what} = {a:.6g} does not fit the {mult_bits}-bit "
+                          "multiplier at these signal scalings")
+    shift = max(0, min(62, int(math.floor(math.log2(limit / abs(scaled))))))
+    m = int(round(scaled * 2.0 ** shift))
+    while abs(m) > limit:
+        shift -= 1
+        m = int(round(scaled * 2.0 ** shift))
+    return QTerm(m, shift, variable, scaled)
+
+
+def _state_bounds(block: reference.Block, signal_fs: list[float]) -> list[float]:
+    """|x_i| bounds [state units]: integrators from their output clamp (x STATE_HEADROOM), other
+    states from the l1 norm of their impulse response to the signals and integrators."""
+    n = block.n_states
+    bound = [math.nan] * n
+    integ = {}
+    for state, out in block.integrators:
+        o = block.outputs[out]
+        if o.clamp is None:
+            raise ConfigError(f"fixed point: {block.title} has an integrator without an output clamp")
+        span = max(abs(o.clamp[0] - o.offset), abs(o.clamp[1] - o.offset))
+        integ[state] = STATE_HEADROOM * span / abs(block.C[out, state])
+    for i, b in integ.items():
+        bound[i] = b
+    rest = [i for i in range(n) if i not in integ]
+    if rest:
+        A = block.A[np.ix_(rest, rest)]
+        if rest and max(abs(np.linalg.eigvals(A))) >= 1.0:
+            raise ConfigError(f"fixed point: cannot bound the states of {block.title}")
+        src = np.column_stack([block.B[rest, :]] + ([block.A[np.ix_(rest, list(integ))]] if integ else []))
+        fs = np.array(signal_fs + [integ[i] for i in integ])
+        total = np.zeros(len(rest))
+        power = src.copy()
+        for _ in range(20000):
+            total += np.abs(power) @ fs
+            power = A @ power
+            if np.max(np.abs(power) @ fs) < 1e-12 * max(np.max(total), 1e-300):
+                break
+        for k, i in enumerate(rest):
+            bound[i] = 2.0 * max(total[k], 1e-30)
+    return bound
+
+
+def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) -> QBlock:
+    sig_bits, mult_bits = _bits(fmt)
+    units = dict(block.args)
+    arg_exp = tuple(exponents[u] for _, u in block.args)
+    signal_exp, signal_offset, signal_fs = [], [], []
+    for s in block.signals:
+        e = exponents[units[s.plus]]
+        signal_exp.append(e)
+        signal_offset.append(to_q(s.offset, e))
+        fs = (2 ** (sig_bits - 1)) * 2.0 ** e * (2 if s.minus else 1)
+        signal_fs.append(fs)
+    bounds = _state_bounds(block, signal_fs)
+    state_exp = tuple(exponent_for(b, STATE_BITS) for b in bounds)
+    output_exp = tuple(exponents[o.unit] for o in block.outputs)
+
+    def row(Cm, Dm, i, dest, tag):
+        terms = [make_term(Cm[i, k], state_exp[k], dest, ("x", k), mult_bits, f"{tag}[{i}][x{k}]")
+                 for k in range(block.n_states) if Cm[i, k] != 0]
+        terms += [make_term(Dm[i, j], signal_exp[j], dest, ("s", j), mult_bits, f"{tag}[{i}][{block.signals[j].name}]")
+                  for j in range(len(block.signals)) if Dm[i, j] != 0]
+        return tuple(terms)
+
+    outputs = tuple(row(block.C, block.D, i, output_exp[i], f"{block.name} C/D") for i in range(len(block.outputs)))
+    states = tuple(row(block.A, block.B, i, state_exp[i], f"{block.name} A/B") for i in range(block.n_states))
+    clamps = tuple(None if o.clamp is None else (to_q(o.clamp[0], e), to_q(o.clamp[1], e))
+                   for o, e in zip(block.outputs, output_exp))
+    freeze = tuple((st, out, int(np.sign(block.C[out, st]))) for st, out in block.integrators
+                   if block.outputs[out].clamp is not None and block.C[out, st] != 0)
+    src_max = {("s", j): signal_fs[j] / 2.0 ** signal_exp[j] for j in range(len(block.signals))}
+    src_max.update({("x", k): bounds[k] / 2.0 ** state_exp[k] for k in range(block.n_states)})
+
+    def worst(terms, dest):
+        units_err = sum(t.error * src_max[t.variable] + (0.5 if t.shift else 0.0) for t in terms)
+        return units_err * 2.0 ** dest
+
+    rel = max([t.error / abs(t.scaled) for rows in (outputs, states) for r in rows for t in r] or [0.0])
+    return QBlock(
+        block, fmt, arg_exp, tuple(signal_exp), tuple(signal_offset), state_exp, tuple(bounds), output_exp,
+        tuple(to_q(o.offset, e) for o, e in zip(block.outputs, output_exp)), clamps, outputs, states, freeze,
+        tuple(worst(r, e) for r, e in zip(outputs, output_exp)),
+        tuple(worst(r, e) for r, e in zip(states, state_exp)), rel,
+    )
+
+
+def dequantised(q: QBlock) -> reference.Block:
+    """The block with the quantised coefficients, back in float64 (for the as-run analysis)."""
+    b = q.block
+    A, B, C, D = (np.zeros_like(m) for m in (b.A, b.B, b.C, b.D))
+    for i, terms in enumerate(q.outputs):
+        for t in terms:
+            value = t.multiplier / 2.0 ** t.shift
+            k = t.variable[1]
+            if t.variable[0] == "x":
+                C[i, k] = value * 2.0 ** (q.output_exp[i] - q.state_exp[k])
+            else:
+                D[i, k] = value * 2.0 ** (q.output_exp[i] - q.signal_exp[k])
+    for i, terms in enumerate(q.states):
+        for t in terms:
+            value = t.multiplier / 2.0 ** t.shift
+            k = t.variable[1]
+            if t.variable[0] == "x":
+                A[i, k] = value * 2.0 ** (q.state_exp[i] - q.state_exp[k])
+            else:
+                B[i, k] = value * 2.0 ** (q.state_exp[i] - q.signal_exp[k])
+    from dataclasses import replace
+
+    return replace(b, A=A, B=B, C=C, D=D)
+
+
+def quantise(design, fmt: str) -> Quantised:
+    """Every block of ``design`` in ``fmt``, the duty conversion, and the as-run analysis of the
+    gap loop with the quantised gap PID."""
+    from levtune.loops import analyse
+    from levtune.lti import StateSpace
+
+    sig_bits, mult_bits = _bits(fmt)
+    exps = quantity_exponents(design, fmt)
+    blocks = {name: quantise_block(b, fmt, exps) for name, b in reference.blocks(design).items()}
+    duty_exp = -(sig_bits - 1)
+    duty = (make_term(1.0 / (2.0 * design.config.drive.dc_link), exps["V"], duty_exp, ("s", 0), mult_bits,
+                      "duty scale"), 1 << (sig_bits - 2), (1 << (sig_bits - 1)) - 1)
+    gap = dequantised(blocks["gap"])
+    # back to the analysed (ref, meas) input form: B_ref = B'_e, B_meas = B'_y - B'_e
+    if gap.B.shape[1] == 2:
+        Bq = np.column_stack([gap.B[:, 0], gap.B[:, 1] - gap.B[:, 0]])
+        Dq = np.column_stack([gap.D[:, 0], gap.D[:, 1] - gap.D[:, 0]])
+    else:
+        Bq = np.column_stack([gap.B[:, 0], -gap.B[:, 0]])
+        Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
+    analysed = gap.analysed
+    variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
+    gap_analysis = analyse(reference.as_run_variant(design.gains, variant, f"as-run with {fmt} gap PID"))
+    warnings = []
+    if not gap_analysis.stable:
+        warnings.append(f"fixed point {fmt}: the loop with the quantised gap PID is UNSTABLE as run")
+    return Quantised(fmt, exps, blocks, duty, gap_analysis, tuple(warnings))
+
+
+# ---------------------------------------------------------------------------------------------
+# Python reference of the integer C
+
+
+class IntController:
+    """One QBlock in exact integer arithmetic, as the emitted C computes it."""
+
+    def __init__(self, q: QBlock):
+        self.q = q
+        self.sig_bits = FORMATS[q.fmt][0]
+        self.index = {name: i for i, name in enumerate(q.block.arg_names)}
+        self.reset()
+
+    def reset(self) -> None:
+        self.x = [0] * self.q.block.n_states
+
+    def step(self, *args: int) -> list[int]:
+        q, b = self.q, self.q.block
+        s = []
+        for sig, off in zip(b.signals, q.signal_offset):
+            v = int(args[self.index[sig.plus]])
+            if sig.minus is not None:
+                v -= int(args[self.index[sig.minus]])
+            elif off:
+                v -= off
+            s.append(v)
+        values = {"x": self.x, "s": s}
+        y, sat = [], []
+        for i, terms in enumerate(q.outputs):
+            v = _sum(terms, values) + q.output_offset[i]
+            flag = 0
+            if q.output_clamp[i] is not None:
+                lo, hi = q.output_clamp[i]
+                if v > hi:
+                    v, flag = hi, 1
+                elif v < lo:
+                    v, flag = lo, -1
+            y.append(saturate(v, self.sig_bits))
+            sat.append(flag)
+        nxt = [saturate(_sum(terms, values), STATE_BITS) for terms in q.states]
+        for state, out, sign in q.freeze:
+            d = (nxt[state] > self.x[state]) - (nxt[state] < self.x[state])
+            if sat[out] and sat[out] * sign * d > 0:
+                nxt[state] = self.x[state]
+        self.x = nxt
+        return y
+
+    def run(self, columns: dict) -> np.ndarray:
+        self.reset()
+        data = [np.asarray(columns[name]).astype(np.int64) for name in self.q.block.arg_names]
+        n = len(data[0]) if data else 0
+        return np.array([self.step(*(int(d[k]) for d in data)) for k in range(n)], dtype=np.int64).reshape(n, -1)
+
+
+def _sum(terms, values) -> int:
+    total = 0
+    for t in terms:
+        v = values[t.variable[0]][t.variable[1]]
+        total += v if t.identity else rshift_round(t.multiplier * v, t.shift)
+    return total
+
+
+def duty_q(quantised: Quantised, v: int) -> int:
+    term, half, top = quantised.duty
+    d = half + rshift_round(term.multiplier * int(v), term.shift)
+    return top if d > top else (0 if d < 0 else d)
+
+
+# ---------------------------------------------------------------------------------------------
+# C emission
+
+
+def _ctype(fmt: str) -> str:
+    return "int16_t" if FORMATS[fmt][0] == 16 else "int32_t"
+
+
+def _lit(v: int) -> str:
+    return f"((int64_t){v})" if v < 0 else f"(int64_t){v}"
+
+
+def emit(w, quantised: Quantised) -> None:
+    """Helpers, scaling macros and integer blocks into the header Writer ``w``."""
+    fmt = quantised.fmt
+    p, up = w.prefix, w.up
+    t = _ctype(fmt)
+    sig_bits = FORMATS[fmt][0]
+    exps = quantised.exponents
+    w.comment(
+        f"FIXED POINT {fmt}: integer controllers for parts without an FPU.",
+        "Every signal is an integer q with value = q * 2^E; every coefficient M / 2^F; each term is\n"
+        "rshift_round(M * v, F) in int64, rounded half away from zero (no right shift of a negative\n"
+        f"number). Signals and multipliers {sig_bits}-bit, states int32, products and sums int64.",
+        "Scaling (LSB = 2^E):\n"
+        + "".join(f"  {unit}: E = {e}, 1 LSB = {2.0 ** e:.6g} {unit}, full scale +-{(2 ** (sig_bits - 1) - 1) * 2.0 ** e:.6g} {unit}\n"
+                  for unit, e in exps.items()),
+        "Worst-case rounding: see each block (coefficient rounding on the largest signal plus\n"
+        "0.5 LSB per rounded term, per step).",
+        f"Gap loop with the quantised gap PID, as run: {_margins(quantised.gap_analysis)}.",
+    )
+    for unit, e in exps.items():
+        name = {"m": "GAP", "A": "CURRENT", "V": "VOLTAGE"}[unit]
+        w.define(f"Q_{name}_EXP", f"({e})", f"{unit} = q * 2^E")
+    w.line(f"static inline int64_t {p}q_rshift(int64_t v, unsigned int s)\n{{\n"
+           "    int64_t half;\n    if (s == 0u) {\n        return v;\n    }\n"
+           "    half = (int64_t)1 << (s - 1u);\n"
+           "    return v >= 0 ? (v + half) >> s : -((half - v) >> s);\n}")
+    w.line(f"static inline int32_t {p}q_sat32(int64_t v)\n{{\n"
+           "    return v > INT32_MAX ? INT32_MAX : (v < INT32_MIN ? INT32_MIN : (int32_t)v);\n}")
+    if sig_bits == 16:
+        w.line(f"static inline int16_t {p}q_sat16(int64_t v)\n{{\n"
+               "    return v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : (int16_t)v);\n}")
+    w.line()
+    for q in quantised.blocks.values():
+        _emit_block(w, q)
+    term, half, top = quantised.duty
+    w.comment(f"Bipolar H-bridge duty in Q{sig_bits - 1} (2^{sig_bits - 1} = 1): duty = 0.5 + v / (2 V_dc), "
+              f"clamped to [0, {top}].")
+    w.line(f"static inline {t} {p}duty_from_voltage({t} v)\n{{\n"
+           f"    int64_t d = (int64_t){half} + {_term_c(w, term, 'v')};\n"
+           f"    return ({t})(d > {top} ? {top} : (d < 0 ? 0 : d));\n}}")
+    w.line()
+
+
+def _margins(a) -> str:
+    from levtune.header import _margins as margins
+
+    return margins(a)
+
+
+def _term_c(w, term: QTerm, var: str) -> str:
+    if term.identity:
+        return f"(int64_t){var}"
+    return f"{w.prefix}q_rshift({_lit(term.multiplier)} * {var}, {term.shift}u)"
+
+
+def _emit_block(w, q: QBlock) -> None:
+    b = q.block
+    p, up = w.prefix, w.up
+    B = b.name.upper()
+    t = _ctype(q.fmt)
+    sig_bits = FORMATS[q.fmt][0]
+    sat = f"{p}q_sat16" if sig_bits == 16 else f"{p}q_sat32"
+    units = dict(b.args)
+    w.comment(
+        f"{b.title} in {q.fmt}, sample time {b.dt:g} s ({b.method}): same block as the float header.",
+        "Arguments: " + ", ".join(f"{a} [{u}] as q * 2^{e}" for (a, u), e in zip(b.args, q.arg_exp)),
+        "Outputs: " + ", ".join(f"{o.name} [{o.unit}] as q * 2^{e}" for o, e in zip(b.outputs, q.output_exp)),
+        "States: " + ", ".join(f"x[{i}] * 2^{e} (|x| <= {bd:.3g})" for i, (e, bd) in enumerate(zip(q.state_exp, q.state_bound))),
+        f"Coefficient rounding: at most {q.max_relative_coefficient_error:.3g} relative.",
+        "Worst-case rounding per step: "
+        + ", ".join(f"{o.name} {err:.3g} {o.unit}" for o, err in zip(b.outputs, q.output_error))
+        + "; " + ", ".join(f"x[{i}] {err:.3g}" for i, err in enumerate(q.state_error)) + " (state units).",
+    )
+    for i, (o, c) in enumerate(zip(b.outputs, q.output_clamp)):
+        if c is not None:
+            w.define(f"{B}_{o.name.upper()}_QMIN", f"({c[0]})", f"{o.clamp[0]:.6g} {o.unit}")
+            w.define(f"{B}_{o.name.upper()}_QMAX", f"({c[1]})", f"{o.clamp[1]:.6g} {o.unit}")
+    state_type = f"{p}{b.name}_state"
+    n = b.n_states
+    w.line(f"typedef struct {{\n    int32_t x[{max(n, 1)}];\n}} {state_type};")
+    w.line()
+    w.line(f"static inline void {p}{b.name}_init({state_type} *s)\n{{")
+    for i in range(max(n, 1)):
+        w.line(f"    s->x[{i}] = 0;")
+    w.line("}")
+    w.line()
+    single = len(b.outputs) == 1
+    args = ", ".join(f"{t} {a}" for a in b.arg_names)
+    extra = "" if single else f", {t} out[{len(b.outputs)}]"
+    w.line(f"static inline {t if single else 'void'} {p}{b.name}_step({state_type} *s, {args}{extra})\n{{")
+    used = {tt.variable[1] for rows in (q.outputs, q.states) for r in rows for tt in r if tt.variable[0] == "s"}
+    used_args = set()
+    for j, (sig, off) in enumerate(zip(b.signals, q.signal_offset)):
+        if j not in used:
+            continue
+        if sig.minus is not None:
+            rhs = f"(int64_t){sig.plus} - (int64_t){sig.minus}"
+            used_args |= {sig.plus, sig.minus}
+        elif off:
+            rhs = f"(int64_t){sig.plus} - {_lit(off)}"
+            used_args.add(sig.plus)
+        else:
+            rhs = f"(int64_t){sig.plus}"
+            used_args.add(sig.plus)
+        w.line(f"    const int64_t {sig.name} = {rhs};")
+    for a in b.arg_names:
+        if a not in used_args:
+            w.line(f"    (void){a};")
+
+    def var(v):
+        return f"(int64_t)s->x[{v[1]}]" if v[0] == "x" else b.signals[v[1]].name
+
+    def expr(terms):
+        parts = [(var(tt.variable) if tt.identity else
+                  f"{p}q_rshift({_lit(tt.multiplier)} * {var(tt.variable)}, {tt.shift}u)") for tt in terms]
+        return " + ".join(parts) if parts else "0"
+
+    frozen = {out for _, out, _ in q.freeze}
+    for i, terms in enumerate(q.outputs):
+        o = b.outputs[i]
+        w.line(f"    int64_t y{i} = {expr(terms)}" + (f" + {_lit(q.output_offset[i])};" if q.output_offset[i] else ";"))
+        if q.output_clamp[i] is not None:
+            lo, hi = f"{up}{B}_{o.name.upper()}_QMIN", f"{up}{B}_{o.name.upper()}_QMAX"
+            if i in frozen:
+                w.line(f"    int sat{i} = 0;")
+                w.line(f"    if (y{i} > {hi}) {{\n        y{i} = {hi};\n        sat{i} = 1;\n"
+                       f"    }} else if (y{i} < {lo}) {{\n        y{i} = {lo};\n        sat{i} = -1;\n    }}")
+            else:
+                w.line(f"    if (y{i} > {hi}) {{\n        y{i} = {hi};\n    }} else if (y{i} < {lo}) {{\n        y{i} = {lo};\n    }}")
+    if n:
+        w.line(f"    int32_t x_next[{n}];")
+    for i, terms in enumerate(q.states):
+        w.line(f"    x_next[{i}] = {p}q_sat32({expr(terms)});")
+    for state, out, sign in q.freeze:
+        rising, falling = (">", "<") if sign > 0 else ("<", ">")
+        w.line(f"    if ((sat{out} > 0 && x_next[{state}] {rising} s->x[{state}]) || "
+               f"(sat{out} < 0 && x_next[{state}] {falling} s->x[{state}])) {{\n"
+               f"        x_next[{state}] = s->x[{state}];\n    }}")
+    for i in range(n):
+        w.line(f"    s->x[{i}] = x_next[{i}];")
+    if single:
+        w.line(f"    return {sat}(y0);")
+    else:
+        for i in range(len(b.outputs)):
+            w.line(f"    out[{i}] = {sat}(y{i});")
+    w.line("}")
+    w.line()
+
+
+def sensor_terms(scales: dict, fmt: str, design) -> dict:
+    """counts -> q per sensor: (term, offset_q, exponent)."""
+    sig_bits, mult_bits = _bits(fmt)
+    exps = quantity_exponents(design, fmt)
+    out = {}
+    for name, (scale, offset, unit) in scales.items():
+        e = exps[unit]
+        out[name] = (make_term(scale, 0, e, ("s", 0), mult_bits, f"{name} sensor scale"), to_q(offset, e), e)
+    return out
+
+
+def emit_sensors(w, scales: dict, fmt: str, design) -> None:
+    t = _ctype(fmt)
+    sat = f"{w.prefix}q_sat16" if FORMATS[fmt][0] == 16 else f"{w.prefix}q_sat32"
+    for name, (term, off, e) in sensor_terms(scales, fmt, design).items():
+        w.line(f"/* {name}: ADC counts -> q * 2^{e} */")
+        w.line(f"static inline {t} {w.prefix}{name}_from_counts(uint32_t counts)\n{{\n"
+               f"    return {sat}({_term_c(w, term, '(int64_t)counts')} + {_lit(off)});\n}}")
+        w.line()
+
+
+def sensor_q(term_off, counts: int, fmt: str) -> int:
+    term, off, _ = term_off
+    v = (counts if term.identity else rshift_round(term.multiplier * counts, term.shift)) + off
+    return saturate(v, FORMATS[fmt][0])

@@ -1,0 +1,177 @@
+"""Vendor controller libraries: CMSIS-DSP arm_pid (STM32) and TI C2000 DCL, against levtune's blocks.
+
+CMSIS-DSP ``arm_pid_f32`` is a *different controller* from the one levtune analyses: incremental
+(velocity) form y[n] = y[n-1] + A0 e[n] + A1 e[n-1] + A2 e[n-2] with A0 = Kp + Ki Ts + Kd/Ts,
+A1 = -Kp - 2 Kd/Ts, A2 = Kd/Ts (backward-Euler integral, backward-difference derivative), no
+derivative filter, no anti-windup, derivative on the error. :func:`arm_pid` builds it as a block
+and analyses the as-run loop with it in place of the PID (``reference.as_run_variant``).
+
+TI DCL's PI and PID are exact rewritings of levtune's discrete blocks (the same transfer
+functions for any discretisation method, derived here from the analysed matrices):
+
+- ``DCL_runPI_C3`` (parallel PI): u = Kp e + i10, i10 += Ki e. With levtune's one-state PI
+  (x+ = x + B e, u = C x + D e): Ki = C B, Kp = D - C B.
+- ``DCL_runPID_C2`` (ideal/series PID, derivative on the feedback yk, set-point weight Kr = 1):
+  u = Kp (e - v4) + i10, i10 += Kp Ki e, v4 = Kd c1 (1 - z^-1)/(1 + c2 z^-1) yk.
+- ``DCL_runPID_C3`` (parallel PID, derivative on the error): u = Kp e + i10 + v4, i10 += Ki e,
+  v4 = Kd c1 (1 - z^-1)/(1 + c2 z^-1) e.
+  c2 = -a (the discrete derivative-filter pole), c1 = (1 + c2)/T (the relation DCL_updatePID
+  checks), Kd absorbs the rest.
+
+DCL's update functions reject negative gains, so for the air-gap loop (K_PID < 0) the DCL values
+are sign-normalised: the controller is fed rk = x0 - gap_ref, yk = x0 - gap_meas (displacement
+towards the stator), so e_DCL = rk - yk = gap_meas - gap_ref and every gain is positive; its
+output is the current-reference deviation, unchanged in sign. The current PI's gains are already
+positive with e = i_ref - i_meas. DCL's saturation logic (integration stops while the output is
+clamped, either direction) and float32 operation order differ from levtune's reference; in the
+linear range the difference equations are the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from levtune.lti import StateSpace, ss
+
+DCL_VERSION = "TI C2000Ware DCL v3.4 (DCL_VERSION 3040000, DCLF32.h)"
+"""The DCL release whose DCL_PI / DCL_PID layout the c2000 initialisers follow."""
+
+
+# ---------------------------------------------------------------------------------------------
+# CMSIS-DSP arm_pid_f32
+
+
+@dataclass(frozen=True)
+class ArmPid:
+    """CMSIS-DSP arm_pid coefficients of the air-gap PID and the as-run analysis of that variant.
+
+    kp [A/m], ki [A/(m s)], kd [A s/m]: parallel-form gains of the designed PID (K_PID,
+    K_PID/T_N, K_PID T_V); ts [s]; a0, a1, a2 [A/m]; instance_ki = ki ts and instance_kd = kd/ts
+    are the per-sample gains ``arm_pid_init_f32`` expects in the instance's Ki, Kd fields.
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    ts: float
+    a0: float
+    a1: float
+    a2: float
+    analysis: object
+    block: StateSpace
+
+    @property
+    def instance_ki(self) -> float:
+        return self.ki * self.ts
+
+    @property
+    def instance_kd(self) -> float:
+        return self.kd / self.ts
+
+
+def arm_pid_block(a0, a1, a2, ts, name="pid", out="i_ref") -> StateSpace:
+    """arm_pid_f32 as a discrete block: states (y[n-1], e[n-1], e[n-2]), e = ref - meas,
+    inputs (name.ref, name.meas), output ``out``."""
+    b = np.array([a0, 1.0, 0.0])
+    return ss([[1.0, a1, a2], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]], np.column_stack([b, -b]),
+              [[1.0, a1, a2]], [[a0, -a0]], ts, inputs=(f"{name}.ref", f"{name}.meas"), outputs=(out,))
+
+
+def arm_pid(design) -> ArmPid:
+    """The arm_pid variant of ``design``'s air-gap PID, analysed as run (loops.analyse)."""
+    from levtune.loops import analyse
+    from levtune.reference import as_run_variant
+
+    g = design.gains
+    kp, ki, kd, ts = g.k_pid, g.k_pid / g.tn, g.k_pid * g.tv, g.gap_dt
+    a0, a1, a2 = kp + ki * ts + kd / ts, -kp - 2.0 * kd / ts, kd / ts
+    block = arm_pid_block(a0, a1, a2, ts)
+    analysis = analyse(as_run_variant(g, block, "as-run with arm_pid"))
+    return ArmPid(kp, ki, kd, ts, a0, a1, a2, analysis, block)
+
+
+def timer_arr(timer_clock: float, pwm_frequency: float) -> tuple[int, float]:
+    """Auto-reload value of a centre-aligned (up-down) timer, ARR = f_clk / (2 f_pwm), rounded
+    to the nearest integer; returns (ARR, the PWM frequency it gives [Hz])."""
+    arr = int(round(timer_clock / (2.0 * pwm_frequency)))
+    return arr, (timer_clock / (2.0 * arr) if arr > 0 else float("nan"))
+
+
+# ---------------------------------------------------------------------------------------------
+# TI C2000 DCL
+
+
+@dataclass(frozen=True)
+class DclController:
+    """DCL_PI or DCL_PID values for one levtune block (see module docstring).
+
+    kind: "DCL_PI" or "DCL_PID"; run: the DCL function they are meant for; fields: struct member
+    -> value (gains, filter coefficients, limits); rk, yk: what to pass (C expressions of the
+    step-function arguments, with the prefix's macros); offset: feed-forward to add to the DCL
+    output; reason: why the block is not representable ('' when it is).
+    """
+
+    kind: str
+    run: str
+    form: str
+    fields: dict
+    rk: str
+    yk: str
+    offset_macro: str
+    normalised: bool
+    reason: str = ""
+
+
+def dcl_pi(block) -> DclController:
+    """DCL_PI (DCL_runPI_C3, parallel form) for a one-state PI block reading e only."""
+    A, B, C, D = block.A, block.B, block.C, block.D
+    if A.shape != (1, 1) or A[0, 0] != 1.0 or B.shape[1] != 1 or block.signals[0].minus is None:
+        return DclController("DCL_PI", "DCL_runPI_C3", "parallel", {}, "", "", "", False,
+                             "not a one-state PI on the error")
+    ki = float(C[0, 0] * B[0, 0])
+    kp = float(D[0, 0] - ki)
+    lo, hi = block.outputs[0].clamp
+    off = block.outputs[0].offset
+    fields = {"Kp": kp, "Ki": ki, "Umax": hi - off, "Umin": lo - off, "Imax": hi - off, "Imin": lo - off}
+    reason = "" if kp > 0 and ki >= 0 else f"DCL needs Kp > 0 and Ki >= 0 (Kp = {kp:.6g}, Ki = {ki:.6g})"
+    sig = block.signals[0]
+    return DclController("DCL_PI", "DCL_runPI_C3", "parallel", fields, sig.plus, sig.minus, "", False, reason)
+
+
+def dcl_pid(block) -> DclController:
+    """DCL_PID for the air-gap PID block, sign-normalised (see module docstring):
+    DCL_runPID_C2 (ideal form) for the derivative on the measurement, DCL_runPID_C3 (parallel)
+    for the derivative on the error."""
+    A, B, C, D, T = block.A, block.B, block.C, block.D, block.dt
+    names = [s.name for s in block.signals]
+    lo, hi = block.outputs[0].clamp
+    off = block.outputs[0].offset
+    limits = {"Umax": hi - off, "Umin": lo - off}
+    on_measurement = names == ["e", "y"]
+    run = "DCL_runPID_C2" if on_measurement else "DCL_runPID_C3"
+    form = "ideal (series): Ki and Kd are multiplied by Kp" if on_measurement else "parallel"
+    if A.shape != (2, 2) or A[0, 0] != 1.0 or A[0, 1] != 0.0 or A[1, 0] != 0.0 or names[0] != "e":
+        return DclController("DCL_PID", run, form, {}, "", "", "", True, "not a PID with a derivative filter")
+    a = float(A[1, 1])
+    c2 = -a
+    c1 = (1.0 + c2) / T
+    ki_total = float(C[0, 0] * B[0, 0])  # integral gain per sample on e
+    if on_measurement:
+        kp = float(D[0, 0] - ki_total)
+        dy = float(D[0, 1])
+        # sign-normalised: e_DCL = -e, yk = -y
+        kp_n = -kp
+        fields = {"Kp": kp_n, "Ki": ki_total / kp, "Kd": dy / (kp_n * c1), "Kr": 1.0, "c1": c1, "c2": c2}
+    else:
+        kd_c1 = float(-C[0, 1] * B[1, 0] / (1.0 - a))
+        kp = float(D[0, 0] - ki_total - kd_c1)
+        fields = {"Kp": -kp, "Ki": -ki_total, "Kd": -kd_c1 / c1, "Kr": 1.0, "c1": c1, "c2": c2}
+    fields.update(limits)
+    bad = [k for k in ("Kp", "Ki", "Kd") if not fields[k] > 0]
+    reason = (f"DCL needs positive gains; {', '.join(bad)} come out "
+              f"{', '.join(f'{fields[k]:.6g}' for k in bad)}") if bad else ""
+    if not -1.0 < c2 < 1.0:
+        reason = reason or f"derivative filter pole {a:.6g} outside (-1, 1)"
+    return DclController("DCL_PID", run, form, fields, "X0 - gap_ref", "X0 - gap_meas", "I0", True, reason)
