@@ -120,8 +120,13 @@ def loop_json(analysis, kc_limit, kc_interval) -> dict:
 
 def design_json(d) -> dict:
     """``levtune design --json``: one object, SI units, NaN and infinities as null."""
+    if d.kind != "paper-cascade":
+        from levtune import report_thesis
+
+        return report_thesis.design_json(d)
     op, cur, gap, pid = d.operating_point, d.current_loop, d.gap_loop, d.gap_loop.pid
     out = {
+        "kind": d.kind,
         "actuator": d.config.actuator.name,
         "operating_point": {
             "gap": op.gap, "bias_current": op.bias_current, "holding_current": op.holding_current,
@@ -165,6 +170,10 @@ def design_tables(d):
     """The rich tables of ``levtune design``."""
     from rich.table import Table
 
+    if d.kind != "paper-cascade":
+        from levtune import report_thesis
+
+        return report_thesis.design_tables(d)
     op, cur, gap, pid = d.operating_point, d.current_loop, d.gap_loop, d.gap_loop.pid
     tables = []
 
@@ -257,6 +266,10 @@ def design_tables(d):
 
 def design_verdict(d) -> str:
     """One line: the as-run verdict."""
+    if d.kind != "paper-cascade":
+        from levtune import report_thesis
+
+        return report_thesis.design_verdict(d)
     a = d.closed_loop
     state = "stable" if a.stable else "UNSTABLE"
     marginal = " but marginal" if d.warnings and a.stable else ""

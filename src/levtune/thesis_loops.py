@@ -151,7 +151,7 @@ def _state_feedback_model(p: ThesisLoop, name: str, discrete: bool, with_observe
     else:
         hold = dsc.static_block([[1.0]], ("apply.in",), ("v_applied",))
     integral = p.ke if p.kind == "zero-power" else None
-    ctrl = [dsc.state_feedback_block(p.gain, integral_gain=integral)]
+    ctrl = [replace(dsc.state_feedback_block(p.gain, integral_gain=integral), dt=dt)]
     wiring = {"sf.i": [(1.0, "current")]}
     if p.observer is not None and with_observer:
         ctrl.append(_disc(p.observer, dt, p.observer_method))

@@ -1,0 +1,179 @@
+"""``levtune fit-inductance``: measured (gap, inductance) points from CSV -> the rational profile
+L(x) = (p1 x + p2)/(x + q1) of thesis 001 Eq. (2.23), its residuals, its inverse x = f(L) and the
+``[actuator.inductance]`` section of a config.
+
+The fit itself is ``inductance.fit_rational_inductance`` (linear least squares in numpy on
+L x = p1 x + p2 - q1 L, refined by a few Gauss-Newton steps; no scipy.optimize). This module only
+reads the CSV (units from the header, e.g. ``gap [mm], inductance [mH]``, or given as options)
+and renders the result. Every user mistake raises ConfigError naming the file.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from levtune.errors import ConfigError
+from levtune.inductance import RationalFit, fit_rational_inductance
+
+_UNIT = re.compile(r"^\s*(?P<name>[^\[\(]*?)\s*[\[\(]\s*(?P<unit>[^\]\)]+?)\s*[\]\)]\s*$")
+MARKER = "levtune fit-inductance"
+"""First-line marker of the TOML files this command writes (it overwrites only those)."""
+
+
+@dataclass(frozen=True)
+class Points:
+    """Measured points in SI: gap [m], inductance [H]; units as read, for the report."""
+
+    gap: np.ndarray
+    inductance: np.ndarray
+    gap_unit: str
+    inductance_unit: str
+
+
+def _scale(unit: str, si: str, what: str, file: str) -> float:
+    """Factor from ``unit`` to the SI unit ``si`` (pint via levtune.units)."""
+    from levtune.units import to_si
+
+    try:
+        return to_si(f"1 {unit}", si)
+    except ValueError as exc:
+        raise ConfigError(f"{what} unit {unit!r}: {exc}", file=file) from None
+
+
+def _number(text: str) -> float | None:
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value
+
+
+def read_points(text: str, *, file: str = "<csv>", gap_unit: str | None = None,
+                inductance_unit: str | None = None) -> Points:
+    """Parse a two-column CSV of (gap, inductance); units from the header row (``name [unit]``
+    or ``name (unit)``) unless given as options (options win). Blank lines and lines starting
+    with '#' are skipped."""
+    rows = [(n, row) for n, row in enumerate(csv.reader(io.StringIO(text)), start=1)
+            if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")]
+    if not rows:
+        raise ConfigError("no data rows: expected a header such as 'gap [mm], inductance [mH]' "
+                          "and one (gap, inductance) pair per line", file=file)
+    header_units: list[str | None] = [None, None]
+    swap = False
+    first_line, first = rows[0]
+    if any(_number(cell) is None for cell in first):
+        names = [cell.strip() for cell in first]
+        if len(names) != 2:
+            raise ConfigError(f"line {first_line}: the header must name exactly two columns "
+                              f"(gap, inductance), got {len(names)}", file=file)
+        parsed = [_UNIT.match(name) for name in names]
+        header_units = [m.group("unit") if m else None for m in parsed]
+        labels = [(m.group("name") if m else name).lower() for m, name in zip(parsed, names)]
+        swap = labels[0].startswith(("l", "induct")) and not labels[1].startswith(("l", "induct"))
+        if swap:
+            header_units.reverse()
+        rows = rows[1:]
+    units = [gap_unit or header_units[0], inductance_unit or header_units[1]]
+    for unit, what, option in zip(units, ("gap", "inductance"), ("--gap-unit", "--inductance-unit")):
+        if unit is None:
+            raise ConfigError(f"no {what} unit: write it in the header (e.g. 'gap [mm], inductance [mH]') "
+                              f"or give {option}", file=file)
+    values = []
+    for n, row in rows:
+        cells = [cell.strip() for cell in row]
+        if len(cells) != 2:
+            raise ConfigError(f"line {n}: expected 2 values (gap, inductance), got {len(cells)}", file=file)
+        numbers = [_number(cell) for cell in cells]
+        if any(v is None for v in numbers):
+            bad = cells[numbers.index(None)]
+            raise ConfigError(f"line {n}: {bad!r} is not a number", file=file)
+        values.append(numbers[::-1] if swap else numbers)
+    if not values:
+        raise ConfigError("no data rows after the header", file=file)
+    data = np.array(values, dtype=float)
+    return Points(data[:, 0] * _scale(units[0], "m", "gap", file),
+                  data[:, 1] * _scale(units[1], "H", "inductance", file), units[0], units[1])
+
+
+def parse_range(text: str | None, unit: str, file: str) -> tuple[float, float] | None:
+    """``"min,max"`` in ``unit`` (each part may carry its own unit, "2 mm") -> SI [m]."""
+    if text is None:
+        return None
+    from levtune.units import to_si
+
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2:
+        raise ConfigError(f"--gap-range {text!r}: give min,max (e.g. 0,12 in {unit} or '0 mm,12 mm')",
+                          file=file)
+    out = []
+    for part in parts:
+        value = _number(part)
+        try:
+            out.append(value * to_si(f"1 {unit}", "m") if value is not None else to_si(part, "m"))
+        except ValueError as exc:
+            raise ConfigError(f"--gap-range {part!r}: {exc}", file=file) from None
+    if not out[0] < out[1]:
+        raise ConfigError(f"--gap-range must be min,max with min < max, got {text!r}", file=file)
+    return out[0], out[1]
+
+
+def fit(points: Points, *, file: str, gap_range=None, refine_steps: int = 5) -> RationalFit:
+    """The fit, with its refusals (too few points, non-monotonic data, L not positive over the
+    gap range) as ConfigError."""
+    try:
+        return fit_rational_inductance(points.gap, points.inductance, refine_steps=refine_steps,
+                                       gap_range=gap_range)
+    except ValueError as exc:
+        raise ConfigError(f"cannot fit L(x) = (p1 x + p2)/(x + q1): {exc}", file=file) from None
+
+
+def section(result: RationalFit) -> dict:
+    """The ``[actuator.inductance]`` section as a TOML-ready dict (SI)."""
+    return {"actuator": {"inductance": {"p1": result.p1, "p2": result.p2, "q1": result.q1}}}
+
+
+def header_text(source: str, result: RationalFit, gap_range) -> str:
+    """Comment block of the written TOML file."""
+    lo, hi = gap_range
+    return (f"{MARKER} {source}: L(x) = (p1 x + p2)/(x + q1), thesis 001 Eq. 2.23\n"
+            f"{result.points} points, rms residual {result.rms_residual:.6g} H, max {result.max_residual:.6g} H; "
+            f"valid over [{lo:.6g}, {hi:.6g}] m\n"
+            "p1 [H], p2 [H m], q1 [m]; add magnet_current (i_m [A], Sec. 5.2) if the actuator has magnets")
+
+
+def tables(points: Points, result: RationalFit, gap_range):
+    """Rich tables: coefficients with the inverse, and the points with their residuals."""
+    from rich.table import Table
+
+    from levtune.report import eng
+
+    lo, hi = gap_range
+    t = Table(title=f"L(x) = (p1 x + p2)/(x + q1) — {result.points} points, linear least squares "
+              f"+ {result.steps} Gauss-Newton steps", title_justify="left")
+    t.add_column("quantity"), t.add_column("value", justify="right"), t.add_column("note")
+    t.add_row("p1", f"{result.p1:.6g} H", "L as x → ∞")
+    t.add_row("p2", f"{result.p2:.6g} H·m", "")
+    t.add_row("q1", f"{result.q1:.6g} m", "pole of L at x = −q1")
+    t.add_row("rms residual", eng(result.rms_residual, "H"), "L_fit − L_measured")
+    t.add_row("max |residual|", eng(result.max_residual, "H"),
+              f"{100 * result.max_residual / float(np.min(points.inductance)):.3g} % of the smallest L")
+    t.add_row("inverse x = f(L)", f"(p2 − q1·L)/(L − p1)",
+              f"= ({result.p2:.6g} − {result.q1:.6g}·L)/(L − {result.p1:.6g}) [m], sensorless gap "
+              "estimate (thesis Sec. 4.1)")
+    t.add_row("L over the gap range", f"{eng(result.inductance(lo), 'H')} … {eng(result.inductance(hi), 'H')}",
+              f"positive and falling on [{eng(lo, 'm')}, {eng(hi, 'm')}]")
+    p = Table(title="Points", title_justify="left")
+    for col in ("gap", "L measured", "L fit", "residual", "x = f(L measured)"):
+        p.add_column(col, justify="right")
+    order = np.argsort(points.gap)
+    fitted = result.inductance(points.gap)
+    back = result.inverse(points.inductance)
+    for i in order:
+        p.add_row(eng(points.gap[i], "m"), eng(points.inductance[i], "H"), eng(fitted[i], "H"),
+                  eng(fitted[i] - points.inductance[i], "H"), eng(back[i], "m"))
+    return [t, p]
