@@ -5,6 +5,7 @@ Heavy modules are imported inside the commands so that ``levtune --help`` stays 
 
 from __future__ import annotations
 
+import os
 import sys
 from enum import Enum
 from pathlib import Path
@@ -401,6 +402,11 @@ def main() -> None:
     """Console entry point: user errors print one message and exit 2, never a traceback."""
     from levtune.errors import ConfigError
 
+    # levtune's matrices have a few dozen rows at most: BLAS threads only add synchronisation,
+    # and on a loaded machine they cost far more than they give (levtune check of 100 configs:
+    # 40 s instead of 7 s with two cores busy). Set before numpy loads; the user's value wins.
+    for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(variable, "1")
     try:
         app()
     except ConfigError as exc:
