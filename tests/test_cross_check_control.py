@@ -97,8 +97,9 @@ def test_continuous_model_poles_match_control_interconnect(variant):
     plant, lag, pi, p_i, d = _control_blocks(g)
     blocks = [plant, lag, pi, p_i, d]
     sums = [control.summing_junction(["i_ref", "-current"], "e_i"),
-            control.summing_junction(["u_pi", "u_d"], "i_ref"),
-            control.summing_junction(["-gap"], "neg_gap")]
+            control.summing_junction(["u_pi", "u_d"], "i_ref")]
+    if g.derivative_on == "measurement":
+        sums.append(control.summing_junction(["-gap"], "neg_gap"))
     ref = ["gap_ref"]
     if g.zero_current_gain:
         blocks.append(_tf_block(control.tf([-g.zero_current_gain], [1, 0]), inputs="current",

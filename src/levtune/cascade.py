@@ -20,7 +20,7 @@ from levtune.loops import (
     LoopModel, analyse, closed_loop_bandwidth, controller_high_frequency_gain, polynomial_loop,
     state_space_loop,
 )
-from levtune.lti import c2d, interconnect, lift, ss, unit_delay
+from levtune.lti import c2d, interconnect, lift, ss, step_states, unit_delay
 
 
 @dataclass(frozen=True)
@@ -158,11 +158,8 @@ def current_step(g: CascadeGains, kp: float, tn: float, duration: float = 0.05) 
     sample by sample (linear: the voltage limit is not reached for steps below V_dc/peak)."""
     blocks, wiring = _current_loop_blocks(g, kp, tn)
     closed = interconnect(blocks, wiring, ["i_ref"], ["current", "v"])
-    x = np.zeros(closed.n_states)
-    outputs = np.empty((int(round(duration / g.current_dt)), 2))
-    for k in range(outputs.shape[0]):
-        outputs[k] = closed.C @ x + closed.D[:, 0]
-        x = closed.A @ x + closed.B[:, 0]
+    states = step_states(closed.A, closed.B[:, 0], int(round(duration / g.current_dt)))
+    outputs = (closed.C @ states + closed.D[:, :1]).T
     current = outputs[:, 0]
     outside = np.flatnonzero(np.abs(current - 1.0) > 0.02)
     settling = (outside[-1] + 1) * g.current_dt if outside.size else 0.0

@@ -197,6 +197,22 @@ def frequency_response_function(sys: StateSpace, output=0, input=0):
     return response
 
 
+def step_states(A, b, samples: int) -> np.ndarray:
+    """States x[0..samples-1] of x[k+1] = A x[k] + b from x[0] = 0 (a unit step), as columns
+    (n_states, samples). By doubling, x[m + i] = x[m] + A^m x[i]: log2(samples) matrix products
+    instead of a Python loop over the samples."""
+    A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float)
+    states = np.zeros((A.shape[0], max(samples, 0)))
+    known, power = 1, A  # states[:, :known] are final; power = A^known
+    while known < samples:
+        start = A @ states[:, known - 1] + b
+        count = min(known, samples - known)
+        states[:, known:known + count] = start[:, None] + power @ states[:, :count]
+        known += count
+        power = power @ power
+    return states
+
+
 def poles_to_s(poles, dt: float) -> np.ndarray:
     """Map poles to the s-plane: identity for continuous, ln(z)/dt for discrete [rad/s]."""
     poles = np.asarray(poles, dtype=complex)
