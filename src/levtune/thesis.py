@@ -478,7 +478,7 @@ def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
         kc_stability_limit=float("nan"), kc_stability_interval=nan2,
         kc_stability_interval_continuous=nan2, gains=None, warnings=tuple(warnings),
         kind=kind, state_feedback=sf, zero_power=zp, observer=obs, dob=dob_design, cdm=cdm,
-        notes=tuple(notes),
+        notes=tuple(notes), thesis_loop=loop,
     )
 
 
