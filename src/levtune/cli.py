@@ -98,9 +98,9 @@ def design(
 @app.command("fit-inductance")
 def fit_inductance(
     data: Path = typer.Argument(..., help="CSV of (gap, inductance) points, header e.g. "
-                                "'gap [mm], inductance [mH]'", show_default=False),
+                                "'gap \\[mm], inductance \\[mH]'", show_default=False),
     output: Optional[Path] = typer.Option(
-        None, "--output", "-o", help="write the [actuator.inductance] section to FILE.toml (never "
+        None, "--output", "-o", help="write the \\[actuator.inductance] section to FILE.toml (never "
         "overwrites a file this command did not write)", show_default=False),
     gap_unit: Optional[str] = typer.Option(None, "--gap-unit", help="unit of the gap column, e.g. mm "
                                            "(overrides the header)", show_default=False),
@@ -108,7 +108,7 @@ def fit_inductance(
                                                   "inductance column, e.g. mH (overrides the header)",
                                                   show_default=False),
     gap_range: Optional[str] = typer.Option(None, "--gap-range", help="min,max gap over which L must "
-                                            "be positive and falling (gap unit) [default: the data's]",
+                                            "be positive and falling (gap unit; default: the data's range)",
                                             show_default=False),
     refine_steps: int = typer.Option(5, "--refine-steps", min=0, help="Gauss-Newton steps after the "
                                      "linear least-squares solution"),
