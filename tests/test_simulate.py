@@ -19,12 +19,91 @@ def bundled(request):
     return design(load_config(request.param))
 
 
-def _linear_step(d, step, gap_samples):
-    """The as-run model (c) closed from gap_ref, stepped in float64: (gap, current, i_ref)
-    deviations at the gap samples."""
-    blocks, wiring = reference.as_run_blocks(d.gains)
-    closed = interconnect(blocks, wiring, ["gap_ref"], ["gap", "current", "i_ref"])
+def block_system(b, tag):
+    """A reference Block as a linear StateSpace on its step-function arguments (the signal
+    definitions e = plus - minus, y = plus - offset folded in; offsets drop out of a linear
+    model), signals named tag.arg -> tag.output."""
+    from levtune.lti import StateSpace
+
+    index = {a: i for i, a in enumerate(b.arg_names)}
+    T = np.zeros((len(b.signals), len(b.args)))
+    for j, sig in enumerate(b.signals):
+        T[j, index[sig.plus]] += 1.0
+        if sig.minus is not None:
+            T[j, index[sig.minus]] -= 1.0
+    return StateSpace(b.A, b.B @ T, b.C, b.D @ T, b.dt, tuple(f"{tag}.{a}" for a in b.arg_names),
+                      tuple(f"{tag}.{o.name}" for o in b.outputs))
+
+
+def closed_loop_from_blocks(d):
+    """The as-run closed loop rebuilt from the exported blocks alone (plant ZOH, one sample of
+    delay per loop, lifting for the multi-rate cascade): input gap_ref, outputs gap, current and
+    the command (i_ref of a cascade, v of state feedback), at the outer-loop rate."""
+    from levtune import discrete
+    from levtune.lti import c2d, lift, unit_delay
+
+    op = d.operating_point
+    blocks = reference.blocks(d)
+    fast = simulate.fast_dt(d)
+    plant = c2d(discrete.coil_plant(op.mass, op.k_i, op.k_x, op.inductance, op.resistance), fast)
+    if "current" in blocks:
+        inner = interconnect(
+            [plant, block_system(blocks["current"], "cur"), unit_delay(fast, ("dv.in",), ("v_applied",))],
+            {"plant.v": [(1.0, "v_applied")], "dv.in": [(1.0, "cur.v")], "cur.i_meas": [(1.0, "current")],
+             "cur.i_ref": [(1.0, "i_cmd")]}, ["i_cmd"], ["gap", "current"])
+        inner = lift(inner, simulate.oversampling(d)).named(("i_cmd",), ("gap", "current"))
+        dt = inner.dt
+        parts = [inner, unit_delay(dt, ("di.in",), ("i_cmd",))]
+        command = "dob.i_cmd" if "dob" in blocks else "gap.i_ref"
+        wiring = {"di.in": [(1.0, command)]}
+        ref = [(1.0, "gap_ref")]
+        if "zero_current" in blocks:
+            parts.append(block_system(blocks["zero_current"], "zc"))
+            wiring["zc.i_meas"] = [(1.0, "current")]
+            ref = ref + [(1.0, "zc.gap_corr")]
+        parts.append(block_system(blocks["gap"], "gap"))
+        wiring["gap.gap_ref"] = ref
+        if "observer" in blocks:
+            parts.append(block_system(blocks["observer"], "obs"))
+            wiring.update({"obs.i_meas": [(1.0, "current")], "obs.gap_meas": [(1.0, "gap")],
+                           "gap.gap_est": [(1.0, "obs.gap_est")], "gap.vel_est": [(1.0, "obs.vel_est")]})
+        else:
+            wiring["gap.gap_meas"] = [(1.0, "gap")]
+        if "dob" in blocks:
+            parts.append(block_system(blocks["dob"], "dob"))
+            wiring.update({"dob.i_ref": [(1.0, "gap.i_ref")], "dob.i_applied": [(1.0, "i_cmd")],
+                           "dob.gap_meas": [(1.0, "gap")]})
+        return interconnect(parts, wiring, ["gap_ref"], ["gap", "current", command])
+    sf = blocks["state_feedback"]
+    parts = [plant, unit_delay(fast, ("dv.in",), ("v_applied",)), block_system(sf, "sf")]
+    wiring = {"plant.v": [(1.0, "v_applied")], "dv.in": [(1.0, "sf.v")], "sf.i_meas": [(1.0, "current")]}
+    if "gap_ref" in sf.arg_names:
+        wiring["sf.gap_ref"] = [(1.0, "gap_ref")]
+    if "observer" in blocks:
+        parts.append(block_system(blocks["observer"], "obs"))
+        wiring.update({"obs.i_meas": [(1.0, "current")], "obs.gap_meas": [(1.0, "gap")],
+                       "sf.gap_est": [(1.0, "obs.gap_est")], "sf.vel_est": [(1.0, "obs.vel_est")]})
+    else:
+        wiring["sf.gap_meas"] = [(1.0, "gap")]
+    return interconnect(parts, wiring, ["gap_ref"], ["gap", "current", "sf.v"])
+
+
+def test_exported_blocks_close_the_analysed_loop(bundled):
+    # The blocks the header runs, closed around the plant, have exactly the poles of the as-run
+    # model (c) that decided the design (paper cascade, CDM cascade with observer and DOB, state
+    # feedback, zero power).
+    closed = closed_loop_from_blocks(bundled)
+    ours = np.sort_complex(np.linalg.eigvals(closed.A))
+    theirs = np.sort_complex(bundled.closed_loop.poles_z)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-7, atol=1e-9)
+
+
+def _linear_step(d, step, gap_samples, initial_gap=0.0):
+    """The loop of the exported blocks closed from gap_ref, stepped in float64 (from the plant
+    gap offset ``initial_gap``): (gap, current, command) deviations at the outer-loop samples."""
+    closed = closed_loop_from_blocks(d)
     x = np.zeros(closed.A.shape[0])
+    x[0] = initial_gap  # the plant's (or the lifted inner loop's) first state is dx
     rows = []
     for _ in range(gap_samples):
         rows.append(closed.C @ x + closed.D[:, 0] * step)
@@ -32,13 +111,50 @@ def _linear_step(d, step, gap_samples):
     return np.array(rows)
 
 
-def test_as_run_blocks_are_model_c(bundled):
-    # The assembly used for variants and this test has exactly the poles of cascade.as_run_model.
-    blocks, wiring = reference.as_run_blocks(bundled.gains)
+def test_as_run_blocks_are_model_c(paper_design):
+    # The assembly used for the arm_pid / fixed-point variants has exactly the poles of
+    # cascade.as_run_model.
+    blocks, wiring = reference.as_run_blocks(paper_design.gains)
     closed = interconnect(blocks, wiring, ["gap_ref"], ["gap"])
     ours = np.sort_complex(np.linalg.eigvals(closed.A))
-    theirs = np.sort_complex(cascade.as_run_model(bundled.gains).closed_poles(np.array([1.0]))[0])
+    theirs = np.sort_complex(cascade.as_run_model(paper_design.gains).closed_poles(np.array([1.0]))[0])
     np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-12)
+
+
+def test_small_step_of_every_bundled_config_is_linear(bundled):
+    # Without saturation the simulation is the linear as-run loop's step response to float32
+    # rounding: float32 resolves the absolute gap to 1.2e-10 m at 1.1 mm (0.93e-9 m at 8 mm)
+    # and the absolute current to 2.4e-7 A at 4.4 A, a few 1e-5 of a 0.1 mm response, which
+    # the loop carries around: agreement to 3e-4 of the response's peak.
+    d = bundled
+    step = -100e-6
+    sim = simulate.gap_step(d, step, duration=0.2)
+    m = sim.oversampling
+    k = sim.t.size // m
+    if simulate.has_gap_reference(d):
+        lin = _linear_step(d, step, k)
+    else:  # zero power: released 0.1 mm above its equilibrium, no set point
+        lin = _linear_step(d, 0.0, k, initial_gap=-step)
+    op = d.operating_point
+    scale = np.max(np.abs(lin), axis=0)
+    cascade_loop = "current" in reference.blocks(d)
+    assert not np.any(np.abs(sim.voltage) >= d.config.drive.dc_link)
+    np.testing.assert_allclose(sim.gap[::m][:k] - op.gap, lin[:, 0], atol=3e-4 * scale[0])
+    np.testing.assert_allclose(sim.current[::m][:k] - op.bias_current, lin[:, 1], atol=3e-4 * scale[1])
+    command = sim.i_ref if cascade_loop else sim.voltage
+    offset = op.bias_current if cascade_loop else op.resistance * op.bias_current
+    np.testing.assert_allclose(command[::m][:k] - offset, lin[:, 2], atol=3e-4 * scale[2])
+
+
+def test_zero_power_settles_from_an_offset():
+    d = design(load_config(CONFIGS / "ahmed2016-zero-power.toml"))
+    sim = simulate.gap_step(d, 0.2e-3, duration=3.0)
+    op = d.operating_point
+    assert sim.gap[0] == pytest.approx(op.gap - 0.2e-3)
+    np.testing.assert_array_equal(sim.gap_ref, op.gap)
+    assert sim.gap[-1] == pytest.approx(op.gap, abs=2e-6)
+    assert abs(sim.current[-1]) < 0.01  # zero power: the magnets hold the load
+    assert np.all(np.isnan(sim.i_ref))
 
 
 @pytest.mark.parametrize("variant", [

@@ -107,50 +107,78 @@ def from_reference_form(ss: StateSpace) -> tuple[np.ndarray, np.ndarray, tuple[i
 
 
 # ---------------------------------------------------------------------------------------------
-# The paper's cascade
+# Block builders: the paper's cascade (paper 000) and the thesis designs (thesis 001)
+
+
+def cascade_gains(design):
+    """The CascadeGains of a cascade design (the paper's, or a thesis CDM cascade whose current
+    loop and timing the thesis pipeline puts in the same dataclass); None otherwise."""
+    if design.gains is not None:
+        return design.gains
+    if getattr(design, "kind", "paper-cascade") == "cdm-cascade":
+        from levtune import thesis
+
+        return thesis._cascade_gains(design.config, design.operating_point, design.current_loop,
+                                     design.gap_loop)
+    return None
+
+
+def _ref_meas_block(name, title, analysed, method, ref, meas, offset, unit, outputs, integrators=(),
+                    state_names=()):
+    """A (ref, meas) controller block rewritten for signals e = ref - meas, y = meas - offset."""
+    signals = (Signal("e", ref, meas, description=f"error {ref} - {meas} [{unit}]"),
+               Signal("y", meas, offset=offset, description=f"{meas} minus the operating point [{unit}]"))
+    B, D, keep = from_reference_form(analysed)
+    return Block(name=name, title=title, dt=analysed.dt, method=method, args=((ref, unit), (meas, unit)),
+                 signals=tuple(signals[j] for j in keep), outputs=outputs, A=analysed.A, B=B,
+                 C=analysed.C, D=D, integrators=integrators, state_names=state_names, analysed=analysed)
 
 
 def current_block(design) -> Block:
-    """Current PI (paper 000 Eqs. 12, 14 with the applied gains) at the current-loop sample time.
+    """Current PI (paper 000 Eqs. 12, 14 or the CDM PI of thesis Table 4.3, with the applied
+    gains) at the current-loop sample time, discretised exactly as ``cascade.inner_loop_discrete``.
 
     v = V_0 + PI(i_ref - i_meas), V_0 = R I_0 (the coil voltage at the operating point, so the
     zero state is the operating point), clamped to +-V_dc; conditional integration.
     """
-    g, cfg = design.gains, design.config
+    g, cfg = cascade_gains(design), design.config
     analysed = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
                               g.current_dt, g.current_method)
     i0 = design.operating_point.bias_current
-    signals = (Signal("e", "i_ref", "i_meas", description="current error i_ref - i_meas [A]"),
-               Signal("y", "i_meas", offset=i0, description="i_meas - I_0 [A]"))
-    B, D, keep = from_reference_form(analysed)
     vdc = cfg.drive.dc_link
-    return Block(
-        name="current", title="current loop: PI", dt=g.current_dt, method=g.current_method,
-        args=(("i_ref", "A"), ("i_meas", "A")), signals=tuple(signals[j] for j in keep),
-        outputs=(Output("v", "V", "coil voltage command", offset=g.resistance * i0, clamp=(-vdc, vdc)),),
-        A=analysed.A, B=B, C=analysed.C, D=D, integrators=((0, 0),),
-        state_names=("integral of K_I e [V]",), analysed=analysed,
-    )
+    out = (Output("v", "V", "coil voltage command", offset=g.resistance * i0, clamp=(-vdc, vdc)),)
+    return _ref_meas_block("current", "current loop: PI", analysed, g.current_method, "i_ref", "i_meas",
+                           i0, "A", out, ((0, 0),), ("integral of K_I e [V]",))
+
+
+def _current_reference_output(design) -> Output:
+    return Output("i_ref", "A", "current reference", offset=design.operating_point.bias_current,
+                  clamp=tuple(design.config.drive.current_limits))
 
 
 def gap_block(design) -> Block:
     """Air-gap PID (paper 000 Eq. 37 with the derivative filter and form of the config) at the
     gap-loop sample time: i_ref = I_0 + PID(gap_ref - gap_meas, gap_meas - x0), clamped to
     drive.current_limits; conditional integration of the integral state."""
-    g, cfg, op = design.gains, design.config, design.operating_point
+    g, op = design.gains, design.operating_point
     analysed = dsc.discretize(dsc.pid_block(g.k_pid, g.tn, g.tv, g.filter_n, g.derivative_on),
                               g.gap_dt, g.gap_method)
-    signals = (Signal("e", "gap_ref", "gap_meas", description="gap error gap_ref - gap_meas [m]"),
-               Signal("y", "gap_meas", offset=op.gap, description="gap_meas - x0 [m]"))
-    B, D, keep = from_reference_form(analysed)
+    return _ref_meas_block(
+        "gap", f"air-gap loop: PID, derivative on {g.derivative_on}", analysed, g.gap_method, "gap_ref",
+        "gap_meas", op.gap, "m", (_current_reference_output(design),), ((0, 0),),
+        ("integral of e [m s]", "derivative filter state [m]"))
+
+
+def _zero_current(design, analysed, method) -> Block:
+    low, high = design.config.actuator.gap_range
+    op = design.operating_point
     return Block(
-        name="gap", title=f"air-gap loop: PID, derivative on {g.derivative_on}", dt=g.gap_dt,
-        method=g.gap_method, args=(("gap_ref", "m"), ("gap_meas", "m")),
-        signals=tuple(signals[j] for j in keep),
-        outputs=(Output("i_ref", "A", "current reference", offset=op.bias_current,
-                        clamp=tuple(cfg.drive.current_limits)),),
-        A=analysed.A, B=B, C=analysed.C, D=D, integrators=((0, 0),),
-        state_names=("integral of e [m s]", "derivative filter state [m]"), analysed=analysed,
+        name="zero_current", title="zero-current loop: integrator", dt=analysed.dt,
+        method=method, args=(("i_meas", "A"),),
+        signals=(Signal("u", "i_meas", description="measured coil current [A]"),),
+        outputs=(Output("gap_corr", "m", "gap reference correction", clamp=(low - op.gap, high - op.gap)),),
+        A=analysed.A, B=analysed.B, C=analysed.C, D=analysed.D, integrators=((0, 0),),
+        state_names=("-K_r integral of i [m]",), analysed=analysed,
     )
 
 
@@ -161,27 +189,174 @@ def zero_current_block(design) -> Block | None:
     is clamped so that x0 + gap_corr stays inside actuator.gap_range."""
     if design.zero_current is None:
         return None
-    g, cfg, op = design.gains, design.config, design.operating_point
+    g = design.gains
     analysed = dsc.discretize(dsc.integrator_block(-g.zero_current_gain, "zc", "gap_corr"),
                               g.gap_dt, g.zero_current_method)
-    low, high = cfg.actuator.gap_range
-    return Block(
-        name="zero_current", title="zero-current loop: integrator", dt=g.gap_dt,
-        method=g.zero_current_method, args=(("i_meas", "A"),),
-        signals=(Signal("u", "i_meas", description="measured coil current [A]"),),
-        outputs=(Output("gap_corr", "m", "gap reference correction", clamp=(low - op.gap, high - op.gap)),),
-        A=analysed.A, B=analysed.B, C=analysed.C, D=analysed.D, integrators=((0, 0),),
-        state_names=("-K_r integral of i [m]",), analysed=analysed,
+    return _zero_current(design, analysed, g.zero_current_method)
+
+
+def thesis_loop(design):
+    """The ``thesis_loops.ThesisLoop`` a thesis design was analysed with, rebuilt from the design
+    by the thesis pipeline's own helpers (the same continuous blocks, gains and methods)."""
+    from levtune import thesis
+    from levtune.thesis_loops import ThesisLoop
+
+    cfg, op, kind = design.config, design.operating_point, design.kind
+    if kind == "zero-power":
+        dt = design.zero_power.sample_time
+    else:
+        dt = design.gap_loop.sample_time
+    observer = thesis._observer_design(cfg, op, dt)[1] if cfg.observer is not None else None
+    dob = thesis._dob_parts(cfg, op)[1] if cfg.dob is not None else None
+    sf, zp, gap = design.state_feedback, design.zero_power, design.gap_loop
+    return ThesisLoop(
+        kind=kind, mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance,
+        resistance=op.resistance, dt=dt, cascade=cascade_gains(design),
+        pd=None if gap is None or gap.pd is None else (gap.pd.k_p, gap.pd.k_d, gap.pd.tau_d, gap.pd.k_ref),
+        pd_method=cfg.gap_loop.discretization if cfg.gap_loop else "tustin",
+        gain=sf.k if sf else (zp.k if zp else None), ke=zp.ke if zp else None,
+        ke_method=cfg.zero_power.discretization if zp else "tustin",
+        observer=observer, observer_method=cfg.observer.discretization if cfg.observer else "zoh",
+        dob=dob, dob_method=cfg.dob.discretization if cfg.dob else "tustin",
+        zero_current_gain=design.zero_current.gain if design.zero_current else 0.0,
+        zero_current_method=cfg.zero_current.discretization if cfg.zero_current else "tustin",
     )
+
+
+def _observer_block(design, analysed, method) -> Block:
+    op = design.operating_point
+    return Block(
+        name="observer", title="Luenberger observer of (dx, dx') (ZOH of its dynamics)" if method == "zoh"
+        else f"Luenberger observer of (dx, dx') ({method})", dt=analysed.dt, method=method,
+        args=(("i_meas", "A"), ("gap_meas", "m")),
+        signals=(Signal("i", "i_meas", offset=op.bias_current, description="i_meas - I_0 [A]"),
+                 Signal("y", "gap_meas", offset=op.gap, description="gap_meas - x0 [m]")),
+        outputs=(Output("gap_est", "m", "estimated air gap", offset=op.gap),
+                 Output("vel_est", "m/s", "estimated gap velocity")),
+        A=analysed.A, B=analysed.B, C=analysed.C, D=analysed.D,
+        state_names=("estimated dx [m]", "estimated dx' [m/s]"), analysed=analysed,
+    )
+
+
+def _cascade_thesis_blocks(design, p) -> dict[str, Block]:
+    """CDM cascade: the blocks of ``thesis_loops._gap_controller`` (the analysed objects)."""
+    from levtune.thesis_loops import _gap_controller
+
+    ctrl, _, _ = _gap_controller(p, p.cascade.gap_dt)
+    by_input = {b.inputs[0].split(".")[0]: b for b in ctrl}
+    op = design.operating_point
+    out = {"current": current_block(design)}
+    if "obs" in by_input:
+        out["observer"] = _observer_block(design, by_input["obs"], p.observer_method)
+    pd = by_input["pd"]
+    title = "air-gap loop: CDM PD, approximate derivative (thesis Eq. 3.2)"
+    if pd.inputs == ("pd.ref", "pd.meas"):
+        out["gap"] = _ref_meas_block("gap", title, pd, p.pd_method, "gap_ref", "gap_meas", op.gap, "m",
+                                     (_current_reference_output(design),), (), ("derivative filter state [m]",))
+    else:  # on the observer's estimates (pd_velocity_block)
+        out["gap"] = Block(
+            name="gap", title=title + ", on the observer's estimates", dt=pd.dt, method=p.pd_method,
+            args=(("gap_ref", "m"), ("gap_est", "m"), ("vel_est", "m/s")),
+            signals=(Signal("r", "gap_ref", offset=op.gap, description="gap_ref - x0 [m]"),
+                     Signal("p", "gap_est", offset=op.gap, description="gap_est - x0 [m]"),
+                     Signal("v", "vel_est", description="estimated velocity [m/s]")),
+            outputs=(_current_reference_output(design),), A=pd.A, B=pd.B, C=pd.C, D=pd.D,
+            state_names=("filtered velocity [m/s]",), analysed=pd,
+        )
+    if "zc" in by_input:
+        out["zero_current"] = _zero_current(design, by_input["zc"], p.zero_current_method)
+    if "dob" in by_input:
+        dob = by_input["dob"]
+        # the compensation i_comp = i_ref - d_hat (static block [1, -1] of the analysis) folded in
+        B = np.column_stack([np.zeros(dob.n_states), dob.B])
+        D = np.column_stack([np.ones(1), -dob.D])
+        out["dob"] = Block(
+            name="dob", title="disturbance observer (thesis Eq. 4.20), compensated current command",
+            dt=dob.dt, method=p.dob_method, args=(("i_ref", "A"), ("i_applied", "A"), ("gap_meas", "m")),
+            signals=(Signal("c", "i_ref", offset=op.bias_current, description="gap controller output - I_0 [A]"),
+                     Signal("u", "i_applied", offset=op.bias_current,
+                            description="command applied this sample (the previous output) - I_0 [A]"),
+                     Signal("y", "gap_meas", offset=op.gap, description="gap_meas - x0 [m]")),
+            outputs=(Output("i_cmd", "A", "compensated current command i_ref - d_hat",
+                            offset=op.bias_current, clamp=tuple(design.config.drive.current_limits)),),
+            A=dob.A, B=B, C=-dob.C, D=D, state_names=("Q filter state 1", "Q filter state 2"), analysed=dob,
+        )
+    return out
+
+
+def _state_feedback_blocks(design, p) -> dict[str, Block]:
+    """Three-state / zero-power feedback with the velocity from the observer or the backward
+    difference, and the current integral: the blocks of ``thesis_loops._state_feedback_model``,
+    joined into one controller by ``lti.interconnect``."""
+    from dataclasses import replace
+
+    from levtune.lti import interconnect
+    from levtune.thesis_loops import _disc
+
+    dt, op, cfg = p.dt, design.operating_point, design.config
+    zero_power = p.kind == "zero-power"
+    ctrl = [replace(dsc.state_feedback_block(p.gain, integral_gain=p.ke if zero_power else None), dt=dt)]
+    wiring = {"sf.i": [(1.0, "current")]}
+    out = {}
+    if p.observer is not None:
+        observer = _disc(p.observer, dt, p.observer_method)
+        out["observer"] = _observer_block(design, observer, p.observer_method)
+        wiring.update({"sf.x": [(1.0, "gap_est")], "sf.v": [(1.0, "vel_est")]})
+        inputs = ["gap_est", "vel_est", "current"]
+        args = [("gap_est", "m"), ("vel_est", "m/s"), ("i_meas", "A")]
+        signals = [Signal("p", "gap_est", offset=op.gap, description="gap_est - x0 [m]"),
+                   Signal("v", "vel_est", description="estimated velocity [m/s]")]
+    else:
+        ctrl.append(dsc.backward_difference(dt, "diff", "vel_est"))
+        wiring.update({"diff.in": [(1.0, "gap")], "sf.x": [(1.0, "gap")], "sf.v": [(1.0, "vel_est")]})
+        inputs = ["gap", "current"]
+        args = [("gap_meas", "m"), ("i_meas", "A")]
+        signals = [Signal("y", "gap_meas", offset=op.gap, description="gap_meas - x0 [m]")]
+    signals.append(Signal("i", "i_meas", offset=op.bias_current, description="i_meas - I_0 [A]"))
+    integrators = ()
+    states = []
+    if zero_power:
+        ctrl.insert(1, _disc(dsc.integrator_block(1.0, "xe", "x_e"), dt, p.ke_method))
+        wiring.update({"xe.in": [(-1.0, "current")], "sf.e": [(1.0, "x_e")]})
+        integrators = ((0, 0),)
+        states.append("x_e, integral of (I_0 - i_meas) [A s]")
+    if p.observer is None:
+        states.append("previous gap_meas - x0 (backward difference) [m]")
+    joined = interconnect(ctrl, wiring, inputs, ["v"])
+    B, D = joined.B, joined.D
+    if not zero_power:  # the reference feed-forward k_ref x_ref of thesis Eq. 3.14
+        args.insert(0, ("gap_ref", "m"))
+        signals.insert(0, Signal("r", "gap_ref", offset=op.gap, description="gap_ref - x0 [m]"))
+        B = np.column_stack([np.zeros(joined.n_states), B])
+        D = np.column_stack([[design.state_feedback.k_ref], D])
+    title = ("zero-power loop: four-state feedback with the current integral (thesis Eqs. 5.6-5.9)"
+             if zero_power else "state feedback: three states (thesis Eq. 3.14)")
+    vdc = cfg.drive.dc_link
+    out["state_feedback"] = Block(
+        name="state_feedback", title=title, dt=dt, method=p.ke_method if zero_power else "exact",
+        args=tuple(args), signals=tuple(signals),
+        outputs=(Output("v", "V", "coil voltage command", offset=op.resistance * op.bias_current,
+                        clamp=(-vdc, vdc)),),
+        A=joined.A, B=B, C=joined.C, D=D, integrators=integrators, state_names=tuple(states), analysed=joined,
+    )
+    return out
 
 
 def blocks(design) -> dict[str, Block]:
     """Every controller of a design, by name, in the order the header lists them."""
-    out = {"current": current_block(design), "gap": gap_block(design)}
-    zc = zero_current_block(design)
-    if zc is not None:
-        out["zero_current"] = zc
-    return out
+    kind = getattr(design, "kind", "paper-cascade")
+    if kind == "paper-cascade":
+        out = {"current": current_block(design), "gap": gap_block(design)}
+        zc = zero_current_block(design)
+        if zc is not None:
+            out["zero_current"] = zc
+        return out
+    p = thesis_loop(design)
+    if kind == "cdm-cascade":
+        return _cascade_thesis_blocks(design, p)
+    if kind in ("state-feedback", "zero-power"):
+        return _state_feedback_blocks(design, p)
+    raise ConfigError(f"levtune cannot export a {kind!r} design yet")
 
 
 def as_run_blocks(gains, gap_controller: StateSpace | None = None):

@@ -2,16 +2,20 @@
 
 The plant is the configured actuator linearised at its operating point
 (``discrete.coil_plant``: mechanics, coil, motional voltage), held by a zero-order hold at the
-current-loop sample time (the same discrete plant as ``cascade.inner_loop_discrete``). The
-controllers are the float32 reference difference equations of ``levtune.reference`` (the ones
-the exported header runs), with their clamps and anti-windup, at their own rates:
+current-loop sample time (the same discrete plant as ``cascade.inner_loop_discrete``; for the
+voltage-output state-feedback and zero-power loops, at their own sample time). The controllers
+are the float32 reference difference equations of ``levtune.reference`` (the ones the exported
+header runs), with their clamps and anti-windup, at their own rates; for a cascade (paper PID or
+thesis CDM PD, with observer, DOB and zero-current loop where configured):
 
     every current sample n:       v[n]      = current_step(i_cmd, i_meas[n])   applied at n + 1
     every M-th sample (n = kM):   corr[k]   = zero_current_step(i_meas[kM])
                                   i_ref[k]  = gap_step(gap_ref + corr[k], gap_meas[kM])
                                   i_cmd     = i_ref[k - 1]   (held for the next M samples)
 
-i.e. one sample of computation delay on each loop, exactly the timing of ``cascade.as_run_model``
+(the observer, then the gap controller, then the DOB at each gap sample; a state-feedback
+loop computes v[n] from the sample n and applies it at n + 1), i.e. one sample of computation
+delay on each loop, exactly the timing of ``cascade.as_run_model`` / ``thesis_loops.as_run_model``
 (model (c)); without saturation the simulation is that model's step response to float32
 rounding. The plant update is written out term by term (no BLAS), so a C port with the same
 order reproduces it bit for bit (tests/test_simulate.py).
@@ -36,9 +40,12 @@ f32 = np.float32
 class StepResponse:
     """A simulated gap step, one row per current-loop sample (absolute SI units).
 
-    t [s]; gap, gap_ref [m] (gap_ref: the set point, before the zero-current correction);
-    current [A] (the coil current); i_ref [A] (the gap controller's clamped output, held from
-    the gap sample that computed it; the current loop follows it one gap sample later);
+    t [s]; gap, gap_ref [m] (gap_ref: the set point, before the zero-current correction; for
+    the zero-power loop its equilibrium x0, which it reaches from x0 - step_gap);
+    current [A] (the coil current); i_ref [A] (the current command of a cascade: the gap
+    controller's clamped output, after the DOB's compensation where there is one, held from the
+    gap sample that computed it; the current loop follows it one gap sample later; NaN for the
+    voltage-output state-feedback loops);
     voltage [V] (the current controller's clamped output, applied one sample later);
     gap_correction [m] (zero-current loop output, 0 without one); duty [-] (H-bridge duty of
     ``voltage``). step_gap [m]: the step size; x0 [m], i0 [A]: the operating point.
@@ -90,15 +97,30 @@ class Plant:
 
 
 def plant(design) -> Plant:
-    """The ZOH plant of ``design`` at the current-loop sample time."""
-    g, op = design.gains, design.operating_point
-    sys = c2d(dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance), g.current_dt)
-    return Plant(sys.A, sys.B[:, 0], g.current_dt, op.gap, op.bias_current, g.resistance * op.bias_current)
+    """The ZOH plant of ``design`` at its fastest controller's sample time (the current loop of a
+    cascade; the state-feedback loop's own)."""
+    op = design.operating_point
+    sys = c2d(dsc.coil_plant(op.mass, op.k_i, op.k_x, op.inductance, op.resistance), fast_dt(design))
+    return Plant(sys.A, sys.B[:, 0], sys.dt, op.gap, op.bias_current, op.resistance * op.bias_current)
+
+
+def fast_dt(design) -> float:
+    """Current-loop sample time of a cascade, else the state-feedback loop's [s]."""
+    g = reference.cascade_gains(design)
+    if g is not None:
+        return g.current_dt
+    return reference.blocks(design)["state_feedback"].dt
+
+
+def oversampling(design) -> int:
+    """Fast samples per outer-loop sample (1 for state feedback)."""
+    g = reference.cascade_gains(design)
+    return round(g.gap_dt / g.current_dt) if g is not None else 1
 
 
 def default_duration(design) -> float:
     """Long enough for the gap loop to settle: 8 / |Re s| of its slowest pole, the zero-current
-    loop's slow pole left out [s]; at least 50 gap samples, at most 20 s."""
+    loop's slow pole left out [s]; at least 50 outer samples, at most 20 s."""
     poles = np.asarray(design.closed_loop.poles, dtype=complex)
     poles = poles[np.isfinite(poles)]
     if design.zero_current is not None:
@@ -106,52 +128,72 @@ def default_duration(design) -> float:
         fast = poles[np.abs(poles) > 5.0 * slow]
         poles = fast if fast.size else poles
     sigma = np.min(np.abs(poles.real)) if poles.size else 0.0
-    gap_dt = design.gains.gap_dt
+    outer_dt = fast_dt(design) * oversampling(design)
     duration = 8.0 / sigma if sigma > 0 else 20.0
-    return float(min(max(duration, 50 * gap_dt), 20.0))
+    return float(min(max(duration, 50 * outer_dt), 20.0))
 
 
 def gap_step(design, step_gap: float, duration: float | None = None) -> StepResponse:
     """Step the gap set point from x0 to x0 + step_gap [m] at t = 0, from rest at the operating
-    point; simulate ``duration`` [s] (default :func:`default_duration`)."""
+    point; simulate ``duration`` [s] (default :func:`default_duration`). A zero-power loop has no
+    gap set point (it settles where the magnets hold the load): its step is an initial gap offset
+    of -step_gap instead, so it too travels step_gap towards its equilibrium."""
     duration = default_duration(design) if duration is None else float(duration)
-    m = round(design.gains.gap_dt / design.gains.current_dt)
-    samples = max(int(np.ceil(duration / design.gains.current_dt - 1e-9)), 1)
-    gap_ref = np.full(samples, design.operating_point.gap + step_gap)
-    return run(design, gap_ref, step_gap=step_gap, oversampling=m)
+    samples = max(int(np.ceil(duration / fast_dt(design) - 1e-9)), 1)
+    x0 = design.operating_point.gap
+    if has_gap_reference(design):
+        return run(design, np.full(samples, x0 + step_gap), step_gap=step_gap)
+    return run(design, np.full(samples, x0), step_gap=step_gap, initial_offset=-step_gap)
 
 
-def run(design, gap_ref, *, step_gap: float = 0.0, oversampling: int | None = None) -> StepResponse:
-    """Simulate with the absolute gap set point ``gap_ref`` [m] given per current sample (read at
-    the gap samples)."""
+def has_gap_reference(design) -> bool:
+    """False for the zero-power loop, which settles where the magnets hold the load."""
+    return "gap_ref" in {a for b in reference.blocks(design).values() for a in b.arg_names}
+
+
+def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) -> StepResponse:
+    """Simulate with the absolute gap set point ``gap_ref`` [m] given per fast sample (read at
+    the outer-loop samples), from rest at the operating point shifted by ``initial_offset`` [m]
+    in gap (the controllers' states at rest)."""
     p = plant(design)
-    ctrl = reference.blocks(design)
-    current = reference.Controller(ctrl["current"])
-    gap = reference.Controller(ctrl["gap"])
-    zc = reference.Controller(ctrl["zero_current"]) if "zero_current" in ctrl else None
-    m = oversampling or round(design.gains.gap_dt / design.gains.current_dt)
+    ctrl = {name: reference.Controller(b) for name, b in reference.blocks(design).items()}
+    m = oversampling(design)
     dc_link = design.config.drive.dc_link
     gap_ref = np.asarray(gap_ref, dtype=float)
     n_samples = gap_ref.size
     A = [[float(v) for v in row] for row in p.A]
     B = [float(v) for v in p.B]
-    x = [0.0, 0.0, 0.0]
+    x = [float(initial_offset), 0.0, 0.0]
     out = {k: np.empty(n_samples) for k in ("gap", "current", "i_ref", "voltage", "corr", "duty")}
-    i_ref = f32(p.i0)
+    command = f32(p.i0)
     i_cmd = f32(p.i0)
     v_prev = f32(p.v0)
     corr = f32(0.0)
+    cascade_loop = "current" in ctrl
     for n in range(n_samples):
         gap_abs = p.x0 + x[0]
         cur_abs = p.i0 + x[2]
-        gap_meas, i_meas = f32(gap_abs), f32(cur_abs)
+        signals = {"gap_meas": f32(gap_abs), "i_meas": f32(cur_abs)}
         if n % m == 0:
-            i_cmd = i_ref
-            corr = zc.step(i_meas)[0] if zc is not None else f32(0.0)
-            i_ref = gap.step(f32(gap_ref[n]) + corr, gap_meas)[0]
-        v = current.step(i_cmd, i_meas)[0]
+            if "observer" in ctrl:
+                signals["gap_est"], signals["vel_est"] = _call(ctrl["observer"], signals)
+            if cascade_loop:
+                i_cmd = command
+                if "zero_current" in ctrl:
+                    corr = _call(ctrl["zero_current"], signals)[0]
+                signals["gap_ref"] = f32(gap_ref[n]) + corr
+                signals["i_ref"] = _call(ctrl["gap"], signals)[0]
+                signals["i_applied"] = i_cmd
+                command = _call(ctrl["dob"], signals)[0] if "dob" in ctrl else signals["i_ref"]
+            else:
+                signals["gap_ref"] = f32(gap_ref[n])
+                v = _call(ctrl["state_feedback"], signals)[0]
+        if cascade_loop:
+            signals["i_ref"] = i_cmd
+            v = _call(ctrl["current"], signals)[0]
         out["gap"][n], out["current"][n] = gap_abs, cur_abs
-        out["i_ref"][n], out["voltage"][n], out["corr"][n] = i_ref, v, corr
+        out["i_ref"][n] = command if cascade_loop else np.nan
+        out["voltage"][n], out["corr"][n] = v, corr
         out["duty"][n] = reference.duty_from_voltage(v, dc_link)
         dv = float(v_prev) - p.v0
         v_prev = v
@@ -161,3 +203,7 @@ def run(design, gap_ref, *, step_gap: float = 0.0, oversampling: int | None = No
         i_ref=out["i_ref"], voltage=out["voltage"], gap_correction=out["corr"], duty=out["duty"],
         step_gap=float(step_gap), x0=p.x0, i0=p.i0, oversampling=m,
     )
+
+
+def _call(controller, signals):
+    return controller.step(*(signals[a] for a in controller.block.arg_names))
