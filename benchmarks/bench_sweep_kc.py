@@ -8,6 +8,11 @@ levtune side: sweep_eq40 over 10^6 K_c values (poles, zeros, damping/frequency c
 stability), best of --repeat runs. python-control side: control.tf(num, den).poles() per point on a
 subsample, scaled to points per second. Both measured in the same run; prints the ratio.
 Goals: >= 2e6 points/s and >= 500x python-control. No asserts (timing goals are not tests).
+
+As-run model (c) of configs/rickwaertz2021.toml, as ``levtune sweep-kc`` computes it: held timing,
+batched eigenvalues of the design's sampled loop with K_PID scaled (--as-run-points rows, blocks of
+sweep_report.AS_RUN_CHUNK), including ordering and the least-damped mode; and --retune, where the
+sampled loop is rebuilt per row (--retune-points rows).
 """
 
 from __future__ import annotations
@@ -44,6 +49,8 @@ def main(argv=None) -> int:
     parser.add_argument("--points", type=int, default=10**6)
     parser.add_argument("--control-points", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--as-run-points", type=int, default=10**5)
+    parser.add_argument("--retune-points", type=int, default=300)
     args = parser.parse_args(argv)
 
     k_i = float(hybrid_k_i(PAPER, 0.0, GAP))
@@ -81,7 +88,28 @@ def main(argv=None) -> int:
     for label, rate in figures.items():
         print(f"eq40 rows ({label}): {rate:.2e} points/s; python-control: {ctrl_rate:.2e} "
               f"points/s; ratio {rate / ctrl_rate:.0f}x  (goals: 2e6 points/s, 500x)")
+    as_run(args)
     return 0
+
+
+def as_run(args) -> None:
+    """Rows per second of the as-run columns of levtune sweep-kc (model (c), 9 states here)."""
+    from levtune.config import load_config
+    from levtune.design import design as run_design
+    from levtune.sweep_report import Sweeper
+
+    d = run_design(load_config(Path(__file__).resolve().parents[1] / "configs" / "rickwaertz2021.toml"))
+    held, retuned = Sweeper(d), Sweeper(d, retune=True)
+    kc = np.linspace(1.5, 10.0, args.as_run_points)
+    held.rows(kc[:100])  # warm-up, builds the model
+    t, rows = _best_of(lambda: held.rows(kc), max(1, args.repeat // 2))
+    n = rows.poles_as_run.shape[1]
+    print(f"as-run rows (held timing, batched {n}x{n} eigenvalues + Eq. 40): {kc.size:.0e} K_c in "
+          f"{t * 1e3:.0f} ms = {kc.size / t:.2e} rows/s  [{int(rows.stable_as_run.sum())} stable as run]")
+    sub = np.linspace(2.3, 8.0, args.retune_points)
+    t, rows = _best_of(lambda: retuned.rows(sub), 1)
+    print(f"as-run rows (--retune, sampled loop rebuilt per row): {sub.size} K_c in {t * 1e3:.0f} ms = "
+          f"{sub.size / t:.2e} rows/s")
 
 
 if __name__ == "__main__":

@@ -52,7 +52,7 @@ def design(
     plot: Optional[Path] = typer.Option(
         None, "--plot", help="draw the as-run loop gain (Bode, gain/phase margins), |S| with Ms and the "
         "gap/current step responses to FILE.png or FILE.svg (imports matplotlib only then)"),
-    step: float = typer.Option(1e-4, "--step", help="gap set-point step for --plot [m] (0.1 mm as in "
+    step: float = typer.Option(1e-4, "--step", help="gap set-point step for --plot, in m (0.1 mm as in "
                                "Figs. 9/12; negative moves toward the stator)"),
 ) -> None:
     """Design the current loop, the air-gap PID and the zero-current loop; analyse the closed
@@ -145,11 +145,11 @@ def fit_inductance(
 @app.command("sweep-kc")
 def sweep_kc(
     config: Path = CONFIG_ARG,
-    kc_from: Optional[float] = typer.Option(None, "--from", help="first K_c of the range [default: 2.5]",
+    kc_from: Optional[float] = typer.Option(None, "--from", help="first K_c of the range (default 2.5)",
                                             show_default=False),
-    kc_to: Optional[float] = typer.Option(None, "--to", help="last K_c of the range [default: 4.5]",
+    kc_to: Optional[float] = typer.Option(None, "--to", help="last K_c of the range (default 4.5)",
                                           show_default=False),
-    step: Optional[float] = typer.Option(None, "--step", help="K_c step [default: 0.5, Fig. 11]",
+    step: Optional[float] = typer.Option(None, "--step", help="K_c step (default 0.5, as in Fig. 11)",
                                          show_default=False),
     points: Optional[int] = typer.Option(None, "--points", help="number of K_c values from --from to "
                                          "--to (instead of --step)", show_default=False),
@@ -179,8 +179,9 @@ def sweep_kc(
     rows. With --retune the sampled loop is rebuilt for every K_c (about 1 ms each), so as-run
     columns are computed for at most 10^4 rows and left out (null, with a note) beyond; the
     boundaries then follow the retuned timing. --summary skips the as-run poles per row.
-    Up to 10^8 points; rows are computed and written in blocks (bounded memory); the terminal
-    table shows at most 200 evenly spaced rows (--json/--csv hold all).
+    Rows are computed and written in blocks, so memory stays bounded; more than 10^8 points are
+    refused (a row is about 200 B in memory and 1 kB as JSON/CSV text: tens of GB). The
+    terminal table shows at most 200 evenly spaced rows (--json/--csv hold all).
     """
     from levtune import sweep_report as sr
 
@@ -203,9 +204,9 @@ def sweep_kc(
     cfg = load_config(config)
     try:
         result = run_design(cfg)
+        sweeper = sr.Sweeper(result, retune=retune)
     except Exception as exc:
         _reraise_with_file(exc, config)
-    sweeper = sr.Sweeper(result, retune=retune)
     bounds = sweeper.boundaries()
     counts = sr.summary_counts(sweeper, grid) if summary else None
     written = len(grid)

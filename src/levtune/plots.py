@@ -10,7 +10,6 @@ date and fixed element ids, so the same input gives the same file.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -124,20 +123,6 @@ def pole_zero_map(kc, poles, zeros, path, *, marks=(), zeros_fixed=True, title="
 # Plots of a design
 
 
-@dataclass(frozen=True)
-class StepResponse:
-    """A gap-step response in absolute units: t [s], gap and gap_ref [m], current and i_ref [A],
-    voltage [V] (None when the model does not expose it)."""
-
-    t: np.ndarray
-    gap: np.ndarray
-    gap_ref: np.ndarray
-    current: np.ndarray
-    i_ref: np.ndarray
-    voltage: np.ndarray | None = None
-    model: str = "linear as-run loop (c)"
-
-
 def check_step(design, step: float) -> None:
     """A gap step must be finite, non-zero and end inside gap_range (ConfigError otherwise)."""
     low, high = design.config.actuator.gap_range
@@ -150,53 +135,16 @@ def check_step(design, step: float) -> None:
             f"[{low * 1e3:g}, {high * 1e3:g}] mm", key="--step")
 
 
-def gap_step_response(design, step: float) -> StepResponse:
-    """Closed-loop response to a gap set-point step: ``levtune.simulate.gap_step`` when that
-    module exists, else the linear as-run model (c) simulated here."""
-    from importlib.util import find_spec
+def as_run_loop_model(design):
+    """The LoopModel that ``design.closed_loop`` analysed: the paper cascade's as-run model, or
+    the thesis loop's (gains is None for the thesis kinds)."""
+    if design.gains is not None:
+        from levtune import cascade
 
-    if find_spec("levtune.simulate") is None:
-        return _linear_gap_step(design, step)
-    from levtune import simulate
+        return cascade.as_run_model(design.gains)
+    from levtune import thesis_loops
 
-    r = simulate.gap_step(design, step)
-    voltage = getattr(r, "voltage", None)
-    return StepResponse(np.asarray(r.t), np.asarray(r.gap), np.asarray(r.gap_ref), np.asarray(r.current),
-                        np.asarray(r.i_ref), None if voltage is None else np.asarray(voltage),
-                        "levtune.simulate.gap_step")
-
-
-def _linear_gap_step(design, step: float, duration: float | None = None) -> StepResponse:
-    """The linear as-run loop (c) (cascade blocks, wired as cascade.as_run_model) after a gap
-    set-point step of ``step`` [m] at t = 0, at the gap-loop sample instants. Absolute units:
-    deviations added to the operating point. Duration: 5 time constants of the slowest pole,
-    0.2 ... 3 s."""
-    from levtune import cascade
-    from levtune.lti import interconnect, lift, poles_to_s, unit_delay
-
-    g = design.gains
-    factor = round(g.gap_dt / g.current_dt)
-    inner = lift(cascade.inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
-    blocks, wiring, _ = cascade._outer_blocks(g, inner.dt, inner)
-    blocks.append(unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",)))
-    wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
-    wiring["delay_i.in"] = [(1.0, "i_ref")]
-    closed = interconnect(blocks, wiring, ["gap_ref"], ["gap", "current", "i_ref"])
-    if duration is None:
-        s = poles_to_s(np.linalg.eigvals(closed.A), closed.dt)
-        slowest = np.max(s.real[np.isfinite(s)])
-        duration = float(np.clip(5.0 / max(-slowest, 1e-9), 0.2, 3.0))
-    steps = int(math.ceil(duration / closed.dt)) + 1
-    x = np.zeros(closed.A.shape[0])
-    y = np.empty((steps, 3))
-    u = np.array([step])
-    for k in range(steps):  # time stepping of one system, not a per-point sweep
-        y[k] = closed.C @ x + closed.D @ u
-        x = closed.A @ x + closed.B @ u
-    op = design.operating_point
-    t = np.arange(steps) * closed.dt
-    return StepResponse(t, op.gap + y[:, 0], np.full(steps, op.gap + step), op.bias_current + y[:, 1],
-                        op.bias_current + y[:, 2])
+    return thesis_loops.as_run_model(design.thesis_loop)
 
 
 def _phase_crossings(model, omega, L):
@@ -215,13 +163,12 @@ def _phase_crossings(model, omega, L):
 
 def design_plots(design, path, step: float = 1e-4) -> None:
     """``levtune design --plot``: as-run loop gain (Bode, gain and phase margins marked), |S| with
-    Ms, and the gap and current responses to a gap set-point step of ``step`` [m]."""
-    from levtune import cascade
-
+    Ms, and the gap, current and voltage responses to a gap set-point step of ``step`` [m]
+    (``levtune.simulate.gap_step``: the reference controllers with their clamps, as run)."""
     check_step(design, step)
     plot_format(path)
     a = design.closed_loop
-    model = cascade.as_run_model(design.gains)
+    model = as_run_loop_model(design)
     omega = np.geomspace(2 * np.pi * 0.1, np.pi / model.dt * (1 - 1e-9), 3000)
     L = model.loop_gain(omega)
     f = omega / (2 * np.pi)
@@ -231,7 +178,9 @@ def design_plots(design, path, step: float = 1e-4) -> None:
         at_wc = np.interp(np.log(a.crossover), np.log(omega), phase)
         phase += 360.0 * np.round((-180.0 + a.phase_margin_deg - at_wc) / 360.0)
     sens = np.abs(1.0 / (1.0 + L))
-    response = gap_step_response(design, step)
+    from levtune.simulate import gap_step
+
+    response = gap_step(design, step)
 
     plt = _pyplot()
     fig = plt.figure(figsize=DESIGN_SIZE, dpi=DPI, layout="constrained")
@@ -242,8 +191,12 @@ def design_plots(design, path, step: float = 1e-4) -> None:
     ax_gap = fig.add_subplot(grid[0:3, 1])
     ax_cur = fig.add_subplot(grid[3:6, 1], sharex=ax_gap)
     name = design.config.actuator.name
-    fig.suptitle(f"{name}: as-run model (c) — gap loop {model.dt * 1e3:g} ms, K_c = "
-                 f"{design.gap_loop.pid.kc:g}", fontsize=11)
+    gap = design.gap_loop
+    if gap is not None and gap.pid is not None:
+        what = f"K_c = {gap.pid.kc:g}"
+    else:
+        what = f"gap loop {gap.method}" if gap is not None else design.kind
+    fig.suptitle(f"{name}: as-run model (c) — sampled at {model.dt * 1e3:g} ms, {what}", fontsize=11)
 
     ax_mag.semilogx(f, mag_db, color="tab:blue", label="|L| (loop broken at the PID output)")
     ax_mag.axhline(0.0, color="0.5", linewidth=0.8)
@@ -252,42 +205,55 @@ def design_plots(design, path, step: float = 1e-4) -> None:
     ax_ph.semilogx(f, phase, color="tab:blue")
     ax_ph.axhline(-180.0, color="0.5", linewidth=0.8)
     ax_ph.set_ylabel("∠L  [deg]")
+    box = dict(boxstyle="round", facecolor="white", alpha=0.85, edgecolor="0.7")
+    margin_text = []
     if np.isfinite(a.crossover):
         fc = a.crossover / (2 * np.pi)
         for ax in (ax_mag, ax_ph):
             ax.axvline(fc, color="tab:green", linestyle=":", linewidth=1)
         ax_ph.annotate("", xy=(fc, -180.0), xytext=(fc, -180.0 + a.phase_margin_deg),
                        arrowprops=dict(arrowstyle="<->", color="tab:green"))
-        ax_ph.text(fc * 1.08, -180.0 + a.phase_margin_deg / 2,
-                   f"PM {a.phase_margin_deg:.1f}° @ {fc:.3g} Hz", color="tab:green", fontsize=9)
-    crossings = _phase_crossings(model, omega, L)
-    if crossings.size:
-        gains = np.abs(model.loop_gain(crossings))
-        lower, upper = a.gain_interval
-        for k, label, colour in ((upper, f"GM upper {a.gain_margin_upper_db:.2f} dB", "tab:red"),
-                                 (lower, f"GM lower {a.gain_margin_lower_db:.2f} dB", "tab:purple")):
-            if not (np.isfinite(k) and k > 0):
-                continue
-            j = int(np.argmin(np.abs(np.log(gains * k))))
-            fg = crossings[j] / (2 * np.pi)
-            level = 20 * np.log10(gains[j])
-            ax_mag.annotate("", xy=(fg, 0.0), xytext=(fg, level),
-                            arrowprops=dict(arrowstyle="<->", color=colour))
-            ax_mag.plot([fg], [level], "o", color=colour, markersize=4)
-            ax_mag.text(fg * 1.08, level / 2, f"{label} @ {fg:.3g} Hz", color=colour, fontsize=9)
-            ax_ph.plot([fg], [-180.0], "o", color=colour, markersize=4)
+        ax_ph.plot([fc], [-180.0 + a.phase_margin_deg], "o", color="tab:green", markersize=4)
+        ax_ph.text(0.02, 0.05, f"PM {a.phase_margin_deg:.1f}° @ {fc:.3g} Hz (gain crossover)",
+                   transform=ax_ph.transAxes, color="tab:green", fontsize=9, bbox=box)
+    # Gain margins: where the phase is -180 deg and |L| = 1/k for the destabilising gain factor
+    # k (loops.gain_interval); the lower one of an open-loop unstable plant may sit at w -> 0.
+    candidates = np.concatenate([_phase_crossings(model, omega, L), omega[:1]])
+    levels = np.abs(model.loop_gain(candidates))
+    lower, upper = a.gain_interval
+    for k, label, colour in ((upper, f"GM upper {a.gain_margin_upper_db:.2f} dB", "tab:red"),
+                             (lower, f"GM lower {a.gain_margin_lower_db:.2f} dB", "tab:purple")):
+        if not (np.isfinite(k) and k > 0):
+            margin_text.append((f"{label} (none)", colour))
+            continue
+        j = int(np.argmin(np.abs(np.log(levels * k))))
+        if abs(np.log(levels[j] * k)) > 0.05:  # not found on the grid: state it, mark nothing
+            margin_text.append((label, colour))
+            continue
+        fg = candidates[j] / (2 * np.pi)
+        level = 20 * np.log10(levels[j])
+        ax_mag.annotate("", xy=(fg, 0.0), xytext=(fg, level),
+                        arrowprops=dict(arrowstyle="<->", color=colour))
+        ax_mag.plot([fg], [level], "o", color=colour, markersize=4)
+        ax_ph.plot([fg], [-180.0], "o", color=colour, markersize=4)
+        where = "w -> 0" if j == candidates.size - 1 else f"{fg:.3g} Hz"
+        margin_text.append((f"{label} @ {where}", colour))
+    for i, (text, colour) in enumerate(margin_text):
+        ax_mag.text(0.02, 0.05 + 0.11 * i, text, transform=ax_mag.transAxes, color=colour, fontsize=9,
+                    bbox=box)
 
-    ax_s.loglog(f, sens, color="tab:blue", label="|S| = |1/(1 + L)|")
+    ax_s.semilogx(f, sens, color="tab:blue", label="|S| = |1/(1 + L)|")
     if np.isfinite(a.peak_sensitivity):
         fs = a.peak_sensitivity_freq / (2 * np.pi)
         ax_s.plot([fs], [a.peak_sensitivity], "o", color="tab:red")
         ax_s.axhline(a.peak_sensitivity, color="tab:red", linestyle="--", linewidth=0.8)
-        ax_s.text(fs * 1.1, a.peak_sensitivity * 1.05,
-                  f"Ms {a.peak_sensitivity:.2f} @ {fs:.3g} Hz (ISO 14839-3 zone {a.iso14839_zone})",
-                  color="tab:red", fontsize=9)
+        ax_s.text(0.02, 0.9, f"Ms {a.peak_sensitivity:.2f} @ {fs:.3g} Hz (ISO 14839-3 zone "
+                  f"{a.iso14839_zone})", transform=ax_s.transAxes, color="tab:red", fontsize=9,
+                  va="top", bbox=box)
     for limit, zone in ((3.0, "A/B"), (4.0, "B/C")):
         ax_s.axhline(limit, color="0.6", linestyle=":", linewidth=0.8)
-        ax_s.text(f[0], limit * 1.03, f"zone {zone}", color="0.4", fontsize=7)
+        ax_s.text(f[-1], limit, f"zone {zone} ", color="0.4", fontsize=7, ha="right", va="bottom")
+    ax_s.set_ylim(0.0, max(np.nanmax(sens), 4.0) * 1.25)
     ax_s.set_ylabel("|S|  [-]")
     ax_s.set_xlabel("frequency  [Hz]")
     ax_s.legend(loc="lower right", fontsize=8)
@@ -298,7 +264,7 @@ def design_plots(design, path, step: float = 1e-4) -> None:
     ax_gap.plot(r.t, r.gap * 1e3, color="tab:blue", label="gap")
     ax_gap.plot(r.t, r.gap_ref * 1e3, color="k", linestyle="--", linewidth=0.8, label="gap set point")
     ax_gap.set_ylabel("air gap  [mm]")
-    ax_gap.set_title(f"Gap set-point step of {step * 1e3:+g} mm ({r.model}, absolute units)",
+    ax_gap.set_title(f"Gap set-point step of {step * 1e3:+g} mm, simulated as run (reference controllers)",
                      fontsize=10)
     ax_gap.legend(loc="best", fontsize=8)
     ax_cur.step(r.t, r.current, where="post", color="tab:orange", label="coil current")

@@ -45,6 +45,9 @@ wherever they are held or written, and about a minute of Eq. (40) arithmetic eve
 AS_RUN_CHUNK = 10_000
 """Rows per batched as-run eigenvalue call (bounds the (rows, n, n) matrix batch)."""
 
+OUTPUT_BLOCK = 2_000
+"""Rows per block of streamed JSON/CSV output (the text of a block is a few MB)."""
+
 RETUNE_AS_RUN_MAX = 10_000
 """With --retune, most rows for which the as-run loop is rebuilt row by row (about 1 ms each)."""
 
@@ -204,6 +207,10 @@ class Sweeper:
 
     def __init__(self, design, retune: bool = False) -> None:
         op, pid = design.operating_point, design.gap_loop.pid
+        if pid is None or design.gap_loop.method != "oscillator-pid":
+            raise ConfigError(
+                f"sweep-kc sweeps the spring-constant factor K_c of the oscillator PID (paper 000); this "
+                f"config's gap loop is {design.gap_loop.method!r}, which has no K_c", key="gap_loop.method")
         self.design = design
         self.retune = bool(retune)
         self.plant = (op.mass, op.k_i, op.k_x)
@@ -280,7 +287,8 @@ class Sweeper:
             z = self.as_run_z(table)
         else:
             z = np.full((n, 0), np.nan + 0j)
-        s = poles_to_s(z, self.model.dt if as_run else 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):  # z = 0 (pure delays): s = -inf
+            s = poles_to_s(z, self.model.dt if as_run else 0.0)
         order = _pole_order(s)
         s = np.take_along_axis(s, order, axis=-1)
         z = np.take_along_axis(z, order, axis=-1)
@@ -440,28 +448,43 @@ def _columns(rows: SweepRows) -> dict:
     return cols
 
 
-def _plain(values, n):
-    """An array as nested Python lists like report.jsonable: complex -> [re, im], NaN/inf ->
-    None (vectorised; the per-value work is numpy's tolist)."""
+def _float_cells(a) -> list[str]:
+    """Flat list of JSON number texts of a float array (repr, as json.dumps writes floats),
+    'null' for NaN and infinities."""
+    flat = np.asarray(a, dtype=float).reshape(-1)
+    cells = list(map(repr, flat.tolist()))
+    for j in np.flatnonzero(~np.isfinite(flat)).tolist():
+        cells[j] = "null"
+    return cells
+
+
+def _json_cells(values, n) -> list[str]:
+    """JSON texts of one column for n rows, encoded like report.jsonable + json.dumps:
+    complex -> [re, im], NaN/inf -> null, booleans true/false; None (not computed) -> null."""
     if values is None:
-        return [None] * n
+        return ["null"] * n
     a = np.asarray(values)
     if a.dtype == bool:
-        return a.tolist()
+        return np.where(a, "true", "false").tolist()
     if np.iscomplexobj(a):
-        a = np.stack([a.real, a.imag], axis=-1)
-    a = a.astype(float)
-    obj = a.astype(object)
-    obj[~np.isfinite(a)] = None
-    return obj.tolist()
+        pairs = [f"[{r}, {i}]" for r, i in zip(_float_cells(a.real), _float_cells(a.imag))]
+    else:
+        pairs = _float_cells(a)
+    if a.ndim == 1:
+        return pairs
+    k = a.shape[1]
+    return ["[" + ", ".join(pairs[j * k:(j + 1) * k]) + "]" for j in range(n)]
 
 
-def json_rows(rows: SweepRows) -> list[dict]:
-    """The JSON rows of a block (equal to report.jsonable of the same values)."""
+_ROW_TEMPLATE = "{" + ", ".join(f'"{key}": %s' for key in ROW_KEYS) + "}"
+
+
+def json_lines(rows: SweepRows) -> list[str]:
+    """The JSON rows of a block, one text per row (the text json.dumps gives for
+    report.jsonable of the row; built column by column for speed)."""
     n = len(rows)
     cols = _columns(rows)
-    lists = [_plain(cols[k], n) for k in ROW_KEYS]
-    return [dict(zip(ROW_KEYS, values)) for values in zip(*lists)]
+    return [_ROW_TEMPLATE % cells for cells in zip(*(_json_cells(cols[k], n) for k in ROW_KEYS))]
 
 
 def write_json(out, sweeper: Sweeper, grid: KcGrid, bounds: Boundaries, *, summary=None) -> None:
@@ -472,8 +495,8 @@ def write_json(out, sweeper: Sweeper, grid: KcGrid, bounds: Boundaries, *, summa
         as_run = sweeper.as_run_available(len(grid))
         out.write('{"rows": [')
         first = True
-        for kc in grid.blocks(AS_RUN_CHUNK):
-            text = ",\n".join(json.dumps(r, allow_nan=False) for r in json_rows(sweeper.rows(kc, as_run)))
+        for kc in grid.blocks(OUTPUT_BLOCK):
+            text = ",\n".join(json_lines(sweeper.rows(kc, as_run)))
             if text:
                 out.write(("\n" if first else ",\n") + text)
                 first = False
@@ -528,7 +551,7 @@ def _csv_cells(values, n, width):
         a = a[:, None]
     if np.iscomplexobj(a):
         a = np.stack([a.real, a.imag], axis=-1).reshape(n, -1)
-    return [list(map(repr, col)) for col in a.T.tolist()]
+    return [list(map(repr, col)) for col in a.T.tolist()]  # repr: 'nan' for NaN
 
 
 def write_csv(out, sweeper: Sweeper, grid: KcGrid) -> bool:
@@ -540,7 +563,7 @@ def write_csv(out, sweeper: Sweeper, grid: KcGrid) -> bool:
     as_run = sweeper.as_run_available(len(grid))
     widths = {"poles": 6, "zeros": 4, "dominant": 2, "poles_as_run": 2 * n_states,
               "poles_as_run_z": 2 * n_states}
-    for kc in grid.blocks(AS_RUN_CHUNK):
+    for kc in grid.blocks(OUTPUT_BLOCK):
         rows = sweeper.rows(kc, as_run)
         n = len(rows)
         cols = _columns(rows)
