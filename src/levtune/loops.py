@@ -212,11 +212,11 @@ def gain_interval(model: LoopModel, k_min=1e-4, k_max=1e4, tol=1e-10) -> tuple[f
     Scanned on a log grid, then each edge refined by multisection on the exact eigenvalue test.
     k_lo = 0 / k_hi = inf where the loop stays stable to the end of the scan range.
     """
-    def stable(k):
-        return stable_at(model, k)
+    def excess(k):
+        return float(stability_excess(model, [k])[0])
 
     grid = np.concatenate([np.geomspace(k_min, 1.0, 81)[:-1], [1.0], np.geomspace(1.0, k_max, 81)[1:]])
-    ok = stable(grid)
+    ok = stable_at(model, grid)
     centre = 80
     lo_idx = centre
     while lo_idx > 0 and ok[lo_idx - 1]:
@@ -224,19 +224,42 @@ def gain_interval(model: LoopModel, k_min=1e-4, k_max=1e4, tol=1e-10) -> tuple[f
     hi_idx = centre
     while hi_idx < grid.size - 1 and ok[hi_idx + 1]:
         hi_idx += 1
-    lower = 0.0 if lo_idx == 0 else _refine_edge(stable, grid[lo_idx - 1], grid[lo_idx], tol)
-    upper = np.inf if hi_idx == grid.size - 1 else _refine_edge(stable, grid[hi_idx + 1], grid[hi_idx], tol)
+    lower = 0.0 if lo_idx == 0 else _refine_edge(excess, grid[lo_idx - 1], grid[lo_idx], tol)
+    upper = np.inf if hi_idx == grid.size - 1 else _refine_edge(excess, grid[hi_idx + 1], grid[hi_idx], tol)
     return lower, upper
 
 
-def _refine_edge(stable, bad, good, tol, points=15):
-    """Shrink [bad, good] (either order) around the stability edge to relative width ``tol``."""
-    while abs(good - bad) > tol * abs(good):
-        trial = np.linspace(bad, good, points + 2)[1:-1]
-        ok = stable(trial)
-        first_good = int(np.argmax(ok)) if ok.any() else points
-        good = trial[first_good] if first_good < points else good
-        bad = trial[first_good - 1] if first_good > 0 else bad
+def stability_excess(model: LoopModel, k) -> np.ndarray:
+    """For each loop-gain factor in ``k``: how far the least stable closed-loop pole lies beyond
+    the stability boundary, max |z| - 1 (sampled) or max Re s [rad/s] (continuous); < 0 exactly
+    when ``stable_at``. Continuous in k, so its sign change locates a stability edge."""
+    poles = model.closed_poles(k)
+    if model.dt:
+        return np.max(np.abs(poles), axis=-1) - 1.0
+    return np.max(poles.real, axis=-1)
+
+
+def _refine_edge(excess, bad, good, tol, max_iter=200):
+    """Shrink [bad, good] (either order; excess(bad) >= 0 > excess(good)) around the stability
+    edge to relative width ``tol`` by regula falsi with the Illinois rule (superlinear, always
+    bracketed; bisection after max_iter/2 steps as a safeguard); returns the stable end."""
+    f_bad, f_good = excess(bad), excess(good)
+    side = 0
+    for step in range(max_iter):
+        if abs(good - bad) <= tol * abs(good):
+            break
+        trial = (bad * f_good - good * f_bad) / (f_good - f_bad) if f_good != f_bad else np.nan
+        if step >= max_iter // 2 or not min(bad, good) < trial < max(bad, good):
+            trial = 0.5 * (bad + good)
+        f = excess(trial)
+        if f < 0:
+            good, f_good = trial, f
+            f_bad = f_bad * 0.5 if side == -1 else f_bad
+            side = -1
+        else:
+            bad, f_bad = trial, f
+            f_good = f_good * 0.5 if side == 1 else f_good
+            side = 1
     return float(good)
 
 
@@ -245,18 +268,29 @@ def _frequency_grid(dt, points=3000):
     return np.geomspace(1e-2, top, points)
 
 
-def _bisect_crossings(f, omega, values, iterations=50):
-    """Frequencies where ``values`` (= f(omega)) changes sign, refined by bisection on f."""
+def _bisect_crossings(f, omega, values, rtol=1e-14, max_iter=100):
+    """Frequencies where ``values`` (= f(omega)) changes sign, each refined on f to relative
+    width ``rtol`` by regula falsi in log omega with the Illinois rule (vectorised over the
+    crossings, always bracketed; bisection after max_iter/2 steps as a safeguard)."""
     idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
-    lo, hi = omega[idx], omega[idx + 1]
-    f_lo = values[idx]
-    for _ in range(iterations):
-        mid = np.sqrt(lo * hi)
-        f_mid = f(mid)
-        left = np.sign(f_mid) == np.sign(f_lo)
-        lo, f_lo = np.where(left, mid, lo), np.where(left, f_mid, f_lo)
-        hi = np.where(left, hi, mid)
-    return np.sqrt(lo * hi)
+    a, b = np.log(omega[idx]), np.log(omega[idx + 1])
+    fa, fb = values[idx], values[idx + 1]
+    side = np.zeros(idx.size)
+    for step in range(max_iter):
+        if not np.any(b - a > rtol):
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = (a * fb - b * fa) / (fb - fa)
+        inside = (x > a) & (x < b)
+        x = np.where(inside & (step < max_iter // 2), x, 0.5 * (a + b))
+        fx = f(np.exp(x))
+        left = np.sign(fx) == np.sign(fa)  # the crossing lies in [x, b]: x replaces a
+        fb = np.where(left & (side == 1), 0.5 * fb, fb)  # Illinois: an end kept twice is halved
+        fa = np.where(~left & (side == -1), 0.5 * fa, fa)
+        a, fa = np.where(left, x, a), np.where(left, fx, fa)
+        b, fb = np.where(left, b, x), np.where(left, fb, fx)
+        side = np.where(left, 1, -1)
+    return np.exp(0.5 * (a + b))
 
 
 def _phase_margin(model, omega, L):
