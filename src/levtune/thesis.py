@@ -395,13 +395,29 @@ def _dob_parts(config: Config, op: dsg.OperatingPoint):
 # Pipeline
 
 
-def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
-    """Run the pipeline on a config whose controller is a thesis design (see design.design)."""
+@dataclass(frozen=True)
+class _Parts:
+    """Everything designed before the analysis (see ``_assemble``)."""
+
+    kind: str
+    op: dsg.OperatingPoint
+    cur: dsg.CurrentLoopDesign | None
+    gap: dsg.GapLoopDesign | None
+    sf: StateFeedbackDesign | None
+    zp: ZeroPowerDesign | None
+    obs: ObserverDesign | None
+    dob: object
+    zc: dsg.ZeroCurrentDesign | None
+    gains: cascade.CascadeGains | None
+    cdm: dict
+    loop: ThesisLoop
+
+
+def _assemble(config: Config) -> _Parts:
+    """Operating point, every loop's design and the ThesisLoop the models are built from."""
     kind = design_kind(config)
     check_structure(config, kind)
     op = dsg.operating_point(config)
-    warnings = list(dsg._operating_point_checks(config, op))
-    notes = list(_operating_point_notes(config, op, kind))
     cdm: dict[str, CDMInfo] = {}
     cur = gap = sf = zp = obs = None
     zc = dsg._zero_current_design(config, op)
@@ -438,6 +454,17 @@ def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
         zero_current_gain=zc.gain if zc else 0.0,
         zero_current_method=config.zero_current.discretization if zc else "tustin",
     )
+    return _Parts(kind, op, cur, gap, sf, zp, obs, dob, zc, gains, cdm, loop)
+
+
+def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
+    """Run the pipeline on a config whose controller is a thesis design (see design.design)."""
+    parts = _assemble(config)
+    kind, op, cur, gap, sf, zp, obs = (parts.kind, parts.op, parts.cur, parts.gap, parts.sf,
+                                       parts.zp, parts.obs)
+    dob, zc, gains, cdm, loop, dt = parts.dob, parts.zc, parts.gains, parts.cdm, parts.loop, parts.loop.dt
+    warnings = list(dsg._operating_point_checks(config, op))
+    notes = list(_operating_point_notes(config, op, kind))
     warnings += _rule_warnings(config, kind, cur, gap, zp, cdm)
 
     current_analysis, bandwidth = None, np.nan
@@ -452,7 +479,8 @@ def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
         step_computed = cascade.current_step(gains, cur.kp, cur.tn)
     as_run = analyse(as_run_model(loop))
     if not as_run.stable:
-        raise UnstableDesignError(_unstable_message(config, kind, loop, as_run), key=_culprit(config, kind, loop))
+        key = _culprit(config, kind, loop)
+        raise UnstableDesignError(_unstable_message(config, kind, loop, as_run, key), key=key)
     ideal = analyse(ideal_model(loop)) if reference_models else None
     continuous = analyse(continuous_model(loop)) if reference_models else None
     message = dsg.marginal_warning(as_run, ideal, "idealised CDM design model")
@@ -600,6 +628,10 @@ def _culprit(config: Config, kind: str, loop: ThesisLoop) -> str:
         return "dob.tau"
     if loop.observer is not None and _stable(loop.without("observer")):
         return "observer.tau"
+    cur = config.current_loop
+    if (kind == "cdm-cascade" and cur.method == "cdm" and cur.applied_kp is None
+            and cur.tau > TAU_C_RANGE[1] * config.gap_loop.tau):
+        return "current_loop.tau"  # the bandwidth separation is broken (thesis Sec. 4.2.3)
     if kind == "zero-power":
         z = config.zero_power
         if z.ke is not None:
@@ -611,15 +643,90 @@ def _culprit(config: Config, kind: str, loop: ThesisLoop) -> str:
     return "gap_loop.tau"
 
 
-def _unstable_message(config: Config, kind: str, loop: ThesisLoop, as_run: LoopAnalysis) -> str:
+def _unstable_message(config: Config, kind: str, loop: ThesisLoop, as_run: LoopAnalysis, key: str) -> str:
     worst = float(np.max(np.abs(as_run.poles_z)))
     if kind == "cdm-cascade":
         timing = (f"the sampled cascade (gap loop {config.gap_loop.sample_time:g} s, current loop "
                   f"{config.current_loop.sample_time:g} s, one sample of delay each)")
     else:
-        t = loop.dt
-        timing = f"the sampled {kind} loop ({t:g} s, voltage applied one sample late)"
+        timing = f"the sampled {kind} loop ({loop.dt:g} s, voltage applied one sample late)"
     parts = [p for p, block in (("observer", loop.observer), ("DOB", loop.dob)) if block is not None]
     extra = f" with the {' and '.join(parts)}" if parts else ""
-    return (f"{timing}{extra} is unstable as run (largest |z| = {worst:.4f}); try a slower tau, a "
-            "shorter sample time" + (", or a faster observer/DOB" if parts else ""))
+    message = f"{timing}{extra} is unstable as run (largest |z| = {worst:.4f})"
+    if key == "zero_power.ke":
+        return message + "; the Sec. 5.3 formula's k_e is stable: remove the override or change it"
+    value = _value(config, key)
+    span = 5.0
+    intervals = stable_tau_intervals(config, key, span)
+    if intervals:
+        name = key.split(".")[-1]
+        low, high = value / span, value * span
+
+        def shown(lo, hi):
+            if lo <= low * (1 + 1e-9):
+                return f"{name} < {hi:.3g} s"
+            if hi >= high * (1 - 1e-9):
+                return f"{name} > {lo:.3g} s"
+            return f"{lo:.3g} < {name} < {hi:.3g} s"
+
+        return (f"{message} at {key} = {value:g} s; designs with "
+                f"{' or '.join(shown(lo, hi) for lo, hi in intervals)} are stable as run "
+                f"(everything else held, {name} scanned from {low:.3g} to {high:.3g} s)")
+    return (f"{message} at {key} = {value:g} s, and for every {key} from {value / 5:.3g} to "
+            f"{value * 5:.3g} s (everything else held); shorten the sample time")
+
+
+def _value(config: Config, key: str) -> float:
+    section, name = key.split(".")
+    return float(getattr(getattr(config, section), name))
+
+
+def stable_tau_intervals(config: Config, key: str, span: float = 5.0, points: int = 31):
+    """Intervals of ``key`` (a tau [s]) in [tau/span, tau span], everything else held, whose
+    redesign is stable as run: a log scan refined by bisection (error path only)."""
+    value = _value(config, key)
+    section, name = key.split(".")
+
+    def stable(tau: float) -> bool:
+        changed = getattr(config, section).model_copy(update={name: float(tau)})
+        try:
+            parts = _assemble(config.model_copy(update={section: changed}))
+            if parts.gains is not None and not analyse_stable_current(parts.gains):
+                return False
+            return _stable(parts.loop)
+        except ConfigError:
+            return False
+
+    grid = np.geomspace(value / span, value * span, points)
+    ok = [stable(t) for t in grid]
+    bounds, start = [], grid[0] if ok[0] else None
+    for i in range(1, points):
+        if ok[i] == ok[i - 1]:
+            continue
+        edge = _bisect(stable, grid[i - 1], grid[i], ok[i])
+        if ok[i]:
+            start = edge
+        else:
+            bounds.append((start, edge))
+    if ok[-1] and start is not None:
+        bounds.append((start, grid[-1]))
+    return bounds
+
+
+def analyse_stable_current(gains: cascade.CascadeGains) -> bool:
+    """Whether the discrete current loop alone is stable (eigenvalues only)."""
+    blocks, wiring = cascade._current_loop_blocks(gains, gains.current_kp, gains.current_tn)
+    from levtune.loops import state_space_loop
+
+    model = state_space_loop("current", blocks, wiring, "v", "delay_v.in", np.nan)
+    return bool(stable_at(model, [1.0])[0])
+
+
+def _bisect(stable, lo, hi, hi_is_stable, rel=1e-3):
+    while hi - lo > rel * hi:
+        mid = np.sqrt(lo * hi)
+        if stable(mid) == hi_is_stable:
+            hi = mid
+        else:
+            lo = mid
+    return float(hi if hi_is_stable else lo)
