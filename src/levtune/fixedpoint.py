@@ -94,13 +94,15 @@ def exponent_for(full_scale: float, bits: int) -> int:
 
 def quantity_exponents(design, fmt: str) -> dict[str, int]:
     """LSB exponent per unit: "m" covers twice the largest gap, "A" twice the largest current
-    limit, "V" the DC link (the clamp)."""
+    limit, "V" the DC link (the clamp), "m/s" the gap range crossed in 10 ms."""
     bits, _ = _bits(fmt)
     cfg = design.config
+    low, high = cfg.actuator.gap_range
     return {
-        "m": exponent_for(2.0 * max(abs(v) for v in cfg.actuator.gap_range), bits),
+        "m": exponent_for(2.0 * max(abs(low), abs(high)), bits),
         "A": exponent_for(2.0 * max(abs(v) for v in cfg.drive.current_limits), bits),
         "V": exponent_for(cfg.drive.dc_link, bits),
+        "m/s": exponent_for(100.0 * (high - low), bits),
     }
 
 
@@ -253,20 +255,22 @@ def quantise(design, fmt: str) -> Quantised:
     duty_exp = -(sig_bits - 1)
     duty = (make_term(1.0 / (2.0 * design.config.drive.dc_link), exps["V"], duty_exp, ("s", 0), mult_bits,
                       "duty scale"), 1 << (sig_bits - 2), (1 << (sig_bits - 1)) - 1)
-    gap = dequantised(blocks["gap"])
-    # back to the analysed (ref, meas) input form: B_ref = B'_e, B_meas = B'_y - B'_e
-    if gap.B.shape[1] == 2:
-        Bq = np.column_stack([gap.B[:, 0], gap.B[:, 1] - gap.B[:, 0]])
-        Dq = np.column_stack([gap.D[:, 0], gap.D[:, 1] - gap.D[:, 0]])
-    else:
-        Bq = np.column_stack([gap.B[:, 0], -gap.B[:, 0]])
-        Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
-    analysed = gap.analysed
-    variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
-    gap_analysis = analyse(reference.as_run_variant(design.gains, variant, f"as-run with {fmt} gap PID"))
     warnings = []
-    if not gap_analysis.stable:
-        warnings.append(f"fixed point {fmt}: the loop with the quantised gap PID is UNSTABLE as run")
+    gap_analysis = None
+    if design.gains is not None:  # the paper cascade: re-analyse with the quantised gap PID
+        gap = dequantised(blocks["gap"])
+        # back to the analysed (ref, meas) input form: B_ref = B'_e, B_meas = B'_y - B'_e
+        if gap.B.shape[1] == 2:
+            Bq = np.column_stack([gap.B[:, 0], gap.B[:, 1] - gap.B[:, 0]])
+            Dq = np.column_stack([gap.D[:, 0], gap.D[:, 1] - gap.D[:, 0]])
+        else:
+            Bq = np.column_stack([gap.B[:, 0], -gap.B[:, 0]])
+            Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
+        analysed = gap.analysed
+        variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
+        gap_analysis = analyse(reference.as_run_variant(design.gains, variant, f"as-run with {fmt} gap PID"))
+        if not gap_analysis.stable:
+            warnings.append(f"fixed point {fmt}: the loop with the quantised gap PID is UNSTABLE as run")
     return Quantised(fmt, exps, blocks, duty, gap_analysis, tuple(warnings))
 
 
@@ -367,10 +371,13 @@ def emit(w, quantised: Quantised) -> None:
                   for unit, e in exps.items()),
         "Worst-case rounding: see each block (coefficient rounding on the largest signal plus\n"
         "0.5 LSB per rounded term, per step).",
-        f"Gap loop with the quantised gap PID, as run: {_margins(quantised.gap_analysis)}.",
+        (f"Gap loop with the quantised gap PID, as run: {_margins(quantised.gap_analysis)}."
+         if quantised.gap_analysis is not None else
+         "The loop with quantised coefficients is not re-analysed for this design kind; the\n"
+         "coefficient rounding of each block is stated with it."),
     )
     for unit, e in exps.items():
-        name = {"m": "GAP", "A": "CURRENT", "V": "VOLTAGE"}[unit]
+        name = {"m": "GAP", "A": "CURRENT", "V": "VOLTAGE", "m/s": "VELOCITY"}[unit]
         w.define(f"Q_{name}_EXP", f"({e})", f"{unit} = q * 2^E")
     w.line(f"static inline int64_t {p}q_rshift(int64_t v, unsigned int s)\n{{\n"
            "    int64_t half;\n    if (s == 0u) {\n        return v;\n    }\n"

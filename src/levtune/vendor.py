@@ -141,9 +141,15 @@ def dcl_pi(block) -> DclController:
 
 
 def dcl_pid(block) -> DclController:
-    """DCL_PID for the air-gap PID block, sign-normalised (see module docstring):
-    DCL_runPID_C2 (ideal form) for the derivative on the measurement, DCL_runPID_C3 (parallel)
-    for the derivative on the error."""
+    """DCL_PID for an air-gap PID or PD block, sign-normalised (see module docstring):
+    DCL_runPID_C2 (ideal form, derivative on the feedback, set-point weight Kr) for signals
+    (e, y) - the PID with the derivative on the measurement, the CDM PD (Kr = k_ref/k_P, Ki = 0);
+    DCL_runPID_C3 (parallel, derivative on the error) for a PID on e alone.
+
+    C2 with rk = x0 - ref, yk = x0 - meas: u = -Kp Kr e + Kp (1 - Kr) y - Kp Ki sum(e)
+    + Kp Kd c1 H(z) y, H = (1 - z^-1)/(1 + c2 z^-1); matched to the block's e path (feedthrough
+    and integral) and y path (DC gain T_y(1) plus a zero-DC first-order part with pole -c2).
+    """
     A, B, C, D, T = block.A, block.B, block.C, block.D, block.dt
     names = [s.name for s in block.signals]
     lo, hi = block.outputs[0].clamp
@@ -152,26 +158,44 @@ def dcl_pid(block) -> DclController:
     on_measurement = names == ["e", "y"]
     run = "DCL_runPID_C2" if on_measurement else "DCL_runPID_C3"
     form = "ideal (series): Ki and Kd are multiplied by Kp" if on_measurement else "parallel"
-    if A.shape != (2, 2) or A[0, 0] != 1.0 or A[0, 1] != 0.0 or A[1, 0] != 0.0 or names[0] != "e":
-        return DclController("DCL_PID", run, form, {}, "", "", "", True, "not a PID with a derivative filter")
-    a = float(A[1, 1])
+    integ = [st for st, _ in block.integrators]
+    filt = [i for i in range(block.n_states) if i not in integ]
+    ok_shape = (names in (["e", "y"], ["e"]) and len(filt) == 1 and len(integ) <= 1
+                and np.count_nonzero(A - np.diag(np.diag(A))) == 0 and all(A[i, i] == 1.0 for i in integ))
+    if not ok_shape:
+        return DclController("DCL_PID", run, form, {}, "", "", "", True,
+                             "the gap controller is not a PID/PD with one derivative filter on (e, y)")
+    f = filt[0]
+    a = float(A[f, f])
     c2 = -a
     c1 = (1.0 + c2) / T
-    ki_total = float(C[0, 0] * B[0, 0])  # integral gain per sample on e
+    ki_total = float(C[0, integ[0]] * B[integ[0], 0]) if integ else 0.0  # integral per sample on e
     if on_measurement:
-        kp = float(D[0, 0] - ki_total)
-        dy = float(D[0, 1])
-        # sign-normalised: e_DCL = -e, yk = -y
-        kp_n = -kp
-        fields = {"Kp": kp_n, "Ki": ki_total / kp, "Kd": dy / (kp_n * c1), "Kr": 1.0, "c1": c1, "c2": c2}
+        if B[f, 0] != 0 or (integ and B[integ[0], 1] != 0):
+            return DclController("DCL_PID", run, form, {}, "", "", "", True, "derivative path mixes e and y")
+        t_y1 = float(D[0, 1] + C[0, f] * B[f, 1] / (1.0 - a))  # DC gain of the y path
+        kp = t_y1 - float(D[0, 0] - ki_total)
+        fields = {"Kp": kp, "Ki": -ki_total / kp, "Kd": float(D[0, 1] - t_y1) / (kp * c1),
+                  "Kr": -float(D[0, 0] - ki_total) / kp, "c1": c1, "c2": c2}
     else:
-        kd_c1 = float(-C[0, 1] * B[1, 0] / (1.0 - a))
+        kd_c1 = float(-C[0, f] * B[f, 0] / (1.0 - a))
         kp = float(D[0, 0] - ki_total - kd_c1)
         fields = {"Kp": -kp, "Ki": -ki_total, "Kd": -kd_c1 / c1, "Kr": 1.0, "c1": c1, "c2": c2}
     fields.update(limits)
-    bad = [k for k in ("Kp", "Ki", "Kd") if not fields[k] > 0]
-    reason = (f"DCL needs positive gains; {', '.join(bad)} come out "
+    bad = [k for k in ("Kp", "Kd", "Kr") if not fields[k] > 0] + [k for k in ("Ki",) if fields[k] < 0]
+    reason = (f"DCL needs non-negative gains (Kp, Kd, Kr > 0); {', '.join(bad)} come out "
               f"{', '.join(f'{fields[k]:.6g}' for k in bad)}") if bad else ""
     if not -1.0 < c2 < 1.0:
         reason = reason or f"derivative filter pole {a:.6g} outside (-1, 1)"
     return DclController("DCL_PID", run, form, fields, "X0 - gap_ref", "X0 - gap_meas", "I0", True, reason)
+
+
+def dcl_units(dcl: DclController) -> dict[str, str]:
+    """Units of the DCL fields, for the header's comments."""
+    if dcl.kind == "DCL_PI":
+        return {"Kp": "V/A", "Ki": "V/A per sample", "Umax": "V", "Umin": "V", "Imax": "V", "Imin": "V"}
+    if dcl.run == "DCL_runPID_C2":
+        return {"Kp": "A/m", "Ki": "per sample (times Kp)", "Kd": "s (times Kp c1)", "Kr": "-",
+                "c1": "1/s", "c2": "-", "Umax": "A", "Umin": "A"}
+    return {"Kp": "A/m", "Ki": "A/m per sample", "Kd": "A s/m (times c1)", "Kr": "-",
+            "c1": "1/s", "c2": "-", "Umax": "A", "Umin": "A"}
