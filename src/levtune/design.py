@@ -225,12 +225,14 @@ def kc_interval(kc: float, gains: tuple[float, float]) -> tuple[float, float]:
     return (1.0 + (kc - 1.0) * gains[0], 1.0 + (kc - 1.0) * gains[1])
 
 
-def design(config: Config, *, reference_models: bool = True) -> Design:
+def design(config: Config, *, reference_models: bool = True, allow_unstable: bool = False) -> Design:
     """Run the whole pipeline on a validated config.
 
     reference_models=False skips the idealised models (a) paper and (b) continuous, which are
     shown beside the as-run model but decide nothing (closed_loop_paper, closed_loop_continuous
     are then None and kc_stability_interval_continuous NaN); ``levtune check`` uses it.
+    allow_unstable=True (``export-header --force``, paper cascade) returns an as-run unstable
+    design with the refusal as a warning instead of raising UnstableDesignError.
     """
     if config.gap_loop is None or config.gap_loop.method != "oscillator-pid":
         from levtune import thesis
@@ -254,18 +256,24 @@ def design(config: Config, *, reference_models: bool = True) -> Design:
         if cur.method == "cdm":
             from levtune import thesis
 
-            raise UnstableDesignError(thesis.current_unstable_message(config, cur, current_analysis),
-                                      key=thesis.current_key(config))
-        raise UnstableDesignError(
-            f"the discrete current loop (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s at "
-            f"{cur.sample_time:g} s with one sample of delay) is unstable; lower applied_kp",
-            key="current_loop.applied_kp" if config.current_loop.applied_kp else "current_loop",
-        )
+            error = UnstableDesignError(thesis.current_unstable_message(config, cur, current_analysis),
+                                        key=thesis.current_key(config))
+        else:
+            error = UnstableDesignError(
+                f"the discrete current loop (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s at "
+                f"{cur.sample_time:g} s with one sample of delay) is unstable; lower applied_kp",
+                key="current_loop.applied_kp" if config.current_loop.applied_kp else "current_loop",
+            )
+        if not allow_unstable:
+            raise error
+        warnings.append(f"UNSTABLE as run: {error.message}")
     as_run_model = cascade.as_run_model(gains)
     as_run = analyse(as_run_model)
     kc = config.gap_loop.kc
     if not as_run.stable:
-        raise UnstableDesignError(_unstable_message(config, gains, op), key="gap_loop.kc")
+        if not allow_unstable:
+            raise UnstableDesignError(_unstable_message(config, gains, op), key="gap_loop.kc")
+        warnings.append(f"UNSTABLE as run: {_unstable_message(config, gains, op)}")
     message = marginal_warning(as_run, paper, "idealised paper model")
     if message:
         warnings.append(message)
