@@ -728,7 +728,8 @@ def _translate(exc: ValidationError, file: str) -> ConfigError:
     elif kind == "missing":
         message = "required key is missing"
     elif kind == "literal_error":
-        message = f"invalid value {first.get('input')!r}; {first['msg'].lower()}"
+        msg = first["msg"]
+        message = f"invalid value {first.get('input')!r}; {msg[:1].lower()}{msg[1:]}"
     else:
         message = first["msg"]
         if message.startswith("Value error, "):
