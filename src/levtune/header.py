@@ -150,8 +150,9 @@ def design_for_export(config, force: bool = False):
                               key=exc.key) from None
         try:
             return design(config, reference_models=False, allow_unstable=True)
-        except TypeError:  # a design pipeline without the allow_unstable hook
-            raise exc from None
+        except UnstableDesignError:  # the thesis pipeline refuses before returning a design
+            raise ConfigError(f"{exc.message}; --force covers the paper cascade only (the thesis "
+                              "pipeline refuses an unstable design)", file=exc.file, key=exc.key) from None
 
 
 def write_header(path, text: str) -> bool:
