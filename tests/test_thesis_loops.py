@@ -299,13 +299,16 @@ def _dense_phase_margin(loop, dt):
 
 def test_pd_phase_margin_matches_control():
     # Table 3.1 PD as run: the phase margin at the current command from python-control's
-    # stability_margins (one gain crossover, so unambiguous) and from a dense frequency grid.
+    # stability_margins on its frequency response (one gain crossover, so unambiguous) and from
+    # a dense frequency grid.
     d = design(load_config(PD))
     loop = _pd_loop_gain(d)
     pm_grid, wc = _dense_phase_margin(loop, 2e-3)
     assert pm_grid.size == 1
-    _, pm, _, _, wpc, _ = control.stability_margins(loop)
-    assert d.closed_loop.phase_margin_deg == pytest.approx(pm, abs=0.05)
+    frd = control.frd(loop, np.geomspace(0.5, np.pi / 2e-3 * (1 - 1e-9), 20_000))
+    _, pm, _, _, _, _ = control.stability_margins(frd, returnall=True)
+    assert pm.size == 1
+    assert d.closed_loop.phase_margin_deg == pytest.approx(pm[0], abs=0.01)
     assert d.closed_loop.phase_margin_deg == pytest.approx(pm_grid[0], abs=0.01)
     assert d.closed_loop.crossover == pytest.approx(wc[0], rel=1e-3)
     # The published PD comes out lightly damped as run at 2 ms (issue 3: about 10 deg).

@@ -260,7 +260,8 @@ def _hybrid_operating_point(config: Config, zero_power: bool) -> dsg.OperatingPo
     mmf = circuit.turns * bias * plant.MU0 * circuit.relative_permeability + 2 * circuit.remanence * circuit.thickness
     gap = float((mmf / (2.0 * b_hold) - circuit.thickness) / circuit.relative_permeability)
     _check_settling_gap(config, gap, bias)
-    moved = config.model_copy(update={"actuator": a.model_copy(update={"gap": gap, "bias_current": bias})})
+    moved = config.model_copy(update={"actuator": a.model_copy(update={"gap": gap, "bias_current": bias}),
+                                      "zero_power": None})
     op = dsg.operating_point(moved)
     return replace(op, configured_gap=a.gap, bias_source="configured" if a.bias_current is not None
                    else "zero power", magnet_current=np.nan)
@@ -548,7 +549,7 @@ def _operating_point_notes(config: Config, op, kind: str):
         if abs(op.gap - a.gap) > SETTLING_GAP_TOLERANCE * a.gap:
             yield (f"the zero-power loop settles where the force balance holds at i = {op.bias_current:g} A: "
                    f"{op.gap * 1e3:.4g} mm, not the configured actuator.gap {a.gap * 1e3:.4g} mm; "
-                   "linearised there (ERRATA 001-8)")
+                   "linearised there" + (" (ERRATA 001-8)" if a.model == "inductance-profile" else ""))
         if a.model == "linearized":
             yield ("model \"linearized\": k_i, k_x, L0 are taken as the zero-power point's; levtune "
                    "cannot check the force balance")
