@@ -255,3 +255,17 @@ def test_as_run_verdict_is_reported_plainly(path, designs, cli_json):
 def test_check_passes_on_the_thesis_configs():
     result = run_cli("check", *ALL)
     assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.parametrize("path", ALL, ids=[p.name for p in ALL])
+def test_tables_and_verdict(path, designs):
+    # The rich report of every thesis design: its tables and the one-line as-run verdict.
+    result = run_cli("design", path)
+    assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
+    d = designs[path.name]
+    assert f"phase margin {d.closed_loop.phase_margin_deg:.1f}°" in result.stdout
+    assert "verdict (model (c), as run): stable but marginal" in result.stdout
+    for title in ("Operating point", "Closed loop", "model (c) as run"):
+        assert title in result.stdout
+    if d.observer is not None:
+        assert "Luenberger observer" in result.stdout and "Disturbance observer" in result.stdout

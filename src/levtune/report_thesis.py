@@ -149,7 +149,7 @@ def _table(title):
 
 
 def _poly(coefficients) -> str:
-    return "[" + ", ".join(f"{c:.4g}" for c in coefficients) + "]"
+    return "[" + ", ".join(f"{c + 0.0:.4g}" for c in coefficients) + "]"  # + 0.0: no "-0"
 
 
 def _cdm_rows(t, info, what="target"):
@@ -254,8 +254,8 @@ def design_tables(d):
     ob = d.observer
     if ob is not None:
         t = _table("Luenberger observer (thesis Eqs. 4.17-4.18)")
-        t.add_row("l1", eng(ob.l1, "1/s"), "γ1/τ_O")
-        t.add_row("l2", eng(ob.l2, "1/s²"), "γ1/τ_O² − k_x/m")
+        t.add_row("l1", f"{ob.l1:.5g} 1/s", "γ1/τ_O")
+        t.add_row("l2", f"{ob.l2:.5g} 1/s²", "γ1/τ_O² − k_x/m")
         t.add_row("poles", ", ".join(r[0] for r in pole_rows(ob.poles)), "rad/s, eig(A − L C)")
         _cdm_rows(t, d.cdm.get("observer"))
         t.add_row("runs at", eng(ob.sample_time, "s"), f"{ob.discretization} of its dynamics; inputs Δi, gap")
