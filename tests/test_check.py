@@ -1,0 +1,497 @@
+"""levtune check: requirements on the as-run loop, exit codes, formats, TOML lines, header gate."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from xml.etree import ElementTree as ET
+
+import numpy as np
+import pytest
+
+from conftest import CONFIGS, PAPER_CONFIG, run_cli
+
+from levtune import check
+from levtune.config import Requirements, parse_config
+from levtune.errors import ConfigError
+
+PAPER_TEXT = PAPER_CONFIG.read_text(encoding="utf-8")
+PAPER_NO_REQUIREMENTS = PAPER_TEXT.split("\n[requirements]")[0] + "\n"
+
+
+def write(tmp_path, name, text):
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def with_requirements(body: str) -> str:
+    return PAPER_NO_REQUIREMENTS + "\n[requirements]\n" + body
+
+
+def results_by_key(report):
+    return {r.key: r for r in report.results}
+
+
+def line_of(text: str, start: str) -> int:
+    return next(i for i, row in enumerate(text.splitlines(), 1) if row.startswith(start))
+
+
+@pytest.fixture(scope="module")
+def paper_defaults(tmp_path_factory):
+    """The paper config without its [requirements] section: the defaults apply."""
+    path = write(tmp_path_factory.mktemp("defaults"), "paper.toml", PAPER_NO_REQUIREMENTS)
+    return path, check.check_file(str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+# Requirements and defaults
+
+
+def test_defaults_fail_the_paper_design_with_its_real_margins(paper_defaults, paper_design):
+    path, report = paper_defaults
+    assert report.status == "fail"
+    r = results_by_key(report)
+    assert set(r) == {"stability", "requirements.min_phase_margin", "requirements.min_gain_margin_lower",
+                      "requirements.min_gain_margin_upper", "requirements.max_iso14839_zone"}
+    a = paper_design.closed_loop  # the as-run model (c) decides
+    pm = r["requirements.min_phase_margin"]
+    assert pm.status == "fail" and pm.default and pm.required == 30.0
+    assert pm.measured == pytest.approx(a.phase_margin_deg) and pm.measured == pytest.approx(21.08, abs=0.05)
+    assert "phase margin 21.1°" in pm.message and "≥ 30°" in pm.message and "(default)" in pm.message
+    zone = r["requirements.max_iso14839_zone"]
+    assert zone.status == "fail" and zone.measured == "B" and zone.required == "A"
+    assert r["requirements.min_gain_margin_lower"].measured == pytest.approx(a.gain_margin_lower_db)
+    assert r["requirements.min_gain_margin_upper"].measured == pytest.approx(a.gain_margin_upper_db)
+    assert r["requirements.min_gain_margin_lower"].passed and r["requirements.min_gain_margin_upper"].passed
+    assert r["stability"].passed
+    # Findings on defaults point at the gain that trades them: gap_loop.kc.
+    assert pm.line == line_of(PAPER_TEXT, "kc = ")
+    assert check.exit_code([report]) == 1
+
+
+def test_defaults_are_the_documented_ones():
+    req = Requirements()
+    assert (req.min_phase_margin, req.min_gain_margin_lower, req.min_gain_margin_upper) == (30.0, 6.0, 6.0)
+    assert req.max_iso14839_zone == "A"
+    assert req.min_delay_margin is req.max_peak_sensitivity is req.min_damping is None
+    assert req.min_bandwidth_separation is req.step_gap is req.max_step_current is None
+
+
+def test_every_bundled_config_passes_its_requirements():
+    """.ci/run gates on this: every bundled config must pass (those that miss the defaults record
+    their real margins in an explicit [requirements] section)."""
+    result = run_cli("check", CONFIGS)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "0 failed, 0 invalid" in result.stdout
+    assert result.stdout.count(": ok (") == len(list(CONFIGS.glob("*.toml")))
+
+
+def test_the_paper_config_records_why_it_relaxes_the_defaults():
+    section = PAPER_TEXT.split("\n[requirements]")[1]
+    assert "does NOT meet levtune's default requirements" in section
+    assert 'max_iso14839_zone = "B"' in section
+    report = check.check_file(str(PAPER_CONFIG))
+    assert report.status == "pass"
+    assert not any(r.default for r in report.results if r.key != "stability"
+                   and r.key.split(".")[1] in ("min_phase_margin", "max_iso14839_zone"))
+
+
+def test_keys_not_set_keep_their_defaults(tmp_path):
+    path = write(tmp_path, "c.toml", with_requirements('min_phase_margin = "20 deg"\n'))
+    r = results_by_key(check.check_file(str(path)))
+    assert r["requirements.min_phase_margin"].passed and not r["requirements.min_phase_margin"].default
+    assert r["requirements.min_phase_margin"].line == line_of(path.read_text(), "min_phase_margin")
+    zone = r["requirements.max_iso14839_zone"]
+    assert zone.status == "fail" and zone.default  # zone A still required
+
+
+def test_every_requirement_is_measured_on_model_c(tmp_path, paper_design):
+    text = with_requirements(
+        'min_phase_margin = "0.35 rad"\nmin_gain_margin_lower = "6 dB"\nmin_gain_margin_upper = 6\n'
+        'min_delay_margin = "1.8 ms"\nmax_peak_sensitivity = 3.1\nmax_iso14839_zone = "B"\n'
+        "min_damping = 0.3\nmin_bandwidth_separation = 2.5\n")
+    report = check.check_file(str(write(tmp_path, "c.toml", text)))
+    r = results_by_key(report)
+    a = paper_design.closed_loop
+    assert report.status == "pass", [x.message for x in report.failures]
+    assert r["requirements.min_phase_margin"].required == pytest.approx(math.degrees(0.35))
+    assert r["requirements.min_delay_margin"].measured == pytest.approx(a.delay_margin_s)
+    assert r["requirements.max_peak_sensitivity"].measured == pytest.approx(a.peak_sensitivity)
+    # Damping of the least-damped closed-loop pair, never the target oscillator's zeta (-0.65).
+    damping = r["requirements.min_damping"]
+    assert damping.measured == pytest.approx(a.dominant.zeta) == pytest.approx(0.339, abs=1e-3)
+    assert abs(damping.measured) != pytest.approx(abs(paper_design.gap_loop.pid.target_zeta), abs=0.05)
+    separation = r["requirements.min_bandwidth_separation"]
+    assert separation.measured == pytest.approx(paper_design.current_loop_bandwidth / a.crossover)
+    assert "current loop 82.4 Hz" in separation.message
+
+
+@pytest.mark.parametrize("key, value, word", [
+    ("min_phase_margin", "25 deg", "phase margin 21.1°"),
+    ("min_gain_margin_upper", "7 dB", "upper gain margin 6.73 dB"),
+    ("min_delay_margin", 2e-3, "delay margin 1.884 ms"),
+    ("max_peak_sensitivity", 3.0, "Ms 3.07"),
+    ("min_damping", 0.4, "damping 0.339"),
+    ("min_bandwidth_separation", 5, "bandwidth separation 2.65"),
+])
+def test_each_requirement_can_fail(tmp_path, key, value, word):
+    shown = f'"{value}"' if isinstance(value, str) else value
+    base = 'max_iso14839_zone = "B"\n' + ("" if key == "min_phase_margin" else 'min_phase_margin = "20 deg"\n')
+    text = with_requirements(f"{base}{key} = {shown}\n")
+    report = check.check_file(str(write(tmp_path, "c.toml", text)))
+    failures = {r.key: r for r in report.failures}
+    assert list(failures) == [f"requirements.{key}"]
+    assert word in failures[f"requirements.{key}"].message
+    assert failures[f"requirements.{key}"].line == line_of(text, key)
+
+
+def test_discrete_instability_is_a_failed_requirement_not_a_config_error(tmp_path):
+    text = PAPER_NO_REQUIREMENTS.replace("sample_time = 1e-3 ", "sample_time = 4e-3 ")
+    report = check.check_file(str(write(tmp_path, "slow.toml", text)))
+    assert [r.key for r in report.results] == ["stability"]
+    (r,) = report.results
+    assert r.status == "fail" and "not stable as run" in r.message and "0.004 s" in r.message
+    assert r.line == line_of(text, "kc = ")
+    assert check.exit_code([report]) == 1
+
+
+def test_stability_reports_the_largest_pole_magnitude(paper_defaults, paper_design):
+    r = results_by_key(paper_defaults[1])["stability"]
+    radius = max(np.abs(paper_design.closed_loop.poles_z).max(), np.abs(paper_design.current_loop_analysis.poles_z).max())
+    assert f"largest |z| {radius:.4f} < 1" in r.message
+    assert "gap loop 1 ms, current loop 50 µs" in r.message
+
+
+# ---------------------------------------------------------------------------------------------
+# Step current
+
+
+def test_step_current_uses_the_simulated_gap_step_against_the_limits(tmp_path, paper_design):
+    from levtune.simulate import gap_step
+
+    full = gap_step(paper_design, 0.1e-3)  # the whole default duration
+    path = write(tmp_path, "c.toml", with_requirements(
+        'min_phase_margin = 20\nmax_iso14839_zone = "B"\nstep_gap = "0.1 mm"\n'))
+    r = results_by_key(check.check_file(str(path)))["requirements.step_gap"]
+    assert r.passed and r.unit == "A" and r.required == [-2.5, 5.0]  # drive.current_limits
+    assert r.measured == [pytest.approx(full.current.min()), pytest.approx(full.current.max())]
+    assert r.measured[1] == pytest.approx(1.379, abs=1e-3)
+
+    path = write(tmp_path, "d.toml", with_requirements(
+        'min_phase_margin = 20\nmax_iso14839_zone = "B"\nstep_gap = 0.1e-3\nmax_step_current = "1.2 A"\n'))
+    report = check.check_file(str(path))
+    (failure,) = report.failures
+    assert failure.key == "requirements.max_step_current" and failure.required == [-1.2, 1.2]
+    assert "peak |i| 1.38 A" in failure.message and "within [-1.2 A, 1.2 A]" in failure.message
+    assert failure.line == line_of(path.read_text(), "max_step_current")
+
+
+def test_step_current_fails_when_the_current_command_saturates(tmp_path):
+    path = write(tmp_path, "c.toml", with_requirements(
+        'min_phase_margin = 20\nmax_iso14839_zone = "B"\nstep_gap = "0.3 mm"\n'))
+    (failure,) = check.check_file(str(path)).failures
+    assert failure.key == "requirements.step_gap"
+    assert "hit drive.current_limits (saturated)" in failure.message
+
+
+@pytest.mark.parametrize("name", ["rickwaertz2021", "ahmed2016-pd", "ahmed2016-state-feedback"])
+@pytest.mark.parametrize("step", [0.1e-3, -0.2e-3])
+def test_the_peak_window_finds_the_peak_of_the_whole_default_duration(name, step):
+    from levtune.config import load_config
+    from levtune.design import design
+    from levtune.simulate import gap_step
+
+    d = design(load_config(CONFIGS / f"{name}.toml"), reference_models=False)
+    full, fast = gap_step(d, step), check.step_response(d, step)
+    assert np.abs(fast.current).max() == np.abs(full.current).max()
+    assert np.array_equal(fast.current, full.current[:fast.current.size])
+
+
+def test_step_requirement_keys_are_validated():
+    with pytest.raises(ConfigError, match="needs requirements.step_gap") as info:
+        parse_config(with_requirements("max_step_current = 4\n"))
+    assert info.value.key == "requirements.max_step_current"
+    with pytest.raises(ConfigError, match="must not be 0") as info:
+        parse_config(with_requirements("step_gap = 0\n"))
+    assert info.value.key == "requirements.step_gap"
+
+
+# ---------------------------------------------------------------------------------------------
+# Bad input and exit codes
+
+
+@pytest.mark.parametrize("body, key, words", [
+    ("min_phase_margn = 30\n", "requirements.min_phase_margn", "did you mean 'min_phase_margin'"),
+    ('min_delay_margin = "2 mm"\n', "requirements.min_delay_margin", "expected s"),
+    ('min_phase_margin = "30 dB"\n', "requirements.min_phase_margin", "as an angle"),
+    ('min_gain_margin_lower = "6 V"\n', "requirements.min_gain_margin_lower", "as a gain margin"),
+    ('min_damping = "30 deg"\n', "requirements.min_damping", "valid number"),
+    ('max_iso14839_zone = "E"\n', "requirements.max_iso14839_zone", "'A', 'B', 'C' or 'D'"),
+])
+def test_bad_requirements_are_config_errors(tmp_path, body, key, words):
+    path = write(tmp_path, "bad.toml", with_requirements(body))
+    report = check.check_file(str(path))
+    (r,) = report.results
+    assert r.status == "error" and r.key == key and words in r.message
+    assert r.line == line_of(path.read_text(), key.split(".")[1])
+    assert check.exit_code([report]) == 2
+
+
+def test_mixed_valid_failing_and_invalid_configs_all_reported_exit_2(tmp_path):
+    write(tmp_path, "a_ok.toml", PAPER_TEXT)
+    write(tmp_path, "b_fails.toml", PAPER_NO_REQUIREMENTS)
+    write(tmp_path, "c_invalid.toml", PAPER_NO_REQUIREMENTS.replace("mass = 5.3", 'mass = "5.3 m"'))
+    write(tmp_path, "d_syntax.toml", "[actuator\nname = 1\n")
+    result = run_cli("check", tmp_path)
+    assert result.returncode == 2, result.stdout + result.stderr
+    out = result.stdout
+    assert f"{tmp_path / 'a_ok.toml'}: ok" in out
+    assert f"{tmp_path / 'b_fails.toml'}:{line_of(PAPER_TEXT, 'kc = ')}: requirements.min_phase_margin:" in out
+    mass_line = line_of(PAPER_TEXT, "mass = ")
+    assert f"{tmp_path / 'c_invalid.toml'}:{mass_line}: actuator.mass: error:" in out and "[length]" in out
+    assert f"{tmp_path / 'd_syntax.toml'}:1: error: TOML syntax error" in out
+    assert "4 configs, 1 passed, 1 failed, 2 invalid" in out
+    assert result.stderr == ""
+
+
+def test_exit_codes_0_1_2():
+    ok = check.ConfigReport("a", "x", (check.Result("k", "n", "pass", 1, 1, "", ">=", False, "m", "a", 1),))
+    fail = check.ConfigReport("b", "x", (check.Result("k", "n", "fail", 0, 1, "", ">=", False, "m", "b", 1),))
+    error = check.ConfigReport("c", None, (check.Result("k", "n", "error", None, None, "", "", False, "m", "c", 1),))
+    assert check.exit_code([ok]) == 0
+    assert check.exit_code([ok, fail]) == 1
+    assert check.exit_code([fail, error, ok]) == 2
+    assert check.exit_code([]) == 2
+
+
+def test_missing_path_and_empty_directory(tmp_path):
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.txt").write_text("not a config")
+    result = run_cli("check", PAPER_CONFIG, tmp_path / "nope.toml", empty)
+    assert result.returncode == 2
+    assert f"{tmp_path / 'nope.toml'}:1: error: no such file or directory" in result.stdout
+    assert f"{empty}:1: error: no *.toml config under this directory" in result.stdout
+    assert f"{PAPER_CONFIG}: ok" in result.stdout  # the others are still checked
+
+
+def test_wrong_calls_exit_2(tmp_path):
+    assert run_cli("check").returncode == 2
+    result = run_cli("check", PAPER_CONFIG, "--format", "xml")
+    assert result.returncode == 2 and "xml" in result.stderr
+    result = run_cli("check", PAPER_CONFIG, "--headers", tmp_path / "missing")
+    assert result.returncode == 2 and "--headers must be an existing directory" in result.stderr
+
+
+def test_directory_mode_is_recursive_sorted_and_skips_hidden(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / ".git").mkdir()
+    write(tmp_path, "b.toml", PAPER_TEXT)
+    write(tmp_path / "sub", "a.toml", PAPER_TEXT)
+    write(tmp_path / ".git", "x.toml", "broken")
+    found = [f for f, _ in check.config_paths([tmp_path])]
+    assert found == [str(tmp_path / "b.toml"), str(tmp_path / "sub" / "a.toml")]
+
+
+# ---------------------------------------------------------------------------------------------
+# Formats
+
+
+@pytest.fixture(scope="module")
+def mixed_reports(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mixed")
+    write(root, "a.toml", PAPER_TEXT)
+    write(root, "b.toml", PAPER_NO_REQUIREMENTS)
+    write(root, "c.toml", with_requirements("min_phase_margn = 1\n"))
+    return root, check.check_paths([root])
+
+
+def test_github_annotations_point_at_the_toml_line(mixed_reports):
+    root, reports = mixed_reports
+    out = check.format_github(reports)
+    kc = line_of(PAPER_TEXT, "kc = ")
+    assert (f"::error file={root / 'b.toml'},line={kc},title=levtune check%3A requirements.min_phase_margin"
+            f"::phase margin 21.1° as run, required ≥ 30° (default)") in out.splitlines()
+    typo = line_of(with_requirements("min_phase_margn = 1\n"), "min_phase_margn")
+    assert any(row.startswith(f"::error file={root / 'c.toml'},line={typo},title=levtune check%3A "
+                              "requirements.min_phase_margn (invalid config)::unknown key")
+               for row in out.splitlines())
+    assert out.rstrip().endswith("3 configs, 1 passed, 1 failed, 1 invalid")
+
+
+def test_github_escapes_workflow_command_syntax():
+    r = check.Result("a,b", "n", "fail", 0, 1, "", ">=", False, "50% done\nnext", "x:y.toml", 3)
+    out = check.format_github([check.ConfigReport("x:y.toml", "x", (r,))])
+    assert out.splitlines()[0] == "::error file=x%3Ay.toml,line=3,title=levtune check%3A a%2Cb::50%25 done%0Anext"
+
+
+def test_json_is_one_object_per_config(mixed_reports):
+    root, reports = mixed_reports
+    data = json.loads(check.format_json(reports))
+    assert [d["file"] for d in data] == [str(root / n) for n in ("a.toml", "b.toml", "c.toml")]
+    assert [d["status"] for d in data] == ["pass", "fail", "error"]
+    pm = next(r for r in data[1]["results"] if r["key"] == "requirements.min_phase_margin")
+    assert pm["status"] == "fail" and pm["unit"] == "deg" and pm["relation"] == ">=" and pm["default"]
+    assert pm["measured"] == pytest.approx(21.08, abs=0.05) and pm["required"] == 30
+    assert data[2]["actuator"] is None and data[2]["results"][0]["status"] == "error"
+
+
+def test_junit_xml_counts_and_failures(mixed_reports):
+    root, reports = mixed_reports
+    tree = ET.fromstring(check.format_junit(reports))
+    assert tree.tag == "testsuites"
+    suites = tree.findall("testsuite")
+    assert [s.get("name") for s in suites] == [str(root / n) for n in ("a.toml", "b.toml", "c.toml")]
+    assert [(s.get("failures"), s.get("errors")) for s in suites] == [("0", "0"), ("2", "0"), ("0", "1")]
+    assert int(tree.get("tests")) == sum(len(r.results) for r in reports)
+    failure = suites[1].find("testcase[@name='requirements.min_phase_margin']/failure")
+    assert failure is not None and "phase margin 21.1°" in failure.get("message")
+    assert suites[2].find("testcase/error") is not None
+
+
+def test_output_file_gets_the_format_and_stdout_the_text(tmp_path):
+    report = tmp_path / "report.xml"
+    result = run_cli("check", PAPER_CONFIG, "--format", "junit", "--output", report)
+    assert result.returncode == 0
+    assert ET.parse(report).getroot().get("failures") == "0"
+    assert f"{PAPER_CONFIG}: ok" in result.stdout
+
+
+def test_text_report_is_deterministic(mixed_reports):
+    _, reports = mixed_reports
+    assert check.format_text(reports) == check.format_text(reports)
+    assert check.format_junit(reports) == check.format_junit(reports)
+
+
+# ---------------------------------------------------------------------------------------------
+# Header gate
+
+
+def test_header_gate_passes_fails_with_a_diff_and_requires_the_header(tmp_path):
+    config = write(tmp_path, "paper.toml", PAPER_TEXT)
+    headers = tmp_path / "include"
+    headers.mkdir()
+    exported = run_cli("export-header", config, "-o", headers / "paper.h")
+    assert exported.returncode == 0, exported.stderr
+    ok = run_cli("check", config, "--headers", headers)
+    assert ok.returncode == 0, ok.stdout
+    assert "ok (11 checks passed)" in ok.stdout  # ten requirements and the header
+
+    # The config changes (kc), the committed header does not: exit 1 with a unified diff.
+    write(tmp_path, "paper.toml", PAPER_TEXT.replace("kc = 3.5 ", "kc = 3.6 "))
+    stale = run_cli("check", config, "--headers", headers)
+    assert stale.returncode == 1
+    assert f"{headers / 'paper.h'}:" in stale.stdout and "differs from the one" in stale.stdout
+    assert f"--- {headers / 'paper.h'} (committed)" in stale.stdout
+    assert any(row.startswith("-") and "phase margin 21.1 deg" in row for row in stale.stdout.splitlines())
+    assert any(row.startswith("+") and "phase margin 20.5 deg" in row for row in stale.stdout.splitlines())
+    github = run_cli("check", config, "--headers", headers, "--format", "github")
+    (annotation,) = [row for row in github.stdout.splitlines() if "title=levtune check%3A header" in row]
+    assert annotation.startswith(f"::error file={headers / 'paper.h'},line=")
+
+    (headers / "paper.h").unlink()
+    missing = run_cli("check", config, "--headers", headers)
+    assert missing.returncode == 1 and "is missing; run levtune export-header" in missing.stdout
+
+
+def test_header_gate_renders_exactly_what_export_header_renders(tmp_path):
+    """check renders with the design it already has; it must equal header.render_header."""
+    from levtune import header
+    from levtune.config import load_config
+
+    config = write(tmp_path, "p.toml", PAPER_TEXT + '\n[export]\ntarget = "stm32"\nprefix = "mag_"\n'
+                   'file = "../firmware/maglev.h"\n')
+    cfg = load_config(config)
+    headers = tmp_path / "inc"
+    headers.mkdir()
+    (headers / "maglev.h").write_text(header.render_header(cfg, config), encoding="utf-8")
+    report = check.check_file(str(config), headers)
+    r = results_by_key(report)["header"]
+    assert r.passed and r.file == str(headers / "maglev.h")  # [export] file's name, in DIR
+
+
+def test_header_gate_is_skipped_when_there_is_no_design(tmp_path):
+    config = write(tmp_path, "slow.toml", PAPER_NO_REQUIREMENTS.replace("sample_time = 1e-3 ", "sample_time = 4e-3 "))
+    headers = tmp_path / "inc"
+    headers.mkdir()
+    report = check.check_file(str(config), headers)
+    assert [r.key for r in report.results] == ["stability"]
+
+
+# ---------------------------------------------------------------------------------------------
+# TOML key -> line scanner
+
+
+def test_key_lines_follow_tables_dotted_keys_and_multiline_values():
+    text = "\n".join([
+        "# comment [not.a.table]",                  # 1
+        "[actuator]",                               # 2
+        'name = "a # b = c"',                       # 3
+        '"quoted key" = 1',                         # 4
+        "gap_range = [",                            # 5
+        "  0.5e-3,  # ] not the end",               # 6
+        "  1.5e-3,",                                # 7
+        "]",                                        # 8
+        'notes = """',                              # 9
+        "kc = 5",                                   # 10 (inside a string)
+        '"""',                                      # 11
+        "coil.turns = 140",                         # 12
+        "inline = { x = 1, y = [1,",                # 13
+        "  2] }",                                   # 14
+        "[ gap_loop ]   # spaced",                  # 15
+        "kc = 3.5",                                 # 16
+        "[[points]]",                               # 17
+        "x = 1",                                    # 18
+        "[requirements]",                           # 19
+        "min_phase_margin = '20 deg'",              # 20
+    ])
+    lines = check.key_lines(text)
+    assert lines["actuator"] == 2 and lines["actuator.name"] == 3
+    assert lines["actuator.quoted key"] == 4 and lines["actuator.gap_range"] == 5
+    assert lines["actuator.notes"] == 9 and "actuator.kc" not in lines
+    assert lines["actuator.coil"] == lines["actuator.coil.turns"] == 12
+    assert lines["actuator.inline"] == 13
+    assert lines["gap_loop"] == 15 and lines["gap_loop.kc"] == 16
+    assert lines["points.x"] == 18 and lines["requirements.min_phase_margin"] == 20
+    assert check.lookup_line(lines, "actuator.inline.y") == 13  # inside an inline table: its key
+    assert check.lookup_line(lines, "gap_loop.sample_time") == 15  # absent key: its table
+    assert check.lookup_line(lines, "zero_current.gain") == 1 and check.lookup_line(lines, "") == 1
+
+
+def test_key_lines_of_every_bundled_config_match_tomllib():
+    """Every scalar key tomllib reads is found, on a line that starts with that key."""
+    import tomllib
+
+    def leaves(data, prefix=()):
+        for key, value in data.items():
+            if isinstance(value, dict):
+                yield from leaves(value, prefix + (key,))
+            else:
+                yield prefix + (key,)
+
+    for path in CONFIGS.glob("*.toml"):
+        text = path.read_text(encoding="utf-8")
+        rows = text.splitlines()
+        lines = check.key_lines(text)
+        for parts in leaves(tomllib.loads(text)):
+            line = lines[".".join(parts)]
+            assert rows[line - 1].lstrip().startswith(parts[-1]), (path.name, parts, line)
+
+
+# ---------------------------------------------------------------------------------------------
+# Fast start
+
+
+def test_check_does_not_import_heavy_modules():
+    probe = (
+        "import sys, runpy; sys.argv = ['levtune', 'check', sys.argv[1]]\n"
+        "try:\n    runpy.run_module('levtune', run_name='__main__')\n"
+        "except SystemExit:\n    pass\n"
+        "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib') if m in sys.modules]\n"
+        "print('HEAVY', heavy, file=sys.stderr)"
+    )
+    result = subprocess.run([sys.executable, "-c", probe, str(PAPER_CONFIG)], capture_output=True, text=True)
+    assert "HEAVY []" in result.stderr, result.stderr[-500:]
