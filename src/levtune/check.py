@@ -36,8 +36,8 @@ class Result:
 
     key: the requirement's key ("requirements.min_phase_margin"), "header", or for an error the
     config key at fault; status: "pass", "fail" or "error"; measured / required: the values in
-    ``unit`` (SI, degrees or dB; None when not applicable); relation: ">=", "<=", "<", "within"
-    or "equal"; default: the required value is levtune's default (the config does not set it);
+    ``unit`` (SI, degrees or dB; None when not applicable); relation: ">=", "<=", "within" or
+    "equal"; default: the required value is levtune's default (the config does not set it);
     message: one line for people; file, line: where an annotation points (the config's TOML line,
     or the header's first differing line); diff: unified diff of a header.
     """
@@ -92,7 +92,7 @@ def config_paths(paths) -> list[tuple[str, ConfigError | None]]:
             files = sorted(p for p in path.rglob("*.toml") if p.is_file()
                            and not any(part.startswith(".") for part in p.relative_to(path).parts))
             if not files:
-                found.append((str(path), ConfigError(f"no *.toml config under this directory", file=str(path))))
+                found.append((str(path), ConfigError("no *.toml config under this directory", file=str(path))))
             found.extend((str(p), None) for p in files)
         elif path.exists():
             found.append((str(path), None))
@@ -304,7 +304,7 @@ def header_result(design, file: str, headers: Path) -> Result:
     if not path.is_file():
         return Result("header", "header", "fail", None, name, "", "equal", False,
                       f"header {shown} is missing; run levtune export-header {file} -o {shown}", shown, 1)
-    actual = path.read_text(encoding="utf-8")
+    actual = path.read_bytes().decode("utf-8", errors="replace")
     if actual == expected:
         return Result("header", "header", "pass", shown, name, "", "equal", False,
                       f"header {shown} is up to date", shown, 1)
@@ -316,7 +316,7 @@ def header_result(design, file: str, headers: Path) -> Result:
                   f"{file} -o {shown}", shown, first + 1, diff)
 
 
-_RELATION_TEXT = {">=": "≥", "<=": "≤", "<": "<", "within": "within", "equal": "="}
+_RELATION_TEXT = {">=": "≥", "<=": "≤", "within": "within", "equal": "="}
 
 
 def _compare(measured, required, relation: str) -> bool:
