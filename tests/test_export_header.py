@@ -493,3 +493,22 @@ def test_thesis_loops_trace(tmp_path):
     csv_in.write_text("gap_ref,gap_meas,i_meas\n0.008,0.008,4.7\n")
     result = run_cli("trace", sf, "--loop", "state-feedback", "--input", csv_in)
     assert result.returncode == 0 and result.stdout.splitlines()[0] == "gap_ref,gap_meas,i_meas,v"
+
+
+def test_fast_commands_import_no_heavy_modules(tmp_path):
+    # DESIGN.md "Fast start": export-header and trace stay off python-control, scipy.signal,
+    # scipy.optimize and matplotlib.
+    import sys
+
+    csv_in = tmp_path / "in.csv"
+    csv_in.write_text("i_ref,i_meas\n1.0,0.5\n")
+    for argv in (["export-header", str(PAPER_CONFIG), "--target", "stm32", "-o", str(tmp_path / "a.h")],
+                 ["export-header", str(CONFIGS / "ahmed2016-observer-dob.toml"), "--fixed", "q15", "-o",
+                  str(tmp_path / "b.h")],
+                 ["trace", str(PAPER_CONFIG), "--loop", "current", "--input", str(csv_in)]):
+        code = ("import sys\nfrom levtune.cli import app\nsys.argv = ['levtune'] + " + repr(argv) + "\n"
+                "try:\n    app()\nexcept SystemExit:\n    pass\n"
+                "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib') if m in sys.modules]\n"
+                "print(heavy)\n")
+        result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert result.stdout.strip().splitlines()[-1] == "[]", (argv, result.stdout, result.stderr)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from conftest import CONFIGS, config_variant, run_cli
 from levtune import reference
@@ -212,3 +214,37 @@ def test_trace_cli_current_has_duty_and_bad_input_exits_2(tmp_path):
         assert message in result.stderr
         assert "Traceback" not in result.stderr
         assert len(result.stderr.strip().splitlines()) <= 2
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    kc=st.floats(2.2, 7.0),
+    derivative_on=st.sampled_from(["measurement", "error"]),
+    filter_n=st.floats(3.0, 20.0),
+    gap_method=st.sampled_from(["tustin", "backward-euler", "zoh"]),
+    current_method=st.sampled_from(["tustin", "backward-euler", "zoh"]),
+    bias=st.floats(-1.0, 2.0),
+    zero_current=st.booleans(),
+)
+def test_any_valid_design_exports_the_analysed_loop_or_is_refused(kc, derivative_on, filter_n, gap_method,
+                                                                  current_method, bias, zero_current):
+    # Property: a valid paper-cascade config either is refused with a ConfigError, or its
+    # exported blocks close exactly the analysed loop and its header renders.
+    from levtune import header
+    from test_simulate import closed_loop_from_blocks
+
+    changes = {"gap_loop.kc": kc, "gap_loop.derivative_on": derivative_on,
+               "gap_loop.derivative_filter_n": filter_n, "gap_loop.discretization": gap_method,
+               "current_loop.discretization": current_method, "actuator.bias_current": bias}
+    if not zero_current:
+        changes["zero_current"] = None
+    try:
+        d = header.design_for_export(config_variant(**changes))
+    except ConfigError:
+        return
+    closed = closed_loop_from_blocks(d)
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(closed.A)),
+                               np.sort_complex(d.closed_loop.poles_z), rtol=1e-7, atol=1e-9)
+    for target in ("generic", "stm32", "c2000"):
+        text = header.render(d, config_name="v.toml", config_bytes=b"", settings=header.Settings(target=target)).text
+        assert text.count("static inline float levtune_gap_step(") == 1

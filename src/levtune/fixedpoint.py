@@ -69,6 +69,8 @@ class QBlock:
     output_error: tuple[float, ...]
     state_error: tuple[float, ...]
     max_relative_coefficient_error: float
+    input_error: tuple[float, ...] = ()
+    """Per output: half an LSB on every argument, through the block's feedthrough [unit]."""
 
 
 @dataclass(frozen=True)
@@ -210,11 +212,13 @@ def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) 
         return units_err * 2.0 ** dest
 
     rel = max([t.error / abs(t.scaled) for rows in (outputs, states) for r in rows for t in r] or [0.0])
+    half_lsb = [0.5 * 2.0 ** e * (2 if s.minus else 1) for s, e in zip(block.signals, signal_exp)]
+    input_error = tuple(float(np.sum(np.abs(block.D[i]) * half_lsb)) for i in range(len(block.outputs)))
     return QBlock(
         block, fmt, arg_exp, tuple(signal_exp), tuple(signal_offset), state_exp, tuple(bounds), output_exp,
         tuple(to_q(o.offset, e) for o, e in zip(block.outputs, output_exp)), clamps, outputs, states, freeze,
         tuple(worst(r, e) for r, e in zip(outputs, output_exp)),
-        tuple(worst(r, e) for r, e in zip(states, state_exp)), rel,
+        tuple(worst(r, e) for r, e in zip(states, state_exp)), rel, input_error,
     )
 
 
@@ -429,6 +433,8 @@ def _emit_block(w, q: QBlock) -> None:
         "Worst-case rounding per step: "
         + ", ".join(f"{o.name} {err:.3g} {o.unit}" for o, err in zip(b.outputs, q.output_error))
         + "; " + ", ".join(f"x[{i}] {err:.3g}" for i, err in enumerate(q.state_error)) + " (state units).",
+        "Input quantisation (half an LSB on each argument, through the feedthrough): "
+        + ", ".join(f"{o.name} {err:.3g} {o.unit}" for o, err in zip(b.outputs, q.input_error)) + ".",
     )
     for i, (o, c) in enumerate(zip(b.outputs, q.output_clamp)):
         if c is not None:
