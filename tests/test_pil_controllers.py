@@ -3,8 +3,9 @@ semihosting) and on the host, against levtune's float32 reference (what `levtune
 and the C controllers closing the loop around the simulated actuator on the host.
 
 Agreement: bit-exact is the aim (the header is compiled with -std=c99 -ffp-contract=off, so no
-fused multiply-add); the acceptance bound is relative 1e-5 with an absolute floor of 2^-20 times
-the output's clamp range (1e-6 of full scale: 7.2e-6 A on a 7.5 A range, 5.7e-5 V on 60 V).
+fused multiply-add) and is what every bundled config achieves; the acceptance bound is relative
+1e-5 with an absolute floor of 2^-20 (about 1e-6) of the output's clamp range (7.2e-6 A on the
+paper's 7.5 A current range, 5.7e-5 V on +-30 V), or of its largest value when unclamped.
 """
 
 from __future__ import annotations
@@ -82,8 +83,11 @@ def expected(d, block, inputs) -> np.ndarray:
     return np.column_stack([ref[o.name] for o in block.outputs] + ([ref["duty"]] if block.name == "current" else []))
 
 
-def floors(block) -> np.ndarray:
-    ranges = [o.clamp[1] - o.clamp[0] if o.clamp else 1.0 for o in block.outputs]
+def floors(block, wanted) -> np.ndarray:
+    """Absolute floor per output: 2^-20 of its clamp range, or of its largest magnitude when it
+    has no clamp (the observer's estimates); the duty cycle's range is 1."""
+    ranges = [o.clamp[1] - o.clamp[0] if o.clamp else float(np.max(np.abs(wanted[:, i])))
+              for i, o in enumerate(block.outputs)]
     if block.name == "current":
         ranges.append(1.0)
     return FLOOR_FRACTION * np.array(ranges)
@@ -109,7 +113,7 @@ def test_step_functions_agree_with_the_python_reference(case, target, tmp_path):
         actual = parse_float32_lines(out)
         wanted = expected(d, block, inputs)
         assert actual.shape == wanted.shape
-        diff, rel, ok = agreement(actual, wanted, floors(block))
+        diff, rel, ok = agreement(actual, wanted, floors(block, wanted))
         assert ok, f"{path.name} {block.name}: max abs {diff.max():.3g}, max rel {rel.max():.3g}"
         # the inputs really exercised both clamps
         for i, o in enumerate(block.outputs):
