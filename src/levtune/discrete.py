@@ -88,9 +88,7 @@ def pd_velocity_block(k_p, k_d, tau_d, k_ref, name="pd", out="i_ref") -> StateSp
 def static_block(gains, inputs, outputs, dt=0.0) -> StateSpace:
     """A memoryless block y = gains u (no states), e.g. a state-feedback law or a summing point."""
     D = np.atleast_2d(np.asarray(gains, dtype=float))
-    n_out, n_in = D.shape
-    return StateSpace(np.zeros((0, 0)), np.zeros((0, n_in)), np.zeros((n_out, 0)), D, float(dt),
-                      tuple(inputs), tuple(outputs))
+    return ss(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D, dt, inputs, outputs)
 
 
 def state_feedback_block(gain, name="sf", out="v", integral_gain=None) -> StateSpace:

@@ -43,16 +43,11 @@ def ss(A, B, C, D, dt=0.0, inputs=(), outputs=()) -> StateSpace:
     """Build a StateSpace from array-likes, shaping empty state dimensions correctly."""
     D = np.atleast_2d(np.asarray(D, dtype=float))
     n_out, n_in = D.shape
-    A = np.asarray(A, dtype=float).reshape(-1, int(np.sqrt(np.size(A))) if np.size(A) else 0)
-    n = A.shape[0]
+    n = int(round(np.sqrt(np.size(A))))
+    A = np.asarray(A, dtype=float).reshape(n, n)
     B = np.asarray(B, dtype=float).reshape(n, n_in)
     C = np.asarray(C, dtype=float).reshape(n_out, n)
     return StateSpace(A, B, C, D, float(dt), tuple(inputs), tuple(outputs))
-
-
-def gain_block(k, dt, inputs, outputs) -> StateSpace:
-    """A static gain y = k u (no states)."""
-    return ss(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[k]], dt, inputs, outputs)
 
 
 def unit_delay(dt, inputs, outputs) -> StateSpace:
