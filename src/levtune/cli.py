@@ -312,12 +312,12 @@ def export_header(
     config: Path = CONFIG_ARG,
     target: Optional[str] = typer.Option(
         None, "--target", help="stm32 (+ CMSIS-DSP arm_pid, PWM timer), c2000 (+ TI DCL initialisers) "
-        "or generic; default: [export] target, else generic", show_default=False),
+        "or generic; default: \\[export] target, else generic", show_default=False),
     output: Optional[Path] = typer.Option(
-        None, "--output", "-o", help="header file ('-' = stdout); default: [export] file, else "
+        None, "--output", "-o", help="header file ('-' = stdout); default: \\[export] file, else "
         "<config stem>.h next to the config", show_default=False),
     prefix: Optional[str] = typer.Option(
-        None, "--prefix", help="prefix of every C identifier; default: [export] prefix, else levtune_",
+        None, "--prefix", help="prefix of every C identifier; default: \\[export] prefix, else levtune_",
         show_default=False),
     fixed: Optional[str] = typer.Option(
         None, "--fixed", help="q15 or q31: integer controllers for FPU-less parts", show_default=False),

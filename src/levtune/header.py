@@ -432,6 +432,10 @@ def _operating_point(w: Writer, design, blocks) -> None:
     w.line()
 
 
+def method_text(method: str) -> str:
+    return f"discretised by {method}" if method in ("tustin", "backward-euler", "zoh") else method
+
+
 def block_c(w: Writer, block: reference.Block) -> None:
     """Coefficient macros, state struct, init and step function of one block (float32)."""
     p = w.prefix
@@ -439,7 +443,7 @@ def block_c(w: Writer, block: reference.Block) -> None:
     plan = reference.plan(block)
     m32 = reference.coefficients32(block)
     w.comment(
-        f"{block.title}, sample time {block.dt:g} s, discretised by {block.method}.",
+        f"{block.title}, sample time {block.dt:g} s, {method_text(block.method)}.",
         "Block (deviations from the operating point):\n"
         "  out = C x + D s,  x <- A x + B s,  with signals s = ["
         + ", ".join(s.name for s in block.signals) + "]\n"

@@ -333,7 +333,9 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
              if zero_power else "state feedback: three states (thesis Eq. 3.14)")
     vdc = cfg.drive.dc_link
     out["state_feedback"] = Block(
-        name="state_feedback", title=title, dt=dt, method=p.ke_method if zero_power else "exact",
+        name="state_feedback", title=title, dt=dt,
+        method=(f"{p.ke_method} (current integral), " if zero_power else "")
+        + ("velocity from the observer" if p.observer is not None else "velocity by backward difference"),
         args=tuple(args), signals=tuple(signals),
         outputs=(Output("v", "V", "coil voltage command", offset=op.resistance * op.bias_current,
                         clamp=(-vdc, vdc)),),
