@@ -357,8 +357,11 @@ def trace(
     loop: str = typer.Option(..., "--loop", help="current, gap, zero-current, state-feedback, observer "
                              "or dob", show_default=False),
     input: Path = typer.Option(..., "--input", "-i", help="CSV with a header row naming the step "
-                               "function's arguments (current: i_ref, i_meas; gap: gap_ref, gap_meas; "
-                               "zero-current: i_meas), absolute SI values", show_default=False),
+                               "function's arguments, absolute SI values (current: i_ref, i_meas; gap: "
+                               "gap_ref, gap_meas, or gap_ref, gap_est, vel_est behind an observer; "
+                               "zero-current: i_meas; observer: i_meas, gap_meas; dob: i_ref, i_applied, "
+                               "gap_meas; state-feedback: gap_ref, gap_meas, i_meas, zero power without "
+                               "gap_ref)", show_default=False),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="write the CSV to FILE "
                                           "instead of stdout", show_default=False),
 ) -> None:
