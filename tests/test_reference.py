@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIGS, config_variant, run_cli
-from levtune import reference
+from levtune import cascade, reference
 from levtune.config import load_config
 from levtune.design import design
 from levtune.errors import ConfigError
@@ -33,11 +33,11 @@ def _simulate64(block, signals):
 
 
 def test_paper_blocks_are_the_analysed_matrices(paper_design):
-    # The gap PID and zero-current integrator are exactly the discrete blocks of model (c), and
-    # the input recombination (ref, meas) -> (e, meas - x0) is exact.
-    as_run, _ = reference.as_run_blocks(paper_design.gains)
-    analysed_pid = as_run[1]
-    analysed_zc = as_run[2]
+    # The gap PID and zero-current integrator are exactly the discrete blocks model (c) is built
+    # from (cascade.outer_blocks in cascade.as_run_model), and the input recombination
+    # (ref, meas) -> (e, meas - x0) is exact.
+    g = paper_design.gains
+    (analysed_pid, analysed_zc), _ = cascade.outer_blocks(g, g.gap_dt)
     blocks = reference.blocks(paper_design)
     gap, zc = blocks["gap"], blocks["zero_current"]
     for name in ("A", "B", "C", "D"):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, config_variant
-from levtune import cascade, reference, simulate
+from levtune import reference, simulate
 from levtune.config import load_config
 from levtune.design import design
 from levtune.lti import interconnect
@@ -109,16 +109,6 @@ def _linear_step(d, step, gap_samples, initial_gap=0.0):
         rows.append(closed.C @ x + closed.D[:, 0] * step)
         x = closed.A @ x + closed.B[:, 0] * step
     return np.array(rows)
-
-
-def test_as_run_blocks_are_model_c(paper_design):
-    # The assembly used for the arm_pid / fixed-point variants has exactly the poles of
-    # cascade.as_run_model.
-    blocks, wiring = reference.as_run_blocks(paper_design.gains)
-    closed = interconnect(blocks, wiring, ["gap_ref"], ["gap"])
-    ours = np.sort_complex(np.linalg.eigvals(closed.A))
-    theirs = np.sort_complex(cascade.as_run_model(paper_design.gains).closed_poles(np.array([1.0]))[0])
-    np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-12)
 
 
 def test_small_step_of_every_bundled_config_is_linear(bundled):

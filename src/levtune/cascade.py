@@ -60,18 +60,18 @@ def _pid(g: CascadeGains):
     return dsc.pid_block(g.k_pid, g.tn, g.tv, g.filter_n, g.derivative_on)
 
 
-def _outer_blocks(g: CascadeGains, dt: float, inner):
-    """Gap PID and zero-current integrator around ``inner`` (inputs inner.i_cmd; outputs gap,
-    current), with their wiring; discrete when dt > 0."""
-    pid = _pid(g)
-    blocks = [inner, dsc.discretize(pid, dt, g.gap_method) if dt else pid]
+def outer_blocks(g: CascadeGains, dt: float, pid=None):
+    """The gap loop's controllers: the PID (or ``pid`` in its place, a block at ``dt`` reading
+    pid.ref, pid.meas and writing i_ref) and the zero-current integrator, discrete at ``dt``
+    (continuous when dt = 0). They read gap, current and gap_ref; returns (blocks, wiring), the
+    PID first."""
+    blocks = [dsc.sampled(_pid(g), dt, g.gap_method) if pid is None else pid]
     wiring = {"pid.meas": [(1.0, "gap")], "pid.ref": [(1.0, "gap_ref")]}
     if g.zero_current_gain:
-        zc = dsc.integrator_block(-g.zero_current_gain, "zc", "gap_corr")
-        blocks.append(dsc.discretize(zc, dt, g.zero_current_method) if dt else zc)
+        blocks.append(dsc.sampled(dsc.zero_current_block(g.zero_current_gain), dt, g.zero_current_method))
         wiring["zc.in"] = [(1.0, "current")]
         wiring["pid.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
-    return blocks, wiring, pid
+    return blocks, wiring
 
 
 def inner_loop_continuous(g: CascadeGains):
@@ -90,18 +90,17 @@ def inner_loop_continuous(g: CascadeGains):
 
 def continuous_model(g: CascadeGains) -> LoopModel:
     """Model (b), continuous (see module docstring)."""
-    blocks, wiring, pid = _outer_blocks(g, 0.0, inner_loop_continuous(g))
+    outer, wiring = outer_blocks(g, 0.0)
     wiring["inner.i_cmd"] = [(1.0, "i_ref")]
-    return state_space_loop("continuous", blocks, wiring, "i_ref", "inner.i_cmd",
-                            controller_high_frequency_gain(pid))
+    return state_space_loop("continuous", [inner_loop_continuous(g), *outer], wiring, "i_ref", "inner.i_cmd",
+                            controller_high_frequency_gain(outer[0]))
 
 
 def inner_loop_discrete(g: CascadeGains):
     """Current loop with mechanics at the current-loop rate: ZOH plant, discrete PI, one sample
     of computation delay on the voltage. Input inner.i_cmd, outputs gap, current."""
     plant = c2d(dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance), g.current_dt)
-    pi = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
-                        g.current_dt, g.current_method)
+    pi = current_pi(g, g.current_kp, g.current_tn)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
     return interconnect(
         [plant, pi, delay],
@@ -111,16 +110,33 @@ def inner_loop_discrete(g: CascadeGains):
     )
 
 
-def as_run_model(g: CascadeGains) -> LoopModel:
-    """Model (c), sampled as the MCU runs it (see module docstring)."""
+def current_pi(g: CascadeGains, kp: float, tn: float):
+    """The current PI with gains (kp [V/A], tn [s]) discrete at the current-loop sample time
+    (inputs pi.ref, pi.meas; output v)."""
+    return dsc.discretize(dsc.pi_block(kp, kp / tn, "pi", "v"), g.current_dt, g.current_method)
+
+
+def inner_loop_lifted(g: CascadeGains):
+    """``inner_loop_discrete`` seen at the gap-loop sample time, its command held over each
+    gap sample (lti.lift). Input inner.i_cmd, outputs gap, current."""
     factor = round(g.gap_dt / g.current_dt)
-    inner = lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
-    blocks, wiring, pid = _outer_blocks(g, inner.dt, inner)
-    blocks.append(unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",)))
+    return lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
+
+
+def as_run_model(g: CascadeGains, *, gap_controller=None, name: str = "as-run") -> LoopModel:
+    """Model (c), sampled as the MCU runs it (see module docstring).
+
+    gap_controller: a discrete block at the gap-loop sample time to analyse in place of the
+    configured PID (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the
+    PID with quantised coefficients; None: the configured PID.
+    """
+    inner = inner_loop_lifted(g)
+    outer, wiring = outer_blocks(g, inner.dt, gap_controller)
+    blocks = [inner, *outer, unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",))]
     wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
     wiring["delay_i.in"] = [(1.0, "i_ref")]
-    return state_space_loop("as-run", blocks, wiring, "i_ref", "delay_i.in",
-                            controller_high_frequency_gain(blocks[1]))
+    return state_space_loop(name, blocks, wiring, "i_ref", "delay_i.in",
+                            controller_high_frequency_gain(outer[0]))
 
 
 @dataclass(frozen=True)
@@ -137,7 +153,7 @@ def _current_loop_blocks(g: CascadeGains, kp: float, tn: float):
     """Coil 1/(L s + R) (gap held, ZOH), discrete PI and one sample of delay, wired."""
     coil = c2d(ss([[-g.resistance / g.inductance]], [[1.0 / g.inductance]], [[1.0]], [[0.0]],
                   inputs=("coil.v",), outputs=("current",)), g.current_dt)
-    pi = dsc.discretize(dsc.pi_block(kp, kp / tn, "pi", "v"), g.current_dt, g.current_method)
+    pi = current_pi(g, kp, tn)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
     wiring = {"coil.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")],
               "pi.meas": [(1.0, "current")], "pi.ref": [(1.0, "i_ref")]}

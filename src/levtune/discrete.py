@@ -62,6 +62,12 @@ def integrator_block(gain, name, out) -> StateSpace:
     return ss([[0.0]], [[gain]], [[1.0]], [[0.0]], inputs=(f"{name}.in",), outputs=(out,))
 
 
+def zero_current_block(gain) -> StateSpace:
+    """Zero-current integrator of paper 000 Fig. 5: gap_corr = -K_r/s i, added to the gap set
+    point; K_r = ``gain`` [m/(A s)]. Input zc.in (the coil current), output gap_corr."""
+    return integrator_block(-gain, "zc", "gap_corr")
+
+
 def pd_block(k_p, k_d, tau_d, k_ref, name="pd", out="i_ref") -> StateSpace:
     """Air-gap PD with approximate derivative in the feedback path (thesis 001 Fig. 3.1, Eq. 3.2).
 
@@ -122,3 +128,9 @@ def discretize(block: StateSpace, dt: float, method: str = "tustin") -> StateSpa
     if method not in METHODS:
         raise ValueError(f"unknown discretisation method {method!r}; valid: {', '.join(METHODS)}")
     return c2d(block, dt, method)
+
+
+def sampled(block: StateSpace, dt: float, method: str) -> StateSpace:
+    """``block`` discretised at ``dt`` [s] by ``method``, or unchanged when dt = 0 (the
+    continuous models build the same controllers with dt = 0)."""
+    return discretize(block, dt, method) if dt else block

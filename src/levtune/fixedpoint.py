@@ -250,6 +250,7 @@ def dequantised(q: QBlock) -> reference.Block:
 def quantise(design, fmt: str) -> Quantised:
     """Every block of ``design`` in ``fmt``, the duty conversion, and the as-run analysis of the
     gap loop with the quantised gap PID."""
+    from levtune.cascade import as_run_model
     from levtune.loops import analyse
     from levtune.lti import StateSpace
 
@@ -272,7 +273,8 @@ def quantise(design, fmt: str) -> Quantised:
             Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
         analysed = gap.analysed
         variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
-        gap_analysis = analyse(reference.as_run_variant(design.gains, variant, f"as-run with {fmt} gap PID"))
+        gap_analysis = analyse(as_run_model(design.gains, gap_controller=variant,
+                                            name=f"as-run with {fmt} gap PID"))
         if not gap_analysis.stable:
             warnings.append(f"fixed point {fmt}: the loop with the quantised gap PID is UNSTABLE as run")
     return Quantised(fmt, exps, blocks, duty, gap_analysis, tuple(warnings))

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from levtune import discrete as dsc
 from levtune.errors import ConfigError
 from levtune.lti import StateSpace
 
@@ -111,16 +110,12 @@ def from_reference_form(ss: StateSpace) -> tuple[np.ndarray, np.ndarray, tuple[i
 
 
 def cascade_gains(design):
-    """The CascadeGains of a cascade design (the paper's, or a thesis CDM cascade whose current
-    loop and timing the thesis pipeline puts in the same dataclass); None otherwise."""
+    """The CascadeGains of a cascade design: the paper's, or the current loop and timing of a
+    thesis CDM cascade (its ``thesis_loop.cascade``); None otherwise."""
     if design.gains is not None:
         return design.gains
-    if getattr(design, "kind", "paper-cascade") == "cdm-cascade":
-        from levtune import thesis
-
-        return thesis._cascade_gains(design.config, design.operating_point, design.current_loop,
-                                     design.gap_loop)
-    return None
+    loop = getattr(design, "thesis_loop", None)
+    return loop.cascade if loop is not None else None
 
 
 def _ref_meas_block(name, title, analysed, method, ref, meas, offset, unit, outputs, integrators=(),
@@ -141,9 +136,10 @@ def current_block(design) -> Block:
     v = V_0 + PI(i_ref - i_meas), V_0 = R I_0 (the coil voltage at the operating point, so the
     zero state is the operating point), clamped to +-V_dc; conditional integration.
     """
+    from levtune import cascade
+
     g, cfg = cascade_gains(design), design.config
-    analysed = dsc.discretize(dsc.pi_block(g.current_kp, g.current_kp / g.current_tn, "pi", "v"),
-                              g.current_dt, g.current_method)
+    analysed = cascade.current_pi(g, g.current_kp, g.current_tn)
     i0 = design.operating_point.bias_current
     vdc = cfg.drive.dc_link
     out = (Output("v", "V", "coil voltage command", offset=g.resistance * i0, clamp=(-vdc, vdc)),)
@@ -160,9 +156,10 @@ def gap_block(design) -> Block:
     """Air-gap PID (paper 000 Eq. 37 with the derivative filter and form of the config) at the
     gap-loop sample time: i_ref = I_0 + PID(gap_ref - gap_meas, gap_meas - x0), clamped to
     drive.current_limits; conditional integration of the integral state."""
+    from levtune import cascade
+
     g, op = design.gains, design.operating_point
-    analysed = dsc.discretize(dsc.pid_block(g.k_pid, g.tn, g.tv, g.filter_n, g.derivative_on),
-                              g.gap_dt, g.gap_method)
+    analysed = cascade.outer_blocks(g, g.gap_dt)[0][0]
     return _ref_meas_block(
         "gap", f"air-gap loop: PID, derivative on {g.derivative_on}", analysed, g.gap_method, "gap_ref",
         "gap_meas", op.gap, "m", (_current_reference_output(design),), ((0, 0),),
@@ -189,38 +186,11 @@ def zero_current_block(design) -> Block | None:
     is clamped so that x0 + gap_corr stays inside actuator.gap_range."""
     if design.zero_current is None:
         return None
+    from levtune import cascade
+
     g = design.gains
-    analysed = dsc.discretize(dsc.integrator_block(-g.zero_current_gain, "zc", "gap_corr"),
-                              g.gap_dt, g.zero_current_method)
+    analysed = cascade.outer_blocks(g, g.gap_dt)[0][1]
     return _zero_current(design, analysed, g.zero_current_method)
-
-
-def thesis_loop(design):
-    """The ``thesis_loops.ThesisLoop`` a thesis design was analysed with, rebuilt from the design
-    by the thesis pipeline's own helpers (the same continuous blocks, gains and methods)."""
-    from levtune import thesis
-    from levtune.thesis_loops import ThesisLoop
-
-    cfg, op, kind = design.config, design.operating_point, design.kind
-    if kind == "zero-power":
-        dt = design.zero_power.sample_time
-    else:
-        dt = design.gap_loop.sample_time
-    observer = thesis._observer_design(cfg, op, dt)[1] if cfg.observer is not None else None
-    dob = thesis._dob_parts(cfg, op)[1] if cfg.dob is not None else None
-    sf, zp, gap = design.state_feedback, design.zero_power, design.gap_loop
-    return ThesisLoop(
-        kind=kind, mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance,
-        resistance=op.resistance, dt=dt, cascade=cascade_gains(design),
-        pd=None if gap is None or gap.pd is None else (gap.pd.k_p, gap.pd.k_d, gap.pd.tau_d, gap.pd.k_ref),
-        pd_method=cfg.gap_loop.discretization if cfg.gap_loop else "tustin",
-        gain=sf.k if sf else (zp.k if zp else None), ke=zp.ke if zp else None,
-        ke_method=cfg.zero_power.discretization if zp else "tustin",
-        observer=observer, observer_method=cfg.observer.discretization if cfg.observer else "zoh",
-        dob=dob, dob_method=cfg.dob.discretization if cfg.dob else "tustin",
-        zero_current_gain=design.zero_current.gain if design.zero_current else 0.0,
-        zero_current_method=cfg.zero_current.discretization if cfg.zero_current else "tustin",
-    )
 
 
 def _observer_block(design, analysed, method) -> Block:
@@ -239,10 +209,10 @@ def _observer_block(design, analysed, method) -> Block:
 
 
 def _cascade_thesis_blocks(design, p) -> dict[str, Block]:
-    """CDM cascade: the blocks of ``thesis_loops._gap_controller`` (the analysed objects)."""
-    from levtune.thesis_loops import _gap_controller
+    """CDM cascade: the blocks of ``thesis_loops.gap_controller`` (the analysed objects)."""
+    from levtune.thesis_loops import gap_controller
 
-    ctrl, _, _ = _gap_controller(p, p.cascade.gap_dt)
+    ctrl, _, _ = gap_controller(p, p.dt)
     by_input = {b.inputs[0].split(".")[0]: b for b in ctrl}
     op = design.operating_point
     out = {"current": current_block(design)}
@@ -285,30 +255,25 @@ def _cascade_thesis_blocks(design, p) -> dict[str, Block]:
 
 
 def _state_feedback_blocks(design, p) -> dict[str, Block]:
-    """Three-state / zero-power feedback with the velocity from the observer or the backward
-    difference, and the current integral: the blocks of ``thesis_loops._state_feedback_model``,
-    joined into one controller by ``lti.interconnect``."""
-    from dataclasses import replace
-
+    """Three-state / zero-power feedback: the blocks of ``thesis_loops.state_feedback_controller``
+    (the analysed objects), the observer exported on its own, the rest joined into one
+    controller by ``lti.interconnect`` (the current set point i_set is I_0: deviation 0)."""
     from levtune.lti import interconnect
-    from levtune.thesis_loops import _disc
+    from levtune.thesis_loops import state_feedback_controller
 
     dt, op, cfg = p.dt, design.operating_point, design.config
     zero_power = p.kind == "zero-power"
-    ctrl = [replace(dsc.state_feedback_block(p.gain, integral_gain=p.ke if zero_power else None), dt=dt)]
-    wiring = {"sf.i": [(1.0, "current")]}
+    ctrl, wiring = state_feedback_controller(p, dt)
     out = {}
-    if p.observer is not None:
-        observer = _disc(p.observer, dt, p.observer_method)
+    observer = next((b for b in ctrl if b.inputs[0].startswith("obs.")), None)
+    if observer is not None:
+        ctrl.remove(observer)
         out["observer"] = _observer_block(design, observer, p.observer_method)
-        wiring.update({"sf.x": [(1.0, "gap_est")], "sf.v": [(1.0, "vel_est")]})
-        inputs = ["gap_est", "vel_est", "current"]
+        inputs = ["x_hat", "v_hat", "current"]
         args = [("gap_est", "m"), ("vel_est", "m/s"), ("i_meas", "A")]
         signals = [Signal("p", "gap_est", offset=op.gap, description="gap_est - x0 [m]"),
                    Signal("v", "vel_est", description="estimated velocity [m/s]")]
     else:
-        ctrl.append(dsc.backward_difference(dt, "diff", "vel_est"))
-        wiring.update({"diff.in": [(1.0, "gap")], "sf.x": [(1.0, "gap")], "sf.v": [(1.0, "vel_est")]})
         inputs = ["gap", "current"]
         args = [("gap_meas", "m"), ("i_meas", "A")]
         signals = [Signal("y", "gap_meas", offset=op.gap, description="gap_meas - x0 [m]")]
@@ -316,13 +281,12 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
     integrators = ()
     states = []
     if zero_power:
-        ctrl.insert(1, _disc(dsc.integrator_block(1.0, "xe", "x_e"), dt, p.ke_method))
-        wiring.update({"xe.in": [(-1.0, "current")], "sf.e": [(1.0, "x_e")]})
         integrators = ((0, 0),)
         states.append("x_e, integral of (I_0 - i_meas) [A s]")
-    if p.observer is None:
+    if observer is None:
         states.append("previous gap_meas - x0 (backward difference) [m]")
-    joined = interconnect(ctrl, wiring, inputs, ["v"])
+    joined = interconnect(ctrl, wiring, [*inputs, "i_set"], ["v"])
+    joined = StateSpace(joined.A, joined.B[:, :-1], joined.C, joined.D[:, :-1], dt, tuple(inputs), joined.outputs)
     B, D = joined.B, joined.D
     if not zero_power:  # the reference feed-forward k_ref x_ref of thesis Eq. 3.14
         args.insert(0, ("gap_ref", "m"))
@@ -353,41 +317,12 @@ def blocks(design) -> dict[str, Block]:
         if zc is not None:
             out["zero_current"] = zc
         return out
-    p = thesis_loop(design)
+    p = design.thesis_loop
     if kind == "cdm-cascade":
         return _cascade_thesis_blocks(design, p)
     if kind in ("state-feedback", "zero-power"):
         return _state_feedback_blocks(design, p)
     raise ConfigError(f"levtune cannot export a {kind!r} design yet")
-
-
-def as_run_blocks(gains, gap_controller: StateSpace | None = None):
-    """The blocks and wiring of ``cascade.as_run_model`` (model (c)), built from its own pieces
-    (``inner_loop_discrete``, ``_outer_blocks``), with the discrete gap controller optionally
-    replaced by another block reading pid.ref, pid.meas and writing i_ref (the CMSIS arm_pid
-    variant, quantised coefficients). Returns (blocks, wiring); blocks[1] is the gap controller."""
-    from levtune import cascade
-    from levtune.lti import lift, unit_delay
-
-    factor = round(gains.gap_dt / gains.current_dt)
-    inner = lift(cascade.inner_loop_discrete(gains), factor).named(("inner.i_cmd",), ("gap", "current"))
-    blocks, wiring, _ = cascade._outer_blocks(gains, inner.dt, inner)
-    if gap_controller is not None:
-        blocks[1] = gap_controller
-    blocks.append(unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",)))
-    wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
-    wiring["delay_i.in"] = [(1.0, "i_ref")]
-    return blocks, wiring
-
-
-def as_run_variant(gains, gap_controller: StateSpace, name: str):
-    """The as-run LoopModel with ``gap_controller`` in place of the analysed PID (analyse it with
-    ``loops.analyse``)."""
-    from levtune.loops import controller_high_frequency_gain, state_space_loop
-
-    blocks, wiring = as_run_blocks(gains, gap_controller)
-    return state_space_loop(name, blocks, wiring, "i_ref", "delay_i.in",
-                            controller_high_frequency_gain(blocks[1]))
 
 
 LOOPS = {"current": "current", "gap": "gap", "zero-current": "zero_current",

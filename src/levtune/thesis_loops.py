@@ -27,7 +27,7 @@ import numpy as np
 
 from levtune import cascade
 from levtune import discrete as dsc
-from levtune.lti import StateSpace, c2d, frequency_response, interconnect, lift, unit_delay
+from levtune.lti import StateSpace, c2d, frequency_response, interconnect, unit_delay
 from levtune.loops import LoopModel, polynomial_loop, state_space_loop
 
 
@@ -70,10 +70,6 @@ class ThesisLoop:
         return replace(self, **changes)
 
 
-def _disc(block: StateSpace, dt: float, method: str) -> StateSpace:
-    return dsc.discretize(block, dt, method) if dt else block
-
-
 def _noise_gain(blocks, wiring, command: str, dt: float) -> float:
     """|controller| from the gap measurement to the command at Nyquist (sampled) or at s -> inf
     (continuous) [command unit per m], with the current measurement and set points held."""
@@ -84,29 +80,30 @@ def _noise_gain(blocks, wiring, command: str, dt: float) -> float:
     return float(abs(controller.D[0, 0]))
 
 
-def _gap_controller(p: ThesisLoop, dt: float):
-    """PD (optionally on observer estimates), DOB and zero-current integrator, continuous when
-    dt = 0. Reads gap, current, gap_ref and i_applied (the command the plant receives); returns
-    (blocks, wiring, command signal)."""
+def gap_controller(p: ThesisLoop, dt: float):
+    """The CDM cascade's gap controller: the observer (when configured) and the PD on its
+    estimates or on the measured gap, the zero-current integrator and the DOB with its
+    compensation, discrete at ``dt`` (continuous when dt = 0). Reads gap, current, gap_ref and
+    i_applied (the command the plant receives); returns (blocks, wiring, command signal). The
+    analysis (models (b), (c)) and the exported blocks (``reference``) are built from it."""
     k_p, k_d, tau_d, k_ref = p.pd
     wiring = {}
     if p.observer is not None:
-        blocks = [_disc(p.observer, dt, p.observer_method),
-                  _disc(dsc.pd_velocity_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
+        blocks = [dsc.sampled(p.observer, dt, p.observer_method),
+                  dsc.sampled(dsc.pd_velocity_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
         wiring.update({"obs.i": [(1.0, "current")], "obs.y": [(1.0, "gap")],
                        "pd.pos": [(1.0, "x_hat")], "pd.vel": [(1.0, "v_hat")]})
     else:
-        blocks = [_disc(dsc.pd_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
+        blocks = [dsc.sampled(dsc.pd_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
         wiring["pd.meas"] = [(1.0, "gap")]
     wiring["pd.ref"] = [(1.0, "gap_ref")]
     if p.zero_current_gain:
-        blocks.append(_disc(dsc.integrator_block(-p.zero_current_gain, "zc", "gap_corr"), dt,
-                            p.zero_current_method))
+        blocks.append(dsc.sampled(dsc.zero_current_block(p.zero_current_gain), dt, p.zero_current_method))
         wiring["zc.in"] = [(1.0, "current")]
         wiring["pd.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
     command = "i_ref"
     if p.dob is not None:
-        blocks += [_disc(p.dob, dt, p.dob_method),
+        blocks += [dsc.sampled(p.dob, dt, p.dob_method),
                    dsc.static_block([[1.0, -1.0]], ("comp.uc", "comp.d"), ("i_comp",), dt)]
         wiring.update({"dob.u": [(1.0, "i_applied")], "dob.y": [(1.0, "gap")],
                        "comp.uc": [(1.0, "i_ref")], "comp.d": [(1.0, "d_hat")]})
@@ -117,8 +114,7 @@ def _gap_controller(p: ThesisLoop, dt: float):
 def _cascade_model(p: ThesisLoop, name: str, discrete: bool) -> LoopModel:
     g = p.cascade
     if discrete:
-        factor = round(g.gap_dt / g.current_dt)
-        inner = lift(cascade.inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
+        inner = cascade.inner_loop_lifted(g)
         dt = inner.dt
         # one sample of computation delay: the command computed at k is applied from k + 1
         hold = unit_delay(dt, ("apply.in",), ("i_applied",))
@@ -126,7 +122,7 @@ def _cascade_model(p: ThesisLoop, name: str, discrete: bool) -> LoopModel:
         inner = cascade.inner_loop_continuous(g)
         dt = 0.0
         hold = dsc.static_block([[1.0]], ("apply.in",), ("i_applied",))
-    ctrl_blocks, ctrl_wiring, command = _gap_controller(p, dt)
+    ctrl_blocks, ctrl_wiring, command = gap_controller(p, dt)
     noise = _noise_gain(ctrl_blocks, ctrl_wiring, command, dt)
     blocks = [inner, hold, *ctrl_blocks]
     wiring = dict(ctrl_wiring)
@@ -142,6 +138,31 @@ def _state_plant(p: ThesisLoop) -> StateSpace:
                       ("gap", "velocity", "current"))
 
 
+def state_feedback_controller(p: ThesisLoop, dt: float, with_observer: bool = True):
+    """The state-feedback (zero power: four-state) controller at ``dt`` (continuous when dt = 0):
+    the feedback law (thesis Eqs. 3.14, 5.6), the current integral x_e of i_set - current (zero
+    power), and the velocity from the observer's estimates (x_hat, v_hat), else, sampled, the
+    backward difference of the gap, else the plant's velocity. Reads gap, current, velocity and
+    i_set; writes v. Returns (blocks, wiring). The analysis (models (a)-(c)) and the exported block
+    (``reference``) are built from it."""
+    integral = p.ke if p.kind == "zero-power" else None
+    ctrl = [replace(dsc.state_feedback_block(p.gain, integral_gain=integral), dt=dt)]
+    wiring = {"sf.i": [(1.0, "current")]}
+    if integral is not None:
+        ctrl.append(dsc.sampled(dsc.integrator_block(1.0, "xe", "x_e"), dt, p.ke_method))
+        wiring.update({"xe.in": [(1.0, "i_set"), (-1.0, "current")], "sf.e": [(1.0, "x_e")]})
+    if p.observer is not None and with_observer:
+        ctrl.append(dsc.sampled(p.observer, dt, p.observer_method))
+        wiring.update({"obs.i": [(1.0, "current")], "obs.y": [(1.0, "gap")],
+                       "sf.x": [(1.0, "x_hat")], "sf.v": [(1.0, "v_hat")]})
+    elif dt:
+        ctrl.append(dsc.backward_difference(dt, "diff", "vel_est"))
+        wiring.update({"diff.in": [(1.0, "gap")], "sf.x": [(1.0, "gap")], "sf.v": [(1.0, "vel_est")]})
+    else:
+        wiring.update({"sf.x": [(1.0, "gap")], "sf.v": [(1.0, "velocity")]})
+    return ctrl, wiring
+
+
 def _state_feedback_model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
     dt = p.dt if discrete else 0.0
     plant = _state_plant(p)
@@ -150,21 +171,7 @@ def _state_feedback_model(p: ThesisLoop, name: str, discrete: bool, with_observe
         hold = unit_delay(dt, ("apply.in",), ("v_applied",))
     else:
         hold = dsc.static_block([[1.0]], ("apply.in",), ("v_applied",))
-    integral = p.ke if p.kind == "zero-power" else None
-    ctrl = [replace(dsc.state_feedback_block(p.gain, integral_gain=integral), dt=dt)]
-    wiring = {"sf.i": [(1.0, "current")]}
-    if p.observer is not None and with_observer:
-        ctrl.append(_disc(p.observer, dt, p.observer_method))
-        wiring.update({"obs.i": [(1.0, "current")], "obs.y": [(1.0, "gap")],
-                       "sf.x": [(1.0, "x_hat")], "sf.v": [(1.0, "v_hat")]})
-    elif discrete:
-        ctrl.append(dsc.backward_difference(dt, "diff", "vel_est"))
-        wiring.update({"diff.in": [(1.0, "gap")], "sf.x": [(1.0, "gap")], "sf.v": [(1.0, "vel_est")]})
-    else:
-        wiring.update({"sf.x": [(1.0, "gap")], "sf.v": [(1.0, "velocity")]})
-    if integral is not None:
-        ctrl.append(_disc(dsc.integrator_block(1.0, "xe", "x_e"), dt, p.ke_method))
-        wiring.update({"xe.in": [(1.0, "i_set"), (-1.0, "current")], "sf.e": [(1.0, "x_e")]})
+    ctrl, wiring = state_feedback_controller(p, dt, with_observer)
     noise = _noise_gain(ctrl, wiring, "v", dt)
     wiring["apply.in"] = [(1.0, "v")]
     wiring["plant.v"] = [(1.0, "v_applied")]

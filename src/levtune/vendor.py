@@ -4,7 +4,7 @@ CMSIS-DSP ``arm_pid_f32`` is a *different controller* from the one levtune analy
 (velocity) form y[n] = y[n-1] + A0 e[n] + A1 e[n-1] + A2 e[n-2] with A0 = Kp + Ki Ts + Kd/Ts,
 A1 = -Kp - 2 Kd/Ts, A2 = Kd/Ts (backward-Euler integral, backward-difference derivative), no
 derivative filter, no anti-windup, derivative on the error. :func:`arm_pid` builds it as a block
-and analyses the as-run loop with it in place of the PID (``reference.as_run_variant``).
+and analyses the as-run loop with it in place of the PID (``cascade.as_run_model``).
 
 TI DCL's PI and PID are exact rewritings of levtune's discrete blocks (the same transfer
 functions for any discretisation method, derived here from the analysed matrices):
@@ -81,14 +81,14 @@ def arm_pid_block(a0, a1, a2, ts, name="pid", out="i_ref") -> StateSpace:
 
 def arm_pid(design) -> ArmPid:
     """The arm_pid variant of ``design``'s air-gap PID, analysed as run (loops.analyse)."""
+    from levtune.cascade import as_run_model
     from levtune.loops import analyse
-    from levtune.reference import as_run_variant
 
     g = design.gains
     kp, ki, kd, ts = g.k_pid, g.k_pid / g.tn, g.k_pid * g.tv, g.gap_dt
     a0, a1, a2 = kp + ki * ts + kd / ts, -kp - 2.0 * kd / ts, kd / ts
     block = arm_pid_block(a0, a1, a2, ts)
-    analysis = analyse(as_run_variant(g, block, "as-run with arm_pid"))
+    analysis = analyse(as_run_model(g, gap_controller=block, name="as-run with arm_pid"))
     return ArmPid(kp, ki, kd, ts, a0, a1, a2, analysis, block)
 
 
