@@ -249,6 +249,55 @@ def test_unstable_loop_is_refused_unless_forced(tmp_path):
     assert "FORCED EXPORT" in forced.stderr
 
 
+def test_unstable_thesis_design_is_refused_unless_forced(tmp_path):
+    # The CDM current PI with tau_c = 5 ms at 2 ms is unstable as run (tau_c >= 4.5 T = 9.1 ms):
+    # the thesis pipeline refuses it, and --force exports it with the refusal in the header.
+    import tomllib
+
+    data = tomllib.loads((CONFIGS / "ahmed2016-pd.toml").read_text(encoding="utf-8"))
+    data["current_loop"]["tau"] = 5e-3
+    data.pop("requirements", None)
+    cfg_path = write_toml(tmp_path, data)
+    out = tmp_path / "u.h"
+    result = run_cli("export-header", cfg_path, "-o", out)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "unstable as run" in result.stderr and "current_loop.tau" in result.stderr
+    assert "--force writes it anyway" in result.stderr and "paper cascade only" not in result.stderr
+    assert not out.exists()
+    forced = run_cli("export-header", cfg_path, "-o", out, "--force")
+    assert forced.returncode == 0, forced.stderr
+    text = out.read_text()
+    assert "FORCED EXPORT" in text and "UNSTABLE as run: the discrete current loop, CDM PI" in text
+    assert "Current loop alone: UNSTABLE" in text
+    assert "FORCED EXPORT" in forced.stderr
+
+
+@pytest.mark.parametrize("name, section, key", [
+    ("ahmed2016-state-feedback", "gap_loop", "gap_loop.tau"),
+    ("ahmed2016-zero-power", "zero_power", "zero_power.tau"),
+    ("ahmed2016-observer-dob", "gap_loop", None),
+])
+def test_force_exports_every_thesis_kind_unstable_as_run(name, section, key):
+    # The outer loop itself unstable as run (tau far below the stable range at 2 ms): refused,
+    # and with force the header carries the refusal and the FORCED EXPORT warning.
+    from levtune.errors import UnstableDesignError
+
+    path = CONFIGS / f"{name}.toml"
+    cfg = load_config(path)
+    cfg = cfg.model_copy(update={section: getattr(cfg, section).model_copy(update={"tau": 0.004})})
+    with pytest.raises(UnstableDesignError) as refused:
+        design(cfg, reference_models=False)
+    assert key is None or refused.value.key == key
+    with pytest.raises(ConfigError, match="--force writes it anyway"):
+        header.design_for_export(cfg)
+    d = header.design_for_export(cfg, force=True)
+    assert not d.closed_loop.stable
+    assert f"UNSTABLE as run: {refused.value.message}" in d.warnings
+    text = header.render(d, config_name=path.name, config_bytes=path.read_bytes(),
+                         settings=header.Settings(force=True)).text
+    assert "FORCED EXPORT" in text and "UNSTABLE as run" in text
+
+
 def test_export_section_sets_defaults_and_options_override(tmp_path):
     data = paper_config_data()
     data["export"] = {"target": "stm32", "prefix": "ml_", "file": "out/ml.h", "timer_clock": "180 MHz"}

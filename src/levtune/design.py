@@ -231,13 +231,13 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
     reference_models=False skips the idealised models (a) paper and (b) continuous, which are
     shown beside the as-run model but decide nothing (closed_loop_paper, closed_loop_continuous
     are then None and kc_stability_interval_continuous NaN); ``levtune check`` uses it.
-    allow_unstable=True (``export-header --force``, paper cascade) returns an as-run unstable
-    design with the refusal as a warning instead of raising UnstableDesignError.
+    allow_unstable=True (``export-header --force``, every design kind) returns an as-run
+    unstable design with the refusal as a warning instead of raising UnstableDesignError.
     """
     if config.gap_loop is None or config.gap_loop.method != "oscillator-pid":
         from levtune import thesis
 
-        return thesis.design(config, reference_models=reference_models)
+        return thesis.design(config, reference_models=reference_models, allow_unstable=allow_unstable)
     if config.observer is not None or config.dob is not None:
         from levtune import thesis
 

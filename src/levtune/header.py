@@ -148,11 +148,7 @@ def design_for_export(config, force: bool = False):
             raise ConfigError(f"{exc.message}; levtune refuses to export an unstable loop (--force "
                               "writes it anyway, with a warning in the header)", file=exc.file,
                               key=exc.key) from None
-        try:
-            return design(config, reference_models=False, allow_unstable=True)
-        except UnstableDesignError:  # the thesis pipeline refuses before returning a design
-            raise ConfigError(f"{exc.message}; --force covers the paper cascade only (the thesis "
-                              "pipeline refuses an unstable design)", file=exc.file, key=exc.key) from None
+        return design(config, reference_models=False, allow_unstable=True)
 
 
 def write_header(path, text: str) -> bool:

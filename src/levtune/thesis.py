@@ -458,8 +458,9 @@ def _assemble(config: Config) -> _Parts:
     return _Parts(kind, op, cur, gap, sf, zp, obs, dob, zc, gains, cdm, loop)
 
 
-def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
-    """Run the pipeline on a config whose controller is a thesis design (see design.design)."""
+def design(config: Config, *, reference_models: bool = True, allow_unstable: bool = False) -> dsg.Design:
+    """Run the pipeline on a config whose controller is a thesis design (see design.design;
+    allow_unstable=True turns the as-run refusals into warnings, as there)."""
     parts = _assemble(config)
     kind, op, cur, gap, sf, zp, obs = (parts.kind, parts.op, parts.cur, parts.gap, parts.sf,
                                        parts.zp, parts.obs)
@@ -473,15 +474,21 @@ def design(config: Config, *, reference_models: bool = True) -> dsg.Design:
     if gains is not None:
         current_analysis, bandwidth = cascade.current_loop_analysis(gains)
         if not current_analysis.stable:
-            raise UnstableDesignError(current_unstable_message(config, cur, current_analysis),
-                                      key=current_key(config))
-        warnings += _current_damping_warning(config, cur, current_analysis)
+            message = current_unstable_message(config, cur, current_analysis)
+            if not allow_unstable:
+                raise UnstableDesignError(message, key=current_key(config))
+            warnings.append(f"UNSTABLE as run: {message}")
+        else:
+            warnings += _current_damping_warning(config, cur, current_analysis)
         step_applied = cascade.current_step(gains, cur.applied_kp, cur.applied_tn)
         step_computed = cascade.current_step(gains, cur.kp, cur.tn)
     as_run = analyse(as_run_model(loop))
     if not as_run.stable:
         key = _culprit(config, kind, loop)
-        raise UnstableDesignError(_unstable_message(config, kind, loop, as_run, key), key=key)
+        message = _unstable_message(config, kind, loop, as_run, key)
+        if not allow_unstable:
+            raise UnstableDesignError(message, key=key)
+        warnings.append(f"UNSTABLE as run: {message}")
     ideal = analyse(ideal_model(loop)) if reference_models else None
     continuous = analyse(continuous_model(loop)) if reference_models else None
     message = dsg.marginal_warning(as_run, ideal, "idealised CDM design model")
