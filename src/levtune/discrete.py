@@ -97,14 +97,19 @@ def static_block(gains, inputs, outputs, dt=0.0) -> StateSpace:
     return ss(np.zeros((0, 0)), np.zeros((0, D.shape[1])), np.zeros((D.shape[0], 0)), D, dt, inputs, outputs)
 
 
-def state_feedback_block(gain, name="sf", out="v", integral_gain=None) -> StateSpace:
-    """State feedback dv = -(k1 dx + k2 dx' + k3 di) [+ k_e x_e] (thesis 001 Eqs. 3.14, 5.6).
+def state_feedback_block(gain, name="sf", out="v", integral_gain=None, reference_gain=None) -> StateSpace:
+    """State feedback dv = [k_ref x_ref] - (k1 dx + k2 dx' + k3 di) [+ k_e x_e] (thesis 001
+    Eqs. 3.14, 5.6).
 
-    gain (k1 [V/m], k2 [V s/m], k3 [V/A]); inputs (name.x, name.v, name.i[, name.e]); with
-    ``integral_gain`` k_e [V/(A s)] the fourth input is the integral state x_e [A s].
+    gain (k1 [V/m], k2 [V s/m], k3 [V/A]); inputs ([name.r,] name.x, name.v, name.i[, name.e]);
+    with ``reference_gain`` k_ref [V/m] the first input is the set point x_ref [m]; with
+    ``integral_gain`` k_e [V/(A s)] the last input is the integral state x_e [A s].
     """
     row = [-float(g) for g in gain]
     inputs = [f"{name}.x", f"{name}.v", f"{name}.i"]
+    if reference_gain is not None:
+        row.insert(0, float(reference_gain))
+        inputs.insert(0, f"{name}.r")
     if integral_gain is not None:
         row.append(float(integral_gain))
         inputs.append(f"{name}.e")

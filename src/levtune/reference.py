@@ -257,7 +257,8 @@ def _cascade_thesis_blocks(design, p) -> dict[str, Block]:
 def _state_feedback_blocks(design, p) -> dict[str, Block]:
     """Three-state / zero-power feedback: the blocks of ``thesis_loops.state_feedback_controller``
     (the analysed objects), the observer exported on its own, the rest joined into one
-    controller by ``lti.interconnect`` (the current set point i_set is I_0: deviation 0)."""
+    controller by ``lti.interconnect`` (the current set point i_set is I_0: deviation 0), with
+    the set point gap_ref first (three-state feedback, thesis Eq. 3.14)."""
     from levtune.lti import interconnect
     from levtune.thesis_loops import state_feedback_controller
 
@@ -285,14 +286,12 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
         states.append("x_e, integral of (I_0 - i_meas) [A s]")
     if observer is None:
         states.append("previous gap_meas - x0 (backward difference) [m]")
-    joined = interconnect(ctrl, wiring, [*inputs, "i_set"], ["v"])
-    joined = StateSpace(joined.A, joined.B[:, :-1], joined.C, joined.D[:, :-1], dt, tuple(inputs), joined.outputs)
-    B, D = joined.B, joined.D
-    if not zero_power:  # the reference feed-forward k_ref x_ref of thesis Eq. 3.14
+    if not zero_power:
+        inputs.insert(0, "gap_ref")
         args.insert(0, ("gap_ref", "m"))
         signals.insert(0, Signal("r", "gap_ref", offset=op.gap, description="gap_ref - x0 [m]"))
-        B = np.column_stack([np.zeros(joined.n_states), B])
-        D = np.column_stack([[design.state_feedback.k_ref], D])
+    joined = interconnect(ctrl, wiring, [*inputs, "i_set"], ["v"])
+    joined = StateSpace(joined.A, joined.B[:, :-1], joined.C, joined.D[:, :-1], dt, tuple(inputs), joined.outputs)
     title = ("zero-power loop: four-state feedback with the current integral (thesis Eqs. 5.6-5.9)"
              if zero_power else "state feedback: three states (thesis Eq. 3.14)")
     vdc = cfg.drive.dc_link
@@ -303,7 +302,8 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
         args=tuple(args), signals=tuple(signals),
         outputs=(Output("v", "V", "coil voltage command", offset=op.resistance * op.bias_current,
                         clamp=(-vdc, vdc)),),
-        A=joined.A, B=B, C=joined.C, D=D, integrators=integrators, state_names=tuple(states), analysed=joined,
+        A=joined.A, B=joined.B, C=joined.C, D=joined.D, integrators=integrators, state_names=tuple(states),
+        analysed=joined,
     )
     return out
 

@@ -448,7 +448,7 @@ def _assemble(config: Config) -> _Parts:
         resistance=op.resistance, dt=dt, cascade=gains,
         pd=None if gap is None or gap.pd is None else (gap.pd.k_p, gap.pd.k_d, gap.pd.tau_d, gap.pd.k_ref),
         pd_method=config.gap_loop.discretization if config.gap_loop else "tustin",
-        gain=sf.k if sf else (zp.k if zp else None), ke=zp.ke if zp else None,
+        gain=sf.k if sf else (zp.k if zp else None), k_ref=sf.k_ref if sf else 0.0, ke=zp.ke if zp else None,
         ke_method=config.zero_power.discretization if zp else "tustin",
         observer=observer_block, observer_method=config.observer.discretization if obs else "zoh",
         dob=dob_block, dob_method=config.dob.discretization if dob is not None else "tustin",

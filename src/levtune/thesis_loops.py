@@ -39,7 +39,8 @@ class ThesisLoop:
     dt: sample period of the outer loop (gap loop / zero-power loop) [s].
     cascade: the current loop and timing (CascadeGains; its PID fields unused) for "cdm-cascade".
     pd: (k_P [A/m], k_D [A s/m], tau_D [s], k_ref [A/m]); gain: (k1 [V/m], k2 [V s/m], k3 [V/A]);
-    ke: integral gain [V/(A s)] of the zero-power loop. observer, dob: their continuous blocks
+    k_ref: the state feedback's set-point gain [V/m] (thesis Eq. 3.14; the zero-power loop has no
+    set point); ke: integral gain [V/(A s)] of the zero-power loop. observer, dob: their continuous blocks
     (inputs obs.i, obs.y -> x_hat, v_hat; dob.u, dob.y -> d_hat) or None; *_method: how each is
     discretised. zero_current_gain: K_r [m/(A s)] of paper 000 Fig. 5 on the PD's set point.
     """
@@ -55,6 +56,7 @@ class ThesisLoop:
     pd: tuple[float, float, float, float] | None = None
     pd_method: str = "tustin"
     gain: tuple[float, float, float] | None = None
+    k_ref: float = 0.0
     ke: float | None = None
     ke_method: str = "tustin"
     observer: StateSpace | None = None
@@ -140,14 +142,19 @@ def _state_plant(p: ThesisLoop) -> StateSpace:
 
 def state_feedback_controller(p: ThesisLoop, dt: float, with_observer: bool = True):
     """The state-feedback (zero power: four-state) controller at ``dt`` (continuous when dt = 0):
-    the feedback law (thesis Eqs. 3.14, 5.6), the current integral x_e of i_set - current (zero
-    power), and the velocity from the observer's estimates (x_hat, v_hat), else, sampled, the
-    backward difference of the gap, else the plant's velocity. Reads gap, current, velocity and
-    i_set; writes v. Returns (blocks, wiring). The analysis (models (a)-(c)) and the exported block
-    (``reference``) are built from it."""
-    integral = p.ke if p.kind == "zero-power" else None
-    ctrl = [replace(dsc.state_feedback_block(p.gain, integral_gain=integral), dt=dt)]
+    the feedback law with its set-point gain k_ref on gap_ref (thesis Eq. 3.14) or, zero power,
+    with the current integral x_e of i_set - current (Eq. 5.6), and the velocity from the
+    observer's estimates (x_hat, v_hat), else, sampled, the backward difference of the gap, else
+    the plant's velocity. Reads gap_ref, gap, current, velocity and i_set; writes v. Returns
+    (blocks, wiring). The analysis (models (a)-(c)) and the exported block (``reference``) are
+    built from it."""
+    zero_power = p.kind == "zero-power"
+    integral = p.ke if zero_power else None
+    law = dsc.state_feedback_block(p.gain, integral_gain=integral, reference_gain=None if zero_power else p.k_ref)
+    ctrl = [replace(law, dt=dt)]
     wiring = {"sf.i": [(1.0, "current")]}
+    if not zero_power:
+        wiring["sf.r"] = [(1.0, "gap_ref")]
     if integral is not None:
         ctrl.append(dsc.sampled(dsc.integrator_block(1.0, "xe", "x_e"), dt, p.ke_method))
         wiring.update({"xe.in": [(1.0, "i_set"), (-1.0, "current")], "sf.e": [(1.0, "x_e")]})
