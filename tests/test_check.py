@@ -197,8 +197,9 @@ def test_step_current_fails_when_the_current_command_saturates(tmp_path):
     assert "hit drive.current_limits (saturated)" in failure.message
 
 
-@pytest.mark.parametrize("name", ["rickwaertz2021", "ahmed2016-pd", "ahmed2016-state-feedback"])
-@pytest.mark.parametrize("step", [0.1e-3, -0.2e-3])
+@pytest.mark.parametrize("name", ["rickwaertz2021", "ahmed2016-pd", "ahmed2016-state-feedback",
+                                  "ahmed2016-zero-power", "ahmed2016-observer-dob"])
+@pytest.mark.parametrize("step", [0.1e-3, -0.2e-3, 0.5e-3])
 def test_the_peak_window_finds_the_peak_of_the_whole_default_duration(name, step):
     from levtune.config import load_config
     from levtune.design import design
@@ -208,6 +209,54 @@ def test_the_peak_window_finds_the_peak_of_the_whole_default_duration(name, step
     full, fast = gap_step(d, step), check.step_response(d, step)
     assert np.abs(fast.current).max() == np.abs(full.current).max()
     assert np.array_equal(fast.current, full.current[:fast.current.size])
+
+
+def thesis_with_requirements(name: str, body: str, *edits) -> str:
+    text = (CONFIGS / f"{name}.toml").read_text(encoding="utf-8").split("\n[requirements]")[0]
+    for old, new in edits:
+        assert old in text, old
+        text = text.replace(old, new, 1)
+    return text + "\n[requirements]\nmin_phase_margin = 5\nmin_gain_margin_lower = 1\n" \
+        'min_gain_margin_upper = 1\nmax_iso14839_zone = "D"\n' + body
+
+
+@pytest.mark.parametrize("name", ["ahmed2016-state-feedback", "ahmed2016-zero-power"])
+def test_step_current_of_voltage_output_loops_checks_the_coil_current(tmp_path, name):
+    # No current command: the peak |coil current| of the simulated step is checked against
+    # drive.current_limits and max_step_current, and the finding says the saturation part is skipped.
+    from levtune.config import load_config
+    from levtune.design import design
+    from levtune.simulate import gap_step
+
+    full = gap_step(design(load_config(CONFIGS / f"{name}.toml"), reference_models=False), 0.1e-3)
+    path = write(tmp_path, "c.toml", thesis_with_requirements(name, 'step_gap = "0.1 mm"\n'))
+    r = results_by_key(check.check_file(str(path)))["requirements.step_gap"]
+    assert r.passed and r.required == [-2.0, 9.0]  # drive.current_limits
+    assert r.measured == [full.current.min(), full.current.max()]
+    assert "commands the coil voltage, so there is no current command whose saturation could be checked" in r.message
+    zero_power = name == "ahmed2016-zero-power"
+    assert ("release 100 µm from equilibrium (zero power: no gap set point)" in r.message) == zero_power
+    peak = max(abs(full.current.min()), abs(full.current.max()))
+    path = write(tmp_path, "d.toml", thesis_with_requirements(
+        name, f'step_gap = "0.1 mm"\nmax_step_current = {0.9 * peak:.6g}\n'))
+    (failure,) = check.check_file(str(path)).failures
+    assert failure.key == "requirements.max_step_current"
+    low, high = max(-2.0, -0.9 * peak), min(9.0, 0.9 * peak)
+    assert failure.required == [pytest.approx(low, rel=1e-5), pytest.approx(high, rel=1e-5)]
+    assert "no current command" in failure.message
+
+
+def test_step_current_of_a_thesis_cascade_checks_its_current_command(tmp_path):
+    # The CDM cascade has a current command: a step that drives it into drive.current_limits
+    # fails as saturated, a small one passes without the voltage-loop remark.
+    limits = ("current_limits = [-2.0, 9.0]", "current_limits = [0.0, 5.0]")
+    path = write(tmp_path, "c.toml", thesis_with_requirements("ahmed2016-pd", 'step_gap = "0.1 mm"\n', limits))
+    r = results_by_key(check.check_file(str(path)))["requirements.step_gap"]
+    assert r.passed and r.required == [0.0, 5.0] and "no current command" not in r.message
+    path = write(tmp_path, "d.toml", thesis_with_requirements("ahmed2016-pd", 'step_gap = "1 mm"\n', limits))
+    (failure,) = check.check_file(str(path)).failures
+    assert failure.key == "requirements.step_gap"
+    assert "hit drive.current_limits (saturated)" in failure.message
 
 
 def test_step_requirement_keys_are_validated():

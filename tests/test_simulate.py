@@ -136,6 +136,33 @@ def test_small_step_of_every_bundled_config_is_linear(bundled):
     np.testing.assert_allclose(command[::m][:k] - offset, lin[:, 2], atol=3e-4 * scale[2])
 
 
+@pytest.mark.parametrize("step", [-100e-6, 50e-6])
+def test_linear_gap_step_is_the_simulation_without_clamps(bundled, step):
+    # simulate.linear_gap_step (model (c) in closed form, float64, every fast sample) is
+    # gap_step to float32 rounding while no clamp acts: agreement to 1e-3 of each signal's swing
+    # (levtune check's peak window counts on less than PEAK_BAND / 2 = 5e-3).
+    d = bundled
+    sim, lin = simulate.gap_step(d, step), simulate.linear_gap_step(d, step)
+    assert not simulate.reaches_clamp(d, sim, 0.0) and not simulate.reaches_clamp(d, lin, 1e-2)
+    np.testing.assert_array_equal(lin.t, sim.t)
+    for name in ("gap", "current", "voltage", "i_ref", "gap_output", "gap_correction"):
+        ours, theirs = getattr(lin, name), getattr(sim, name)
+        assert np.array_equal(np.isnan(ours), np.isnan(theirs)), name
+        ok = ~np.isnan(theirs)
+        swing = np.ptp(theirs[ok]) if ok.any() else 0.0
+        np.testing.assert_allclose(ours[ok], theirs[ok], rtol=0, atol=1e-3 * swing + 1e-12, err_msg=name)
+
+
+def test_reaches_clamp_when_the_step_saturates():
+    # +0.39 mm drives i_ref into both clamps (see below): the simulation and its linear model
+    # both say so; the linear one only overshoots the limits (it has no clamp).
+    d = design(config_variant(zero_current=None))
+    sim, lin = simulate.gap_step(d, 0.39e-3), simulate.linear_gap_step(d, 0.39e-3)
+    assert simulate.reaches_clamp(d, sim, 0.0) and simulate.reaches_clamp(d, lin, 0.0)
+    low, high = d.config.drive.current_limits
+    assert lin.i_ref.max() > high and lin.i_ref.min() < low
+
+
 def test_zero_power_settles_from_an_offset():
     d = design(load_config(CONFIGS / "ahmed2016-zero-power.toml"))
     sim = simulate.gap_step(d, 0.2e-3, duration=3.0)

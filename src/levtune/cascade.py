@@ -96,9 +96,10 @@ def continuous_model(g: CascadeGains) -> LoopModel:
                             controller_high_frequency_gain(outer[0]))
 
 
-def inner_loop_discrete(g: CascadeGains):
+def inner_loop_discrete(g: CascadeGains, outputs=("gap", "current")):
     """Current loop with mechanics at the current-loop rate: ZOH plant, discrete PI, one sample
-    of computation delay on the voltage. Input inner.i_cmd, outputs gap, current."""
+    of computation delay on the voltage. Input inner.i_cmd, outputs ``outputs`` (gap, current,
+    and v, the PI's voltage command, if asked). States: the plant's (dx, dx', di) first."""
     plant = c2d(dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance), g.current_dt)
     pi = current_pi(g, g.current_kp, g.current_tn)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
@@ -106,7 +107,7 @@ def inner_loop_discrete(g: CascadeGains):
         [plant, pi, delay],
         {"plant.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")], "pi.meas": [(1.0, "current")],
          "pi.ref": [(1.0, "inner.i_cmd")]},
-        ["inner.i_cmd"], ["gap", "current"],
+        ["inner.i_cmd"], list(outputs),
     )
 
 
@@ -123,6 +124,18 @@ def inner_loop_lifted(g: CascadeGains):
     return lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
 
 
+def as_run_blocks(g: CascadeGains, gap_controller=None):
+    """Model (c) as blocks and wiring for ``lti.interconnect``: [the lifted inner loop, the gap
+    PID (or ``gap_controller``, see as_run_model), the zero-current integrator, one gap sample of
+    delay from the command i_ref to inner.i_cmd]; returns (blocks, wiring, command = "i_ref")."""
+    inner = inner_loop_lifted(g)
+    outer, wiring = outer_blocks(g, inner.dt, gap_controller)
+    blocks = [inner, *outer, unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",))]
+    wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
+    wiring["delay_i.in"] = [(1.0, "i_ref")]
+    return blocks, wiring, "i_ref"
+
+
 def as_run_model(g: CascadeGains, *, gap_controller=None, name: str = "as-run") -> LoopModel:
     """Model (c), sampled as the MCU runs it (see module docstring).
 
@@ -130,13 +143,9 @@ def as_run_model(g: CascadeGains, *, gap_controller=None, name: str = "as-run") 
     configured PID (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the
     PID with quantised coefficients; None: the configured PID.
     """
-    inner = inner_loop_lifted(g)
-    outer, wiring = outer_blocks(g, inner.dt, gap_controller)
-    blocks = [inner, *outer, unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",))]
-    wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
-    wiring["delay_i.in"] = [(1.0, "i_ref")]
-    return state_space_loop(name, blocks, wiring, "i_ref", "delay_i.in",
-                            controller_high_frequency_gain(outer[0]))
+    blocks, wiring, command = as_run_blocks(g, gap_controller)
+    return state_space_loop(name, blocks, wiring, command, "delay_i.in",
+                            controller_high_frequency_gain(blocks[1]))
 
 
 @dataclass(frozen=True)

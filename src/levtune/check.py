@@ -242,30 +242,43 @@ def _not_applicable(where: tuple[str, int, bool], file: str, name: str, reason: 
                   f"cannot be checked: {reason}; remove {key}", file, line)
 
 
+PEAK_BAND = 1e-2
+"""Fraction of the linear response's swing that bounds its difference from the simulation (the
+float32 rounding of gap_step: below 1e-4 of the swing, tests/test_simulate.py) with a wide margin."""
+
+
 def step_response(d, step_gap: float):
-    """simulate.gap_step over the part of its default duration (8 time constants of the slowest
-    gap-loop pole) where the peak current lies: the first quarter, or the whole when the largest
-    |current| of that quarter falls in its second half (the current still rising). A simulation
-    is deterministic, so the quarter is exactly the beginning of the full response; about 4x
-    less work for the same peak (checked on 160 varied designs: no peak differs)."""
+    """simulate.gap_step over the part of its default duration that holds the extremes of the
+    coil current, exactly those of the whole duration. The linear as-run response
+    (simulate.linear_gap_step, closed form) locates them: while no clamp acts, gap_step equals it
+    to float32 rounding, so the simulation runs to the last sample where the linear current comes
+    within PEAK_BAND of its swing of its maximum or minimum; a simulation is deterministic, so
+    that part is exactly the beginning of the whole. When the linear response comes that close to
+    a clamp of the controllers (saturation: no longer linear), the whole duration is simulated."""
     import numpy as np
 
-    from levtune.simulate import default_duration, gap_step
+    from levtune.simulate import fast_dt, gap_step, linear_gap_step, reaches_clamp
 
-    full = default_duration(d)
-    response = gap_step(d, step_gap, duration=full / 4)
-    current = np.abs(response.current)
-    if int(np.argmax(current)) >= current.size // 2:
-        response = gap_step(d, step_gap, duration=full)
-    return response
+    linear = linear_gap_step(d, step_gap)
+    if reaches_clamp(d, linear, PEAK_BAND):
+        return gap_step(d, step_gap)
+    current = linear.current
+    band = PEAK_BAND * float(np.ptp(current)) + 1e-6 * float(np.max(np.abs(current)))
+    near = (current >= current.max() - band) | (current <= current.min() + band)
+    last = int(np.flatnonzero(near)[-1])
+    return gap_step(d, step_gap, duration=(last + 2) * fast_dt(d))
 
 
 def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Result:
     """Peak current of the simulated gap step (simulate.gap_step: the reference controllers with
     the configured derivative form, clamps included; see step_response) against the drive's
-    current limits and max_step_current. A current command that reaches its clamp fails too:
-    the loop saturated."""
+    current limits and max_step_current, for every design kind (the zero-power loop, without a
+    gap set point, is released step_gap from its equilibrium). A current command that reaches
+    its clamp fails too: the loop saturated. The voltage-output loops (state feedback, zero power)
+    have no current command: only their coil current is checked, and the finding says so."""
     import numpy as np
+
+    from levtune.simulate import has_gap_reference
 
     key, line, _ = where
     low, high = d.config.drive.current_limits
@@ -281,8 +294,13 @@ def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Resu
     ok = low <= i_min and i_max <= high and not saturated
     peak = max(abs(i_min), abs(i_max))
     note = "; the current reference hit drive.current_limits (saturated)" if saturated else ""
-    message = (f"step of {_eng(req.step_gap, 'm')}: current {_eng(i_min, 'A', 3)} to {_eng(i_max, 'A', 3)} "
+    step = (f"step of {_eng(req.step_gap, 'm')}" if has_gap_reference(d) else
+            f"release {_eng(req.step_gap, 'm')} from equilibrium (zero power: no gap set point)")
+    message = (f"{step}: current {_eng(i_min, 'A', 3)} to {_eng(i_max, 'A', 3)} "
                f"(peak |i| {_eng(peak, 'A', 3)}){note}, required within [{_eng(low, 'A', 3)}, {_eng(high, 'A', 3)}]")
+    if not command.size:
+        message += (f"; the {d.kind} loop commands the coil voltage, so there is no current command "
+                    "whose saturation could be checked")
     return Result(key, "step current", "pass" if ok else "fail", [i_min, i_max], [low, high], "A", "within",
                   False, message, file, line)
 

@@ -15,7 +15,8 @@ from typing import Callable
 import numpy as np
 
 from levtune.lti import (
-    StateSpace, frequency_response, frequency_response_function, interconnect, is_stable, poles_to_s,
+    StateSpace, external_signals, frequency_response, frequency_response_function, interconnect, is_stable,
+    poles_to_s,
 )
 
 ISO_14839_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
@@ -82,8 +83,7 @@ def state_space_loop(name, blocks, wiring, break_signal, consumer, noise_gain) -
     ``break_signal`` (e.g. the delay or current loop reading the gap controller's i_ref)."""
     open_wiring = dict(wiring)
     open_wiring[consumer] = [(1.0, "brk")]
-    outputs = {name for b in blocks for name in b.outputs}
-    references = sorted({sig for feeds in open_wiring.values() for _, sig in feeds} - outputs - {"brk"})
+    references = [name for name in external_signals(blocks, open_wiring) if name != "brk"]
     opened = interconnect(blocks, open_wiring, ["brk", *references], [break_signal])
     A, B, C, D = opened.A, opened.B[:, 0], opened.C[0], opened.D[0, 0]
     response = frequency_response_function(opened)

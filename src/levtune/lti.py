@@ -103,6 +103,13 @@ def interconnect(blocks, wiring, inputs, outputs) -> StateSpace:
     )
 
 
+def external_signals(blocks, wiring) -> list[str]:
+    """The signals ``wiring`` feeds into ``blocks`` that no block produces (the external inputs
+    ``interconnect`` needs), sorted."""
+    produced = {name for b in blocks for name in b.outputs}
+    return sorted({sig for feeds in wiring.values() for _, sig in feeds} - produced)
+
+
 def _block_diag(mats) -> np.ndarray:
     rows = sum(m.shape[0] for m in mats)
     cols = sum(m.shape[1] for m in mats)
@@ -203,6 +210,23 @@ def step_states(A, b, samples: int) -> np.ndarray:
         start = A @ states[:, known - 1] + b
         count = min(known, samples - known)
         states[:, known:known + count] = start[:, None] + power @ states[:, :count]
+        known += count
+        power = power @ power
+    return states
+
+
+def free_states(A, x0, samples: int) -> np.ndarray:
+    """States x[0..samples-1] of x[k+1] = A x[k] from x[0] = x0, as columns (n_states, samples),
+    by the doubling of :func:`step_states` (x[m + i] = A^m x[i])."""
+    A = np.asarray(A, dtype=float)
+    states = np.zeros((A.shape[0], max(samples, 0)))
+    if samples <= 0:
+        return states
+    states[:, 0] = x0
+    known, power = 1, A
+    while known < samples:
+        count = min(known, samples - known)
+        states[:, known:known + count] = power @ states[:, :count]
         known += count
         power = power @ power
     return states

@@ -49,6 +49,8 @@ class StepResponse:
     voltage [V] (the current controller's clamped output, applied one sample later);
     gap_correction [m] (zero-current loop output, 0 without one); duty [-] (H-bridge duty of
     ``voltage``). step_gap [m]: the step size; x0 [m], i0 [A]: the operating point.
+    gap_output [A]: the gap controller's clamped output before the DOB's compensation (equal to
+    i_ref without a DOB; NaN for the voltage-output loops).
     """
 
     t: np.ndarray
@@ -63,6 +65,7 @@ class StepResponse:
     x0: float
     i0: float
     oversampling: int
+    gap_output: np.ndarray | None = None
 
     @property
     def max_current(self) -> float:
@@ -138,12 +141,17 @@ def gap_step(design, step_gap: float, duration: float | None = None) -> StepResp
     point; simulate ``duration`` [s] (default :func:`default_duration`). A zero-power loop has no
     gap set point (it settles where the magnets hold the load): its step is an initial gap offset
     of -step_gap instead, so it too travels step_gap towards its equilibrium."""
-    duration = default_duration(design) if duration is None else float(duration)
-    samples = max(int(np.ceil(duration / fast_dt(design) - 1e-9)), 1)
+    samples = _samples(design, duration)
     x0 = design.operating_point.gap
     if has_gap_reference(design):
         return run(design, np.full(samples, x0 + step_gap), step_gap=step_gap)
     return run(design, np.full(samples, x0), step_gap=step_gap, initial_offset=-step_gap)
+
+
+def _samples(design, duration: float | None) -> int:
+    """Fast samples of ``duration`` [s] (default :func:`default_duration`), at least 1."""
+    duration = default_duration(design) if duration is None else float(duration)
+    return max(int(np.ceil(duration / fast_dt(design) - 1e-9)), 1)
 
 
 def has_gap_reference(design) -> bool:
@@ -164,8 +172,9 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     A = [[float(v) for v in row] for row in p.A]
     B = [float(v) for v in p.B]
     x = [float(initial_offset), 0.0, 0.0]
-    out = {k: np.empty(n_samples) for k in ("gap", "current", "i_ref", "voltage", "corr", "duty")}
+    out = {k: np.empty(n_samples) for k in ("gap", "current", "i_ref", "gap_output", "voltage", "corr", "duty")}
     command = f32(p.i0)
+    gap_output = f32(p.i0)
     i_cmd = f32(p.i0)
     v_prev = f32(p.v0)
     corr = f32(0.0)
@@ -182,9 +191,9 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
                 if "zero_current" in ctrl:
                     corr = _call(ctrl["zero_current"], signals)[0]
                 signals["gap_ref"] = f32(gap_ref[n]) + corr
-                signals["i_ref"] = _call(ctrl["gap"], signals)[0]
+                gap_output = signals["i_ref"] = _call(ctrl["gap"], signals)[0]
                 signals["i_applied"] = i_cmd
-                command = _call(ctrl["dob"], signals)[0] if "dob" in ctrl else signals["i_ref"]
+                command = _call(ctrl["dob"], signals)[0] if "dob" in ctrl else gap_output
             else:
                 signals["gap_ref"] = f32(gap_ref[n])
                 v = _call(ctrl["state_feedback"], signals)[0]
@@ -193,6 +202,7 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
             v = _call(ctrl["current"], signals)[0]
         out["gap"][n], out["current"][n] = gap_abs, cur_abs
         out["i_ref"][n] = command if cascade_loop else np.nan
+        out["gap_output"][n] = gap_output if cascade_loop else np.nan
         out["voltage"][n], out["corr"][n] = v, corr
         out["duty"][n] = reference.duty_from_voltage(v, dc_link)
         dv = float(v_prev) - p.v0
@@ -201,9 +211,103 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     return StepResponse(
         t=np.arange(n_samples) * p.dt, gap=out["gap"], gap_ref=gap_ref.copy(), current=out["current"],
         i_ref=out["i_ref"], voltage=out["voltage"], gap_correction=out["corr"], duty=out["duty"],
-        step_gap=float(step_gap), x0=p.x0, i0=p.i0, oversampling=m,
+        step_gap=float(step_gap), x0=p.x0, i0=p.i0, oversampling=m, gap_output=out["gap_output"],
     )
 
 
 def _call(controller, signals):
     return controller.step(*(signals[a] for a in controller.block.arg_names))
+
+
+# ---------------------------------------------------------------------------------------------
+# The same step on the linear as-run model
+
+
+@dataclass(frozen=True)
+class LinearStep:
+    """:func:`linear_gap_step`: the fields of StepResponse that the linear model gives (absolute
+    SI units, one row per fast sample; i_ref and gap_output NaN for the voltage-output loops)."""
+
+    t: np.ndarray
+    gap: np.ndarray
+    current: np.ndarray
+    i_ref: np.ndarray
+    gap_output: np.ndarray
+    voltage: np.ndarray
+    gap_correction: np.ndarray
+
+
+def linear_gap_step(design, step_gap: float, duration: float | None = None) -> LinearStep:
+    """The step of :func:`gap_step` on the as-run model, model (c) (``cascade.as_run_blocks``,
+    ``thesis_loops.as_run_blocks``), in float64 and without clamps: what gap_step computes while
+    no clamp acts, up to its float32 rounding. In closed form, without a loop over the samples:
+    the closed loop at the outer-loop rate (lti.step_states, lti.free_states), and for a cascade
+    the current loop between the gap samples from its lifted states and the held command."""
+    from levtune import cascade, thesis_loops
+    from levtune.lti import external_signals, free_states, interconnect, step_states
+
+    samples = _samples(design, duration)
+    m = oversampling(design)
+    op = design.operating_point
+    g = reference.cascade_gains(design)
+    if design.gains is not None:
+        blocks, wiring, command = cascade.as_run_blocks(design.gains)
+    else:
+        blocks, wiring, command = thesis_loops.as_run_blocks(design.thesis_loop)
+    external = external_signals(blocks, wiring)
+    produced = {name for b in blocks for name in b.outputs}
+    if g is not None:
+        names = ["inner.i_cmd", command, "i_ref"] + (["gap_corr"] if "gap_corr" in produced else [])
+    else:
+        names = ["gap", "current", command]
+    closed = interconnect(blocks, wiring, external, names)
+    slow = -(-samples // m)
+    r = np.zeros(len(external))
+    x_start = np.zeros(closed.n_states)
+    if has_gap_reference(design):
+        r[external.index("gap_ref")] = step_gap
+    else:
+        x_start[0] = -step_gap  # the plant's dx: its first state (zero power, see gap_step)
+    states = step_states(closed.A, closed.B @ r, slow) + free_states(closed.A, x_start, slow)
+    out = dict(zip(names, closed.C @ states + (closed.D @ r)[:, None]))
+    nan = np.full(samples, np.nan)
+    if g is None:
+        gap, current, voltage = out["gap"], out["current"], out[command]
+        i_ref = gap_output = nan
+        correction = np.zeros(samples)
+    else:
+        inner = cascade.inner_loop_discrete(g, outputs=("gap", "current", "v"))
+        x, u = states[:inner.n_states], out["inner.i_cmd"]
+        fast = np.empty((3, slow, m))
+        for j in range(m):  # the current-loop samples within each gap sample, command held
+            fast[:, :, j] = inner.C @ x + inner.D @ u[None, :]
+            x = inner.A @ x + inner.B @ u[None, :]
+        gap, current, voltage = fast.reshape(3, slow * m)[:, :samples]
+        i_ref = op.bias_current + np.repeat(out[command], m)[:samples]
+        gap_output = op.bias_current + np.repeat(out["i_ref"], m)[:samples]
+        correction = np.repeat(out["gap_corr"], m)[:samples] if "gap_corr" in out else np.zeros(samples)
+    return LinearStep(
+        t=np.arange(samples) * fast_dt(design), gap=op.gap + gap[:samples], current=op.bias_current + current[:samples],
+        i_ref=i_ref, gap_output=gap_output, voltage=op.resistance * op.bias_current + voltage[:samples],
+        gap_correction=correction,
+    )
+
+
+CLAMPED = {"current": "voltage", "state_feedback": "voltage", "gap": "gap_output", "dob": "i_ref",
+           "zero_current": "gap_correction"}
+"""The clamped output of each exported controller and the step-response field that records it."""
+
+
+def reaches_clamp(design, response, tolerance: float) -> bool:
+    """Whether a clamped signal of ``response`` (StepResponse or LinearStep) comes within
+    ``tolerance`` of its swing (plus 1e-6 of the limit) of a clamp of the exported controllers
+    (``reference.blocks``: drive.current_limits, +-V_dc, the gap-correction range)."""
+    for name, block in reference.blocks(design).items():
+        if name not in CLAMPED or block.outputs[0].clamp is None:
+            continue
+        low, high = block.outputs[0].clamp
+        signal = getattr(response, CLAMPED[name])
+        margin = tolerance * float(np.ptp(signal)) + 1e-6 * max(abs(low), abs(high))
+        if signal.max() >= high - margin or signal.min() <= low + margin:
+            return True
+    return False

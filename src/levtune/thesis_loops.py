@@ -113,7 +113,7 @@ def gap_controller(p: ThesisLoop, dt: float):
     return blocks, wiring, command
 
 
-def _cascade_model(p: ThesisLoop, name: str, discrete: bool) -> LoopModel:
+def _cascade_blocks(p: ThesisLoop, discrete: bool):
     g = p.cascade
     if discrete:
         inner = cascade.inner_loop_lifted(g)
@@ -124,13 +124,10 @@ def _cascade_model(p: ThesisLoop, name: str, discrete: bool) -> LoopModel:
         inner = cascade.inner_loop_continuous(g)
         dt = 0.0
         hold = dsc.static_block([[1.0]], ("apply.in",), ("i_applied",))
-    ctrl_blocks, ctrl_wiring, command = gap_controller(p, dt)
-    noise = _noise_gain(ctrl_blocks, ctrl_wiring, command, dt)
-    blocks = [inner, hold, *ctrl_blocks]
-    wiring = dict(ctrl_wiring)
+    ctrl_blocks, wiring, command = gap_controller(p, dt)
     wiring["apply.in"] = [(1.0, command)]
     wiring["inner.i_cmd"] = [(1.0, "i_applied")]
-    return state_space_loop(name, blocks, wiring, command, "apply.in", noise)
+    return [inner, hold, *ctrl_blocks], wiring, command
 
 
 def _state_plant(p: ThesisLoop) -> StateSpace:
@@ -170,7 +167,7 @@ def state_feedback_controller(p: ThesisLoop, dt: float, with_observer: bool = Tr
     return ctrl, wiring
 
 
-def _state_feedback_model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
+def _state_feedback_blocks(p: ThesisLoop, discrete: bool, with_observer: bool = True):
     dt = p.dt if discrete else 0.0
     plant = _state_plant(p)
     if discrete:
@@ -179,10 +176,29 @@ def _state_feedback_model(p: ThesisLoop, name: str, discrete: bool, with_observe
     else:
         hold = dsc.static_block([[1.0]], ("apply.in",), ("v_applied",))
     ctrl, wiring = state_feedback_controller(p, dt, with_observer)
-    noise = _noise_gain(ctrl, wiring, "v", dt)
     wiring["apply.in"] = [(1.0, "v")]
     wiring["plant.v"] = [(1.0, "v_applied")]
-    return state_space_loop(name, [plant, hold, *ctrl], wiring, "v", "apply.in", noise)
+    return [plant, hold, *ctrl], wiring, "v"
+
+
+def _blocks(p: ThesisLoop, discrete: bool, with_observer: bool = True):
+    if p.kind == "cdm-cascade":
+        return _cascade_blocks(p, discrete)
+    return _state_feedback_blocks(p, discrete, with_observer)
+
+
+def as_run_blocks(p: ThesisLoop):
+    """Model (c) as blocks and wiring for ``lti.interconnect``: [the plant (the cascade's lifted
+    inner loop, input inner.i_cmd; or the ZOH coil, input plant.v), the hold (one sample of
+    delay, input apply.in), the controllers]; returns (blocks, wiring, command), command: the
+    controller output the hold delays (where the loop is broken)."""
+    return _blocks(p, discrete=True)
+
+
+def _model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
+    blocks, wiring, command = _blocks(p, discrete, with_observer)
+    noise = _noise_gain(blocks[2:], wiring, command, blocks[0].dt)
+    return state_space_loop(name, blocks, wiring, command, "apply.in", noise)
 
 
 def ideal_model(p: ThesisLoop) -> LoopModel:
@@ -194,21 +210,17 @@ def ideal_model(p: ThesisLoop) -> LoopModel:
         num = -p.k_i * np.array([k_p * tau_d + k_d, k_p])
         den = np.array([p.mass * tau_d, p.mass, p.k_x * tau_d, p.k_x])
         return polynomial_loop("ideal", num, den, abs(k_p + k_d / tau_d))
-    return _state_feedback_model(p, "ideal", discrete=False, with_observer=False)
+    return _model(p, "ideal", discrete=False, with_observer=False)
 
 
 def continuous_model(p: ThesisLoop) -> LoopModel:
     """Model (b), continuous (see module docstring)."""
-    if p.kind == "cdm-cascade":
-        return _cascade_model(p, "continuous", discrete=False)
-    return _state_feedback_model(p, "continuous", discrete=False)
+    return _model(p, "continuous", discrete=False)
 
 
 def as_run_model(p: ThesisLoop) -> LoopModel:
     """Model (c), sampled as the MCU runs it (see module docstring). It decides every verdict."""
-    if p.kind == "cdm-cascade":
-        return _cascade_model(p, "as-run", discrete=True)
-    return _state_feedback_model(p, "as-run", discrete=True)
+    return _model(p, "as-run", discrete=True)
 
 
 def q_bandwidth(q_den) -> float:
