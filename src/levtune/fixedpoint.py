@@ -224,27 +224,28 @@ def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) 
 
 def dequantised(q: QBlock) -> reference.Block:
     """The block with the quantised coefficients, back in float64 (for the as-run analysis)."""
-    b = q.block
-    A, B, C, D = (np.zeros_like(m) for m in (b.A, b.B, b.C, b.D))
-    for i, terms in enumerate(q.outputs):
-        for t in terms:
-            value = t.multiplier / 2.0 ** t.shift
-            k = t.variable[1]
-            if t.variable[0] == "x":
-                C[i, k] = value * 2.0 ** (q.output_exp[i] - q.state_exp[k])
-            else:
-                D[i, k] = value * 2.0 ** (q.output_exp[i] - q.signal_exp[k])
-    for i, terms in enumerate(q.states):
-        for t in terms:
-            value = t.multiplier / 2.0 ** t.shift
-            k = t.variable[1]
-            if t.variable[0] == "x":
-                A[i, k] = value * 2.0 ** (q.state_exp[i] - q.state_exp[k])
-            else:
-                B[i, k] = value * 2.0 ** (q.state_exp[i] - q.signal_exp[k])
     from dataclasses import replace
 
+    b = q.block
+    C, D = _dequantised_rows(q.outputs, q.output_exp, q, b.C, b.D)
+    A, B = _dequantised_rows(q.states, q.state_exp, q, b.A, b.B)
     return replace(b, A=A, B=B, C=C, D=D)
+
+
+def _dequantised_rows(rows, row_exp, q: QBlock, on_states, on_signals):
+    """The float64 matrices (on the states, on the signals; shaped like ``on_states``,
+    ``on_signals``) of quantised rows whose values have exponents ``row_exp``: each term is
+    M / 2^F in integer units, times 2^(E_row - E_source)."""
+    X, S = np.zeros_like(on_states), np.zeros_like(on_signals)
+    for i, terms in enumerate(rows):
+        for t in terms:
+            value = t.multiplier / 2.0 ** t.shift
+            kind, k = t.variable
+            if kind == "x":
+                X[i, k] = value * 2.0 ** (row_exp[i] - q.state_exp[k])
+            else:
+                S[i, k] = value * 2.0 ** (row_exp[i] - q.signal_exp[k])
+    return X, S
 
 
 def quantise(design, fmt: str) -> Quantised:
@@ -309,22 +310,11 @@ class IntController:
         values = {"x": self.x, "s": s}
         y, sat = [], []
         for i, terms in enumerate(q.outputs):
-            v = _sum(terms, values) + q.output_offset[i]
-            flag = 0
-            if q.output_clamp[i] is not None:
-                lo, hi = q.output_clamp[i]
-                if v > hi:
-                    v, flag = hi, 1
-                elif v < lo:
-                    v, flag = lo, -1
+            v, flag = reference.clamp(_sum(terms, values) + q.output_offset[i], q.output_clamp[i])
             y.append(saturate(v, self.sig_bits))
             sat.append(flag)
         nxt = [saturate(_sum(terms, values), STATE_BITS) for terms in q.states]
-        for state, out, sign in q.freeze:
-            d = (nxt[state] > self.x[state]) - (nxt[state] < self.x[state])
-            if sat[out] and sat[out] * sign * d > 0:
-                nxt[state] = self.x[state]
-        self.x = nxt
+        self.x = reference.conditional_integration(q.freeze, nxt, self.x, sat)
         return y
 
     def run(self, columns: dict) -> np.ndarray:
@@ -419,6 +409,8 @@ def _term_c(w, term: QTerm, var: str) -> str:
 
 
 def _emit_block(w, q: QBlock) -> None:
+    from levtune.header import emit_clamp, emit_return, emit_state_update
+
     b = q.block
     p, up = w.prefix, w.up
     B = b.name.upper()
@@ -487,31 +479,12 @@ def _emit_block(w, q: QBlock) -> None:
         o = b.outputs[i]
         w.line(f"    int64_t y{i} = {expr(terms)}" + (f" + {_lit(q.output_offset[i])};" if q.output_offset[i] else ";"))
         if q.output_clamp[i] is not None:
-            lo, hi = f"{up}{B}_{o.name.upper()}_QMIN", f"{up}{B}_{o.name.upper()}_QMAX"
-            if i in frozen:
-                w.line(f"    int sat{i} = 0;")
-                w.line(f"    if (y{i} > {hi}) {{\n        y{i} = {hi};\n        sat{i} = 1;\n"
-                       f"    }} else if (y{i} < {lo}) {{\n        y{i} = {lo};\n        sat{i} = -1;\n    }}")
-            else:
-                w.line(f"    if (y{i} > {hi}) {{\n        y{i} = {hi};\n    }} else if (y{i} < {lo}) {{\n        y{i} = {lo};\n    }}")
+            emit_clamp(w, f"y{i}", f"{up}{B}_{o.name.upper()}_QMIN", f"{up}{B}_{o.name.upper()}_QMAX",
+                       f"sat{i}" if i in frozen else None)
     if n:
         w.line(f"    int32_t x_next[{n}];")
-    for i, terms in enumerate(q.states):
-        w.line(f"    x_next[{i}] = {p}q_sat32({expr(terms)});")
-    for state, out, sign in q.freeze:
-        rising, falling = (">", "<") if sign > 0 else ("<", ">")
-        w.line(f"    if ((sat{out} > 0 && x_next[{state}] {rising} s->x[{state}]) || "
-               f"(sat{out} < 0 && x_next[{state}] {falling} s->x[{state}])) {{\n"
-               f"        x_next[{state}] = s->x[{state}];\n    }}")
-    for i in range(n):
-        w.line(f"    s->x[{i}] = x_next[{i}];")
-    if single:
-        w.line(f"    return {sat}(y0);")
-    else:
-        for i in range(len(b.outputs)):
-            w.line(f"    out[{i}] = {sat}(y{i});")
-    w.line("}")
-    w.line()
+    emit_state_update(w, [f"{p}q_sat32({expr(terms)})" for terms in q.states], q.freeze)
+    emit_return(w, [f"{sat}(y{i})" for i in range(len(b.outputs))], single)
 
 
 def sensor_terms(scales: dict, fmt: str, design) -> dict:

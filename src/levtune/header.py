@@ -521,37 +521,57 @@ def block_c(w: Writer, block: reference.Block) -> None:
             w.line(f"    {out_names[i]} = {out_names[i]} + {w.up}{B}_{o.name.upper()}_OFFSET;")
     if n:
         w.line(f"    float x_next[{n}];")
-    clamped = [i for i, o in enumerate(block.outputs) if o.clamp is not None]
     frozen_outputs = {out for _, out, _ in plan.freeze}
-    for i in clamped:
-        o = block.outputs[i]
-        lo, hi = f"{w.up}{B}_{o.name.upper()}_MIN", f"{w.up}{B}_{o.name.upper()}_MAX"
-        if i in frozen_outputs:
-            w.line(f"    int sat{i} = 0;")
-            w.line(f"    if ({out_names[i]} > {hi}) {{\n        {out_names[i]} = {hi};\n        sat{i} = 1;\n"
-                   f"    }} else if ({out_names[i]} < {lo}) {{\n        {out_names[i]} = {lo};\n        sat{i} = -1;\n    }}")
-        else:
-            w.line(f"    if ({out_names[i]} > {hi}) {{\n        {out_names[i]} = {hi};\n"
-                   f"    }} else if ({out_names[i]} < {lo}) {{\n        {out_names[i]} = {lo};\n    }}")
-    for i, terms in enumerate(plan.states):
-        w.line(f"    x_next[{i}] = {expr(terms)};")
-    for state, out, sign in plan.freeze:
+    for i, o in enumerate(block.outputs):
+        if o.clamp is not None:
+            emit_clamp(w, out_names[i], f"{w.up}{B}_{o.name.upper()}_MIN", f"{w.up}{B}_{o.name.upper()}_MAX",
+                       f"sat{i}" if i in frozen_outputs else None)
+    emit_state_update(w, [expr(terms) for terms in plan.states], plan.freeze, explain=True)
+    emit_return(w, out_names, single)
+
+
+def emit_return(w: Writer, values, single: bool) -> None:
+    """The end of a step function: a single output is returned, several go to out[] (the
+    prototypes the step functions are declared with)."""
+    if single:
+        w.line(f"    return {values[0]};")
+    else:
+        for i, value in enumerate(values):
+            w.line(f"    out[{i}] = {value};")
+    w.line("}")
+    w.line()
+
+
+def emit_clamp(w: Writer, value: str, low: str, high: str, flag: str | None = None) -> None:
+    """C that clamps the variable ``value`` to [low, high] (C expressions); ``flag``: an int it
+    declares, set to 1 / -1 when the upper / lower limit acts (for the conditional integration)."""
+    if flag is None:
+        w.line(f"    if ({value} > {high}) {{\n        {value} = {high};\n"
+               f"    }} else if ({value} < {low}) {{\n        {value} = {low};\n    }}")
+        return
+    w.line(f"    int {flag} = 0;")
+    w.line(f"    if ({value} > {high}) {{\n        {value} = {high};\n        {flag} = 1;\n"
+           f"    }} else if ({value} < {low}) {{\n        {value} = {low};\n        {flag} = -1;\n    }}")
+
+
+def emit_state_update(w: Writer, next_values, freeze, explain: bool = False) -> None:
+    """C of the state update: x_next[i] = next_values[i]; conditional integration (the Plan's
+    freeze: a state keeps its value while its output is clamped and the update would drive it
+    further into the clamp, reference.Controller.step); then s->x = x_next. ``explain``: a
+    comment on each frozen state's sign."""
+    for i, value in enumerate(next_values):
+        w.line(f"    x_next[{i}] = {value};")
+    for state, out, sign in freeze:
         rising, falling = (">", "<") if sign > 0 else ("<", ">")
-        w.line(f"    /* C[{out}][{state}] {'>' if sign > 0 else '<'} 0: x[{state}] moving {'up' if sign > 0 else 'down'} "
-               f"raises the output */")
+        if explain:
+            w.line(f"    /* C[{out}][{state}] {'>' if sign > 0 else '<'} 0: x[{state}] moving "
+                   f"{'up' if sign > 0 else 'down'} raises the output */")
         w.line(f"    if ((sat{out} > 0 && x_next[{state}] {rising} s->x[{state}]) || "
                f"(sat{out} < 0 && x_next[{state}] {falling} s->x[{state}])) {{")
         w.line(f"        x_next[{state}] = s->x[{state}];")
         w.line("    }")
-    for i in range(n):
+    for i in range(len(next_values)):
         w.line(f"    s->x[{i}] = x_next[{i}];")
-    if single:
-        w.line(f"    return {out_names[0]};")
-    else:
-        for i in range(len(block.outputs)):
-            w.line(f"    out[{i}] = {out_names[i]};")
-    w.line("}")
-    w.line()
 
 
 def biquad(A, b, c, d) -> tuple[float, float, float, float, float]:
