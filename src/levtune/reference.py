@@ -437,21 +437,11 @@ class Controller:
             v = _sum(terms, values)
             if self._offsets[i] != 0:
                 v = v + self._offsets[i]
-            sat = 0
-            if self._clamps[i] is not None:
-                low, high = self._clamps[i]
-                if v > high:
-                    v, sat = high, 1
-                elif v < low:
-                    v, sat = low, -1
+            v, sat = clamp(v, self._clamps[i])
             y.append(v)
             saturation.append(sat)
-        nxt = [_sum(terms, values) for terms in self.plan.states]
-        for state, output, sign in self.plan.freeze:
-            sat = saturation[output]
-            if sat and sat * sign * _direction(nxt[state], self.x[state]) > 0:
-                nxt[state] = self.x[state]
-        self.x = nxt
+        self.x = conditional_integration(self.plan.freeze, [_sum(terms, values) for terms in self.plan.states],
+                                         self.x, saturation)
         return np.array(y, dtype=np.float32)
 
     def run(self, columns: dict[str, np.ndarray]) -> np.ndarray:
@@ -464,6 +454,30 @@ class Controller:
         for k in range(n):
             out[k] = self.step(*(d[k] for d in data))
         return out
+
+
+def clamp(value, limits):
+    """(``value`` clamped to ``limits`` = (low, high), or unchanged for None; 1 / -1 when the
+    upper / lower limit acted, else 0). The same in float32 and in the fixed-point integers."""
+    if limits is not None:
+        low, high = limits
+        if value > high:
+            return high, 1
+        if value < low:
+            return low, -1
+    return value, 0
+
+
+def conditional_integration(freeze, nxt: list, x: list, saturation: list) -> list:
+    """The next states ``nxt`` with conditional integration (anti-windup): each (state, output,
+    sign) of ``freeze`` keeps its value ``x[state]`` while its output is clamped (saturation
+    +-1, from :func:`clamp`) and the update would drive the output further into the clamp
+    (sign: of C[output, state])."""
+    for state, output, sign in freeze:
+        sat = saturation[output]
+        if sat and sat * sign * _direction(nxt[state], x[state]) > 0:
+            nxt[state] = x[state]
+    return nxt
 
 
 def _direction(new, old) -> int:
