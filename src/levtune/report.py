@@ -243,6 +243,18 @@ def design_tables(d):
         t.add_column(name, justify="right")
     loops = (d.closed_loop_paper, d.closed_loop_continuous, d.closed_loop)
     intervals = ((d.kc_stability_limit, np.inf), d.kc_stability_interval_continuous, d.kc_stability_interval)
+    loop_figure_rows(t, loops)
+    t.add_row("noise gain gap → i_ref", *(eng(a.noise_gain * 1e-6, "A/µm", 3) for a in loops))
+    t.add_row("K_c stable interval (T_N, T_V held)", *(f"[{lo:.4g}, {eng(hi, '', 4)}]" for lo, hi in intervals))
+    tables.append(t)
+
+    tables.append(as_run_pole_table(d.closed_loop, "the gap-loop sample time"))
+    return tables
+
+
+def loop_figure_rows(t, loops) -> None:
+    """The rows of a closed-loop table shared by every design kind, one column per LoopAnalysis
+    of ``loops``: stability, least-damped pair, phase, gain and delay margins, Ms."""
     t.add_row("stable", *("yes" if a.stable else "NO" for a in loops))
     t.add_row("least-damped pair ζ", *(f"{a.dominant.zeta:.3f}" for a in loops))
     t.add_row("  natural / damped freq.", *(f"{eng(a.dominant.fn, 'Hz', 3)} / {eng(a.dominant.fd, 'Hz', 3)}" for a in loops))
@@ -250,18 +262,20 @@ def design_tables(d):
     t.add_row("gain margin lower / upper", *(f"{a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB" for a in loops))
     t.add_row("delay margin", *(eng(a.delay_margin_s, "s", 3) for a in loops))
     t.add_row("peak sensitivity Ms (ISO 14839-3)", *(f"{a.peak_sensitivity:.2f} ({a.iso14839_zone})" for a in loops))
-    t.add_row("noise gain gap → i_ref", *(eng(a.noise_gain * 1e-6, "A/µm", 3) for a in loops))
-    t.add_row("K_c stable interval (T_N, T_V held)", *(f"[{lo:.4g}, {eng(hi, '', 4)}]" for lo, hi in intervals))
-    tables.append(t)
 
-    t = Table(title="Closed-loop poles, model (c) as run (z at the gap-loop sample time, s = ln z / T)",
+
+def as_run_pole_table(analysis, sampled_at: str):
+    """The damp() table of model (c)'s closed-loop poles (``analysis``: its LoopAnalysis), z at
+    ``sampled_at`` (words or a time)."""
+    from rich.table import Table
+
+    t = Table(title=f"Closed-loop poles, model (c) as run (z at {sampled_at}, s = ln z / T)",
               title_justify="left")
     for col in ("pole s [rad/s]", "z", "ζ", "f_n"):
         t.add_column(col, justify="right")
-    for row in pole_rows(d.closed_loop.poles, d.closed_loop.poles_z):
+    for row in pole_rows(analysis.poles, analysis.poles_z):
         t.add_row(*row)
-    tables.append(t)
-    return tables
+    return t
 
 
 def design_verdict(d) -> str:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from levtune.report import eng, jsonable, loop_json, pole_rows
+from levtune.report import as_run_pole_table, eng, jsonable, loop_figure_rows, loop_json, pole_rows
 
 _NAN2 = (float("nan"), float("nan"))
 
@@ -140,6 +140,12 @@ def design_json(d) -> dict:
 # Tables
 
 
+def _state_gain_rows(t, k, note: str) -> None:
+    """Rows k1 [V/m], k2 [V·s/m], k3 [V/A] of a state-feedback gain (thesis Eq. 3.14)."""
+    for name, value, unit in zip(("k1", "k2", "k3"), k, ("V/m", "V·s/m", "V/A")):
+        t.add_row(name, eng(value, unit), note)
+
+
 def _table(title):
     from rich.table import Table
 
@@ -232,8 +238,7 @@ def design_tables(d):
     sf = d.state_feedback
     if sf is not None:
         t = _table("State feedback (three states, voltage output, thesis Eqs. 3.16-3.20)")
-        for name, value, unit in zip(("k1", "k2", "k3"), sf.k, ("V/m", "V·s/m", "V/A")):
-            t.add_row(name, eng(value, unit), "")
+        _state_gain_rows(t, sf.k, "")
         t.add_row("k_ref", eng(sf.k_ref, "V/m"), "unit DC gain x/x_ref")
         _cdm_rows(t, gap.cdm)
         t.add_row("sample time", eng(sf.sample_time, "s"), f"velocity by {sf.velocity}")
@@ -241,8 +246,7 @@ def design_tables(d):
     zp = d.zero_power
     if zp is not None:
         t = _table("Zero-power loop (four states with the current integral, thesis Sec. 5.3)")
-        for name, value, unit in zip(("k1", "k2", "k3"), zp.k, ("V/m", "V·s/m", "V/A")):
-            t.add_row(name, eng(value, unit), "units per ERRATA 001-4")
+        _state_gain_rows(t, zp.k, "units per ERRATA 001-4")
         t.add_row("k_e (applied)", eng(zp.ke, "V/(A·s)"),
                   f"override; the formula gives {eng(zp.ke_formula, 'V/(A·s)')} (ERRATA 001-4)"
                   if zp.ke_override else "Sec. 5.3 formula (ERRATA 001-4: Table 5.1 prints -5)")
@@ -283,13 +287,7 @@ def design_tables(d):
         t.add_column(name, justify="right")
     loops = [a for _, a in loops]
     unit = "V/µm" if d.kind != "cdm-cascade" else "A/µm"
-    t.add_row("stable", *("yes" if a.stable else "NO" for a in loops))
-    t.add_row("least-damped pair ζ", *(f"{a.dominant.zeta:.3f}" for a in loops))
-    t.add_row("  natural / damped freq.", *(f"{eng(a.dominant.fn, 'Hz', 3)} / {eng(a.dominant.fd, 'Hz', 3)}" for a in loops))
-    t.add_row("phase margin", *(f"{a.phase_margin_deg:.1f}° @ {eng(a.crossover / (2 * np.pi), 'Hz', 3)}" for a in loops))
-    t.add_row("gain margin lower / upper", *(f"{a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB" for a in loops))
-    t.add_row("delay margin", *(eng(a.delay_margin_s, "s", 3) for a in loops))
-    t.add_row("peak sensitivity Ms (ISO 14839-3)", *(f"{a.peak_sensitivity:.2f} ({a.iso14839_zone})" for a in loops))
+    loop_figure_rows(t, loops)
     t.add_row(f"noise gain gap → command", *(eng(a.noise_gain * 1e-6, unit, 3) for a in loops))
     tables.append(t)
 
@@ -306,13 +304,7 @@ def design_tables(d):
             t.add_row(*left, *right)
         tables.append(t)
 
-    t = Table(title=f"Closed-loop poles, model (c) as run (z at {eng(d.closed_loop.dt, 's')}, s = ln z / T)",
-              title_justify="left")
-    for col in ("pole s [rad/s]", "z", "ζ", "f_n"):
-        t.add_column(col, justify="right")
-    for row in pole_rows(d.closed_loop.poles, d.closed_loop.poles_z):
-        t.add_row(*row)
-    tables.append(t)
+    tables.append(as_run_pole_table(d.closed_loop, eng(d.closed_loop.dt, "s")))
     return tables
 
 
