@@ -119,13 +119,13 @@ def check_paths(paths, headers: Path | None = None) -> list[ConfigReport]:
 def check_file(file: str, headers: Path | None = None) -> ConfigReport:
     """Load, validate, design and check one config file."""
     from levtune.config import parse_config
+    from levtune.files import read_text
 
     lines: dict[str, int] = {}
     try:
-        text = Path(file).read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        return ConfigReport(file, None, (_error_result(ConfigError(f"cannot read the file ({exc})", file=file),
-                                                       file, lines),))
+        text = read_text(file)
+    except ConfigError as exc:
+        return ConfigReport(file, None, (_error_result(exc, file, lines),))
     lines = key_lines(text)
     try:
         config = parse_config(text, file=file)

@@ -118,12 +118,9 @@ def fit_inductance(
     from levtune import fit_inductance as fi
     from levtune.errors import ConfigError
 
-    try:
-        text = data.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("no such file", file=str(data)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read the file ({exc})", file=str(data)) from None
+    from levtune.files import read_text
+
+    text = read_text(data)
     points = fi.read_points(text, file=str(data), gap_unit=gap_unit, inductance_unit=inductance_unit)
     limits = fi.parse_range(gap_range, points.gap_unit, str(data))
     result = fi.fit(points, file=str(data), gap_range=limits, refine_steps=refine_steps)
@@ -369,20 +366,14 @@ def trace(
     on an input sequence; prints the inputs and the step function's outputs as CSV."""
     from levtune import header, reference
     from levtune.config import load_config
-    from levtune.errors import ConfigError
+    from levtune.files import read_text
 
     cfg = load_config(config)
     try:
         block = reference.block_for_loop(header.design_for_export(cfg), loop)
     except Exception as exc:
         _reraise_with_file(exc, config)
-    try:
-        text = input.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("no such file", file=str(input)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read the file ({exc})", file=str(input)) from None
-    columns = reference.parse_trace_csv(text, block, str(input))
+    columns = reference.parse_trace_csv(read_text(input), block, str(input))
     result = reference.trace(block, columns, cfg.drive.dc_link)
     csv_text = reference.format_trace_csv(columns, result)
     if output is None:

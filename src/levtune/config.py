@@ -567,14 +567,9 @@ class Config(Section):
 
 def load_config(path: str | Path) -> Config:
     """Read, parse and validate a TOML config; every user mistake raises ConfigError."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read the file ({exc})", file=str(path)) from None
-    return parse_config(text, file=str(path))
+    from levtune.files import read_text
+
+    return parse_config(read_text(path), file=str(path))
 
 
 def parse_config(text: str, *, file: str = "<config>") -> Config:

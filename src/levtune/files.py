@@ -1,4 +1,5 @@
-"""Output files: written atomically (temp file + rename), byte-identical for the same input."""
+"""Files: output written atomically (temp file + rename), byte-identical for the same input;
+input text read with one error for people."""
 
 from __future__ import annotations
 
@@ -9,6 +10,16 @@ from importlib import resources
 from pathlib import Path
 
 from levtune.errors import ConfigError
+
+
+def read_text(path) -> str:
+    """The UTF-8 text of ``path``; ConfigError naming the file when it is missing or unreadable."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError("no such file", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read the file ({exc})", file=str(path)) from None
 
 
 def write_atomic(path: Path, text: str) -> None:
