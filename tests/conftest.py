@@ -38,9 +38,17 @@ def paper_config_data() -> dict:
 def config_variant(**changes):
     """A Config from the paper config with dotted-key changes, e.g.
     config_variant(**{"gap_loop.kc": 3.0, "zero_current": None})."""
+    return config_variant_of(PAPER_CONFIG, **changes)
+
+
+def config_variant_of(path, **changes):
+    """A Config from the TOML file ``path`` with dotted-key changes (value None removes the key
+    or section), as config_variant."""
+    import tomllib
+
     from levtune.config import Config
 
-    data = paper_config_data()
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
     for dotted, value in changes.items():
         *parents, leaf = dotted.split(".")
         node = data

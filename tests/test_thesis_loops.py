@@ -10,14 +10,12 @@ gain at the break point, built from python-control transfer functions, gives the
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import control
 import numpy as np
 import pytest
 
-from conftest import CONFIGS, run_cli
-from levtune.config import Config, load_config
+from conftest import CONFIGS, config_variant_of, run_cli
+from levtune.config import load_config
 from levtune.design import design
 from levtune.errors import UnstableDesignError
 from levtune.lti import poles_to_s
@@ -26,23 +24,6 @@ PD = CONFIGS / "ahmed2016-pd.toml"
 OBSERVER_DOB = CONFIGS / "ahmed2016-observer-dob.toml"
 STATE_FEEDBACK = CONFIGS / "ahmed2016-state-feedback.toml"
 ZERO_POWER = CONFIGS / "ahmed2016-zero-power.toml"
-
-
-def variant(path: Path, **changes) -> Config:
-    """A bundled config with dotted-key changes (value None removes the key or section)."""
-    import tomllib
-
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
-    for dotted, value in changes.items():
-        *parents, leaf = dotted.split(".")
-        node = data
-        for part in parents:
-            node = node.setdefault(part, {})
-        if value is None:
-            node.pop(leaf, None)
-        else:
-            node[leaf] = value
-    return Config.model_validate(data)
 
 
 def _sorted(poles):
@@ -230,7 +211,7 @@ CASES = {
 @pytest.fixture(scope="module", params=list(CASES))
 def case(request):
     path, changes = CASES[request.param]
-    return design(variant(path, **changes))
+    return design(config_variant_of(path, **changes))
 
 
 def test_as_run_poles_match_independent_simulation(case):
@@ -371,7 +352,7 @@ def _current_loop_poles(kp, ki, L, R, dt):
 def test_cdm_current_pi_5ms_is_unstable_at_2ms_and_refused(tmp_path):
     # Table 4.3 rule: tau_c >= 4.5 T; with tau_c = 5 ms at T = 2 ms the discrete current loop is
     # unstable (python-control's poles), so levtune refuses it naming current_loop.tau.
-    cfg = variant(PD, **{"current_loop.tau": 0.005})
+    cfg = config_variant_of(PD, **{"current_loop.tau": 0.005})
     from levtune.inductance import RationalInductance
 
     R = 1.7
@@ -413,7 +394,7 @@ def test_dob_effect_is_the_loop_without_the_dob():
     # The DOB's effect is reported as the as-run loop without it: that must be the design of the
     # same config without [dob] (independently, the simulation above covers both loops).
     d = design(load_config(OBSERVER_DOB))
-    without = design(variant(OBSERVER_DOB, dob=None))
+    without = design(config_variant_of(OBSERVER_DOB, dob=None))
     _same_poles(d.dob.without_dob.poles_z, without.closed_loop.poles_z, atol=1e-10)
     assert d.dob.without_dob.phase_margin_deg == pytest.approx(without.closed_loop.phase_margin_deg, abs=1e-9)
     # With the DOB the loop gains phase (it compensates the current loop's lag seen as a
