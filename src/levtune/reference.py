@@ -414,6 +414,10 @@ class Controller:
         ]
         self._offsets = [f32(o.offset) for o in block.outputs]
         self._clamps = [None if o.clamp is None else (f32(o.clamp[0]), f32(o.clamp[1])) for o in block.outputs]
+        self.arg_names = block.arg_names
+        # the plan's rows as (from a state, index, coefficient or None for exactly 1)
+        self._outputs = [_row(terms) for terms in self.plan.outputs]
+        self._states = [_row(terms) for terms in self.plan.states]
         self.reset()
 
     def reset(self) -> None:
@@ -422,6 +426,10 @@ class Controller:
 
     def step(self, *args) -> np.ndarray:
         """One sample: absolute arguments in ``block.args`` order -> absolute outputs (float32)."""
+        return np.array(self.update(*args), dtype=np.float32)
+
+    def update(self, *args) -> list:
+        """:meth:`step` with the outputs as a list of float32 scalars."""
         args = [f32(a) for a in args]
         s = []
         for plus, minus, offset in self._signals:
@@ -431,18 +439,18 @@ class Controller:
                 s.append(args[plus] - offset)
             else:
                 s.append(args[plus])
-        values = {"x": self.x, "s": s}
+        x = self.x
         y, saturation = [], []
-        for i, terms in enumerate(self.plan.outputs):
-            v = _sum(terms, values)
+        for i, row in enumerate(self._outputs):
+            v = _evaluate(row, x, s)
             if self._offsets[i] != 0:
                 v = v + self._offsets[i]
             v, sat = clamp(v, self._clamps[i])
             y.append(v)
             saturation.append(sat)
-        self.x = conditional_integration(self.plan.freeze, [_sum(terms, values) for terms in self.plan.states],
-                                         self.x, saturation)
-        return np.array(y, dtype=np.float32)
+        self.x = conditional_integration(self.plan.freeze, [_evaluate(row, x, s) for row in self._states], x,
+                                         saturation)
+        return y
 
     def run(self, columns: dict[str, np.ndarray]) -> np.ndarray:
         """Step through input columns named like the step function's arguments; outputs
@@ -484,24 +492,28 @@ def _direction(new, old) -> int:
     return 1 if new > old else (-1 if new < old else 0)
 
 
-def _sum(terms, values):
+def _row(terms):
+    return tuple((term.variable[0] == "x", term.variable[1], None if term.coefficient == 1 else term.coefficient)
+                 for term in terms)
+
+
+def _evaluate(row, x, s):
+    """A plan row summed left to right in float32 (:class:`Plan`)."""
     total = None
-    for term in terms:
-        v = values[term.variable[0]][term.variable[1]]
-        product = v if term.coefficient == 1 else term.coefficient * v
+    for from_state, index, coefficient in row:
+        v = x[index] if from_state else s[index]
+        product = v if coefficient is None else coefficient * v
         total = product if total is None else total + product
     return f32(0.0) if total is None else total
 
 
-def duty_from_voltage(v, dc_link: float) -> np.float32:
+def duty_from_voltage(v, dc_link: float):
     """Bipolar H-bridge duty cycle 0.5 + v/(2 V_dc), clamped to [0, 1], in float32 as the header
-    computes it (multiplication by the float32 constant 1/(2 V_dc))."""
-    d = f32(0.5) + f32(v) * duty_scale(dc_link)
-    if d > f32(1.0):
-        return f32(1.0)
-    if d < f32(0.0):
-        return f32(0.0)
-    return d
+    computes it (multiplication by the float32 constant 1/(2 V_dc)); ``v`` a number (np.float32
+    back) or an array (elementwise, the same float32 operations)."""
+    d = f32(0.5) + np.asarray(v, dtype=np.float32) * duty_scale(dc_link)
+    d = np.where(d > f32(1.0), f32(1.0), np.where(d < f32(0.0), f32(0.0), d))
+    return d if d.ndim else f32(d)
 
 
 def duty_scale(dc_link: float) -> np.float32:
@@ -561,7 +573,7 @@ def trace(block: Block, columns: dict[str, np.ndarray], dc_link: float | None = 
     out = Controller(block).run(columns)
     result = {o.name: out[:, i] for i, o in enumerate(block.outputs)}
     if block.name == "current" and dc_link is not None:
-        result["duty"] = np.array([duty_from_voltage(v, dc_link) for v in out[:, 0]], dtype=np.float32)
+        result["duty"] = duty_from_voltage(out[:, 0], dc_link)
     return result
 
 

@@ -172,7 +172,7 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     A = [[float(v) for v in row] for row in p.A]
     B = [float(v) for v in p.B]
     x = [float(initial_offset), 0.0, 0.0]
-    out = {k: np.empty(n_samples) for k in ("gap", "current", "i_ref", "gap_output", "voltage", "corr", "duty")}
+    out = {k: np.empty(n_samples) for k in ("gap", "current", "i_ref", "gap_output", "voltage", "corr")}
     command = f32(p.i0)
     gap_output = f32(p.i0)
     i_cmd = f32(p.i0)
@@ -204,19 +204,19 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
         out["i_ref"][n] = command if cascade_loop else np.nan
         out["gap_output"][n] = gap_output if cascade_loop else np.nan
         out["voltage"][n], out["corr"][n] = v, corr
-        out["duty"][n] = reference.duty_from_voltage(v, dc_link)
         dv = float(v_prev) - p.v0
         v_prev = v
         x = [A[i][0] * x[0] + A[i][1] * x[1] + A[i][2] * x[2] + B[i] * dv for i in range(3)]
     return StepResponse(
         t=np.arange(n_samples) * p.dt, gap=out["gap"], gap_ref=gap_ref.copy(), current=out["current"],
-        i_ref=out["i_ref"], voltage=out["voltage"], gap_correction=out["corr"], duty=out["duty"],
+        i_ref=out["i_ref"], voltage=out["voltage"], gap_correction=out["corr"],
+        duty=reference.duty_from_voltage(out["voltage"], dc_link).astype(float),
         step_gap=float(step_gap), x0=p.x0, i0=p.i0, oversampling=m, gap_output=out["gap_output"],
     )
 
 
 def _call(controller, signals):
-    return controller.step(*(signals[a] for a in controller.block.arg_names))
+    return controller.update(*[signals[a] for a in controller.arg_names])
 
 
 # ---------------------------------------------------------------------------------------------
