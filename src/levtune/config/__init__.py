@@ -1,0 +1,274 @@
+"""The actuator config: pydantic models of the TOML schema and ``load_config(path)``.
+
+Values are SI numbers; any scalar may also be a string with a unit ("389 uH"), converted once here
+to the field's SI unit with its dimension checked (pint, imported only for such strings).
+Unknown keys are refused. Rules within a section live in its model's validators, rules across
+sections in ``consistency_problems``; physics checks that need the design (stability) live in
+the design pipeline. The sections are defined in the modules of this package (actuator, loops,
+firmware, requirements); everything is importable from here.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, Field, ValidationError
+
+from levtune.config.actuator import (
+    ACTUATOR_MODELS, Actuator, CCore, Coil, Drive, Inductance, Linearized, Magnet,
+)
+from levtune.config.fields import Positive, Quantity, Section, _model_of
+from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
+from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower
+from levtune.config.requirements import Requirements
+from levtune.errors import ConfigError
+
+__all__ = [
+    "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
+    "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
+    "Observer", "Quantity", "Requirements", "Sensors", "ZeroCurrent", "ZeroPower",
+    "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
+]
+
+
+class Environment(Section):
+    """[environment]."""
+
+    gravity: Quantity("m/s^2", **Positive) = Field(9.80665, description="g [m/s^2]")
+
+
+class Config(Section):
+    """A levtune actuator config."""
+
+    actuator: Actuator
+    drive: Drive
+    current_loop: CurrentLoop | None = None
+    gap_loop: GapLoop | None = None
+    zero_current: ZeroCurrent | None = None
+    zero_power: ZeroPower | None = None
+    observer: Observer | None = None
+    dob: DOB | None = None
+    environment: Environment = Environment()
+    requirements: Requirements | None = None
+    sensors: Sensors | None = None
+    export: Export | None = None
+
+    @property
+    def oversampling(self) -> int:
+        """Current-loop samples per gap-loop sample [-] (1 without a separate current loop)."""
+        if self.gap_loop is None or self.current_loop is None:
+            return 1
+        return round(self.gap_loop.sample_time / self.current_loop.sample_time)
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading and error translation
+
+
+def load_config(path: str | Path) -> Config:
+    """Read, parse and validate a TOML config; every user mistake raises ConfigError."""
+    from levtune.files import read_text
+
+    return parse_config(read_text(path), file=str(path))
+
+
+def parse_config(text: str, *, file: str = "<config>") -> Config:
+    """Parse TOML text into a validated Config (see load_config)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"TOML syntax error: {exc}", file=file) from None
+    try:
+        config = Config.model_validate(data)
+    except ValidationError as exc:
+        raise _translate(exc, file) from None
+    for key, message in consistency_problems(config):
+        raise ConfigError(message, file=file, key=key)
+    return config
+
+
+def consistency_problems(config: Config):
+    """Cross-section rules, each as (key, message)."""
+    a = config.actuator
+    low, high = a.gap_range
+    if not low <= a.gap <= high:
+        yield "actuator.gap", f"gap {a.gap:g} m lies outside gap_range [{low:g}, {high:g}] m"
+    yield from _controller_problems(config)
+    if config.gap_loop is not None and config.current_loop is not None:
+        ratio = config.gap_loop.sample_time / config.current_loop.sample_time
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+            yield "gap_loop.sample_time", (
+                f"{config.gap_loop.sample_time:g} s must be an integer multiple (>= 1) of "
+                f"current_loop.sample_time ({config.current_loop.sample_time:g} s)"
+            )
+    yield from _model_section_problems(a)
+    if a.model == "hybrid-circuit":
+        if a.magnet is None:
+            yield "actuator.magnet", 'model "hybrid-circuit" needs an [actuator.magnet] section'
+        for name in ("turns", "inductance"):
+            if getattr(a.coil, name) is None:
+                yield f"actuator.coil.{name}", f'model "hybrid-circuit" needs actuator.coil.{name}'
+    r = config.requirements
+    if r is not None and r.step_gap is not None and r.step_gap == 0:
+        yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""
+    if r is not None and r.max_step_current is not None and r.step_gap is None:
+        yield "requirements.max_step_current", (
+            'needs requirements.step_gap, the gap step to simulate (e.g. step_gap = "0.1 mm")')
+
+
+def _model_section_problems(a: Actuator):
+    """Exactly the [actuator.*] section that ``model`` reads (thesis 001 models, issue 3)."""
+    needed = ACTUATOR_MODELS[a.model]
+    for model, section in ACTUATOR_MODELS.items():
+        if section != needed and getattr(a, section) is not None:
+            yield f"actuator.{section}", (
+                f'[actuator.{section}] describes model "{model}", but model = "{a.model}" reads '
+                f"[actuator.{needed}]; remove it or change actuator.model"
+            )
+    if a.model != "hybrid-circuit" and getattr(a, needed) is None:
+        yield f"actuator.{needed}", f'model "{a.model}" needs an [actuator.{needed}] section'
+    if a.model != "hybrid-circuit" and a.coil.inductance is not None:
+        source = "L(x0) of the profile" if a.model != "linearized" else "actuator.linearized.inductance"
+        yield "actuator.coil.inductance", (
+            f'model "{a.model}" takes the inductance from {source}; remove actuator.coil.inductance'
+        )
+    if a.model == "c-core" and a.coil.turns is None:
+        yield "actuator.coil.turns", 'model "c-core" needs actuator.coil.turns (N of Eq. 2.6)'
+    if a.model == "inductance-profile" and a.inductance is not None and a.inductance.points is not None:
+        if len(a.inductance.points) < 3:
+            yield "actuator.inductance.points", (
+                f"{len(a.inductance.points)} point(s) cannot fix the 3 parameters p1, p2, q1 of "
+                "L(x) = (p1 x + p2)/(x + q1); give at least 3"
+            )
+
+
+_PID_ONLY = ("kc", "tn_over_tv", "derivative_filter_n", "derivative_on")
+
+
+def _gammas_problem(key: str, gammas, order: int):
+    if gammas is not None and len(gammas) != order - 1:
+        names = ", ".join(f"gamma_{i}" for i in range(1, order))
+        return key, (f"the order-{order} CDM polynomial has {order - 1} stability "
+                     f"ind{'ices' if order > 2 else 'ex'} [{names}], got {len(gammas)}")
+    return None
+
+
+def _controller_problems(config: Config):
+    """Which loop sections a design needs, and keys that only one method reads."""
+    cur, gap, zp = config.current_loop, config.gap_loop, config.zero_power
+    if zp is not None:
+        if gap is not None:
+            yield "gap_loop", ("[zero_power] (state-feedback-integral) is the whole controller: four "
+                               "states, voltage output; remove [gap_loop]")
+        if cur is not None:
+            yield "current_loop", ("[zero_power] commands the coil voltage itself (centralised state "
+                                   "feedback, no separate current loop); remove [current_loop]")
+        if config.zero_current is not None:
+            yield "zero_current", "use either [zero_current] (paper 000 Fig. 5) or [zero_power], not both"
+        yield from filter(None, [_gammas_problem("zero_power.gammas", zp.gammas, 4)])
+    elif gap is None:
+        yield "gap_loop", "required section [gap_loop] is missing (or give [zero_power])"
+    if gap is not None:
+        if gap.method == "oscillator-pid":
+            if gap.kc is None:
+                yield "gap_loop.kc", 'method "oscillator-pid" needs kc (c = kc k_x, the paper uses 2.5 to 4.5)'
+            for name in ("tau", "gammas"):
+                if getattr(gap, name) is not None:
+                    yield f"gap_loop.{name}", f'{name} is read by the CDM methods only, not by "oscillator-pid"'
+        else:
+            if gap.tau is None:
+                yield "gap_loop.tau", f'method "{gap.method}" needs tau, the CDM equivalent time constant [s]'
+            for name in _PID_ONLY:
+                if name in gap.model_fields_set:
+                    yield f"gap_loop.{name}", f'{name} is read by "oscillator-pid" only, not by "{gap.method}"'
+            yield from filter(None, [_gammas_problem("gap_loop.gammas", gap.gammas, 3)])
+        if gap.method == "state-feedback" and cur is not None:
+            yield "current_loop", ('gap_loop method "state-feedback" commands the coil voltage itself '
+                                   "(centralised: the current is a fed-back state, thesis Sec. 3.2), so "
+                                   "there is no separate current loop; remove [current_loop]")
+        if gap.method != "state-feedback" and cur is None:
+            yield "current_loop", (f'gap_loop method "{gap.method}" commands a current: it needs a '
+                                   "[current_loop] section")
+        if gap.method == "state-feedback" and config.zero_current is not None:
+            yield "zero_current", ("[zero_current] shifts the set point of a current-commanding cascade; "
+                                   'with "state-feedback" use [zero_power] instead')
+    if cur is not None:
+        if cur.method == "cdm":
+            if cur.tau is None:
+                yield "current_loop.tau", 'method "cdm" needs tau, the current loop\'s tau_c [s]'
+            yield from filter(None, [_gammas_problem("current_loop.gammas", cur.gammas, 2)])
+        else:
+            for name in ("tau", "gammas"):
+                if getattr(cur, name) is not None:
+                    yield f"current_loop.{name}", f'{name} is read by method "cdm" only, not by "{cur.method}"'
+    for name in ("observer", "dob"):
+        section = getattr(config, name)
+        if section is not None:
+            yield from filter(None, [_gammas_problem(f"{name}.gammas", section.gammas, 2)])
+
+
+def _translate(exc: ValidationError, file: str) -> ConfigError:
+    errors = exc.errors(include_url=False)
+    # An unknown key usually explains a "missing" one (a typo): report it first.
+    errors.sort(key=lambda e: e["type"] != "extra_forbidden")
+    first = errors[0]
+    loc = tuple(str(part) for part in first["loc"])
+    key = ".".join(loc)
+    kind = first["type"]
+    if kind == "extra_forbidden":
+        known = _field_names(Config, loc[:-1])
+        close = difflib.get_close_matches(loc[-1], known, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        message = f"unknown key{hint} Valid keys here: {', '.join(known)}"
+    elif kind == "missing":
+        message = "required key is missing"
+    elif kind == "literal_error":
+        msg = first["msg"]
+        message = f"invalid value {first.get('input')!r}; {msg[:1].lower()}{msg[1:]}"
+    else:
+        message = first["msg"]
+        if message.startswith("Value error, "):
+            message = message[len("Value error, "):]
+        value = first.get("input")
+        if not isinstance(value, dict) and kind != "value_error":
+            message = f"invalid value {_show(value)}: {message}"
+    more = len(errors) - 1
+    if more:
+        message += f" (and {more} more problem{'s' if more > 1 else ''})"
+    return ConfigError(message, file=file, key=key)
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return repr(value)
+
+
+def _field_names(model: type[BaseModel], loc: tuple[str, ...]) -> list[str]:
+    """Field names of the (sub)model found by following ``loc`` from ``model``."""
+    for part in loc:
+        field = model.model_fields.get(part)
+        if field is None:
+            return []
+        model = _model_of(field.annotation)
+        if model is None:
+            return []
+    return list(model.model_fields)
+
+
+def json_schema() -> dict:
+    """JSON Schema of the config (for editors such as Even Better TOML)."""
+    from levtune.config.reference import json_schema as build
+
+    return build()
+
+
+def reference_markdown() -> str:
+    """The config reference as Markdown (see levtune.config.reference)."""
+    from levtune.config.reference import reference_markdown as build
+
+    return build()

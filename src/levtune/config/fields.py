@@ -1,0 +1,52 @@
+"""Field types of the config: SI floats that also accept unit strings, and the section base.
+
+pint is imported only when a value actually is a string with a unit (it costs ~0.2 s).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+
+
+def _unit_parser(unit: str):
+    def parse(value: Any) -> Any:
+        if isinstance(value, str):
+            from levtune.units import to_si
+
+            return to_si(value, unit)
+        return value
+
+    return parse
+
+
+def Quantity(unit: str, **constraints: Any) -> Any:
+    """A float field in ``unit`` (SI) that also accepts a string with a unit."""
+    return Annotated[
+        float,
+        BeforeValidator(_unit_parser(unit), json_schema_input_type=float | str),
+        Field(allow_inf_nan=False, json_schema_extra={"unit": unit}, **constraints),
+    ]
+
+
+Positive = dict(gt=0)
+Discretization = Literal["tustin", "backward-euler", "zoh"]
+DISCRETIZATION_HELP = "how the MCU's difference equations are derived from the continuous controller"
+Length = Quantity("m", **Positive)
+Current = Quantity("A")
+Time = Quantity("s", **Positive)
+
+
+class Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _model_of(annotation: Any) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()):
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None

@@ -1,0 +1,133 @@
+"""[sensors] and [export]: what the exported C header needs beyond the design."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from levtune.config.fields import (
+    Positive, Quantity, Section,
+)
+
+
+class GapSensor(Section):
+    """[sensors.gap]: the air-gap sensor, output = gain * gap + offset."""
+
+    gain: Quantity("V/m") | None = Field(
+        None, description="sensitivity [V/m] (may be negative); alternative to counts_per_metre")
+    counts_per_metre: Quantity("1/m") | None = Field(
+        None, description="sensitivity in ADC counts per metre [1/m]; alternative to gain")
+    offset: Quantity("V") | None = Field(None, description="output at zero gap [V]")
+    offset_counts: float | None = Field(None, allow_inf_nan=False,
+                                        description="output at zero gap in ADC counts [-]")
+
+    @model_validator(mode="after")
+    def _one_each(self) -> "GapSensor":
+        _sensor_check(self, "gain", "counts_per_metre")
+        return self
+
+    def counts_per_unit(self, lsb: float | None) -> float:
+        """ADC counts per metre, with ``lsb`` = volts per count."""
+        return self.counts_per_metre if self.gain is None else self.gain / lsb
+
+    def offset_in_counts(self, lsb: float | None) -> float:
+        return _offset_counts(self, lsb)
+
+
+class CurrentSensor(Section):
+    """[sensors.current]: the coil-current sensor, output = sensitivity * i + offset."""
+
+    sensitivity: Quantity("V/A") | None = Field(
+        None, description="sensitivity [V/A], e.g. 0.206 V/A; alternative to counts_per_ampere")
+    counts_per_ampere: Quantity("1/A") | None = Field(
+        None, description="sensitivity in ADC counts per ampere [1/A]; alternative to sensitivity")
+    offset: Quantity("V") | None = Field(None, description="output at 0 A [V], e.g. V_ref/2")
+    offset_counts: float | None = Field(None, allow_inf_nan=False,
+                                        description="output at 0 A in ADC counts [-]")
+
+    @model_validator(mode="after")
+    def _one_each(self) -> "CurrentSensor":
+        _sensor_check(self, "sensitivity", "counts_per_ampere")
+        return self
+
+    def counts_per_unit(self, lsb: float | None) -> float:
+        """ADC counts per ampere, with ``lsb`` = volts per count."""
+        return self.counts_per_ampere if self.sensitivity is None else self.sensitivity / lsb
+
+    def offset_in_counts(self, lsb: float | None) -> float:
+        return _offset_counts(self, lsb)
+
+
+def _sensor_check(sensor, volts: str, counts: str) -> None:
+    if (getattr(sensor, volts) is None) == (getattr(sensor, counts) is None):
+        raise ValueError(f"give exactly one of {volts} (volts) or {counts} (ADC counts)")
+    scale = getattr(sensor, volts) if getattr(sensor, volts) is not None else getattr(sensor, counts)
+    if scale == 0:
+        raise ValueError("the sensor sensitivity must not be 0")
+    if sensor.offset is not None and sensor.offset_counts is not None:
+        raise ValueError("give at most one of offset (volts) or offset_counts")
+
+
+def _offset_counts(sensor, lsb: float | None) -> float:
+    if sensor.offset is not None:
+        return sensor.offset / lsb
+    return sensor.offset_counts or 0.0
+
+
+class Sensors(Section):
+    """[sensors]: ADC and sensor scaling; the exported header then converts ADC counts to metres
+    and amperes (value = counts * scale + offset), so firmware never hand-copies a scale factor."""
+
+    adc_bits: int = Field(description="ADC resolution [bit]", ge=1, le=32)
+    adc_reference: Quantity("V", **Positive) | None = Field(
+        None, description="ADC reference voltage [V], 1 LSB = adc_reference / 2^adc_bits; needed "
+        "when a sensor is given in volts")
+    gap: GapSensor | None = None
+    current: CurrentSensor | None = None
+
+    @model_validator(mode="after")
+    def _reference_when_volts(self) -> "Sensors":
+        uses_volts = any(
+            s is not None and (getattr(s, v) is not None or s.offset is not None)
+            for s, v in ((self.gap, "gain"), (self.current, "sensitivity"))
+        )
+        if uses_volts and self.adc_reference is None:
+            raise ValueError("a sensor given in volts needs adc_reference (the ADC reference voltage)")
+        if self.gap is None and self.current is None:
+            raise ValueError("give [sensors.gap] and/or [sensors.current]")
+        return self
+
+
+class Export(Section):
+    """[export]: defaults of ``levtune export-header`` (command-line options override them);
+    ``levtune check --headers`` regenerates the header from them and compares."""
+
+    target: Literal["generic", "stm32", "c2000"] = Field(
+        "generic", description='"generic" (plain C99), "stm32" (+ CMSIS-DSP arm_pid, PWM timer), '
+        '"c2000" (+ TI DCL initialisers)')
+    prefix: str = Field("levtune_", description="prefix of every C identifier (letter first, letters, "
+                        "digits, '_', at most 24 characters)")
+    file: str | None = Field(None, description="header path, relative to this config's folder; "
+                             "default <config stem>.h")
+    fixed: Literal["q15", "q31"] | None = Field(
+        None, description="integer controllers for FPU-less parts instead of float32")
+    timer_clock: Quantity("Hz", **Positive) = Field(
+        216e6, description="stm32 timer clock [Hz] (STM32F767 of paper 000: 216 MHz)")
+
+    @field_validator("prefix")
+    @classmethod
+    def _prefix(cls, value):
+        import re
+
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,23}", value):
+            raise ValueError(f"prefix {value!r} is not a C identifier prefix: a letter, then letters, "
+                             "digits or '_', at most 24 characters (e.g. 'levtune_')")
+        return value
+
+    @field_validator("file")
+    @classmethod
+    def _file(cls, value):
+        if value is not None and (not value.strip() or "\0" in value):
+            raise ValueError("file must be a non-empty path")
+        return value

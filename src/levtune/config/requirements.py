@@ -1,0 +1,76 @@
+"""[requirements]: what ``levtune check`` demands of the loop as run (evaluated in check.py)."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BeforeValidator, Field
+
+from levtune.config.fields import (
+    Positive, Quantity, Section,
+)
+
+
+_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
+_ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0,
+                "rad": 180.0 / math.pi, "radian": 180.0 / math.pi, "radians": 180.0 / math.pi}
+
+
+def _parse_angle(value: Any) -> Any:
+    """Degrees: a number, or a string "30 deg" / "30°" / "0.5 rad" (a bare number means deg).
+    Not via pint, which treats an angle as dimensionless and would read "30" as 30 rad."""
+    if not isinstance(value, str):
+        return value
+    import re
+
+    match = re.fullmatch(rf"\s*({_NUMBER})\s*([a-z°]*)\s*", value)
+    unit = match.group(2) if match else None
+    if unit is not None and (unit == "" or unit in _ANGLE_UNITS):
+        return float(match.group(1)) * _ANGLE_UNITS.get(unit, 1.0)
+    raise ValueError(f"cannot read {value!r} as an angle; write degrees: 30 or \"30 deg\" (or \"0.5 rad\")")
+
+
+def _parse_decibel(value: Any) -> Any:
+    """Decibels: a number, or a string "6 dB" (pint cannot convert logarithmic units)."""
+    if not isinstance(value, str):
+        return value
+    import re
+
+    match = re.fullmatch(rf"\s*({_NUMBER})\s*(dB)?\s*", value)
+    if match is None:
+        raise ValueError(f"cannot read {value!r} as a gain margin; write decibels: 6 or \"6 dB\"")
+    return float(match.group(1))
+
+
+Angle = Annotated[float, BeforeValidator(_parse_angle, json_schema_input_type=float | str),
+                  Field(allow_inf_nan=False, ge=0, json_schema_extra={"unit": "deg"})]
+Decibel = Annotated[float, BeforeValidator(_parse_decibel, json_schema_input_type=float | str),
+                    Field(allow_inf_nan=False, ge=0, json_schema_extra={"unit": "dB"})]
+
+
+class Requirements(Section):
+    """[requirements]: what ``levtune check`` demands of the loop as run (model (c)).
+
+    A key left out keeps its default (phase margin >= 30 deg, both gain margins >= 6 dB, ISO
+    14839-3 zone A; discrete stability is always required); the others are checked only when set.
+    """
+
+    min_phase_margin: Angle = Field(30.0, description="phase margin as run [deg]")
+    min_gain_margin_lower: Decibel = Field(
+        6.0, description="gain reduction that destabilises (positive) [dB]")
+    min_gain_margin_upper: Decibel = Field(
+        6.0, description="gain increase that destabilises (positive) [dB]")
+    min_delay_margin: Quantity("s", ge=0) | None = Field(None, description="extra loop delay tolerated [s]")
+    max_peak_sensitivity: float | None = Field(None, gt=0, allow_inf_nan=False,
+                                               description="Ms = max |1/(1 + L)| [-]")
+    max_iso14839_zone: Literal["A", "B", "C", "D"] = Field(
+        "A", description="ISO 14839-3 sensitivity zone (A: Ms < 3, B: < 4, C: < 5)")
+    min_damping: float | None = Field(None, ge=-1, le=1, allow_inf_nan=False, description=(
+        "zeta of the least-damped closed-loop pole pair [-] (never the target oscillator's)"))
+    min_bandwidth_separation: float | None = Field(None, gt=0, allow_inf_nan=False, description=(
+        "current-loop closed-loop bandwidth / gap-loop crossover frequency [-]"))
+    step_gap: Quantity("m") | None = Field(None, description=(
+        "gap step simulated for the current check [m], signed (+ opens the gap)"))
+    max_step_current: Quantity("A", **Positive) | None = Field(None, description=(
+        "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
