@@ -169,13 +169,18 @@ def _current_loop_blocks(g: CascadeGains, kp: float, tn: float):
     return [coil, pi, delay], wiring
 
 
+def current_loop_model(g: CascadeGains) -> LoopModel:
+    """The discrete current loop alone with the applied gains, broken at the PI output."""
+    blocks, wiring = _current_loop_blocks(g, g.current_kp, g.current_tn)
+    return state_space_loop("current", blocks, wiring, "v", "delay_v.in", np.nan)
+
+
 def current_loop_analysis(g: CascadeGains):
     """The discrete current loop alone with the applied gains: its LoopAnalysis (broken at the
     PI output) and closed-loop bandwidth [rad/s]."""
     blocks, wiring = _current_loop_blocks(g, g.current_kp, g.current_tn)
-    model = state_space_loop("current", blocks, wiring, "v", "delay_v.in", np.nan)
     closed = interconnect(blocks, wiring, ["i_ref"], ["current"])
-    return analyse(model), closed_loop_bandwidth(closed)
+    return analyse(current_loop_model(g)), closed_loop_bandwidth(closed)
 
 
 def current_step(g: CascadeGains, kp: float, tn: float, duration: float = 0.05) -> CurrentStep:

@@ -21,7 +21,7 @@ import numpy as np
 from levtune import cascade, design as dsg, inductance as ind, plant
 from levtune.cdm import (
     cdm_current_pi, cdm_pd, check_stability_limits, default_stability_indices, polynomial_roots,
-    stability_limits, target_polynomial,
+    stability_limits,
 )
 from levtune.config import Config
 from levtune.errors import ConfigError, UnstableDesignError
@@ -723,11 +723,7 @@ def stable_tau_intervals(config: Config, key: str, span: float = 5.0, points: in
 
 def analyse_stable_current(gains: cascade.CascadeGains) -> bool:
     """Whether the discrete current loop alone is stable (eigenvalues only)."""
-    blocks, wiring = cascade._current_loop_blocks(gains, gains.current_kp, gains.current_tn)
-    from levtune.loops import state_space_loop
-
-    model = state_space_loop("current", blocks, wiring, "v", "delay_v.in", np.nan)
-    return bool(stable_at(model, [1.0])[0])
+    return bool(stable_at(cascade.current_loop_model(gains), [1.0])[0])
 
 
 def _bisect(stable, lo, hi, hi_is_stable, rel=1e-3):
