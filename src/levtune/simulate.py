@@ -21,6 +21,9 @@ rounding. The plant update is written out term by term (no BLAS), so a C port wi
 order reproduces it bit for bit (tests/test_simulate.py).
 
 Signals are absolute: gap = x0 + dx [m], current = I_0 + di [A], voltage [V].
+
+:func:`linear_gap_step` gives the same step on model (c) itself in closed form (float64, no
+clamps); ``levtune check`` uses it to find where the simulated current peaks.
 """
 
 from __future__ import annotations
