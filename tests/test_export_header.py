@@ -137,7 +137,7 @@ def test_header_layout_and_provenance():
     assert "-std=c99" in text and "fusing multiply-adds" in text  # why float32 agreement needs no FMA
     for name in ("levtune_current_init", "levtune_current_step", "levtune_gap_init", "levtune_gap_step",
                  "levtune_zero_current_step", "levtune_duty_from_voltage"):
-        assert f"static inline" in text and f"{name}(" in text
+        assert "static inline" in text and f"{name}(" in text
     assert "#define LEVTUNE_GAP_K_PID (-11532.583f)" in text
     assert "A/m, K_PID (negative)" in text
     # every float literal has the f suffix (a double constant would promote the arithmetic)

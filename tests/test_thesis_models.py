@@ -50,7 +50,7 @@ def test_c_core_coefficients_follow_eqs_2_6_2_10_2_11():
     a["c_core"] = {"pole_area": "12 cm^2", "core_length": 0.25, "core_permeability": 2000}
     r = design(Config.model_validate(d))
     op = r.operating_point
-    N, A, x, i, length = 400, 12e-4, 2e-3, op.bias_current, 2e-3 * 2 + 0.25 / 2000
+    N, A, i, length = 400, 12e-4, op.bias_current, 2e-3 * 2 + 0.25 / 2000
     assert op.inductance == pytest.approx(N**2 * MU0 * A / length, rel=1e-12)
     assert op.k_x == pytest.approx(-4 * i**2 * N**2 * MU0 * A / length**3, rel=1e-12)
     assert op.k_i == pytest.approx(2 * i * N**2 * MU0 * A / length**2, rel=1e-12)

@@ -162,7 +162,7 @@ def tables(points: Points, result: RationalFit, gap_range):
     t.add_row("rms residual", eng(result.rms_residual, "H"), "L_fit − L_measured")
     t.add_row("max |residual|", eng(result.max_residual, "H"),
               f"{100 * result.max_residual / float(np.min(points.inductance)):.3g} % of the smallest L")
-    t.add_row("inverse x = f(L)", f"(p2 − q1·L)/(L − p1)",
+    t.add_row("inverse x = f(L)", "(p2 − q1·L)/(L − p1)",
               f"= ({result.p2:.6g} − {result.q1:.6g}·L)/(L − {result.p1:.6g}) [m], sensorless gap "
               "estimate (thesis Sec. 4.1)")
     t.add_row("L over the gap range", f"{eng(result.inductance(lo), 'H')} … {eng(result.inductance(hi), 'H')}",

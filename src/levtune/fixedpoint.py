@@ -353,7 +353,7 @@ def _lit(v: int) -> str:
 def emit(w, quantised: Quantised) -> None:
     """Helpers, scaling macros and integer blocks into the header Writer ``w``."""
     fmt = quantised.fmt
-    p, up = w.prefix, w.up
+    p = w.prefix
     t = _ctype(fmt)
     sig_bits = FORMATS[fmt][0]
     exps = quantised.exponents
@@ -417,7 +417,6 @@ def _emit_block(w, q: QBlock) -> None:
     t = _ctype(q.fmt)
     sig_bits = FORMATS[q.fmt][0]
     sat = f"{p}q_sat16" if sig_bits == 16 else f"{p}q_sat32"
-    units = dict(b.args)
     w.comment(
         f"{b.title} in {q.fmt}, sample time {b.dt:g} s ({b.method}): same block as the float header.",
         "Arguments: " + ", ".join(f"{a} [{u}] as q * 2^{e}" for (a, u), e in zip(b.args, q.arg_exp)),

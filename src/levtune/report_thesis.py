@@ -288,7 +288,7 @@ def design_tables(d):
     loops = [a for _, a in loops]
     unit = "V/µm" if d.kind != "cdm-cascade" else "A/µm"
     loop_figure_rows(t, loops)
-    t.add_row(f"noise gain gap → command", *(eng(a.noise_gain * 1e-6, unit, 3) for a in loops))
+    t.add_row("noise gain gap → command", *(eng(a.noise_gain * 1e-6, unit, 3) for a in loops))
     tables.append(t)
 
     info = d.cdm.get("zero_power") or (gap.cdm if gap is not None else None)
