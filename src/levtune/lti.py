@@ -124,13 +124,11 @@ def _block_diag(mats) -> np.ndarray:
 def c2d(sys: StateSpace, dt: float, method: str = "zoh") -> StateSpace:
     """Discretise a continuous system at period ``dt`` [s].
 
-    "zoh": exact zero-order hold, exp([[A, B], [0, 0]] dt) (scipy.linalg.expm);
+    "zoh": exact zero-order hold, exp([[A, B], [0, 0]] dt) (``expm``);
     "tustin": bilinear s = (2/T)(z - 1)/(z + 1); "backward-euler": s = (z - 1)/(T z).
     """
     n, m = sys.B.shape
     if method == "zoh":
-        from scipy.linalg import expm
-
         block = np.zeros((n + m, n + m))
         block[:n, :n], block[:n, n:] = sys.A * dt, sys.B * dt
         phi = expm(block)
@@ -172,31 +170,70 @@ def frequency_response(sys: StateSpace, omega, output=0, input=0) -> np.ndarray:
 def frequency_response_function(sys: StateSpace, output=0, input=0):
     """``omega -> frequency_response(sys, omega, output, input)`` with the work done once.
 
-    A = Z T Z^H (complex Schur form, scipy.linalg; exact for defective A such as chained
-    integrators), so each frequency costs one triangular back-substitution, vectorised over
-    omega, instead of a dense solve: about 20x faster on the cascade models.
+    Modal form where A = V diag(lambda) V^-1 is well conditioned (one division per mode and
+    frequency); batched dense solves of (pI - A) x = b where it is not (defective A, such as the
+    chained integrators of a PID fed by the zero-current loop).
     """
     n = sys.n_states
     d = sys.D[output, input]
+    b, c = sys.B[:, input], sys.C[output]
     if n == 0:
         return lambda omega: np.full(np.shape(omega), d, dtype=complex)
-    from scipy.linalg import schur
-
-    T, Z = schur(sys.A, output="complex")
-    c = sys.C[output] @ Z
-    v = Z.conj().T @ sys.B[:, input]
-    diagonal = np.diag(T)
+    modes, vectors = np.linalg.eig(sys.A)
+    modal = np.linalg.cond(vectors) < _MODAL_CONDITION_LIMIT
+    if modal:
+        residues = (c @ vectors) * np.linalg.solve(vectors, b)
 
     def response(omega) -> np.ndarray:
         omega = np.asarray(omega, dtype=float)
         point = (np.exp(1j * omega * sys.dt) if sys.dt else 1j * omega).ravel()
-        # (p I - T) x = v, T upper triangular: x_i = (v_i + sum_{j>i} T_ij x_j) / (p - T_ii)
-        x = np.empty((n, point.size), dtype=complex)
-        for i in range(n - 1, -1, -1):
-            x[i] = (v[i] + T[i, i + 1:] @ x[i + 1:]) / (point - diagonal[i])
-        return (c @ x + d).reshape(omega.shape)
+        if modal:
+            values = (residues / (point[:, None] - modes)).sum(axis=1)
+        else:
+            mats = point[:, None, None] * np.eye(n) - sys.A
+            values = np.linalg.solve(mats, np.broadcast_to(b, (point.size, n))[..., None])[..., 0] @ c
+        return (values + d).reshape(omega.shape)
 
     return response
+
+
+_MODAL_CONDITION_LIMIT = 1e8
+"""Eigenvector condition number up to which the modal form is used: its relative error grows
+like cond(V) * eps, so 1e8 keeps responses to about 1e-8."""
+
+# Pade(13) coefficients and the scaling threshold of Higham (2005), "The scaling and squaring
+# method for the matrix exponential revisited", SIAM J. Matrix Anal. Appl. 26(4), Table 2.1.
+# The coefficients are divided by b_0, so that V = I + ...: exact for nilpotent blocks such as a
+# sampled integrator (exp of [[0, b], [0, 0]] is exactly [[1, b], [0, 1]]).
+_PADE13 = tuple(c / 64764752532480000.0 for c in (
+    64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+    129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+    40840800.0, 960960.0, 16380.0, 182.0, 1.0))
+_THETA13 = 5.371920351148152
+
+
+def expm(A) -> np.ndarray:
+    """Matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005).
+
+    numpy only: scipy.linalg.expm does the same, but importing scipy.linalg costs ~0.15 s on the
+    design path, against microseconds for the small matrices of a zero-order hold. The tests
+    compare the two.
+    """
+    A = np.asarray(A, dtype=float)
+    norm = np.linalg.norm(A, 1)
+    squarings = max(0, int(np.ceil(np.log2(norm / _THETA13)))) if norm > _THETA13 else 0
+    A = A / 2.0**squarings
+    b = _PADE13
+    eye = np.eye(A.shape[0])
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
+    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
+    result = np.linalg.solve(V - U, V + U)
+    for _ in range(squarings):
+        result = result @ result
+    return result
 
 
 def step_states(A, b, samples: int) -> np.ndarray:
