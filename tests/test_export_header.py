@@ -118,7 +118,7 @@ def compile_only(compiler, flags, text, d, fixed, tmp_path):
 @pytest.mark.parametrize("compiler", ["gcc", "arm-none-eabi-gcc"])
 def test_header_compiles_warning_free(compiler, path, target, fixed, tmp_path):
     if shutil.which(compiler) is None:
-        pytest.skip(f"{compiler!r} not found (Debian: {'gcc' if compiler == 'gcc' else 'gcc-arm-none-eabi'})")
+        pytest.skip(reason=f"{compiler!r} not found (Debian: {'gcc' if compiler == 'gcc' else 'gcc-arm-none-eabi'})")
     text = render(path, target=target, fixed=fixed)
     compile_only(compiler, HOST_FLAGS if compiler == "gcc" else ARM_FLAGS, text, bundled_design(path), fixed, tmp_path)
 

@@ -132,7 +132,7 @@ def test_float_literals_round_trip_exactly(target, tmp_path):
 def test_cortex_m7_uses_hardware_float_without_fma(tmp_path):
     require("cortex-m7")
     if shutil.which("arm-none-eabi-objdump") is None:
-        pytest.skip("'arm-none-eabi-objdump' not found")
+        pytest.skip(reason="'arm-none-eabi-objdump' not found")
     elf = compile_cortex_m7({"iir.h": IIR_HEADER}, iir_driver(iir_inputs()), tmp_path)
     disassembly = subprocess.run(
         ["arm-none-eabi-objdump", "-d", str(elf)],

@@ -185,7 +185,7 @@ def test_bad_config_is_exit_2():
 def test_a_gap_loop_without_kc_is_refused():
     others = [p for p in sorted(PAPER_CONFIG.parent.glob("*.toml")) if p != PAPER_CONFIG]
     if not others:
-        pytest.skip("no thesis config bundled")
+        pytest.skip(reason="no thesis config bundled")
     result = run_cli("sweep-kc", others[0])
     assert result.returncode == 2, result.stderr
     assert "gap_loop.method" in result.stderr and "no K_c" in result.stderr
