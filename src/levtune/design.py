@@ -17,7 +17,7 @@ from levtune.config import Config
 from levtune.current import magnitude_optimum
 from levtune.errors import ConfigError, UnstableDesignError
 from levtune.gap import OscillatorPID, eq40_stability_limit, oscillator_pid, pd_double_pole, pd_static_error
-from levtune.loops import LoopAnalysis, analyse, stable_at
+from levtune.loops import LoopAnalysis, analyse, stable_at, stable_intervals
 from levtune.zeropower import zero_current_pole
 
 EQUILIBRIUM_TOLERANCE = 0.01
@@ -359,27 +359,6 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
         return bool(stable_at(cascade.as_run_model(trial), [1.0])[0])
 
     grid = kc_range[0] + np.geomspace(1e-3, kc_range[1] - kc_range[0], points)
-    ok = [stable(kc) for kc in grid]
-    edges = [i for i in range(1, points) if ok[i] != ok[i - 1]]
-    refined = {i: _bisect_kc(stable, grid[i - 1], grid[i], ok[i]) for i in edges}
-    bounds, start = [], grid[0] if ok[0] else None
-    for i in edges:
-        if ok[i]:
-            start = refined[i]
-        else:
-            bounds.append((start, refined[i]))
-    if ok[-1] and start is not None:
-        bounds.append((start, grid[-1]))
-    return bounds
-
-
-def _bisect_kc(stable, lo, hi, hi_is_stable, rel=1e-4):
-    while hi - lo > rel * hi:
-        mid = 0.5 * (lo + hi)
-        if stable(mid) == hi_is_stable:
-            hi = mid
-        else:
-            lo = mid
-    return hi if hi_is_stable else lo
+    return stable_intervals(stable, grid, rel=1e-4)
 
 

@@ -206,6 +206,34 @@ def closed_loop_bandwidth(sys: StateSpace, dc_gain: float = 1.0) -> float:
     return float(_bisect_crossings(f, window, f(window))[0]) if window.size == 2 else float(omega[0])
 
 
+def stable_intervals(stable, grid, rel: float) -> list[tuple[float, float]]:
+    """Intervals of a positive parameter in which ``stable(value) -> bool`` holds: ``grid`` (rising,
+    positive) scanned, each edge refined by geometric bisection to relative width ``rel``; an
+    interval open at the end of the grid ends at the grid's end. For expensive, scalar predicates
+    such as "this redesign is stable as run" (error paths)."""
+    grid = np.asarray(grid, dtype=float)
+    ok = [bool(stable(v)) for v in grid]
+    bounds, start = [], grid[0] if ok[0] else None
+    for i in range(1, grid.size):
+        if ok[i] == ok[i - 1]:
+            continue
+        lo, hi = grid[i - 1], grid[i]
+        while hi - lo > rel * hi:
+            mid = np.sqrt(lo * hi)
+            if stable(mid) == ok[i]:
+                hi = mid
+            else:
+                lo = mid
+        edge = float(hi if ok[i] else lo)
+        if ok[i]:
+            start = edge
+        else:
+            bounds.append((start, edge))
+    if ok[-1] and start is not None:
+        bounds.append((start, float(grid[-1])))
+    return bounds
+
+
 def gain_interval(model: LoopModel, k_min=1e-4, k_max=1e4, tol=1e-10) -> tuple[float, float]:
     """The interval (k_lo, k_hi) around 1 of loop-gain factors for which the loop is stable.
 

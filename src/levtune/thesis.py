@@ -26,7 +26,7 @@ from levtune.cdm import (
 from levtune.config import Config
 from levtune.errors import ConfigError, UnstableDesignError
 from levtune.lti import ss
-from levtune.loops import LoopAnalysis, analyse, stable_at
+from levtune.loops import LoopAnalysis, analyse, stable_at, stable_intervals
 from levtune.observer import disturbance_observer, luenberger_observer
 from levtune.statefeedback import three_state_feedback, zero_power_feedback
 from levtune.thesis_loops import ThesisLoop, as_run_model, continuous_model, ideal_model, q_bandwidth
@@ -705,32 +705,10 @@ def stable_tau_intervals(config: Config, key: str, span: float = 5.0, points: in
         except ConfigError:
             return False
 
-    grid = np.geomspace(value / span, value * span, points)
-    ok = [stable(t) for t in grid]
-    bounds, start = [], grid[0] if ok[0] else None
-    for i in range(1, points):
-        if ok[i] == ok[i - 1]:
-            continue
-        edge = _bisect(stable, grid[i - 1], grid[i], ok[i])
-        if ok[i]:
-            start = edge
-        else:
-            bounds.append((start, edge))
-    if ok[-1] and start is not None:
-        bounds.append((start, grid[-1]))
-    return bounds
+    return stable_intervals(stable, np.geomspace(value / span, value * span, points), rel=1e-3)
 
 
 def analyse_stable_current(gains: cascade.CascadeGains) -> bool:
     """Whether the discrete current loop alone is stable (eigenvalues only)."""
     return bool(stable_at(cascade.current_loop_model(gains), [1.0])[0])
 
-
-def _bisect(stable, lo, hi, hi_is_stable, rel=1e-3):
-    while hi - lo > rel * hi:
-        mid = np.sqrt(lo * hi)
-        if stable(mid) == hi_is_stable:
-            hi = mid
-        else:
-            lo = mid
-    return float(hi if hi_is_stable else lo)
