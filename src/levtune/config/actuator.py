@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from levtune.config.fields import (
-    Current, Length, Positive, Quantity, Section,
+    Current, Length, Positive, Quantity, Range, Section,
 )
 
 
@@ -150,7 +150,7 @@ class Actuator(Section):
     )
     mass: Quantity("kg", **Positive) = Field(description="moving mass m [kg]")
     gap: Length = Field(description="design air gap x0 / delta_L,0 [m]")
-    gap_range: tuple[Length, Length] = Field(description="mechanical limits [min, max] [m]")
+    gap_range: Range(Length, "m") = Field(description="mechanical limits [min, max] [m]")
     bias_current: Current | None = Field(
         None, description="I_0 [A]; hybrid-circuit default 0 (the magnets hold the load); "
         "inductance-profile and c-core default: the force balance F(I_0, x0) = m g, solved"
@@ -161,12 +161,6 @@ class Actuator(Section):
     linearized: Linearized | None = None
     coil: Coil
 
-    @field_validator("gap_range")
-    @classmethod
-    def _range_ordered(cls, value):
-        if not value[0] < value[1]:
-            raise ValueError(f"gap_range must be [min, max] with min < max, got [{value[0]:g}, {value[1]:g}] m")
-        return value
 
 
 class Drive(Section):
@@ -174,13 +168,7 @@ class Drive(Section):
 
     dc_link: Quantity("V", **Positive) = Field(description="DC-link voltage V_dc [V]")
     pwm_frequency: Quantity("Hz", **Positive) = Field(description="f_PWM [Hz]")
-    current_limits: tuple[Current, Current] = Field(
+    current_limits: Range(Current, "A") = Field(
         description="[min, max] current reference [A]; may be asymmetric (demagnetisation)"
     )
 
-    @field_validator("current_limits")
-    @classmethod
-    def _limits_ordered(cls, value):
-        if not value[0] < value[1]:
-            raise ValueError(f"current_limits must be [min, max] with min < max, got [{value[0]:g}, {value[1]:g}] A")
-        return value

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 
 def _unit_parser(unit: str):
@@ -28,6 +28,17 @@ def Quantity(unit: str, **constraints: Any) -> Any:
         BeforeValidator(_unit_parser(unit), json_schema_input_type=float | str),
         Field(allow_inf_nan=False, json_schema_extra={"unit": unit}, **constraints),
     ]
+
+
+def Range(item: Any, unit: str) -> Any:
+    """A [min, max] pair of ``item`` fields with min < max (limits, ranges)."""
+
+    def ordered(value):
+        if not value[0] < value[1]:
+            raise ValueError(f"must be [min, max] with min < max, got [{value[0]:g}, {value[1]:g}] {unit}")
+        return value
+
+    return Annotated[tuple[item, item], AfterValidator(ordered)]
 
 
 Positive = dict(gt=0)
