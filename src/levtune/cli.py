@@ -70,7 +70,7 @@ def design(
         result = run_design(cfg)
     except Exception as exc:  # attribute design-time user errors to the file
         _reraise_with_file(exc, config)
-    data = report.design_json(result)
+    data = report.design_json(result) if json or output is not None else None
     if output is not None:
         from levtune.files import write_toml
 
