@@ -561,3 +561,38 @@ def test_fast_commands_import_no_heavy_modules(tmp_path):
                 "print(heavy)\n")
         result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
         assert result.stdout.strip().splitlines()[-1] == "[]", (argv, result.stdout, result.stderr)
+
+
+@pytest.mark.parametrize("fmt", ["q15", "q31"])
+def test_fixed_point_duty_and_sensor_conversions_equal_the_integer_reference(tmp_path, fmt):
+    # The q15/q31 duty_from_voltage and *_from_counts in C against fixedpoint.duty_q / sensor_q
+    # (the Python integer references), bit for bit, over the whole input range.
+    if shutil.which("gcc") is None:
+        pytest.skip(reason="'gcc' not found (Debian: gcc)")
+    from levtune import fixedpoint
+
+    data = paper_config_data()
+    data["sensors"] = {"adc_bits": 12, "adc_reference": "3.3 V",
+                       "gap": {"gain": "2 V/mm", "offset": "0.3 V"},
+                       "current": {"sensitivity": "0.206 V/A", "offset": "1.65 V"}}
+    d = design(load_config(write_toml(tmp_path, data)))
+    text = header.render(d, config_name="a.toml", config_bytes=b"", settings=header.Settings(fixed=fmt)).text
+    quantised = fixedpoint.quantise(d, fmt)
+    terms = fixedpoint.sensor_terms(header.sensor_scales(d.config.sensors), fmt, d)
+    top = (1 << (fixedpoint.FORMATS[fmt][0] - 1)) - 1
+    voltages = np.unique(np.linspace(-top - 1, top, 257).astype(np.int64))
+    counts = np.arange(0, 4096, 15)
+    ctype = "int16_t" if fmt == "q15" else "int32_t"
+    (tmp_path / "controller.h").write_text(text)
+    (tmp_path / "m.c").write_text(
+        '#include <stdio.h>\n#include "controller.h"\nint main(void)\n{\n'
+        + "".join(f"    printf(\"%ld\\n\", (long)levtune_duty_from_voltage(({ctype}){v}L));\n" for v in voltages)
+        + "".join(f"    printf(\"%ld %ld\\n\", (long)levtune_gap_from_counts({c}u), "
+                  f"(long)levtune_current_from_counts({c}u));\n" for c in counts)
+        + "    return 0;\n}\n")
+    subprocess.run(["gcc", *HOST_FLAGS, "-o", str(tmp_path / "m"), str(tmp_path / "m.c")], check=True)
+    lines = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True, check=True).stdout.splitlines()
+    assert [int(x) for x in lines[:voltages.size]] == [fixedpoint.duty_q(quantised, int(v)) for v in voltages]
+    sensors = [tuple(map(int, line.split())) for line in lines[voltages.size:]]
+    assert sensors == [(fixedpoint.sensor_q(terms["gap"], int(c), fmt), fixedpoint.sensor_q(terms["current"], int(c), fmt))
+                       for c in counts]

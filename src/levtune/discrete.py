@@ -25,12 +25,6 @@ def coil_plant(mass, k_i, k_x, inductance, resistance) -> StateSpace:
               inputs=("plant.v",), outputs=("gap", "current"))
 
 
-def current_plant(mass, k_i, k_x) -> StateSpace:
-    """Linearised actuator with an ideal current source, states [dx, dx'] (paper 000 Eq. 22)."""
-    return ss([[0.0, 1.0], [-k_x / mass, 0.0]], [[0.0], [-k_i / mass]], [[1.0, 0.0]], [[0.0]],
-              inputs=("plant.i",), outputs=("gap",))
-
-
 def pi_block(kp, ki, name, out) -> StateSpace:
     """PI u = kp e + ki/s e with e = ref - meas; inputs (name.ref, name.meas), output ``out``.
 
