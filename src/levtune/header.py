@@ -685,7 +685,9 @@ def _stm32(w: Writer, design, s: Settings) -> list[str]:
              "Kd = K_PID T_V): no derivative filter, no anti-windup, derivative on the error (a gap\n"
              "set-point step kicks the current). Its output is the current-reference DEVIATION: add\n"
              f"{w.up}I0 and clamp to [{w.up}I_MIN, {w.up}I_MAX] yourself. CMSIS's instance fields Ki and Kd\n"
-             "are per sample (Ki Ts, Kd/Ts), as arm_pid_init_f32 expects them.",
+             "are per sample (Ki Ts, Kd/Ts), as arm_pid_init_f32 expects them. A0, A1, A2 are exactly\n"
+             "what arm_pid_init_f32 computes in float32 from the KP, KI, KD below, so calling it keeps\n"
+             "them; levtune analysed these float32 coefficients.",
              f"levtune analysed this variant as run in place of the PID: {_margins(an)};\n"
              f"high-frequency gain {an.noise_gain * 1e-6:.3g} A/um (gap_step: "
              f"{design.closed_loop.noise_gain * 1e-6:.3g} A/um).")
@@ -701,9 +703,10 @@ def _stm32(w: Writer, design, s: Settings) -> list[str]:
     w.define("ARM_PID_A0", c_float(a.a0), "A/m")
     w.define("ARM_PID_A1", c_float(a.a1), "A/m")
     w.define("ARM_PID_A2", c_float(a.a2), "A/m")
-    w.define("ARM_PID_KP", c_float(a.kp), "A/m")
-    w.define("ARM_PID_KI", c_float(a.instance_ki), "A/m per sample = K_PID Ts/T_N")
-    w.define("ARM_PID_KD", c_float(a.instance_kd), "A/m per sample = K_PID T_V/Ts")
+    kp, ki, kd = a.instance
+    w.define("ARM_PID_KP", c_float(kp), "A/m")
+    w.define("ARM_PID_KI", c_float(ki), "A/m per sample = K_PID Ts/T_N")
+    w.define("ARM_PID_KD", c_float(kd), "A/m per sample = K_PID T_V/Ts")
     w.line(f"/* arm_pid_instance_f32 pid = {w.up}ARM_PID_INIT; ... di = arm_pid_f32(&pid, gap_ref - gap_meas); */")
     w.line(f"#define {w.up}ARM_PID_INIT {{ .A0 = {w.up}ARM_PID_A0, .A1 = {w.up}ARM_PID_A1, "
            f".A2 = {w.up}ARM_PID_A2, .state = {{0.0f, 0.0f, 0.0f}}, \\\n"

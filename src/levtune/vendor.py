@@ -4,7 +4,10 @@ CMSIS-DSP ``arm_pid_f32`` is a *different controller* from the one levtune analy
 (velocity) form y[n] = y[n-1] + A0 e[n] + A1 e[n-1] + A2 e[n-2] with A0 = Kp + Ki Ts + Kd/Ts,
 A1 = -Kp - 2 Kd/Ts, A2 = Kd/Ts (backward-Euler integral, backward-difference derivative), no
 derivative filter, no anti-windup, derivative on the error. :func:`arm_pid` builds it as a block
-and analyses the as-run loop with it in place of the PID (``cascade.as_run_model``).
+and analyses the as-run loop with it in place of the PID (``cascade.as_run_model``). The
+coefficients are those ``arm_pid_init_f32`` computes in float32 from the float32 instance gains
+(:func:`arm_pid_init_f32`), and the analysis uses exactly them; :func:`arm_pid_f32` runs the
+controller sample by sample in float32 in CMSIS's operation order.
 
 TI DCL's PI and PID are exact rewritings of levtune's discrete blocks (the same transfer
 functions for any discretisation method, derived here from the analysed matrices):
@@ -48,8 +51,10 @@ class ArmPid:
     """CMSIS-DSP arm_pid coefficients of the air-gap PID and the as-run analysis of that variant.
 
     kp [A/m], ki [A/(m s)], kd [A s/m]: parallel-form gains of the designed PID (K_PID,
-    K_PID/T_N, K_PID T_V); ts [s]; a0, a1, a2 [A/m]; instance_ki = ki ts and instance_kd = kd/ts
-    are the per-sample gains ``arm_pid_init_f32`` expects in the instance's Ki, Kd fields.
+    K_PID/T_N, K_PID T_V); ts [s]; instance_ki = ki ts and instance_kd = kd/ts are the per-sample
+    gains ``arm_pid_init_f32`` expects in the instance's Ki, Kd fields; a0, a1, a2 [A/m]: what
+    ``arm_pid_init_f32`` computes from the float32 instance gains (float32 values held as
+    floats), the coefficients ``block`` and ``analysis`` use.
     """
 
     kp: float
@@ -70,6 +75,35 @@ class ArmPid:
     def instance_kd(self) -> float:
         return self.kd / self.ts
 
+    @property
+    def instance(self) -> tuple[np.float32, np.float32, np.float32]:
+        """The instance's Kp, Ki, Kd fields as float32 (what the header prints)."""
+        return np.float32(self.kp), np.float32(self.instance_ki), np.float32(self.instance_kd)
+
+
+def arm_pid_init_f32(kp, ki, kd) -> tuple[np.float32, np.float32, np.float32]:
+    """A0, A1, A2 as CMSIS-DSP ``arm_pid_init_f32`` computes them from the instance fields Kp,
+    Ki, Kd (per-sample gains), every operation rounded to float32 in CMSIS's order:
+    A0 = (Kp + Ki) + Kd, A1 = (-Kp) - (2.0f * Kd), A2 = Kd."""
+    kp, ki, kd = np.float32(kp), np.float32(ki), np.float32(kd)
+    return (kp + ki) + kd, (-kp) - (np.float32(2.0) * kd), kd
+
+
+def arm_pid_f32(a0, a1, a2, errors, state=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """CMSIS-DSP ``arm_pid_f32`` over a sequence of errors, in float32 and CMSIS's order:
+    out = ((A0 in + A1 state[0]) + A2 state[1]) + state[2], then state = (in, state[0], out).
+    ``state`` = (e[n-1], e[n-2], y[n-1]) at the start (zeros after arm_pid_init_f32(S, 1));
+    returns the outputs as float32 (the same bits as the C code without fused multiply-adds)."""
+    a0, a1, a2 = np.float32(a0), np.float32(a1), np.float32(a2)
+    s0, s1, s2 = (np.float32(v) for v in state)
+    errors = np.asarray(errors, dtype=np.float32)
+    out = np.empty(errors.shape, dtype=np.float32)
+    for n, e in enumerate(errors):
+        y = ((a0 * e + a1 * s0) + a2 * s1) + s2
+        s1, s0, s2 = s0, e, y
+        out[n] = y
+    return out
+
 
 def arm_pid_block(a0, a1, a2, ts, name="pid", out="i_ref") -> StateSpace:
     """arm_pid_f32 as a discrete block: states (y[n-1], e[n-1], e[n-2]), e = ref - meas,
@@ -80,13 +114,14 @@ def arm_pid_block(a0, a1, a2, ts, name="pid", out="i_ref") -> StateSpace:
 
 
 def arm_pid(design) -> ArmPid:
-    """The arm_pid variant of ``design``'s air-gap PID, analysed as run (loops.analyse)."""
+    """The arm_pid variant of ``design``'s air-gap PID with the float32 coefficients
+    arm_pid_init_f32 computes, analysed as run (loops.analyse)."""
     from levtune.cascade import as_run_model
     from levtune.loops import analyse
 
     g = design.gains
     kp, ki, kd, ts = g.k_pid, g.k_pid / g.tn, g.k_pid * g.tv, g.gap_dt
-    a0, a1, a2 = kp + ki * ts + kd / ts, -kp - 2.0 * kd / ts, kd / ts
+    a0, a1, a2 = (float(v) for v in arm_pid_init_f32(kp, ki * ts, kd / ts))
     block = arm_pid_block(a0, a1, a2, ts)
     analysis = analyse(as_run_model(g, gap_controller=block, name="as-run with arm_pid"))
     return ArmPid(kp, ki, kd, ts, a0, a1, a2, analysis, block)

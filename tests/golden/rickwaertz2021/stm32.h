@@ -273,13 +273,15 @@ static inline uint32_t levtune_ccr_from_duty(float d)
  * Kd = K_PID T_V): no derivative filter, no anti-windup, derivative on the error (a gap
  * set-point step kicks the current). Its output is the current-reference DEVIATION: add
  * LEVTUNE_I0 and clamp to [LEVTUNE_I_MIN, LEVTUNE_I_MAX] yourself. CMSIS's instance fields Ki and Kd
- * are per sample (Ki Ts, Kd/Ts), as arm_pid_init_f32 expects them.
+ * are per sample (Ki Ts, Kd/Ts), as arm_pid_init_f32 expects them. A0, A1, A2 are exactly
+ * what arm_pid_init_f32 computes in float32 from the KP, KI, KD below, so calling it keeps
+ * them; levtune analysed these float32 coefficients.
  * levtune analysed this variant as run in place of the PID: stable; phase margin 22.9 deg, gain margins 6.51 dB down / 7.58 dB up,
  * delay margin 2.05 ms, Ms 2.78 (ISO 14839-3 zone A);
  * high-frequency gain 0.242 A/um (gap_step: 0.127 A/um).
  */
-#define LEVTUNE_ARM_PID_A0 (-127022.3f)          /* A/m */
-#define LEVTUNE_ARM_PID_A1 242255.81f            /* A/m */
+#define LEVTUNE_ARM_PID_A0 (-127022.29f)         /* A/m */
+#define LEVTUNE_ARM_PID_A1 242255.8f             /* A/m */
 #define LEVTUNE_ARM_PID_A2 (-115361.61f)         /* A/m */
 #define LEVTUNE_ARM_PID_KP (-11532.583f)         /* A/m */
 #define LEVTUNE_ARM_PID_KI (-128.10005f)         /* A/m per sample = K_PID Ts/T_N */
