@@ -85,9 +85,12 @@ CASES = [
      ["unstable as run", "designs with", "< tau <", "are stable as run"]),
     ("state-feedback-tau-unstable", SF, [("tau = 0.035 ", "tau = 0.004 ")], "gap_loop.tau",
      ["unstable as run", "designs with tau > 0.01"]),
-    ("observer-on-oscillator-pid", (CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8"),
-     [("[zero_current]", "[observer]\ntau = 0.01\n\n[zero_current]")], "observer",
-     ["reads the measured gap only"]),
+    # An observer feeds the oscillator PID's derivative path (issue 9); the derivative of the
+    # error is then not what it estimates.
+    ("observer-on-pid-derivative-of-error", (CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8"),
+     [("[zero_current]", "[observer]\ntau = 0.01\n\n[zero_current]"),
+      ('derivative_on = "measurement"', 'derivative_on = "error"')], "gap_loop.derivative_on",
+     ["observer's velocity", 'derivative_on = "measurement"']),
     ("dob-on-state-feedback", SF, [("[requirements]", "[dob]\ntau = 0.01\n\n[requirements]")], "dob",
      ["commands the coil voltage"]),
     ("dob-on-zero-power", ZP, [("[requirements]", "[dob]\ntau = 0.01\n\n[requirements]")], "dob",
@@ -169,11 +172,10 @@ def test_rule_violations_warn_and_exit_zero(tmp_path, case):
         at_limit = tmp_path / "limit.toml"
         at_limit.write_text(edit(source, ("tau = 0.05                        #", "gammas = [2.5, 0.4]\ntau = 0.05 #")), encoding="utf-8")
         from levtune.config import load_config
-        from levtune.thesis import _assemble, _rule_warnings
+        from levtune.thesis import assemble, rule_warnings
 
         config = load_config(at_limit)
-        parts = _assemble(config)
-        rules = _rule_warnings(config, parts.kind, parts.cur, parts.gap, parts.zp, parts.cdm)
+        rules = rule_warnings(config, assemble(config))
         assert any(w.startswith("gap_loop.gammas:") and "gamma_2 = 0.4 (limit 0.4)" in w for w in rules), rules
         limit = run_cli("design", at_limit)
         assert limit.returncode == 2 and "unstable as run" in limit.stderr

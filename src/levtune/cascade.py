@@ -16,10 +16,7 @@ import numpy as np
 
 from levtune import discrete as dsc
 from levtune.gap import eq40_polynomials
-from levtune.loops import (
-    LoopModel, analyse, closed_loop_bandwidth, controller_high_frequency_gain, polynomial_loop,
-    state_space_loop,
-)
+from levtune.loops import LoopModel, analyse, closed_loop_bandwidth, polynomial_loop, state_space_loop
 from levtune.lti import c2d, interconnect, lift, ss, step_states, unit_delay
 
 
@@ -56,21 +53,14 @@ def paper_model(g: CascadeGains) -> LoopModel:
     return polynomial_loop("paper", num, open_den, np.inf)
 
 
-def _pid(g: CascadeGains):
-    return dsc.pid_block(g.k_pid, g.tn, g.tv, g.filter_n, g.derivative_on)
-
-
 def outer_blocks(g: CascadeGains, dt: float, pid=None):
-    """The gap loop's controllers: the PID (or ``pid`` in its place, a block at ``dt`` reading
-    pid.ref, pid.meas and writing i_ref) and the zero-current integrator, discrete at ``dt``
-    (continuous when dt = 0). They read gap, current and gap_ref; returns (blocks, wiring), the
-    PID first."""
-    blocks = [dsc.sampled(_pid(g), dt, g.gap_method) if pid is None else pid]
-    wiring = {"pid.meas": [(1.0, "gap")], "pid.ref": [(1.0, "gap_ref")]}
-    if g.zero_current_gain:
-        blocks.append(dsc.sampled(dsc.zero_current_block(g.zero_current_gain), dt, g.zero_current_method))
-        wiring["zc.in"] = [(1.0, "current")]
-        wiring["pid.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
+    """The gap loop's controllers of the paper cascade (``thesis_loops.gap_controller``): the
+    PID (or ``pid`` in its place, a block at ``dt`` reading pid.ref, pid.meas and writing
+    i_ref) and the zero-current integrator, discrete at ``dt`` (continuous when dt = 0). They
+    read gap, current and gap_ref; returns (blocks, wiring), the PID first."""
+    from levtune import thesis_loops
+
+    blocks, wiring, _ = thesis_loops.gap_controller(thesis_loops.paper_loop(g, law=pid), dt)
     return blocks, wiring
 
 
@@ -86,14 +76,6 @@ def inner_loop_continuous(g: CascadeGains):
          "pi.ref": [(1.0, "inner.i_cmd")]},
         ["inner.i_cmd"], ["gap", "current"],
     )
-
-
-def continuous_model(g: CascadeGains) -> LoopModel:
-    """Model (b), continuous (see module docstring)."""
-    outer, wiring = outer_blocks(g, 0.0)
-    wiring["inner.i_cmd"] = [(1.0, "i_ref")]
-    return state_space_loop("continuous", [inner_loop_continuous(g), *outer], wiring, "i_ref", "inner.i_cmd",
-                            controller_high_frequency_gain(outer[0]))
 
 
 def inner_loop_discrete(g: CascadeGains, outputs=("gap", "current")):
@@ -124,28 +106,16 @@ def inner_loop_lifted(g: CascadeGains):
     return lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
 
 
-def as_run_blocks(g: CascadeGains, gap_controller=None):
-    """Model (c) as blocks and wiring for ``lti.interconnect``: [the lifted inner loop, the gap
-    PID (or ``gap_controller``, see as_run_model), the zero-current integrator, one gap sample of
-    delay from the command i_ref to inner.i_cmd]; returns (blocks, wiring, command = "i_ref")."""
-    inner = inner_loop_lifted(g)
-    outer, wiring = outer_blocks(g, inner.dt, gap_controller)
-    blocks = [inner, *outer, unit_delay(inner.dt, ("delay_i.in",), ("i_cmd",))]
-    wiring["inner.i_cmd"] = [(1.0, "i_cmd")]
-    wiring["delay_i.in"] = [(1.0, "i_ref")]
-    return blocks, wiring, "i_ref"
-
-
 def as_run_model(g: CascadeGains, *, gap_controller=None, name: str = "as-run") -> LoopModel:
-    """Model (c), sampled as the MCU runs it (see module docstring).
+    """Model (c) of the paper cascade of ``g`` (``thesis_loops.as_run_model``).
 
     gap_controller: a discrete block at the gap-loop sample time to analyse in place of the
     configured PID (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the
     PID with quantised coefficients; None: the configured PID.
     """
-    blocks, wiring, command = as_run_blocks(g, gap_controller)
-    return state_space_loop(name, blocks, wiring, command, "delay_i.in",
-                            controller_high_frequency_gain(blocks[1]))
+    from levtune import thesis_loops
+
+    return thesis_loops.as_run_model(thesis_loops.paper_loop(g, law=gap_controller), name)
 
 
 @dataclass(frozen=True)

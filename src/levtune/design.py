@@ -238,24 +238,18 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
         from levtune import thesis
 
         return thesis.design(config, reference_models=reference_models, allow_unstable=allow_unstable)
-    if config.observer is not None or config.dob is not None:
-        from levtune import thesis
+    from levtune import thesis, thesis_loops
 
-        thesis.check_structure(config, "paper-cascade")
-    op = operating_point(config)
+    parts = thesis.assemble(config)
+    op, cur, gap, zc, gains, loop = parts.op, parts.cur, parts.gap, parts.zc, parts.gains, parts.loop
     warnings = list(_operating_point_checks(config, op))
-    cur = current_loop_design(config, op)
-    gap = gap_loop_design(config, op)
-    zc = _zero_current_design(config, op)
-    gains = cascade_gains(config, op, cur, gap)
-    paper = analyse(cascade.paper_model(gains)) if reference_models else None
-    continuous = analyse(cascade.continuous_model(gains)) if reference_models else None
+    warnings += thesis.rule_warnings(config, parts)
+    paper = analyse(thesis_loops.ideal_model(loop)) if reference_models else None
+    continuous = analyse(thesis_loops.continuous_model(loop)) if reference_models else None
     # The current loop first: when it is unstable on its own, it (not kc) is to blame.
     current_analysis, bandwidth = cascade.current_loop_analysis(gains)
     if not current_analysis.stable:
         if cur.method == "cdm":
-            from levtune import thesis
-
             error = UnstableDesignError(thesis.current_unstable_message(config, cur, current_analysis),
                                         key=thesis.current_key(config))
         else:
@@ -267,16 +261,16 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
         if not allow_unstable:
             raise error
         warnings.append(f"UNSTABLE as run: {error.message}")
-    as_run_model = cascade.as_run_model(gains)
-    as_run = analyse(as_run_model)
-    kc = config.gap_loop.kc
+    as_run = analyse(thesis_loops.as_run_model(loop))
     if not as_run.stable:
+        key, message = _unstable_reason(config, parts, as_run)
         if not allow_unstable:
-            raise UnstableDesignError(_unstable_message(config, gains, op), key="gap_loop.kc")
-        warnings.append(f"UNSTABLE as run: {_unstable_message(config, gains, op)}")
+            raise UnstableDesignError(message, key=key)
+        warnings.append(f"UNSTABLE as run: {message}")
     message = marginal_warning(as_run, paper, "idealised paper model")
     if message:
         warnings.append(message)
+    notes = list(_observer_notes(config))
     return Design(
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
         closed_loop=as_run, closed_loop_paper=paper, closed_loop_continuous=continuous,
@@ -284,11 +278,55 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
         current_step_applied=cascade.current_step(gains, cur.applied_kp, cur.applied_tn),
         current_step_computed=cascade.current_step(gains, cur.kp, cur.tn),
         kc_stability_limit=float(eq40_stability_limit(op.mass, op.k_x, gap.pid.tn, gap.pid.tv)),
-        kc_stability_interval=kc_interval(kc, as_run.gain_interval),
-        kc_stability_interval_continuous=(kc_interval(kc, continuous.gain_interval) if continuous
-                                          else (float("nan"), float("nan"))),
-        gains=gains, warnings=tuple(warnings),
+        kc_stability_interval=_kc_stability_interval(config, parts, as_run),
+        kc_stability_interval_continuous=(_kc_stability_interval(config, parts, continuous, discrete=False)
+                                          if continuous else (float("nan"), float("nan"))),
+        gains=gains, warnings=tuple(warnings), observer=parts.obs, dob=thesis.dob_result(config, parts),
+        cdm=parts.cdm, notes=tuple(notes), thesis_loop=loop,
     )
+
+
+def _observer_notes(config: Config):
+    if config.observer is not None:
+        yield ("the oscillator PID's derivative path reads the observer's velocity estimate "
+               "(P and I act on the measured gap; gap_loop.derivative_filter_n is not used)")
+
+
+def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
+                           discrete: bool = True) -> tuple[float, float]:
+    """The K_c interval (T_N, T_V held) over which the loop is stable. Scaling K_PID scales the
+    loop gain at the break unless a DOB reads the applied command, so the loop-gain interval
+    serves (``kc_interval``) without a DOB; with one, K_PID itself is scaled and bisected."""
+    kc = config.gap_loop.kc
+    if parts.loop.dob is None:
+        return kc_interval(kc, analysis.gain_interval)
+    if not analysis.stable:
+        return (float("nan"), float("nan"))
+    from levtune import thesis_loops
+
+    model = thesis_loops.as_run_model if discrete else thesis_loops.continuous_model
+
+    def stable(k: float) -> bool:
+        trial = replace(parts.loop, cascade=replace(parts.gains, k_pid=parts.gains.k_pid * float(k)))
+        return bool(stable_at(model(trial), [1.0])[0])
+
+    grid = np.geomspace(1e-3, 1e3, 61)
+    found = [iv for iv in stable_intervals(stable, grid, rel=1e-6) if iv[0] <= 1.0 <= iv[1]]
+    if not found:
+        return (float("nan"), float("nan"))
+    return kc_interval(kc, found[0])
+
+
+def _unstable_reason(config: Config, parts, as_run: LoopAnalysis) -> tuple[str, str]:
+    """(key, message) of an as-run instability: the DOB or observer when the loop is stable
+    without it, else the retuned K_c ranges that would be stable."""
+    from levtune import thesis
+
+    loop = parts.loop
+    for name, key in (("dob", "dob.tau"), ("observer", "observer.tau")):
+        if getattr(loop, name) is not None and thesis.stable_loop(loop.without(name)):
+            return key, thesis.unstable_message(config, "paper-cascade", loop, as_run, key)
+    return "gap_loop.kc", _unstable_message(config, parts.gains, parts.op, loop)
 
 
 def marginal_warning(as_run: LoopAnalysis, ideal: LoopAnalysis | None = None,
@@ -336,11 +374,11 @@ def _zero_current_design(config: Config, op: OperatingPoint) -> ZeroCurrentDesig
     return ZeroCurrentDesign(gain, float(zero_current_pole(gain, op.k_i, op.k_x)))
 
 
-def _unstable_message(config: Config, gains: cascade.CascadeGains, op: OperatingPoint) -> str:
+def _unstable_message(config: Config, gains: cascade.CascadeGains, op: OperatingPoint, loop=None) -> str:
     kc = config.gap_loop.kc
     timing = (f"the sampled loop (gap {config.gap_loop.sample_time:g} s, current "
               f"{config.current_loop.sample_time:g} s, one sample of delay each)")
-    intervals = retuned_kc_intervals(config, gains, op)
+    intervals = retuned_kc_intervals(config, gains, op, loop=loop)
     if not intervals:
         return (f"{timing} is unstable at kc = {kc:g} and at every kc from 2 to 100 (T_V, T_N retuned); "
                 "shorten the sample times or lower the current-loop gains")
@@ -349,16 +387,19 @@ def _unstable_message(config: Config, gains: cascade.CascadeGains, op: Operating
 
 
 def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: OperatingPoint,
-                         kc_range=(2.0, 100.0), points=60) -> list[tuple[float, float]]:
+                         kc_range=(2.0, 100.0), points=60, loop=None) -> list[tuple[float, float]]:
     """K_c intervals whose full redesign (T_V, T_N retuned, Eqs. 28, 32) is stable as run,
-    from a log scan refined by bisection to 3 significant digits (error-path only)."""
+    from a log scan refined by bisection to 3 significant digits (error-path only). ``loop``:
+    the assembled thesis_loops.ThesisLoop (with its observer and DOB); None: the PID alone."""
+    from levtune import thesis_loops
+
+    if loop is None:
+        loop = thesis_loops.paper_loop(gains)
 
     def stable(kc: float) -> bool:
         pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, config.gap_loop.tn_over_tv)
         trial = replace(gains, k_pid=float(pid.k_pid), tn=float(pid.tn), tv=float(pid.tv))
-        return bool(stable_at(cascade.as_run_model(trial), [1.0])[0])
+        return bool(stable_at(thesis_loops.as_run_model(replace(loop, cascade=trial)), [1.0])[0])
 
     grid = kc_range[0] + np.geomspace(1e-3, kc_range[1] - kc_range[0], points)
     return stable_intervals(stable, grid, rel=1e-4)
-
-

@@ -51,6 +51,18 @@ def pid_block(k_pid, tn, tv, filter_n, derivative_on, name="pid", out="i_ref") -
               inputs=(f"{name}.ref", f"{name}.meas"), outputs=(out,))
 
 
+def pid_velocity_block(k_pid, tn, tv, name="pid", out="i_ref") -> StateSpace:
+    """The air-gap PID of ``pid_block`` fed by an observer's velocity estimate:
+    u = K [(1 + 1/(T_N s)) e - T_V vel], e = ref - meas; inputs (name.ref, name.meas, name.vel).
+
+    With vel = dx' this is the PID with its derivative on the measurement and no derivative
+    filter (T_V s y = T_V y'): the observer's estimate is the filtered derivative. State: the
+    integral of e [m s].
+    """
+    return ss([[0.0]], [[1.0, -1.0, 0.0]], [[k_pid / tn]], [[k_pid, -k_pid, -k_pid * tv]],
+              inputs=(f"{name}.ref", f"{name}.meas", f"{name}.vel"), outputs=(out,))
+
+
 def integrator_block(gain, name, out) -> StateSpace:
     """Integrator u = gain/s * input; input ``name.in``."""
     return ss([[0.0]], [[gain]], [[1.0]], [[0.0]], inputs=(f"{name}.in",), outputs=(out,))

@@ -16,7 +16,7 @@ products and sums. The coefficients come from the same analysed matrices as the 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -251,7 +251,7 @@ def _dequantised_rows(rows, row_exp, q: QBlock, on_states, on_signals):
 def quantise(design, fmt: str) -> Quantised:
     """Every block of ``design`` in ``fmt``, the duty conversion, and the as-run analysis of the
     gap loop with the quantised gap PID."""
-    from levtune.cascade import as_run_model
+    from levtune.thesis_loops import as_run_model
     from levtune.loops import analyse
     from levtune.lti import StateSpace
 
@@ -266,7 +266,10 @@ def quantise(design, fmt: str) -> Quantised:
     if design.gains is not None:  # the paper cascade: re-analyse with the quantised gap PID
         gap = dequantised(blocks["gap"])
         # back to the analysed (ref, meas) input form: B_ref = B'_e, B_meas = B'_y - B'_e
-        if gap.B.shape[1] == 2:
+        if design.observer is not None:  # signals (e, v): inputs (ref, meas, vel) of pid_velocity_block
+            Bq = np.column_stack([gap.B[:, 0], -gap.B[:, 0], gap.B[:, 1]])
+            Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0], gap.D[:, 1]])
+        elif gap.B.shape[1] == 2:
             Bq = np.column_stack([gap.B[:, 0], gap.B[:, 1] - gap.B[:, 0]])
             Dq = np.column_stack([gap.D[:, 0], gap.D[:, 1] - gap.D[:, 0]])
         else:
@@ -274,7 +277,7 @@ def quantise(design, fmt: str) -> Quantised:
             Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
         analysed = gap.analysed
         variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
-        gap_analysis = analyse(as_run_model(design.gains, gap_controller=variant,
+        gap_analysis = analyse(as_run_model(replace(design.thesis_loop, law=variant),
                                             name=f"as-run with {fmt} gap PID"))
         if not gap_analysis.stable:
             warnings.append(f"fixed point {fmt}: the loop with the quantised gap PID is UNSTABLE as run")

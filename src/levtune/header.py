@@ -671,9 +671,14 @@ def _stm32(w: Writer, design, s: Settings) -> list[str]:
         w.line(f"static inline uint32_t {w.prefix}ccr_from_duty(float d)\n{{\n"
                f"    return (uint32_t)(d * (float){w.up}TIMER_ARR + 0.5f);\n}}")
     w.line()
-    if getattr(design, "kind", "paper-cascade") != "paper-cascade":
+    if design.kind != "paper-cascade":
         w.comment("CMSIS-DSP arm_pid: not emitted. arm_pid is a PID on the error; this design's "
                   f"controller\n({comment_text(design.kind)}) is not one. Use the step functions above.")
+        w.line()
+        return warnings
+    if design.observer is not None:
+        w.comment("CMSIS-DSP arm_pid: not emitted. arm_pid differentiates the error; this PID's "
+                  "derivative path reads\nthe observer's velocity estimate. Use the step functions above.")
         w.line()
         return warnings
     a = vendor.arm_pid(design)

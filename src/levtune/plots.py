@@ -138,10 +138,6 @@ def check_step(design, step: float) -> None:
 def as_run_loop_model(design):
     """The LoopModel that ``design.closed_loop`` analysed: the paper cascade's as-run model, or
     the thesis loop's (gains is None for the thesis kinds)."""
-    if design.gains is not None:
-        from levtune import cascade
-
-        return cascade.as_run_model(design.gains)
     from levtune import thesis_loops
 
     return thesis_loops.as_run_model(design.thesis_loop)

@@ -1,7 +1,7 @@
 """The controllers as the MCU runs them: discrete blocks and their float32 difference equations.
 
 A :class:`Block` is a named discrete state space: the matrices (Ad, Bd, Cd, Dd) that the as-run
-analysis (``cascade.as_run_model``) discretised with ``discrete.discretize``, plus what the MCU
+analysis (``thesis_loops.as_run_model``) discretised with ``discrete.discretize``, plus what the MCU
 adds around them: how the block inputs are formed from the step function's absolute arguments
 (errors e = ref - meas, measurements minus the operating point), a feed-forward on the output
 (the bias current I_0, the coil voltage R I_0), an output clamp, and the states that
@@ -153,17 +153,49 @@ def _current_reference_output(design) -> Output:
 
 
 def gap_block(design) -> Block:
+    """The air-gap law of a cascade design (``cascade_blocks``)."""
+    return cascade_blocks(design)["gap"]
+
+
+def _pid_block(design, p, law) -> Block:
     """Air-gap PID (paper 000 Eq. 37 with the derivative filter and form of the config) at the
     gap-loop sample time: i_ref = I_0 + PID(gap_ref - gap_meas, gap_meas - x0), clamped to
-    drive.current_limits; conditional integration of the integral state."""
-    from levtune import cascade
+    drive.current_limits; conditional integration of the integral state. Behind an observer
+    (``discrete.pid_velocity_block``) the derivative path reads vel_est instead."""
+    g, op = p.cascade, design.operating_point
+    out = (_current_reference_output(design),)
+    if p.observer is None:
+        return _ref_meas_block(
+            "gap", f"air-gap loop: PID, derivative on {g.derivative_on}", law, g.gap_method, "gap_ref",
+            "gap_meas", op.gap, "m", out, ((0, 0),), ("integral of e [m s]", "derivative filter state [m]"))
+    # inputs (ref, meas, vel) with B_meas = -B_ref: the error e and the velocity estimate
+    B, D = law.B[:, [0, 2]], law.D[:, [0, 2]]
+    return Block(
+        name="gap", title="air-gap loop: PID, derivative from the observer's velocity estimate",
+        dt=law.dt, method=g.gap_method, args=(("gap_ref", "m"), ("gap_meas", "m"), ("vel_est", "m/s")),
+        signals=(Signal("e", "gap_ref", "gap_meas", description="error gap_ref - gap_meas [m]"),
+                 Signal("v", "vel_est", description="estimated velocity [m/s]")),
+        outputs=out, A=law.A, B=B, C=law.C, D=D, integrators=((0, 0),),
+        state_names=("integral of e [m s]",), analysed=law,
+    )
 
-    g, op = design.gains, design.operating_point
-    analysed = cascade.outer_blocks(g, g.gap_dt)[0][0]
-    return _ref_meas_block(
-        "gap", f"air-gap loop: PID, derivative on {g.derivative_on}", analysed, g.gap_method, "gap_ref",
-        "gap_meas", op.gap, "m", (_current_reference_output(design),), ((0, 0),),
-        ("integral of e [m s]", "derivative filter state [m]"))
+
+def _pd_block(design, p, pd) -> Block:
+    """The CDM PD (thesis Eq. 3.2) on the measured gap or on the observer's estimates."""
+    op = design.operating_point
+    title = "air-gap loop: CDM PD, approximate derivative (thesis Eq. 3.2)"
+    if pd.inputs == ("pd.ref", "pd.meas"):
+        return _ref_meas_block("gap", title, pd, p.pd_method, "gap_ref", "gap_meas", op.gap, "m",
+                               (_current_reference_output(design),), (), ("derivative filter state [m]",))
+    return Block(  # on the observer's estimates (pd_velocity_block)
+        name="gap", title=title + ", on the observer's estimates", dt=pd.dt, method=p.pd_method,
+        args=(("gap_ref", "m"), ("gap_est", "m"), ("vel_est", "m/s")),
+        signals=(Signal("r", "gap_ref", offset=op.gap, description="gap_ref - x0 [m]"),
+                 Signal("p", "gap_est", offset=op.gap, description="gap_est - x0 [m]"),
+                 Signal("v", "vel_est", description="estimated velocity [m/s]")),
+        outputs=(_current_reference_output(design),), A=pd.A, B=pd.B, C=pd.C, D=pd.D,
+        state_names=("filtered velocity [m/s]",), analysed=pd,
+    )
 
 
 def _zero_current(design, analysed, method) -> Block:
@@ -180,17 +212,11 @@ def _zero_current(design, analysed, method) -> Block:
 
 
 def zero_current_block(design) -> Block | None:
-    """Zero-current integrator of paper 000 Fig. 5 at the gap-loop sample time:
-    gap_corr = -K_r * integral(i_meas dt), added to the gap reference. It drives the absolute
-    coil current to 0 A (the analysis linearises at I_0; both agree when I_0 = 0). The correction
-    is clamped so that x0 + gap_corr stays inside actuator.gap_range."""
-    if design.zero_current is None:
-        return None
-    from levtune import cascade
-
-    g = design.gains
-    analysed = cascade.outer_blocks(g, g.gap_dt)[0][1]
-    return _zero_current(design, analysed, g.zero_current_method)
+    """Zero-current integrator of paper 000 Fig. 5 at the gap-loop sample time
+    (``cascade_blocks``): gap_corr = -K_r * integral(i_meas dt), added to the gap reference. It
+    drives the absolute coil current to 0 A (the analysis linearises at I_0; both agree when
+    I_0 = 0). The correction is clamped so that x0 + gap_corr stays inside actuator.gap_range."""
+    return cascade_blocks(design).get("zero_current")
 
 
 def _observer_block(design, analysed, method) -> Block:
@@ -208,31 +234,23 @@ def _observer_block(design, analysed, method) -> Block:
     )
 
 
-def _cascade_thesis_blocks(design, p) -> dict[str, Block]:
-    """CDM cascade: the blocks of ``thesis_loops.gap_controller`` (the analysed objects)."""
+def cascade_blocks(design) -> dict[str, Block]:
+    """A cascade's controllers: the blocks of ``thesis_loops.gap_controller`` (the analysed
+    objects): the current PI, the observer, the gap law (oscillator PID or CDM PD), the
+    zero-current integrator and the DOB with its compensation, those the design has."""
     from levtune.thesis_loops import gap_controller
 
+    p = design.thesis_loop
     ctrl, _, _ = gap_controller(p, p.dt)
     by_input = {b.inputs[0].split(".")[0]: b for b in ctrl}
     op = design.operating_point
     out = {"current": current_block(design)}
     if "obs" in by_input:
         out["observer"] = _observer_block(design, by_input["obs"], p.observer_method)
-    pd = by_input["pd"]
-    title = "air-gap loop: CDM PD, approximate derivative (thesis Eq. 3.2)"
-    if pd.inputs == ("pd.ref", "pd.meas"):
-        out["gap"] = _ref_meas_block("gap", title, pd, p.pd_method, "gap_ref", "gap_meas", op.gap, "m",
-                                     (_current_reference_output(design),), (), ("derivative filter state [m]",))
-    else:  # on the observer's estimates (pd_velocity_block)
-        out["gap"] = Block(
-            name="gap", title=title + ", on the observer's estimates", dt=pd.dt, method=p.pd_method,
-            args=(("gap_ref", "m"), ("gap_est", "m"), ("vel_est", "m/s")),
-            signals=(Signal("r", "gap_ref", offset=op.gap, description="gap_ref - x0 [m]"),
-                     Signal("p", "gap_est", offset=op.gap, description="gap_est - x0 [m]"),
-                     Signal("v", "vel_est", description="estimated velocity [m/s]")),
-            outputs=(_current_reference_output(design),), A=pd.A, B=pd.B, C=pd.C, D=pd.D,
-            state_names=("filtered velocity [m/s]",), analysed=pd,
-        )
+    if "pd" in by_input:
+        out["gap"] = _pd_block(design, p, by_input["pd"])
+    else:
+        out["gap"] = _pid_block(design, p, by_input["pid"])
     if "zc" in by_input:
         out["zero_current"] = _zero_current(design, by_input["zc"], p.zero_current_method)
     if "dob" in by_input:
@@ -310,19 +328,12 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
 
 def blocks(design) -> dict[str, Block]:
     """Every controller of a design, by name, in the order the header lists them."""
-    kind = getattr(design, "kind", "paper-cascade")
-    if kind == "paper-cascade":
-        out = {"current": current_block(design), "gap": gap_block(design)}
-        zc = zero_current_block(design)
-        if zc is not None:
-            out["zero_current"] = zc
-        return out
     p = design.thesis_loop
-    if kind == "cdm-cascade":
-        return _cascade_thesis_blocks(design, p)
-    if kind in ("state-feedback", "zero-power"):
+    if p.kind in ("paper-cascade", "cdm-cascade"):
+        return cascade_blocks(design)
+    if p.kind in ("state-feedback", "zero-power"):
         return _state_feedback_blocks(design, p)
-    raise ConfigError(f"levtune cannot export a {kind!r} design yet")
+    raise ConfigError(f"levtune cannot export a {p.kind!r} design yet")
 
 
 LOOPS = {"current": "current", "gap": "gap", "zero-current": "zero_current",

@@ -163,6 +163,11 @@ def design_json(d) -> dict:
                                             d.kc_stability_interval_continuous),
         "warnings": list(d.warnings),
     }
+    from levtune.report_thesis import estimator_json
+
+    out.update(estimator_json(d))
+    if d.notes:
+        out["notes"] = list(d.notes)
     return jsonable(out)
 
 
@@ -219,8 +224,11 @@ def design_tables(d):
     t.add_row("K_PID", eng(pid.k_pid, "A/m"), "Eq. 38 (negative: negative feedback)")
     t.add_row("T_V", eng(pid.tv, "s"), "Eq. 28")
     t.add_row("T_N", eng(pid.tn, "s"), f"{d.config.gap_loop.tn_over_tv:g} T_V")
-    t.add_row("T_f", eng(pid.tv / gap.derivative_filter_n, "s"),
-              f"T_V/{gap.derivative_filter_n:g}, derivative on {gap.derivative_on}")
+    if d.observer is None:
+        t.add_row("T_f", eng(pid.tv / gap.derivative_filter_n, "s"),
+                  f"T_V/{gap.derivative_filter_n:g}, derivative on {gap.derivative_on}")
+    else:
+        t.add_row("derivative path", "observer", "K_PID T_V × the observer's velocity estimate (no T_f)")
     t.add_row("sample time", eng(gap.sample_time, "s"), "")
     t.add_row("target oscillator ζ", f"{pid.target_zeta:.4f}", "Eq. 35 — target, NOT a closed-loop pole")
     t.add_row("target oscillator f0", eng(pid.target_f0, "Hz"), "Eq. 33 — target")
@@ -237,6 +245,9 @@ def design_tables(d):
         t.add_row("settles at", eng(op.zero_current_gap, "m"), "zero-current gap")
         tables.append(t)
 
+    from levtune.report_thesis import estimator_tables
+
+    tables += estimator_tables(d)
     t = Table(title="Closed loop — model (c) as run decides", title_justify="left")
     t.add_column("")
     for name in ("(a) paper, ideal", "(b) continuous", "(c) as run"):

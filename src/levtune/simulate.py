@@ -253,10 +253,7 @@ def linear_gap_step(design, step_gap: float, duration: float | None = None) -> L
     m = oversampling(design)
     op = design.operating_point
     g = reference.cascade_gains(design)
-    if design.gains is not None:
-        blocks, wiring, command = cascade.as_run_blocks(design.gains)
-    else:
-        blocks, wiring, command = thesis_loops.as_run_blocks(design.thesis_loop)
+    blocks, wiring, command = thesis_loops.as_run_blocks(design.thesis_loop)
     external = external_signals(blocks, wiring)
     produced = {name for b in blocks for name in b.outputs}
     if g is not None:

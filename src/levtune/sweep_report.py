@@ -2,7 +2,7 @@
 Eq. (40), the table's boundaries, and its output (rich tables, streamed JSON and CSV).
 
 The Eq. (40) columns come from :func:`levtune.sweep.sweep_eq40` (closed-form roots, vectorised).
-The as-run columns come from the foundation's model (c), ``cascade.as_run_model``:
+The as-run columns come from the foundation's model (c), ``thesis_loops.as_run_model``:
 
 * held timing (default): T_N, T_V stay at the configured design, so K_PID is proportional to
   (K_c - 1) (Eq. 38 with c = K_c k_delta) and the as-run poles at K_c are
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune import cascade
+from levtune import thesis_loops
 from levtune.errors import ConfigError
 from levtune.gap import eq40_stability_limit_retuned, oscillator_pid
 from levtune.lti import poles_to_s
@@ -227,12 +227,18 @@ class Sweeper:
     def model(self):
         """The design's as-run LoopModel (c)."""
         if self._model is None:
-            self._model = cascade.as_run_model(self.design.gains)
+            self._model = thesis_loops.as_run_model(self.design.thesis_loop)
         return self._model
+
+    @property
+    def rebuilds(self) -> bool:
+        """Whether the as-run loop is rebuilt per K_c: retuned timing, or a DOB, which reads the
+        applied command, so that scaling K_PID is not scaling the loop gain at the break."""
+        return self.retune or self.design.thesis_loop.dob is not None
 
     def as_run_available(self, rows: int) -> bool:
         """Whether as-run columns are computed for a table of ``rows`` rows."""
-        return not self.retune or rows <= RETUNE_AS_RUN_MAX
+        return not self.rebuilds or rows <= RETUNE_AS_RUN_MAX
 
     # -- Eq. (40) -------------------------------------------------------------------------
 
@@ -246,15 +252,15 @@ class Sweeper:
         n = len(table)
         n_states = self.model.closed_poles(np.array([1.0])).shape[-1]
         out = np.full((n, n_states), np.nan + 0j)
-        if not self.retune:
+        if not self.rebuilds:
             k = (table.kc - 1.0) / (self.kc_design - 1.0)
             for begin in range(0, n, AS_RUN_CHUNK):
                 part = k[begin:begin + AS_RUN_CHUNK]
                 ok = np.isfinite(part)
                 out[begin:begin + part.size][ok] = self.model.closed_poles(part[ok])
             return out
-        # Retuned: T_V, T_N differ per row, so the sampled loop is rebuilt per distinct K_c
-        # (bounded by RETUNE_AS_RUN_MAX; no design for K_c <= 2).
+        # Retuned (T_V, T_N differ per row) or with a DOB: the sampled loop is rebuilt per
+        # distinct K_c (bounded by RETUNE_AS_RUN_MAX; no design for K_c <= 2).
         kc_unique, first, inverse = np.unique(table.kc, return_index=True, return_inverse=True)
         poles = np.full((kc_unique.size, n_states), np.nan + 0j)
         for j, i in enumerate(first):
@@ -265,7 +271,7 @@ class Sweeper:
 
     def _retuned_model(self, k_pid, tv, tn):
         gains = dataclasses.replace(self.design.gains, k_pid=float(k_pid), tv=float(tv), tn=float(tn))
-        return cascade.as_run_model(gains)
+        return thesis_loops.as_run_model(dataclasses.replace(self.design.thesis_loop, cascade=gains))
 
     def _retuned_stable(self, kc) -> np.ndarray:
         """As-run stability of the design retuned at each K_c (bool, shape of kc)."""

@@ -29,7 +29,7 @@ from levtune.lti import ss
 from levtune.loops import LoopAnalysis, analyse, stable_at, stable_intervals
 from levtune.observer import disturbance_observer, luenberger_observer
 from levtune.statefeedback import three_state_feedback, zero_power_feedback
-from levtune.thesis_loops import ThesisLoop, as_run_model, continuous_model, ideal_model, q_bandwidth
+from levtune.thesis_loops import CASCADES, ThesisLoop, as_run_model, continuous_model, ideal_model, q_bandwidth
 
 CURRENT_LOOP_MIN_PHASE_MARGIN = 45.0
 """Phase margin [deg] below which a CDM current loop is called lightly damped as run."""
@@ -414,7 +414,7 @@ class _Parts:
     loop: ThesisLoop
 
 
-def _assemble(config: Config) -> _Parts:
+def assemble(config: Config) -> _Parts:
     """Operating point, every loop's design and the ThesisLoop the models are built from."""
     kind = design_kind(config)
     check_structure(config, kind)
@@ -423,7 +423,12 @@ def _assemble(config: Config) -> _Parts:
     cur = gap = sf = zp = obs = None
     zc = dsg._zero_current_design(config, op)
     gains = None
-    if kind == "cdm-cascade":
+    if kind == "paper-cascade":
+        cur = dsg.current_loop_design(config, op)
+        gap = dsg.gap_loop_design(config, op)
+        gains = dsg.cascade_gains(config, op, cur, gap)
+        dt = gap.sample_time
+    elif kind == "cdm-cascade":
         cur = dsg.current_loop_design(config, op)
         gap = _pd_design(config, op)
         gains = _cascade_gains(config, op, cur, gap)
@@ -436,7 +441,7 @@ def _assemble(config: Config) -> _Parts:
         dt = zp.sample_time
     if cur is not None and cur.cdm is not None:
         cdm["current_loop"] = cur.cdm
-    if gap is not None:
+    if gap is not None and gap.cdm is not None:
         cdm["gap_loop"] = gap.cdm
     observer_block = dob_block = dob = None
     if config.observer is not None:
@@ -461,10 +466,10 @@ def _assemble(config: Config) -> _Parts:
 def design(config: Config, *, reference_models: bool = True, allow_unstable: bool = False) -> dsg.Design:
     """Run the pipeline on a config whose controller is a thesis design (see design.design;
     allow_unstable=True turns the as-run refusals into warnings, as there)."""
-    parts = _assemble(config)
+    parts = assemble(config)
     kind, op, cur, gap, sf, zp, obs = (parts.kind, parts.op, parts.cur, parts.gap, parts.sf,
                                        parts.zp, parts.obs)
-    dob, zc, gains, cdm, loop, dt = parts.dob, parts.zc, parts.gains, parts.cdm, parts.loop, parts.loop.dt
+    zc, gains, cdm, loop = parts.zc, parts.gains, parts.cdm, parts.loop
     warnings = list(dsg._operating_point_checks(config, op))
     notes = list(_operating_point_notes(config, op, kind))
     warnings += _rule_warnings(config, kind, cur, gap, zp, cdm)
@@ -485,7 +490,7 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
     as_run = analyse(as_run_model(loop))
     if not as_run.stable:
         key = _culprit(config, kind, loop)
-        message = _unstable_message(config, kind, loop, as_run, key)
+        message = unstable_message(config, kind, loop, as_run, key)
         if not allow_unstable:
             raise UnstableDesignError(message, key=key)
         warnings.append(f"UNSTABLE as run: {message}")
@@ -494,14 +499,7 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
     message = dsg.marginal_warning(as_run, ideal, "idealised CDM design model")
     if message:
         warnings.append(message)
-    dob_design = None
-    if dob is not None:
-        without = analyse(as_run_model(loop.without("dob")))
-        dob_design = DOBDesign(
-            config.dob.tau, tuple(map(float, dob.q_num)), tuple(map(float, dob.q_den)),
-            tuple(map(float, dob.qinv_num)), tuple(map(float, dob.qinv_den)), dob.poles,
-            q_bandwidth(dob.q_den), dt, config.dob.discretization, without,
-        )
+    dob_design = dob_result(config, parts)
     if zp is not None and zp.ke_override:
         notes.append(f"zero_power.ke = {zp.ke:g} V/(A s) applied (override); the Sec. 5.3 formula "
                      f"gives {zp.ke_formula:.4g} (ERRATA 001-4); k1, k2, k3 stay the CDM design")
@@ -515,6 +513,19 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
         kc_stability_interval_continuous=nan2, gains=None, warnings=tuple(warnings),
         kind=kind, state_feedback=sf, zero_power=zp, observer=obs, dob=dob_design, cdm=cdm,
         notes=tuple(notes), thesis_loop=loop,
+    )
+
+
+def dob_result(config: Config, parts: _Parts) -> DOBDesign | None:
+    """The DOB's design with the as-run loop it is taken out of (its effect), or None."""
+    dob = parts.dob
+    if dob is None:
+        return None
+    without = analyse(as_run_model(parts.loop.without("dob")))
+    return DOBDesign(
+        config.dob.tau, tuple(map(float, dob.q_num)), tuple(map(float, dob.q_den)),
+        tuple(map(float, dob.qinv_num)), tuple(map(float, dob.qinv_den)), dob.poles,
+        q_bandwidth(dob.q_den), parts.loop.dt, config.dob.discretization, without,
     )
 
 
@@ -532,19 +543,18 @@ def _cascade_gains(config, op, cur, gap) -> cascade.CascadeGains:
 
 
 def check_structure(config: Config, kind: str):
-    """Observer / DOB / zero-current sections on designs without what they need."""
-    if config.observer is not None and kind == "paper-cascade":
+    """Observer / DOB sections on designs without what they need."""
+    if config.observer is not None and kind == "paper-cascade" and config.gap_loop.derivative_on == "error":
         raise ConfigError(
-            "the observer estimates dx and dx' for the CDM PD, state-feedback and zero-power loops; "
-            'the oscillator PID of "oscillator-pid" reads the measured gap only; remove [observer] '
-            'or use gap_loop method "cdm-pd"', key="observer")
-    if config.dob is not None and kind != "cdm-cascade":
-        what = ("commands the coil voltage, so there is no current command u for the DOB to "
-                "compensate (u = u_c - d_hat on the nominal plant G_po = X/I)"
-                if kind in ("state-feedback", "zero-power") else
-                "is the paper cascade, for which levtune has no DOB model")
-        raise ConfigError(f"[dob] needs a cascade whose gap controller commands the current "
-                          f'(gap_loop method "cdm-pd"); this design {what}', key="dob")
+            "with [observer] the oscillator PID's derivative path reads the observer's velocity "
+            "estimate, which is the derivative of the measured gap, not of the error; set "
+            'gap_loop.derivative_on = "measurement" or remove [observer]', key="gap_loop.derivative_on")
+    if config.dob is not None and kind not in CASCADES:
+        raise ConfigError(
+            "[dob] needs a cascade whose gap controller commands the current (gap_loop method "
+            '"oscillator-pid" or "cdm-pd"); this design commands the coil voltage, so there is no '
+            "current command u for the DOB to compensate (u = u_c - d_hat on the nominal plant "
+            "G_po = X/I)", key="dob")
 
 
 def _operating_point_notes(config: Config, op, kind: str):
@@ -560,6 +570,11 @@ def _operating_point_notes(config: Config, op, kind: str):
         if a.model == "linearized":
             yield ("model \"linearized\": k_i, k_x, L0 are taken as the zero-power point's; levtune "
                    "cannot check the force balance")
+
+
+def rule_warnings(config: Config, parts: _Parts) -> list[str]:
+    """The thesis's bandwidth rules and CDM stability limits for the parts of ``parts``."""
+    return _rule_warnings(config, parts.kind, parts.cur, parts.gap, parts.zp, parts.cdm)
 
 
 def _rule_warnings(config: Config, kind, cur, gap, zp, cdm):
@@ -624,7 +639,7 @@ def _current_damping_warning(config: Config, cur, analysis: LoopAnalysis):
             "and one sample of delay"]
 
 
-def _stable(loop: ThesisLoop) -> bool:
+def stable_loop(loop: ThesisLoop) -> bool:
     """Whether the as-run loop is stable at nominal gain (eigenvalues only, no margins)."""
     return bool(stable_at(as_run_model(loop), [1.0])[0])
 
@@ -632,9 +647,9 @@ def _stable(loop: ThesisLoop) -> bool:
 def _culprit(config: Config, kind: str, loop: ThesisLoop) -> str:
     """The key most responsible for an as-run instability: the DOB or observer when the loop
     is stable without it, the integral-gain override, else the loop's tau."""
-    if loop.dob is not None and _stable(loop.without("dob")):
+    if loop.dob is not None and stable_loop(loop.without("dob")):
         return "dob.tau"
-    if loop.observer is not None and _stable(loop.without("observer")):
+    if loop.observer is not None and stable_loop(loop.without("observer")):
         return "observer.tau"
     cur = config.current_loop
     if (kind == "cdm-cascade" and cur.method == "cdm" and cur.applied_kp is None
@@ -645,15 +660,15 @@ def _culprit(config: Config, kind: str, loop: ThesisLoop) -> str:
         if z.ke is not None:
             formula = zero_power_feedback(loop.mass, loop.k_i, loop.k_x, loop.inductance,
                                           loop.resistance, z.tau, _gammas(z, 4)).k_e_formula
-            if _stable(replace(loop, ke=float(formula))):
+            if stable_loop(replace(loop, ke=float(formula))):
                 return "zero_power.ke"
         return "zero_power.tau"
     return "gap_loop.tau"
 
 
-def _unstable_message(config: Config, kind: str, loop: ThesisLoop, as_run: LoopAnalysis, key: str) -> str:
+def unstable_message(config: Config, kind: str, loop: ThesisLoop, as_run: LoopAnalysis, key: str) -> str:
     worst = float(np.max(np.abs(as_run.poles_z)))
-    if kind == "cdm-cascade":
+    if kind in CASCADES:
         timing = (f"the sampled cascade (gap loop {config.gap_loop.sample_time:g} s, current loop "
                   f"{config.current_loop.sample_time:g} s, one sample of delay each)")
     else:
@@ -698,10 +713,10 @@ def stable_tau_intervals(config: Config, key: str, span: float = 5.0, points: in
     def stable(tau: float) -> bool:
         changed = getattr(config, section).model_copy(update={name: float(tau)})
         try:
-            parts = _assemble(config.model_copy(update={section: changed}))
+            parts = assemble(config.model_copy(update={section: changed}))
             if parts.gains is not None and not analyse_stable_current(parts.gains):
                 return False
-            return _stable(parts.loop)
+            return stable_loop(parts.loop)
         except ConfigError:
             return False
 

@@ -35,9 +35,11 @@ from levtune.loops import LoopModel, polynomial_loop, state_space_loop
 class ThesisLoop:
     """What the thesis loop models need (SI).
 
-    kind: "cdm-cascade" (PD behind a current loop), "state-feedback" or "zero-power".
+    kind: "paper-cascade" (the oscillator PID behind a current loop), "cdm-cascade" (the CDM PD
+    behind one), "state-feedback" or "zero-power".
     dt: sample period of the outer loop (gap loop / zero-power loop) [s].
-    cascade: the current loop and timing (CascadeGains; its PID fields unused) for "cdm-cascade".
+    cascade: the current loop and timing (CascadeGains) of a cascade; its PID fields are the gap
+    law when ``pd`` is None (the paper cascade), else unused.
     pd: (k_P [A/m], k_D [A s/m], tau_D [s], k_ref [A/m]); gain: (k1 [V/m], k2 [V s/m], k3 [V/A]);
     k_ref: the state feedback's set-point gain [V/m] (thesis Eq. 3.14; the zero-power loop has no
     set point); ke: integral gain [V/(A s)] of the zero-power loop. observer, dob: their continuous blocks
@@ -65,6 +67,9 @@ class ThesisLoop:
     dob_method: str = "tustin"
     zero_current_gain: float = 0.0
     zero_current_method: str = "tustin"
+    law: StateSpace | None = None
+    """law: a discrete block at ``dt`` run in place of the designed gap law of a cascade (the
+    CMSIS arm_pid variant, the PID with quantised coefficients), same inputs and output."""
 
     def without(self, *parts: str) -> "ThesisLoop":
         """The same loop with "observer", "dob" and/or "ke" (the override) taken out."""
@@ -88,21 +93,24 @@ def gap_controller(p: ThesisLoop, dt: float):
     compensation, discrete at ``dt`` (continuous when dt = 0). Reads gap, current, gap_ref and
     i_applied (the command the plant receives); returns (blocks, wiring, command signal). The
     analysis (models (b), (c)) and the exported blocks (``reference``) are built from it."""
-    k_p, k_d, tau_d, k_ref = p.pd
+    law, name = _gap_law(p, dt), "pd" if p.pd is not None else "pid"
     wiring = {}
     if p.observer is not None:
-        blocks = [dsc.sampled(p.observer, dt, p.observer_method),
-                  dsc.sampled(dsc.pd_velocity_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
+        blocks = [dsc.sampled(p.observer, dt, p.observer_method), law]
         wiring.update({"obs.i": [(1.0, "current")], "obs.y": [(1.0, "gap")],
-                       "pd.pos": [(1.0, "x_hat")], "pd.vel": [(1.0, "v_hat")]})
+                       f"{name}.vel": [(1.0, "v_hat")]})
+        if p.pd is not None:
+            wiring["pd.pos"] = [(1.0, "x_hat")]
+        else:  # the oscillator PID: P and I on the measured gap, D on the estimated velocity
+            wiring["pid.meas"] = [(1.0, "gap")]
     else:
-        blocks = [dsc.sampled(dsc.pd_block(k_p, k_d, tau_d, k_ref), dt, p.pd_method)]
-        wiring["pd.meas"] = [(1.0, "gap")]
-    wiring["pd.ref"] = [(1.0, "gap_ref")]
+        blocks = [law]
+        wiring[f"{name}.meas"] = [(1.0, "gap")]
+    wiring[f"{name}.ref"] = [(1.0, "gap_ref")]
     if p.zero_current_gain:
         blocks.append(dsc.sampled(dsc.zero_current_block(p.zero_current_gain), dt, p.zero_current_method))
         wiring["zc.in"] = [(1.0, "current")]
-        wiring["pd.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
+        wiring[f"{name}.ref"] = [(1.0, "gap_ref"), (1.0, "gap_corr")]
     command = "i_ref"
     if p.dob is not None:
         blocks += [dsc.sampled(p.dob, dt, p.dob_method),
@@ -111,6 +119,24 @@ def gap_controller(p: ThesisLoop, dt: float):
                        "comp.uc": [(1.0, "i_ref")], "comp.d": [(1.0, "d_hat")]})
         command = "i_comp"
     return blocks, wiring, command
+
+
+def _gap_law(p: ThesisLoop, dt: float) -> StateSpace:
+    """The cascade's gap law at ``dt``: the CDM PD (``pd``; on the observer's estimates when
+    there is one) or the oscillator PID of ``cascade`` (paper 000 Eq. 37; with an observer its
+    derivative path reads the estimated velocity, ``dsc.pid_velocity_block``)."""
+    if p.law is not None and dt:
+        return p.law
+    if p.pd is not None:
+        k_p, k_d, tau_d, k_ref = p.pd
+        block = (dsc.pd_velocity_block if p.observer is not None else dsc.pd_block)(k_p, k_d, tau_d, k_ref)
+        return dsc.sampled(block, dt, p.pd_method)
+    g = p.cascade
+    if p.observer is not None:
+        block = dsc.pid_velocity_block(g.k_pid, g.tn, g.tv)
+    else:
+        block = dsc.pid_block(g.k_pid, g.tn, g.tv, g.filter_n, g.derivative_on)
+    return dsc.sampled(block, dt, g.gap_method)
 
 
 def _cascade_blocks(p: ThesisLoop, discrete: bool):
@@ -127,6 +153,10 @@ def _cascade_blocks(p: ThesisLoop, discrete: bool):
     ctrl_blocks, wiring, command = gap_controller(p, dt)
     wiring["apply.in"] = [(1.0, command)]
     wiring["inner.i_cmd"] = [(1.0, "i_applied")]
+    # The block order only permutes the states; it is kept as each kind had it before the two
+    # cascades shared this assembly, so their figures stay the same to the last bit.
+    if p.kind == "paper-cascade":
+        return [inner, *ctrl_blocks, hold], wiring, command
     return [inner, hold, *ctrl_blocks], wiring, command
 
 
@@ -181,8 +211,12 @@ def _state_feedback_blocks(p: ThesisLoop, discrete: bool, with_observer: bool = 
     return [plant, hold, *ctrl], wiring, "v"
 
 
+CASCADES = ("paper-cascade", "cdm-cascade")
+"""Kinds whose gap controller commands the current of an inner current loop."""
+
+
 def _blocks(p: ThesisLoop, discrete: bool, with_observer: bool = True):
-    if p.kind == "cdm-cascade":
+    if p.kind in CASCADES:
         return _cascade_blocks(p, discrete)
     return _state_feedback_blocks(p, discrete, with_observer)
 
@@ -197,12 +231,15 @@ def as_run_blocks(p: ThesisLoop):
 
 def _model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
     blocks, wiring, command = _blocks(p, discrete, with_observer)
-    noise = _noise_gain(blocks[2:], wiring, command, blocks[0].dt)
+    controllers = [b for b in blocks[1:] if "apply.in" not in b.inputs]
+    noise = _noise_gain(controllers, wiring, command, blocks[0].dt)
     return state_space_loop(name, blocks, wiring, command, "apply.in", noise)
 
 
 def ideal_model(p: ThesisLoop) -> LoopModel:
     """Model (a), the thesis's design model (see module docstring)."""
+    if p.kind == "paper-cascade":
+        return cascade.paper_model(p.cascade)
     if p.kind == "cdm-cascade":
         k_p, k_d, tau_d, _ = p.pd
         # L(s) = PD(s) G(s), G = -k_i/(m s^2 + k_x), PD = (k_P (tau_D s + 1) + k_D s)/(tau_D s + 1);
@@ -218,9 +255,17 @@ def continuous_model(p: ThesisLoop) -> LoopModel:
     return _model(p, "continuous", discrete=False)
 
 
-def as_run_model(p: ThesisLoop) -> LoopModel:
+def as_run_model(p: ThesisLoop, name: str = "as-run") -> LoopModel:
     """Model (c), sampled as the MCU runs it (see module docstring). It decides every verdict."""
-    return _model(p, "as-run", discrete=True)
+    return _model(p, name, discrete=True)
+
+
+def paper_loop(g: cascade.CascadeGains, **parts) -> ThesisLoop:
+    """The paper cascade of ``g`` (oscillator PID, zero-current loop of g.zero_current_gain)
+    with optional ``parts`` (observer, dob, law and their methods)."""
+    return ThesisLoop(kind="paper-cascade", mass=g.mass, k_i=g.k_i, k_x=g.k_x, inductance=g.inductance,
+                      resistance=g.resistance, dt=g.gap_dt, cascade=g, zero_current_gain=g.zero_current_gain,
+                      zero_current_method=g.zero_current_method, **parts)
 
 
 def q_bandwidth(q_den) -> float:
