@@ -4,7 +4,6 @@ tables and headers byte for byte; design --json may only add keys."""
 from __future__ import annotations
 
 import json
-import os
 
 import pytest
 
