@@ -28,8 +28,10 @@ class LoopModel:
     """A closed loop reduced to what the analysis needs (see module docstring).
 
     closed_poles(k): poles for each gain factor in the 1-D array k, shape (len(k), n) (z-plane
-    when dt > 0). loop_gain(w): L at angular frequencies w [rad/s]. noise_gain: |controller| from
-    gap measurement to current reference at high frequency (Nyquist when sampled) [A/m].
+    when dt > 0); closed_poles(0) are the open-loop poles. loop_gain(w): L at angular frequencies
+    w [rad/s]. noise_gain: |controller| from gap measurement to current reference at high
+    frequency (Nyquist when sampled) [A/m]. zeros: the finite zeros of L (z-plane when dt > 0),
+    which with the poles place the frequency grid; None where unknown.
     """
 
     name: str
@@ -37,6 +39,7 @@ class LoopModel:
     closed_poles: Callable[[np.ndarray], np.ndarray]
     loop_gain: Callable[[np.ndarray], np.ndarray]
     noise_gain: float
+    zeros: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -85,18 +88,46 @@ def state_space_loop(name, blocks, wiring, break_signal, consumer, noise_gain) -
     open_wiring[consumer] = [(1.0, "brk")]
     references = [name for name in external_signals(blocks, open_wiring) if name != "brk"]
     opened = interconnect(blocks, open_wiring, ["brk", *references], [break_signal])
-    A, B, C, D = opened.A, opened.B[:, 0], opened.C[0], opened.D[0, 0]
-    response = frequency_response_function(opened)
+    # the path brk -> break_signal is -L (the consumer reads +i_ref, the loop closes negatively)
+    loop = StateSpace(opened.A, opened.B[:, :1], -opened.C[:1], -opened.D[:1, :1], opened.dt)
+    return lti_loop(name, loop, noise_gain)
+
+
+def lti_loop(name, loop: StateSpace, noise_gain=np.nan) -> LoopModel:
+    """A LoopModel from a SISO state space of the loop gain L = C (pI - A)^-1 B + D itself
+    (p = s, or z when sampled). Negative feedback u = -k y: the closed-loop poles are the
+    eigenvalues of A - k/(1 + k D) B C."""
+    A, B, C, D = loop.A, loop.B[:, 0], loop.C[0], loop.D[0, 0]
 
     def closed_poles(k):
         k = np.atleast_1d(np.asarray(k, dtype=float))
-        gain = (k / (1.0 - k * D))[:, None, None]
-        return np.linalg.eigvals(A + gain * np.outer(B, C))
+        gain = (k / (1.0 + k * D))[:, None, None]
+        return np.linalg.eigvals(A - gain * np.outer(B, C))
 
-    def loop_gain(omega):
-        return -response(omega)
+    return LoopModel(name, loop.dt, closed_poles, frequency_response_function(loop), noise_gain,
+                     siso_zeros(A, B, C, D))
 
-    return LoopModel(name, opened.dt, closed_poles, loop_gain, noise_gain)
+
+def siso_zeros(A, b, c, d, rtol=1e-12) -> np.ndarray:
+    """Finite zeros of c (pI - A)^-1 b + d: the eigenvalues of A - b c / d when d != 0; else of
+    the zero dynamics, A - b c A^r / (c A^(r-1) b) restricted to its invariant subspace
+    ker [c; c A; ...; c A^(r-1)] (r the relative degree, the first Markov parameter c A^(r-1) b
+    that is nonzero relative to |c A^(r-1)| |b|; Isidori, Nonlinear Control Systems, 3rd ed.,
+    Sec. 4.3, in its linear case). Empty for L = 0."""
+    A, b, c = np.asarray(A, float), np.asarray(b, float), np.asarray(c, float)
+    n = A.shape[0]
+    if d != 0.0:
+        return np.linalg.eigvals(A - np.outer(b, c) / d) if n else np.zeros(0, complex)
+    rows, row = [], c
+    for r in range(1, n + 1):
+        rows.append(row)
+        markov = row @ b
+        if abs(markov) > rtol * np.linalg.norm(row) * np.linalg.norm(b):
+            dynamics = A - np.outer(b, row @ A) / markov
+            kernel = np.linalg.svd(np.array(rows))[2][r:].T  # orthonormal basis of ker
+            return np.linalg.eigvals(kernel.T @ dynamics @ kernel) if r < n else np.zeros(0, complex)
+        row = row @ A
+    return np.zeros(0, complex)
 
 
 def polynomial_loop(name, num, den, noise_gain) -> LoopModel:
@@ -112,7 +143,8 @@ def polynomial_loop(name, num, den, noise_gain) -> LoopModel:
         s = 1j * np.asarray(omega, float)
         return np.polyval(num, s) / np.polyval(den, s)
 
-    return LoopModel(name, 0.0, closed_poles, loop_gain, noise_gain)
+    zeros = np.roots(num) if np.any(num) else np.zeros(0, complex)
+    return LoopModel(name, 0.0, closed_poles, loop_gain, noise_gain, zeros)
 
 
 def polynomial_roots(coeffs) -> np.ndarray:
@@ -136,9 +168,9 @@ def analyse(model: LoopModel) -> LoopAnalysis:
     order = _pole_order(poles_to_s(poles_raw, model.dt))
     poles_raw = poles_raw[order]
     poles = poles_to_s(poles_raw, model.dt)
-    omega = _frequency_grid(model.dt)
-    L = model.loop_gain(omega)
     if stable:
+        omega = loop_frequency_grid(model, poles_raw)
+        L = model.loop_gain(omega)
         lower, upper = gain_interval(model)
         pm, wc, dm = _phase_margin(model, omega, L)
         ms, ms_w = _peak_sensitivity(model, omega, L)
@@ -148,12 +180,20 @@ def analyse(model: LoopModel) -> LoopAnalysis:
         model=model.name, dt=model.dt, stable=stable, poles=poles,
         poles_z=poles_raw if model.dt else None, dominant=dominant_mode(poles),
         phase_margin_deg=pm, crossover=wc,
-        gain_margin_lower_db=-20 * np.log10(lower) if lower > 0 else np.inf,
+        gain_margin_lower_db=_lower_margin_db(lower),
         gain_margin_upper_db=20 * np.log10(upper),
         gain_interval=(lower, upper), delay_margin_s=dm,
         peak_sensitivity=ms, peak_sensitivity_freq=ms_w, iso14839_zone=iso14839_zone(ms),
         noise_gain=model.noise_gain,
     )
+
+
+def _lower_margin_db(lower) -> float:
+    """-20 log10(k_lo) [dB]: inf when no gain reduction destabilises (k_lo = 0), NaN when the
+    loop is unstable (k_lo NaN)."""
+    if np.isnan(lower):
+        return np.nan
+    return -20 * np.log10(lower) if lower > 0 else np.inf
 
 
 def iso14839_zone(peak_sensitivity) -> str:
@@ -195,8 +235,9 @@ def stable_at(model: LoopModel, k) -> np.ndarray:
 
 def closed_loop_bandwidth(sys: StateSpace, dc_gain: float = 1.0) -> float:
     """First frequency where |T| falls below |T(0)|/sqrt(2) [rad/s]; NaN if it never does."""
-    omega = _frequency_grid(sys.dt)
     response = frequency_response_function(sys)
+    roots = np.concatenate([sys.poles(), siso_zeros(sys.A, sys.B[:, 0], sys.C[0], sys.D[0, 0])])
+    omega = frequency_grid(sys.dt, roots, response)
     magnitude = np.abs(response(omega))
     below = np.flatnonzero(magnitude < abs(dc_gain) / np.sqrt(2))
     if not below.size:
@@ -291,9 +332,63 @@ def _refine_edge(excess, bad, good, tol, max_iter=200):
     return float(good)
 
 
-def _frequency_grid(dt, points=3000):
-    top = np.pi / dt * (1 - 1e-9) if dt else 1e6
-    return np.geomspace(1e-2, top, points)
+def loop_frequency_grid(model: LoopModel, closed_poles=()) -> np.ndarray:
+    """The frequency grid of ``model`` [rad/s]: ``frequency_grid`` on its open-loop poles
+    (closed_poles(0)), its zeros and the given closed-loop poles (all z-plane when sampled)."""
+    roots = [model.closed_poles(np.array([0.0]))[0], np.asarray(closed_poles, complex)]
+    if model.zeros is not None:
+        roots.append(np.asarray(model.zeros, complex))
+    return frequency_grid(model.dt, np.concatenate(roots), model.loop_gain)
+
+
+def frequency_grid(dt, roots, loop_gain=None, per_decade=375, min_points=3000) -> np.ndarray:
+    """Log-spaced angular frequencies [rad/s] covering every feature of a loop gain: from two
+    decades below the smallest nonzero corner |p| of ``roots`` (poles and zeros, z-plane mapped to
+    s = ln z / dt when sampled) to two decades above the largest (continuous) or to Nyquist pi/dt
+    (sampled); widened to a crossover beyond them on the asymptote of ``loop_gain``
+    (``_asymptotic_span``). ``per_decade`` points a decade, at least ``min_points``."""
+    nyquist = np.pi / dt * (1 - 1e-9) if dt else np.inf
+    with np.errstate(invalid="ignore", divide="ignore"):  # z = 0: s = -inf, no corner
+        lo, hi = _corner_span(poles_to_s(roots, dt), nyquist)
+    if loop_gain is not None:
+        lo, hi = _asymptotic_span(loop_gain, lo, hi, nyquist)
+    points = max(min_points, int(np.ceil(per_decade * np.log10(hi / lo))))
+    return np.geomspace(lo, hi, points)
+
+
+def _corner_span(roots_s, nyquist, decades=2.0, rtol=1e-9):
+    """(lo, hi) [rad/s]: ``decades`` below the smallest and above the largest corner frequency
+    |s| of ``roots_s``, hi capped at ``nyquist``. Roots below rtol times the largest count as at
+    the origin (integrators, and their rounding); (1e-2, 1e2) when no corner is left."""
+    corners = np.abs(np.asarray(roots_s, complex))
+    corners = corners[np.isfinite(corners)]
+    corners = corners[corners > rtol * corners.max()] if corners.size else corners
+    if not corners.size:
+        lo, hi = 1e-2, 1e2
+    else:
+        lo, hi = corners.min() / 10**decades, corners.max() * 10**decades
+    hi = min(hi, nyquist)
+    return min(lo, hi / 10**decades), hi
+
+
+def _asymptotic_span(loop_gain, lo, hi, nyquist, decades=2.0):
+    """(lo, hi) widened, continuous-time Bode asymptotics: beyond the outermost corners |L| follows
+    c w^p (p the log-log slope over the outer decade), which reaches 1 at w |L(w)|^(-1/p); an end
+    that such a crossover lies beyond moves ``decades`` past it (never past ``nyquist``)."""
+    ends = {"lo": lo, "hi": hi}
+    for name, inward in (("lo", 10.0), ("hi", 0.1)):
+        end = ends[name]
+        with np.errstate(all="ignore"):
+            mag = np.abs(loop_gain(np.array([end, end * inward])))
+            slope = np.log(mag[1] / mag[0]) / np.log(inward)
+            crossing = end * mag[0] ** (-1.0 / slope)
+        if not (0 < crossing < np.inf and abs(slope) > 0.5):
+            continue
+        if name == "lo" and crossing < lo:
+            ends["lo"] = crossing / 10**decades
+        elif name == "hi" and crossing > hi:
+            ends["hi"] = min(crossing * 10**decades, nyquist)
+    return ends["lo"], ends["hi"]
 
 
 def _bisect_crossings(f, omega, values, rtol=1e-14, max_iter=100):
@@ -322,15 +417,36 @@ def _bisect_crossings(f, omega, values, rtol=1e-14, max_iter=100):
 
 
 def _phase_margin(model, omega, L):
-    """Smallest phase margin over all gain crossovers [deg], its crossover [rad/s], and the delay
-    margin = min over crossovers of PM/w_c [s]."""
+    """Phase margin [deg] and its crossover [rad/s], and the delay margin [s] (``_delay_margin``),
+    over all gain crossovers |L(j w_c)| = 1 (refined by ``_bisect_crossings``).
+
+    Phase margin: 180 deg + arg L(j w_c) wrapped to (-180, 180] deg, the one smallest in
+    magnitude (the rule of python-control's ``stability_margins``); inf without crossover.
+    """
     crossings = _bisect_crossings(lambda w: np.log(np.abs(model.loop_gain(w))), omega, np.log(np.abs(L)))
-    if crossings.size == 0:
-        return np.inf, np.nan, np.inf
     margins = np.angle(-model.loop_gain(crossings))  # 180 deg + arg L, wrapped to (-pi, pi]
-    i = int(np.argmin(margins))
-    delay = np.where(margins > 0, margins / crossings, 0.0)
-    return float(np.degrees(margins[i])), float(crossings[i]), float(np.min(delay))
+    delay = _delay_margin(model, crossings, margins, omega[-1])
+    if crossings.size == 0:
+        return np.inf, np.nan, delay
+    i = int(np.argmin(np.abs(margins)))
+    return float(np.degrees(margins[i])), float(crossings[i]), delay
+
+
+def _delay_margin(model, crossings, margins, top) -> float:
+    """The least delay T [s] for which L e^(-j w T) reaches -1: a delay only lags, so crossover
+    w_c gets there at T = ((180 deg + arg L(j w_c)) mod 360 deg) / w_c (a negative phase margin
+    after 360 deg + PM); the minimum over the crossovers, inf without one. Sampled loops: the
+    same continuous delay e^(-j w T) on the unit circle, in seconds.
+
+    A continuous loop with |L(j inf)| = |D| > 1 has delay margin 0: 1 + D e^(-sT) = 0 has roots
+    with Re s -> ln|D| / T > 0 for every T > 0 (the delayed loop is of neutral type); |L| at
+    1e6 times the grid's top stands in for |L(j inf)|.
+    """
+    if not model.dt and abs(model.loop_gain(np.array([1e6 * top]))[0]) > 1.0:
+        return 0.0
+    if crossings.size == 0:
+        return np.inf
+    return float(np.min(np.mod(margins, 2 * np.pi) / crossings))
 
 
 def _peak_sensitivity(model, omega, L):
