@@ -1,0 +1,171 @@
+"""``levtune.analyse``: levtune's loop figures for any SISO loop gain.
+
+The loop gain is turned into a state space and handed to the machinery the design commands use
+(``loops.lti_loop`` -> ``loops.analyse``: eigenvalue gain interval, gain crossovers refined by
+bisection, peak sensitivity), so an open-loop unstable plant gets both its lower and its upper
+gain margin, which python-control's ``stability_margins`` (one gain margin, the phase crossover
+nearest to 0 dB) does not report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from levtune import loops
+from levtune.lti import StateSpace, ss
+
+
+@dataclass(frozen=True)
+class LoopFigures:
+    """levtune's figures of the closed loop u = -k L y at k = 1 (negative unity feedback).
+
+    Margins are NaN when that closed loop is unstable (they are distances to a stability edge
+    the loop has already crossed).
+
+    Attributes
+    ----------
+    stable : bool
+        Whether the closed loop is stable (all poles in Re s < 0, or |z| < 1 when sampled).
+    dt : float
+        Sample period [s]; 0 for a continuous loop.
+    gain_margin_lower : float
+        Lower gain margin as a factor [-]: the gain factor k_min < 1 below which the loop is
+        unstable (python-control's gm when its gm < 1). 0 when no gain reduction destabilises.
+    gain_margin_upper : float
+        Upper gain margin as a factor [-]: the gain factor k_max > 1 above which the loop is
+        unstable. inf when no gain increase (up to 1e4) destabilises.
+    gain_margin_lower_db : float
+        -20 log10(gain_margin_lower) [dB], positive; inf when gain_margin_lower is 0.
+    gain_margin_upper_db : float
+        20 log10(gain_margin_upper) [dB], positive; inf when gain_margin_upper is inf.
+    phase_margin_deg : float
+        Phase margin [deg]: 180 deg + arg L at the gain crossover (|L| = 1) where it is smallest
+        in magnitude, in (-180, 180]; inf when |L| never crosses 1.
+    crossover_frequency : float
+        The gain crossover of phase_margin_deg [rad/s]; NaN without crossover.
+    delay_margin_s : float
+        Delay margin [s]: the least extra loop delay e^(-sT) that makes the loop unstable,
+        min over all gain crossovers of ((180 deg + arg L) mod 360 deg) / w_c in rad / (rad/s);
+        inf without crossover. Sampled loops: the same continuous delay, in seconds.
+    peak_sensitivity : float
+        Ms = max over w of |1 / (1 + L(jw))| [-] (1 / python-control's sm at its minimum).
+    peak_sensitivity_frequency : float
+        Where Ms is reached [rad/s].
+    iso14839_zone : str
+        ISO 14839-3 zone of Ms: "A" (< 3), "B" (< 4), "C" (< 5), "D" beyond; "" when unstable.
+    gain_interval : tuple of float
+        (k_min, k_max) [-]: the interval of gain factors around 1 for which k L is closed-loop
+        stable, each edge to relative 1e-10 (equal to the two gain margins as factors).
+    closed_loop_poles : numpy.ndarray
+        Closed-loop poles (complex), z-plane when sampled [-], else s-plane [rad/s]; slowest
+        first.
+    closed_loop_poles_s : numpy.ndarray
+        The same poles in the s-plane [rad/s] (ln z / dt when sampled).
+    """
+
+    stable: bool
+    dt: float
+    gain_margin_lower: float
+    gain_margin_upper: float
+    gain_margin_lower_db: float
+    gain_margin_upper_db: float
+    phase_margin_deg: float
+    crossover_frequency: float
+    delay_margin_s: float
+    peak_sensitivity: float
+    peak_sensitivity_frequency: float
+    iso14839_zone: str
+    gain_interval: tuple[float, float]
+    closed_loop_poles: np.ndarray
+    closed_loop_poles_s: np.ndarray
+
+
+def analyse(loop_gain) -> LoopFigures:
+    """Margins, delay margin, peak sensitivity and stable gain interval of a SISO loop gain L in
+    negative unity feedback (the closed loop 1 + k L, k = 1).
+
+    Parameters
+    ----------
+    loop_gain : python-control LTI, levtune.lti.StateSpace, or tuple
+        A python-control ``StateSpace`` or ``TransferFunction`` (continuous, or discrete with a
+        numeric dt), anything else with ``A, B, C, D`` (and ``dt``) or ``num, den`` (and ``dt``)
+        attributes, or a tuple ``(A, B, C, D)`` (continuous) / ``(A, B, C, D, dt)``.
+
+    Returns
+    -------
+    LoopFigures
+        The figures of ``loops.analyse`` on the loop (see ``LoopFigures``).
+    """
+    a = loops.analyse(loops.lti_loop("loop", as_state_space(loop_gain)))
+    lower, upper = float(a.gain_interval[0]), float(a.gain_interval[1])
+    return LoopFigures(
+        stable=bool(a.stable), dt=float(a.dt), gain_margin_lower=lower, gain_margin_upper=upper,
+        gain_margin_lower_db=float(a.gain_margin_lower_db), gain_margin_upper_db=float(a.gain_margin_upper_db),
+        phase_margin_deg=float(a.phase_margin_deg), crossover_frequency=float(a.crossover),
+        delay_margin_s=float(a.delay_margin_s), peak_sensitivity=float(a.peak_sensitivity),
+        peak_sensitivity_frequency=float(a.peak_sensitivity_freq), iso14839_zone=a.iso14839_zone,
+        gain_interval=(lower, upper), closed_loop_poles=a.poles if a.poles_z is None else a.poles_z,
+        closed_loop_poles_s=a.poles,
+    )
+
+
+def as_state_space(loop_gain) -> StateSpace:
+    """A SISO levtune StateSpace of ``loop_gain`` (see ``analyse``), by duck typing: python-control
+    is never imported here."""
+    if isinstance(loop_gain, tuple):
+        if len(loop_gain) not in (4, 5):
+            raise ValueError(f"a loop gain tuple is (A, B, C, D) or (A, B, C, D, dt), got {len(loop_gain)} items")
+        sys = ss(*loop_gain)
+    elif all(hasattr(loop_gain, name) for name in "ABCD"):
+        sys = ss(loop_gain.A, loop_gain.B, loop_gain.C, loop_gain.D, _sample_time(loop_gain))
+    elif hasattr(loop_gain, "num") and hasattr(loop_gain, "den"):
+        sys = _realise(_siso_poly(loop_gain.num), _siso_poly(loop_gain.den), _sample_time(loop_gain))
+    else:
+        raise TypeError(f"cannot read a loop gain from {type(loop_gain).__name__}: expected a state "
+                        "space or transfer function, or a tuple (A, B, C, D[, dt])")
+    if sys.D.shape != (1, 1):
+        raise ValueError(f"the loop gain must be SISO, got {sys.D.shape[0]} outputs x {sys.D.shape[1]} inputs")
+    if not sys.dt >= 0:
+        raise ValueError(f"sample time must be 0 (continuous) or positive, got {sys.dt}")
+    return sys
+
+
+def _sample_time(sys) -> float:
+    """dt of a python-control-like system [s]: 0 (or None, python-control's "either") for
+    continuous; True (discrete, period unspecified) is refused: the delay margin needs seconds."""
+    dt = getattr(sys, "dt", 0.0)
+    if dt is True:
+        raise ValueError("discrete loop gain without a sample time (dt=True): give dt in seconds")
+    return 0.0 if dt is None else float(dt)
+
+
+def _siso_poly(coefficients) -> np.ndarray:
+    """Coefficients (highest power first) of a SISO polynomial, given flat or nested as in
+    python-control's ``num[0][0]``."""
+    while isinstance(coefficients, (list, tuple)) and len(coefficients) == 1:
+        coefficients = coefficients[0]
+    poly = np.atleast_1d(np.asarray(coefficients, dtype=float))
+    if poly.ndim != 1:
+        raise ValueError("the loop gain must be SISO")
+    return np.trim_zeros(poly, "f") if np.any(poly) else np.zeros(1)
+
+
+def _realise(num, den, dt) -> StateSpace:
+    """Controllable canonical realisation of num/den (highest power first; the same in s or z):
+    L = d + c (pI - A)^-1 b with A the companion matrix of the monic den (as scipy.signal.tf2ss)."""
+    if not np.any(den):
+        raise ValueError("the loop gain's denominator is zero")
+    if num.size > den.size:
+        raise ValueError("the loop gain is improper (numerator degree above denominator degree)")
+    num, den = num / den[0], den / den[0]
+    num = np.concatenate([np.zeros(den.size - num.size), num])
+    n = den.size - 1
+    A = np.zeros((n, n))
+    if n:
+        A[0] = -den[1:]
+        A[np.arange(1, n), np.arange(n - 1)] = 1.0
+    b = np.eye(n)[:, :1]
+    c = (num[1:] - num[0] * den[1:])[None, :]
+    return ss(A, b, c, [[num[0]]], dt)
