@@ -1,0 +1,233 @@
+"""levtune.units: the minimal pint registry (units.txt) reads unit strings exactly as pint's
+default registry does, to the float bit; whatever it cannot read is left to the default
+registry, so accepted strings, values and error messages are what they were."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tomllib
+
+import pytest
+
+from conftest import ROOT
+from levtune import units
+
+
+@pytest.fixture(scope="module")
+def minimal():
+    return units._minimal_registry()
+
+
+@pytest.fixture(scope="module")
+def full():
+    return units._registry()
+
+
+def bits(value: float) -> str:
+    return float(value).hex()
+
+
+def reference(text: str, unit: str) -> float:
+    """The conversion as levtune did it before units.txt: pint's default registry only."""
+    return units._convert(units._registry(), text, unit)
+
+
+def schema_units() -> set[str]:
+    """Every unit a config field declares (json_schema_extra "unit"), plus the CLI's."""
+    from levtune.config import json_schema
+
+    found = set()
+
+    def walk(node):
+        if isinstance(node, dict):
+            if isinstance(node.get("unit"), str):
+                found.add(node["unit"])
+            for value in node.values():
+                walk(value)
+        elif isinstance(node, list):
+            for value in node:
+                walk(value)
+
+    walk(json_schema())
+    # Angles and decibels are parsed without pint (config/requirements.py).
+    return (found - {"deg", "dB"}) | {"m", "H", "Hz"}  # fit-inductance, export-header --timer-clock
+
+
+def test_every_schema_unit_is_a_target_with_the_same_definition(minimal, full):
+    found = schema_units()
+    assert {"H", "T", "m^2", "ohm", "m/(A*s)", "V/(A*s)", "H*m", "1/m", ""} <= found
+    for unit in sorted(found):
+        if not unit:
+            continue
+        fast, slow = minimal.Quantity(1.0, unit), full.Quantity(1.0, unit)
+        assert str(fast.dimensionality) == str(slow.dimensionality), unit
+        fast_root, slow_root = minimal.get_root_units(unit), full.get_root_units(unit)
+        assert bits(fast_root[0]) == bits(slow_root[0]) and str(fast_root[1]) == str(slow_root[1]), unit
+
+
+def test_every_name_the_minimal_registry_reads_means_the_same_unit(minimal, full):
+    # A unit string is tokenised by the same pint code in both registries; only the names
+    # differ. The minimal registry reads a name only as prefix + unit (+ plural "s"), so this
+    # walks all of its combinations: each must resolve to the same root units as in the default
+    # registry, with the same conversion factor, bit for bit. (It found "amps", which pint reads
+    # as attometer_per_second, and "mrads", millirads of absorbed dose: hence units.txt
+    # defines meter_per_second and leaves out radian.)
+    from pint.errors import PintError
+
+    names, prefixes, suffixes = list(minimal._units), list(minimal._prefixes), list(minimal._suffixes)
+    assert {"", "m", "u", "µ", "k", "M", "milli"} <= set(prefixes)
+    assert {"H", "henry", "T", "Wb", "ohm", "Ω", "V", "A", "m", "s", "g", "N", "Hz"} <= set(names)
+    read = 0
+    for prefix in prefixes:
+        for name in names:
+            for suffix in suffixes:
+                text = prefix + name + suffix
+                try:
+                    minimal.get_name(text)
+                    fast_root = minimal.get_root_units(text)
+                except PintError:
+                    continue  # left to the default registry
+                read += 1
+                slow_root = full.get_root_units(text)  # may be another alias: fm is fermi
+                assert bits(fast_root[0]) == bits(slow_root[0]), text
+                assert str(fast_root[1]) == str(slow_root[1]), text
+    assert read > 2000
+
+
+# (string, field unit): the README, the tests and every prefix a config plausibly uses.
+DOCUMENTED = [
+    ("389 uH", "H"), ("389 µH", "H"), ("389 μH", "H"), ("24.1 mH", "H"), ("1 H", "H"),
+    ("1.1 mm", "m"), ("0.1 mm", "m"), ("0.3 mm", "m"), ("7.5 mm", "m"), ("5.3 m", "m"),
+    ("2 mm", "m"), ("1 mm", "m"), ("0.8391 mm", "m"), ("838.1 um", "m"), ("0.11 cm", "m"),
+    ("10 kHz", "Hz"), ("216 MHz", "Hz"), ("180 MHz", "Hz"), ("22.05 Hz", "Hz"), ("1.2 GHz", "Hz"),
+    ("0.87 T", "T"), ("4.5 T", "T"), ("870 mT", "T"), ("1.3 T", "T"),
+    ("400 mm^2", "m^2"), ("12 cm^2", "m^2"), ("4e-4 m^2", "m^2"), ("400 mm**2", "m^2"),
+    ("400 mm²", "m^2"), ("0.04 dm^2", "m^2"),
+    ("0.5 mm/(A*s)", "m/(A*s)"), ("0.5 mm/A/s", "m/(A*s)"), ("500 um/(A*s)", "m/(A*s)"),
+    ("0.5 mm / (A * s)", "m/(A*s)"), ("0.5 mm per A per s", "m/(A*s)"),
+    ("0.206 V/A", "V/A"), ("206 mV/A", "V/A"), ("0.206 mV/mA", "V/A"),
+    ("2 V/mm", "V/m"), ("2000 V/m", "V/m"), ("2 mV/um", "V/m"),
+    ("3.3 V", "V"), ("1.65 V", "V"), ("0.3 V", "V"), ("30 V", "V"), ("330 mV", "V"), ("6 V", "V"),
+    ("5300 g", "kg"), ("5.3 kg", "kg"), ("530 dag", "kg"),
+    ("50 us", "s"), ("50 µs", "s"), ("2 ms", "s"), ("1.8 ms", "s"), ("0.004 s", "s"),
+    ("1.5e-3 s", "s"), ("365.6 us", "s"), ("1000 ns", "s"), ("1 sec", "s"),
+    ("1.2 A", "A"), ("-2.5 A", "A"), ("+5 A", "A"), ("250 mA", "A"), ("0 A", "A"),
+    ("1.945 Ω", "ohm"), ("1.064 ohm", "ohm"), ("1064 mohm", "ohm"), ("1.064 V/A", "ohm"),
+    ("11.53 kA/m", "A/m"), ("-900 kA/m", "A/m"), ("900 kAt/m", "A/m"), ("9 A/cm", "A/m"),
+    ("42 N/A", "N/A"), ("42 mN/mA", "N/A"), ("-1.2e5 N/m", "N/m"), ("-120 N/mm", "N/m"),
+    ("-0.12 kN/mm", "N/m"),
+    ("0.02 mH*m", "H*m"), ("20 uH*m", "H*m"), ("2e-5 H m", "H*m"),
+    ("9.80665 m/s^2", "m/s^2"), ("9.81 m s^-2", "m/s^2"), ("9810 mm/s^2", "m/s^2"),
+    ("2000 1/mm", "1/m"), ("4096 1/A", "1/A"), ("0.4096 1/mA", "1/A"),
+    ("0.5 V/(A*s)", "V/(A*s)"), ("500 mV/(A*s)", "V/(A*s)"), ("0.5 Wb/(A*s^2)", "V/(A*s)"),
+    ("140", ""), ("1.04", ""), ("9", ""), ("3.5", ""), ("1e1", ""), ("50 %", ""), ("3 mps", "m/s"),
+    ("1 Wb", "V*s"), ("1 mWb", "V*s"), ("1 N", "kg*m/s^2"), ("1 kN", "N"), ("1 J", "N*m"),
+    ("1 W", "V*A"), ("1 C", "A*s"), ("1 uF", "A*s/V"), ("1 mS", "A/V"),
+]
+
+
+@pytest.mark.parametrize("text, unit", DOCUMENTED, ids=[f"{t} [{u}]" for t, u in DOCUMENTED])
+def test_documented_strings_are_read_by_the_minimal_registry_to_the_same_bit(text, unit):
+    fast = units._minimal(text, unit)
+    assert fast is not None, f"{text!r} should not need pint's default registry"
+    assert bits(units.to_si(text, unit)) == bits(fast) == bits(reference(text, unit))
+
+
+PREFIXES = ["", "f", "p", "n", "u", "µ", "μ", "m", "c", "d", "k", "M", "G", "micro", "milli", "kilo"]
+SYMBOLS = {"m": "m", "meter": "m", "metre": "m", "s": "s", "second": "s", "A": "A", "amp": "A",
+           "g": "kg", "gram": "kg", "V": "V", "volt": "V", "ohm": "ohm", "Ω": "ohm", "H": "H",
+           "henry": "H", "T": "T", "tesla": "T", "Wb": "Wb", "weber": "Wb", "N": "N",
+           "newton": "N", "Hz": "Hz", "hertz": "Hz", "At": "A", "W": "W", "J": "J", "C": "C",
+           "F": "F", "S": "S"}
+
+
+@pytest.mark.parametrize("prefix", PREFIXES)
+def test_every_prefix_of_every_unit_converts_to_the_same_bit(prefix):
+    for symbol, si in SYMBOLS.items():
+        for magnitude in ("1", "389", "0.87", "1.1", "-2.5", "6.02e3"):
+            text = f"{magnitude} {prefix}{symbol}"
+            fast = units._minimal(text, si)
+            assert fast is not None, text
+            assert bits(units.to_si(text, si)) == bits(fast) == bits(reference(text, si)), text
+        squared = f"3 {prefix}{symbol}^2"
+        assert bits(units.to_si(squared, f"{si}^2")) == bits(reference(squared, f"{si}^2")), squared
+
+
+# Strings the minimal registry does not know: still accepted, through pint's default registry.
+ELSEWHERE = [("0.5 inch", "m"), ("0.04 ft", "m"), ("11.7 lb", "kg"), ("1 kgf/A", "N/A"),
+             ("600 rpm", "Hz"), ("1 min", "s"), ("30 deg", ""), ("0.5 rad", ""), ("2 mrad", ""),
+             ("1 gamma", "T"), ("1 mil", "")]
+
+
+@pytest.mark.parametrize("text, unit", ELSEWHERE, ids=[t for t, _ in ELSEWHERE])
+def test_other_pint_units_are_still_accepted_with_the_same_value(text, unit):
+    assert units._minimal(text, unit) is None
+    assert bits(units.to_si(text, unit)) == bits(reference(text, unit))
+
+
+BAD = [("389 uF", "H"), ("389 mm2", "m^2"), ("400 mm2", "m^2"), ("389e-6", "H"), ("1 mm", "H"),
+       ("5 kg", ""), ("3 inch", "H"), ("0.5 mm/A", "m/(A*s)"), ("", "m"), ("abc", "m"),
+       ("0x10 mm", "m"), ("1 mm + 1 s", "m"), ("1.1 mm mm", "m"), ("1 degC", "K"), ("10 kHz", "s"),
+       ("2 amps", "A"), ("2 mrads", "")]  # pint reads these as attometre/s and millirad (dose)
+
+
+@pytest.mark.parametrize("text, unit", BAD, ids=[f"{t} [{u}]" for t, u in BAD])
+def test_errors_are_reported_as_before(text, unit):
+    try:
+        reference(text, unit)
+    except ValueError as exc:
+        expected = str(exc)
+    else:
+        pytest.fail(f"{text!r} should not convert to {unit}")
+    with pytest.raises(ValueError) as raised:
+        units.to_si(text, unit)
+    assert str(raised.value) == expected
+    assert "dimension" in expected or "cannot read" in expected
+
+
+# Odd strings: whatever pint made of them before (a value, a message, or an exception that is
+# not a ValueError), it still makes of them.
+ODD = ["1..5 mm", "1 mm 2", "1,5 mm", "1_000 mm", "1 mm # c", "2**3 mm", "1 mm + 1 m", "- 1 mm",
+       "nan mm", "inf mm", "1e999 mm", "mm", "1 mm)", "1 mm(", "1 mm**", "'1 mm'", "1 / 0 mm",
+       "1 mm ** mm", "1e", "1 u", "1 µ", "lambda mm", "1 dimensionless", "True"]
+
+
+def outcome(convert, text):
+    try:
+        return bits(convert(text, "m"))
+    except Exception as exc:  # compared, whatever it is
+        return f"{type(exc).__name__}: {exc}"
+
+
+@pytest.mark.parametrize("text", ODD)
+def test_odd_strings_give_the_same_outcome_as_before(text):
+    assert outcome(units.to_si, text) == outcome(reference, text)
+
+
+def test_dimension_error_names_both_dimensions():
+    with pytest.raises(ValueError, match=r"'389 uF' has dimension .*expected H \[mass\]") as raised:
+        units.to_si("389 uF", "H")
+    assert 'for example "1.5 H"' in str(raised.value)
+
+
+def _probe(code: str) -> str:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True).stdout.strip()
+
+
+def test_pint_is_lazy_and_the_default_registry_is_built_only_when_needed():
+    head = "import sys; from levtune import units; "
+    assert _probe(head + "print('pint' in sys.modules)") == "False"
+    assert _probe(head + "units.to_si('389 uH', 'H'); units.to_si('1.1 mm', 'm'); "
+                  "print('pint' in sys.modules, units._registry.cache_info().currsize)") == "True 0"
+    assert _probe(head + "units.to_si('0.5 inch', 'm'); "
+                  "print(units._registry.cache_info().currsize)") == "1"
+
+
+def test_definitions_file_is_package_data():
+    from importlib.resources import files
+
+    assert files("levtune").joinpath("units.txt").is_file()
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "units.txt" in pyproject["tool"]["setuptools"]["package-data"]["levtune"]
