@@ -99,7 +99,7 @@ def main(argv=None) -> int:
 def as_run(args) -> None:
     """Rows per second of the as-run columns of levtune sweep-kc (model (c), 9 states here)."""
     from levtune.config import load_config
-    from levtune.design import design as run_design
+    from levtune.pipeline import design as run_design
     from levtune.sweep_report import Sweeper
 
     d = run_design(load_config(Path(__file__).resolve().parents[1] / "configs" / "rickwaertz2021.toml"))

@@ -202,7 +202,7 @@ def test_step_current_fails_when_the_current_command_saturates(tmp_path):
 @pytest.mark.parametrize("step", [0.1e-3, -0.2e-3, 0.5e-3])
 def test_the_peak_window_finds_the_peak_of_the_whole_default_duration(name, step):
     from levtune.config import load_config
-    from levtune.design import design
+    from levtune.pipeline import design
     from levtune.simulate import gap_step
 
     d = design(load_config(CONFIGS / f"{name}.toml"), reference_models=False)
@@ -225,7 +225,7 @@ def test_step_current_of_voltage_output_loops_checks_the_coil_current(tmp_path, 
     # No current command: the peak |coil current| of the simulated step is checked against
     # drive.current_limits and max_step_current, and the finding says the saturation part is skipped.
     from levtune.config import load_config
-    from levtune.design import design
+    from levtune.pipeline import design
     from levtune.simulate import gap_step
 
     full = gap_step(design(load_config(CONFIGS / f"{name}.toml"), reference_models=False), 0.1e-3)

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import config_variant
 from levtune import cascade, discrete
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.lti import c2d, frequency_response
 
 VARIANTS = {

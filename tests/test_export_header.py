@@ -14,7 +14,7 @@ import pytest
 from conftest import CONFIGS, PAPER_CONFIG, config_variant, paper_config_data, run_cli
 from levtune import header, reference, vendor
 from levtune.config import load_config
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.errors import ConfigError
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))

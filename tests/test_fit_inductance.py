@@ -10,7 +10,7 @@ import pytest
 
 from conftest import CONFIGS, run_cli
 from levtune.config import load_config
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.fit_inductance import read_points
 from levtune.errors import ConfigError
 from levtune.inductance import RationalInductance

@@ -16,7 +16,7 @@ import pytest
 from conftest import CONFIGS
 from levtune import fixedpoint, header, reference, simulate
 from levtune.config import load_config
-from levtune.design import design
+from levtune.pipeline import design
 from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, target_missing
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))

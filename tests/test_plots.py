@@ -75,7 +75,7 @@ def test_design_plot_png_and_svg(tmp_path):
 @pytest.mark.parametrize("config", sorted(PAPER_CONFIG.parent.glob("*.toml")), ids=lambda p: p.stem)
 def test_design_plot_of_every_bundled_config(config, captured):
     from levtune.config import load_config
-    from levtune.design import design
+    from levtune.pipeline import design
 
     d = design(load_config(config))
     plots.design_plots(d, "d.png", 1e-4)

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from conftest import CONFIGS, config_variant, run_cli
 from levtune import cascade, reference
 from levtune.config import load_config
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.errors import ConfigError
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))

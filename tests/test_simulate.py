@@ -8,7 +8,7 @@ import pytest
 from conftest import CONFIGS, config_variant
 from levtune import reference, simulate
 from levtune.config import load_config
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.lti import interconnect
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))

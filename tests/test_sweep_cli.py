@@ -20,7 +20,7 @@ import pytest
 
 from conftest import PAPER_CONFIG, config_variant, run_cli
 from levtune import cascade, sweep_report as sr
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.errors import ConfigError
 from levtune.gap import eq40_polynomials, pid_gain
 from levtune.report import jsonable

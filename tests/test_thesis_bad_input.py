@@ -195,7 +195,7 @@ def test_thesis_designs_are_stable_or_refused(mass, k_i, k_x, L, tau, tau_c, kin
     # Property (DESIGN.md, Tests): over the valid parameter space a thesis design is either
     # stable as run or refused with a ConfigError; no other exception escapes.
     from levtune.config import parse_config
-    from levtune.design import design
+    from levtune.pipeline import design
     from levtune.errors import ConfigError
 
     loops = {

@@ -16,7 +16,7 @@ import pytest
 
 from conftest import CONFIGS, config_variant_of, run_cli
 from levtune.config import load_config
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.errors import UnstableDesignError
 from levtune.lti import poles_to_s
 

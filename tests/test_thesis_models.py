@@ -10,7 +10,7 @@ import pytest
 
 from conftest import CONFIGS
 from levtune.config import Config
-from levtune.design import design
+from levtune.pipeline import design
 from levtune.plant import MU0
 
 

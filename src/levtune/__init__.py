@@ -2,13 +2,14 @@
 
 __version__ = "0.1.0"
 
-__all__ = ["LoopFigures", "analyse"]
+__all__ = ["LoopFigures", "analyse", "closed_loop", "design", "load_config", "loop_gain"]
 
-_API = ("LoopFigures", "analyse")
+_API = tuple(__all__)
 
 
 def __getattr__(name):
-    """``levtune.analyse`` / ``levtune.LoopFigures`` from ``levtune.api``, imported on first use
+    """The notebook API (``levtune.api``: load_config, design, loop_gain, closed_loop, analyse,
+    LoopFigures), imported on first use
     (PEP 562), so that ``import levtune`` loads neither numpy's analysis code nor python-control."""
     if name in _API:
         from levtune import api

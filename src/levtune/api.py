@@ -169,3 +169,101 @@ def _realise(num, den, dt) -> StateSpace:
     b = np.eye(n)[:, :1]
     c = (num[1:] - num[0] * den[1:])[None, :]
     return ss(A, b, c, [[num[0]]], dt)
+
+
+# ---------------------------------------------------------------------------------------------
+# Designs from configs, and their loops as python-control objects
+
+
+def load_config(source):
+    """A validated ``Config`` from a TOML file or TOML text.
+
+    Parameters
+    ----------
+    source : str or os.PathLike
+        A path to a TOML config, or the TOML text itself (a ``str`` holding a newline or an
+        ``=`` is read as text).
+
+    Raises
+    ------
+    levtune.errors.ConfigError
+        For every user mistake, naming the file (``<config>`` for text), the key and what would
+        be valid.
+    """
+    from levtune.config import load_config as load_file, parse_config
+
+    if isinstance(source, str) and ("\n" in source or "=" in source):
+        return parse_config(source)
+    return load_file(source)
+
+
+def design(config, *, allow_unstable: bool = False):
+    """The design of ``config`` (a ``Config``, or what ``load_config`` reads): the whole
+    pipeline of ``levtune design``, as a ``levtune.pipeline.Design``.
+
+    Its fields: ``operating_point`` (gap [m], bias_current [A], k_i [N/A], k_x [N/m],
+    inductance [H], resistance [Ohm], mass [kg], ...), ``current_loop``, ``gap_loop``,
+    ``zero_current``, ``state_feedback``, ``zero_power``, ``observer``, ``dob`` (the parts the
+    config has, else None), ``closed_loop`` (model (c) as run: a ``loops.LoopAnalysis`` with
+    poles, dominant mode, phase_margin_deg, gain_margin_lower_db / _upper_db, delay_margin_s,
+    peak_sensitivity and iso14839_zone), ``closed_loop_paper`` (model (a), the design's ideal
+    assumptions), ``closed_loop_continuous`` (model (b)), ``warnings`` and ``notes``. The
+    assembled loop is ``thesis_loop``; ``loop_gain`` and ``closed_loop`` turn it into
+    python-control objects.
+
+    allow_unstable=True returns a design that is unstable as run (with the refusal as a
+    warning) instead of raising ``UnstableDesignError``.
+    """
+    from levtune.config import Config
+    from levtune.pipeline import design as run_design
+
+    if not isinstance(config, Config):
+        config = load_config(config)
+    return run_design(config, allow_unstable=allow_unstable)
+
+
+MODELS = ("as-run", "continuous")
+"""The models ``loop_gain`` and ``closed_loop`` convert: (c) as run (sampled), (b) continuous."""
+
+
+def _assembly(d, model: str):
+    from levtune import thesis_loops
+
+    if model not in MODELS:
+        raise ValueError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
+    return thesis_loops.model_blocks(d.thesis_loop, discrete=model == "as-run")
+
+
+def loop_gain(d, model: str = "as-run"):
+    """The loop gain L of design ``d`` where levtune breaks the loop (the controller's command
+    entering the plant: the current command of a cascade, the coil voltage of a voltage-output
+    loop) as a python-control ``StateSpace`` (negative feedback: the closed loop is 1 + L; dt =
+    the outer loop's sample time as run, 0 for the continuous model). Input and output are
+    named after the broken signal. ``levtune.analyse(loop_gain(d))`` gives ``d.closed_loop``'s
+    margins. Imports python-control."""
+    import control
+
+    from levtune.loops import open_loop
+
+    blocks, wiring, command, consumer = _assembly(d, model)
+    L = open_loop(blocks, wiring, command, consumer)
+    return control.ss(L.A, L.B, L.C, L.D, L.dt,
+                      inputs=[f"{command}_in"], outputs=[command], name=f"L ({model})")
+
+
+def closed_loop(d, model: str = "as-run"):
+    """The closed loop of design ``d`` as a python-control ``StateSpace`` with named signals:
+    inputs the loop's external signals (the set point gap_ref where the design has one, and the
+    other references, as deviations from the operating point), outputs the gap deviation
+    ``gap`` [m], the coil current deviation ``current`` [A] and the controller command. dt as in
+    ``loop_gain``. Imports python-control."""
+    import control
+
+    from levtune.lti import external_signals, interconnect
+
+    blocks, wiring, command, _ = _assembly(d, model)
+    inputs = list(external_signals(blocks, wiring))
+    outputs = ["gap", "current", command]
+    sys = interconnect(blocks, wiring, inputs, outputs)
+    return control.ss(sys.A, sys.B, sys.C, sys.D, sys.dt, inputs=inputs, outputs=outputs,
+                      name=f"closed loop ({model})")

@@ -158,7 +158,7 @@ def check_config(config, *, file: str = "<config>", lines: dict[str, int] | None
 def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = None):
     """(results, design): check_config and the design it evaluated (None when none exists)."""
     from levtune.config import Requirements
-    from levtune.design import design
+    from levtune.pipeline import design
 
     lines = lines or {}
     req = config.requirements or Requirements()

@@ -58,7 +58,7 @@ def design(
     """Design the current loop, the air-gap PID and the zero-current loop; analyse the closed
     loop as it will run."""
     from levtune.config import load_config
-    from levtune.design import design as run_design
+    from levtune.pipeline import design as run_design
     from levtune import report
 
     if plot is not None:
@@ -196,7 +196,7 @@ def sweep_kc(
 
         plot_format(plot)
     from levtune.config import load_config
-    from levtune.design import design as run_design
+    from levtune.pipeline import design as run_design
 
     cfg = load_config(config)
     try:

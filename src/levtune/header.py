@@ -138,7 +138,7 @@ def header_filename(config, source) -> str:
 def design_for_export(config, force: bool = False):
     """The design to export; an as-run unstable design only with ``force`` (then its warnings
     say so)."""
-    from levtune.design import design
+    from levtune.pipeline import design
     from levtune.errors import UnstableDesignError
 
     try:

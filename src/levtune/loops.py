@@ -84,13 +84,18 @@ class LoopAnalysis:
 def state_space_loop(name, blocks, wiring, break_signal, consumer, noise_gain) -> LoopModel:
     """A LoopModel from blocks wired as in ``lti.interconnect``, broken where ``consumer`` reads
     ``break_signal`` (e.g. the delay or current loop reading the gap controller's i_ref)."""
+    return lti_loop(name, open_loop(blocks, wiring, break_signal, consumer), noise_gain)
+
+
+def open_loop(blocks, wiring, break_signal, consumer) -> StateSpace:
+    """The loop gain L (SISO state space, negative-feedback sign: the closed loop is 1 + L) of
+    blocks wired as in ``lti.interconnect``, broken where ``consumer`` reads ``break_signal``."""
     open_wiring = dict(wiring)
     open_wiring[consumer] = [(1.0, "brk")]
     references = [name for name in external_signals(blocks, open_wiring) if name != "brk"]
     opened = interconnect(blocks, open_wiring, ["brk", *references], [break_signal])
     # the path brk -> break_signal is -L (the consumer reads +i_ref, the loop closes negatively)
-    loop = StateSpace(opened.A, opened.B[:, :1], -opened.C[:1], -opened.D[:1, :1], opened.dt)
-    return lti_loop(name, loop, noise_gain)
+    return StateSpace(opened.A, opened.B[:, :1], -opened.C[:1], -opened.D[:1, :1], opened.dt)
 
 
 def lti_loop(name, loop: StateSpace, noise_gain=np.nan) -> LoopModel:
@@ -242,7 +247,9 @@ def closed_loop_bandwidth(sys: StateSpace, dc_gain: float = 1.0) -> float:
     below = np.flatnonzero(magnitude < abs(dc_gain) / np.sqrt(2))
     if not below.size:
         return np.nan
-    f = lambda w: np.abs(response(w)) - abs(dc_gain) / np.sqrt(2)
+    def f(w):
+        return np.abs(response(w)) - abs(dc_gain) / np.sqrt(2)
+
     window = omega[max(below[0] - 1, 0):below[0] + 1]
     return float(_bisect_crossings(f, window, f(window))[0]) if window.size == 2 else float(omega[0])
 

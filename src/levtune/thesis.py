@@ -18,7 +18,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune import cascade, design as dsg, inductance as ind, plant
+from levtune import cascade, pipeline as dsg, inductance as ind, plant
 from levtune.cdm import (
     cdm_current_pi, cdm_pd, check_stability_limits, default_stability_indices, polynomial_roots,
     stability_limits,

@@ -229,6 +229,13 @@ def as_run_blocks(p: ThesisLoop):
     return _blocks(p, discrete=True)
 
 
+def model_blocks(p: ThesisLoop, discrete: bool):
+    """Model (c) (discrete) or (b) as (blocks, wiring, command, consumer): the loop is broken
+    where ``consumer`` (the hold) reads ``command``."""
+    blocks, wiring, command = _blocks(p, discrete)
+    return blocks, wiring, command, "apply.in"
+
+
 def _model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
     blocks, wiring, command = _blocks(p, discrete, with_observer)
     controllers = [b for b in blocks[1:] if "apply.in" not in b.inputs]
