@@ -286,7 +286,8 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
     out = {}
     observer = next((b for b in ctrl if b.inputs[0].startswith("obs.")), None)
     if observer is not None:
-        ctrl.remove(observer)
+        # by identity: list.remove compares with ==, which a StateSpace (numpy fields) cannot do
+        ctrl = [b for b in ctrl if b is not observer]
         out["observer"] = _observer_block(design, observer, p.observer_method)
         inputs = ["x_hat", "v_hat", "current"]
         args = [("gap_est", "m"), ("vel_est", "m/s"), ("i_meas", "A")]
