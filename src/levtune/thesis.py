@@ -202,16 +202,20 @@ def operating_point(config: Config) -> dsg.OperatingPoint:
     if a.model == "hybrid-circuit":
         return _hybrid_operating_point(config, zero_power)
     weight = a.mass * config.environment.gravity
+    # the loop that drives the coil current to zero, if any: it needs a magnet to hold the weight
+    outer = "zero_power" if zero_power else ("zero_current" if config.zero_current is not None else None)
     if a.model == "linearized":
         lin = a.linearized
-        if zero_power and lin.magnet_current <= 0:
-            _no_magnet(config)
+        if outer and lin.magnet_current <= 0:
+            _no_magnet(config, outer)
         bias = a.bias_current if a.bias_current is not None else (0.0 if zero_power else np.nan)
         return dsg.OperatingPoint(
             gap=a.gap, bias_current=bias, holding_current=np.nan, force=np.nan, weight=weight,
             k_i=lin.k_i, k_x=lin.k_x, inductance=lin.inductance, resistance=a.coil.resistance,
             mass=a.mass, open_loop_pole=float(plant.open_loop_pole(a.mass, lin.k_x)),
-            zero_current_gap=np.nan, circuit_inductance=np.nan, model=a.model, configured_gap=a.gap,
+            # with a magnet the coefficients describe the zero-power point: actuator.gap
+            zero_current_gap=a.gap if lin.magnet_current > 0 else np.nan,
+            circuit_inductance=np.nan, model=a.model, configured_gap=a.gap,
             bias_source="configured" if a.bias_current is not None else (
                 "zero power" if zero_power else "not given"),
             magnet_current=lin.magnet_current,
@@ -219,9 +223,9 @@ def operating_point(config: Config) -> dsg.OperatingPoint:
     profile, _ = actuator_profile(config)
     i_m = float(profile.magnet_current)
     zp_gap = float(ind.zero_power_gap(profile, weight)) if i_m > 0 else np.nan
+    if outer and i_m <= 0:
+        _no_magnet(config, outer)
     if zero_power:
-        if i_m <= 0:
-            _no_magnet(config)
         bias = a.bias_current or 0.0
         _check_total_current(bias, i_m)
         gap = float(ind.balance_gap(profile, weight, bias))
@@ -267,15 +271,16 @@ def _hybrid_operating_point(config: Config, zero_power: bool) -> dsg.OperatingPo
                    else "zero power", magnet_current=np.nan)
 
 
-def _no_magnet(config: Config):
+def _no_magnet(config: Config, section: str = "zero_power"):
     a = config.actuator
     where = {"inductance-profile": "actuator.inductance.magnet_current",
              "c-core": "actuator.c_core (magnet_thickness with coercivity or magnet_current)",
              "linearized": "actuator.linearized.magnet_current"}[a.model]
+    loop = {"zero_power": "zero-power", "zero_current": "zero-current"}[section]
     raise ConfigError(
-        "a zero-power loop needs a permanent magnet to carry the weight at zero current, and this "
-        f"actuator has none (i_m = 0); give the magnet in {where} or remove [zero_power]",
-        key="zero_power",
+        f"a {loop} loop needs a permanent magnet to carry the weight at zero current, and this "
+        f"actuator has none (i_m = 0); give the magnet in {where} or remove [{section}]",
+        key=section,
     )
 
 
