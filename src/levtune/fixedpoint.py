@@ -449,6 +449,8 @@ def _emit_block(w, q: QBlock) -> None:
     args = ", ".join(f"{t} {a}" for a in b.arg_names)
     extra = "" if single else f", {t} out[{len(b.outputs)}]"
     w.line(f"static inline {t if single else 'void'} {p}{b.name}_step({state_type} *s, {args}{extra})\n{{")
+    if not n:
+        w.line("    (void)s; /* no states */")
     used = {tt.variable[1] for rows in (q.outputs, q.states) for r in rows for tt in r if tt.variable[0] == "s"}
     used_args = set()
     for j, (sig, off) in enumerate(zip(b.signals, q.signal_offset)):

@@ -495,6 +495,8 @@ def block_c(w: Writer, block: reference.Block) -> None:
     w.line(f"/* {block.title}: absolute {', '.join(block.arg_names)} -> "
            + ", ".join(f"{o.name} [{o.unit}]" for o in block.outputs) + " */")
     w.line(f"static inline {ret} {p}{block.name}_step({state_type} *s, {args}{extra})\n{{")
+    if not n:
+        w.line("    (void)s; /* no states */")
     for a in block.arg_names:
         if a not in used_args:
             w.line(f"    (void){a};")
