@@ -30,9 +30,9 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from levtune.gap import eq40_polynomials, oscillator_pid  # noqa: E402
-from levtune.plant import HybridCircuit, hybrid_k_i, hybrid_k_x  # noqa: E402
-from levtune.sweep import sweep_eq40  # noqa: E402
+from levtune.synthesis.oscillator_pid import eq40_polynomials, oscillator_pid  # noqa: E402
+from levtune.plant.hybrid import HybridCircuit, hybrid_k_i, hybrid_k_x  # noqa: E402
+from levtune.synthesis.kc_sweep import sweep_eq40  # noqa: E402
 
 PAPER = HybridCircuit(remanence=0.87, relative_permeability=1.04, thickness=1e-3,
                       pole_area=4e-4, turns=140)
@@ -99,8 +99,8 @@ def main(argv=None) -> int:
 def as_run(args) -> None:
     """Rows per second of the as-run columns of levtune sweep-kc (model (c), 9 states here)."""
     from levtune.config import load_config
-    from levtune.pipeline import design as run_design
-    from levtune.sweep_report import Sweeper
+    from levtune.pipeline.run import design as run_design
+    from levtune.report.sweep import Sweeper
 
     d = run_design(load_config(Path(__file__).resolve().parents[1] / "configs" / "rickwaertz2021.toml"))
     held, retuned = Sweeper(d), Sweeper(d, retune=True)

@@ -17,7 +17,7 @@ PAPER_CONFIG = CONFIGS / "rickwaertz2021.toml"
 def paper_design():
     """The design of the paper's actuator (configs/rickwaertz2021.toml)."""
     from levtune.config import load_config
-    from levtune.pipeline import design
+    from levtune.pipeline.run import design
 
     return design(load_config(PAPER_CONFIG))
 

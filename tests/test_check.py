@@ -13,7 +13,7 @@ import pytest
 
 from conftest import CONFIGS, PAPER_CONFIG, run_cli
 
-from levtune import check
+from levtune.commands import check
 from levtune.config import Requirements, parse_config
 from levtune.errors import ConfigError
 
@@ -170,7 +170,7 @@ def test_stability_reports_the_largest_pole_magnitude(paper_defaults, paper_desi
 
 
 def test_step_current_uses_the_simulated_gap_step_against_the_limits(tmp_path, paper_design):
-    from levtune.simulate import gap_step
+    from levtune.simulation.linear import gap_step
 
     full = gap_step(paper_design, 0.1e-3)  # the whole default duration
     path = write(tmp_path, "c.toml", with_requirements(
@@ -202,8 +202,8 @@ def test_step_current_fails_when_the_current_command_saturates(tmp_path):
 @pytest.mark.parametrize("step", [0.1e-3, -0.2e-3, 0.5e-3])
 def test_the_peak_window_finds_the_peak_of_the_whole_default_duration(name, step):
     from levtune.config import load_config
-    from levtune.pipeline import design
-    from levtune.simulate import gap_step
+    from levtune.pipeline.run import design
+    from levtune.simulation.linear import gap_step
 
     d = design(load_config(CONFIGS / f"{name}.toml"), reference_models=False)
     full, fast = gap_step(d, step), check.step_response(d, step)
@@ -225,8 +225,8 @@ def test_step_current_of_voltage_output_loops_checks_the_coil_current(tmp_path, 
     # No current command: the peak |coil current| of the simulated step is checked against
     # drive.current_limits and max_step_current, and the finding says the saturation part is skipped.
     from levtune.config import load_config
-    from levtune.pipeline import design
-    from levtune.simulate import gap_step
+    from levtune.pipeline.run import design
+    from levtune.simulation.linear import gap_step
 
     full = gap_step(design(load_config(CONFIGS / f"{name}.toml"), reference_models=False), 0.1e-3)
     path = write(tmp_path, "c.toml", thesis_with_requirements(name, 'step_gap = "0.1 mm"\n'))
@@ -448,7 +448,7 @@ def test_header_gate_passes_fails_with_a_diff_and_requires_the_header(tmp_path):
 
 def test_header_gate_renders_exactly_what_export_header_renders(tmp_path):
     """check renders with the design it already has; it must equal header.render_header."""
-    from levtune import header
+    from levtune.firmware import header
     from levtune.config import load_config
 
     config = write(tmp_path, "p.toml", PAPER_TEXT + '\n[export]\ntarget = "stm32"\nprefix = "mag_"\n'

@@ -11,7 +11,8 @@ import pytest
 
 import cmsisdsp as dsp
 from conftest import CONFIGS, PAPER_CONFIG
-from levtune import header, vendor
+from levtune.firmware import header
+from levtune.firmware import vendor
 from levtune.config import load_config
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))

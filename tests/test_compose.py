@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from conftest import config_variant, run_cli
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 from test_thesis_loops import _c2d, _dob, _observer, _one_period, _plant, _same_poles
 
 METHODS = {"backward-euler": "backward_diff"}
@@ -118,8 +118,8 @@ def test_dob_scales_the_kc_interval_by_redesign_not_by_loop_gain():
     # break: the K_c interval is found by rebuilding the loop, and its ends are where it fails.
     from dataclasses import replace
 
-    from levtune import thesis_loops
-    from levtune.loops import stable_at
+    from levtune.loop import assembly as thesis_loops
+    from levtune.loop.analysis import stable_at
 
     d = design(config_variant(dob={"tau": 0.01}))
     lo, hi = d.kc_stability_interval
@@ -134,7 +134,7 @@ def test_dob_scales_the_kc_interval_by_redesign_not_by_loop_gain():
     assert stable(lo * 1.001) and not stable(lo * 0.999)
     assert stable(hi * 0.999) and not stable(hi * 1.001)
     # ... and the loop-gain interval (what scaling L would give) is a different one
-    from levtune.pipeline import kc_interval
+    from levtune.pipeline.run import kc_interval
 
     assert kc_interval(3.5, d.closed_loop.gain_interval)[1] != pytest.approx(hi, rel=1e-3)
 

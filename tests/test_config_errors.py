@@ -97,7 +97,7 @@ UNIT_CASES = [
 @pytest.mark.parametrize("old, new", UNIT_CASES, ids=[n for _, n in UNIT_CASES])
 def test_unit_strings_give_the_same_design(tmp_path, old, new, paper_design):
     from levtune.config import load_config
-    from levtune.pipeline import design
+    from levtune.pipeline.run import design
 
     d = design(load_config(variant_file(tmp_path, old, new)))
     assert d.gap_loop.pid.k_pid == pytest.approx(paper_design.gap_loop.pid.k_pid, rel=1e-12)

@@ -8,9 +8,10 @@ import numpy as np
 import pytest
 
 from conftest import config_variant
-from levtune import cascade, discrete
-from levtune.pipeline import design
-from levtune.lti import c2d, frequency_response
+from levtune.loop import cascade
+from levtune.loop import blocks as discrete
+from levtune.pipeline.run import design
+from levtune.loop.lti import c2d, frequency_response
 
 VARIANTS = {
     "paper": {},

@@ -12,9 +12,11 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, PAPER_CONFIG, config_variant, paper_config_data, run_cli
-from levtune import header, reference, vendor
+from levtune.firmware import header
+from levtune.firmware import reference
+from levtune.firmware import vendor
 from levtune.config import load_config
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 from levtune.errors import ConfigError
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
@@ -346,7 +348,7 @@ def test_arm_pid_coefficients(paper_design):
 
 
 def test_arm_pid_block_is_the_incremental_pid(paper_design):
-    from levtune.lti import frequency_response
+    from levtune.loop.lti import frequency_response
 
     a = vendor.arm_pid(paper_design)
     w = np.geomspace(1, 3000, 40)
@@ -360,8 +362,8 @@ def test_arm_pid_variant_analysis_against_python_control():
     # Independent closed loop: python-control transfer functions of the lifted inner loop (from
     # i_cmd to gap), one gap sample of delay and arm_pid's C(z); negative feedback.
     control = pytest.importorskip("control")
-    from levtune import cascade
-    from levtune.lti import lift
+    from levtune.loop import cascade
+    from levtune.loop.lti import lift
 
     d = design(config_variant(zero_current=None))
     a = vendor.arm_pid(d)
@@ -569,7 +571,7 @@ def test_fixed_point_duty_and_sensor_conversions_equal_the_integer_reference(tmp
     # (the Python integer references), bit for bit, over the whole input range.
     if shutil.which("gcc") is None:
         pytest.skip(reason="'gcc' not found (Debian: gcc)")
-    from levtune import fixedpoint
+    from levtune.firmware import fixedpoint
 
     data = paper_config_data()
     data["sensors"] = {"adc_bits": 12, "adc_reference": "3.3 V",

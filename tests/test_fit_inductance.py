@@ -10,10 +10,10 @@ import pytest
 
 from conftest import CONFIGS, run_cli
 from levtune.config import load_config
-from levtune.pipeline import design
-from levtune.fit_inductance import read_points
+from levtune.pipeline.run import design
+from levtune.commands.fit_inductance import read_points
 from levtune.errors import ConfigError
-from levtune.inductance import RationalInductance
+from levtune.plant.profile import RationalInductance
 
 # Eq. 2.23 with ERRATA 001-1 (p2 = 9.267e-5, printed 9.267e-3).
 FIT = RationalInductance(0.0151, 9.267e-5, 0.0008391)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from levtune.lti import expm, frequency_response, ss
+from levtune.loop.lti import expm, frequency_response, ss
 
 
 @pytest.mark.parametrize("seed", range(20))

@@ -337,7 +337,7 @@ def test_result_is_frozen():
 def test_import_levtune_stays_cheap():
     code = (
         "import sys, levtune\n"
-        "heavy = [m for m in ('numpy', 'scipy', 'control', 'levtune.api', 'levtune.loops') if m in sys.modules]\n"
+        "heavy = [m for m in ('numpy', 'scipy', 'control', 'levtune.api', 'levtune.loop.analysis') if m in sys.modules]\n"
         "assert not heavy, heavy\n"
         "r = levtune.analyse(([[-1.0]], [[1.0]], [[2.0]], [[0.0]]))\n"
         "assert abs(r.crossover_frequency - 3 ** 0.5) < 1e-9, r\n"
@@ -351,7 +351,7 @@ def test_import_levtune_stays_cheap():
                          ids=["tsys4", "nmp", "biproper", "type3", "example21", "discrete", "no_zeros"])
 def test_state_space_zeros_match_control(L):
     # the zeros place levtune's frequency grid (loops.siso_zeros: feedthrough or zero dynamics)
-    from levtune import loops
+    from levtune.loop import analysis as loops
 
     sys_ = control.ss(L)
     zeros = loops.siso_zeros(sys_.A, sys_.B[:, 0], sys_.C[0], sys_.D[0, 0])

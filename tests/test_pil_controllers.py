@@ -14,9 +14,12 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS
-from levtune import fixedpoint, header, reference, simulate
+from levtune.firmware import fixedpoint
+from levtune.firmware import header
+from levtune.firmware import reference
+from levtune.simulation import linear as simulate
 from levtune.config import load_config
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, target_missing
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_CONFIG, run_cli
-from levtune import plots
+from levtune.report import plots
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -75,7 +75,7 @@ def test_design_plot_png_and_svg(tmp_path):
 @pytest.mark.parametrize("config", sorted(PAPER_CONFIG.parent.glob("*.toml")), ids=lambda p: p.stem)
 def test_design_plot_of_every_bundled_config(config, captured):
     from levtune.config import load_config
-    from levtune.pipeline import design
+    from levtune.pipeline.run import design
 
     d = design(load_config(config))
     plots.design_plots(d, "d.png", 1e-4)
@@ -136,7 +136,7 @@ def captured(monkeypatch):
 
 
 def test_pole_zero_map_contents(captured, paper_design):
-    from levtune import sweep_report as sr
+    from levtune.report import sweep as sr
 
     s = sr.Sweeper(paper_design)
     sr.plot_pole_zero(s, sr.kc_grid(), s.boundaries(), "pz.png")
@@ -173,7 +173,7 @@ def test_design_plot_marks_the_margins(captured, paper_design):
 
 
 def test_gain_margin_marks_sit_where_the_margins_are(paper_design):
-    from levtune import cascade
+    from levtune.loop import cascade
 
     model = cascade.as_run_model(paper_design.gains)
     omega = np.geomspace(2 * np.pi * 0.1, np.pi / model.dt * (1 - 1e-9), 3000)

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import config_variant
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 from levtune.errors import ConfigError
 
 finite = dict(allow_nan=False, allow_infinity=False)

@@ -1,4 +1,4 @@
-"""levtune.reference: the float32 difference equations the header runs and `levtune trace` prints."""
+"""levtune.firmware.reference: the float32 difference equations the header runs and `levtune trace` prints."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from conftest import CONFIGS, config_variant, run_cli
-from levtune import cascade, reference
+from levtune.loop import cascade
+from levtune.firmware import reference
 from levtune.config import load_config
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 from levtune.errors import ConfigError
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
@@ -230,7 +231,7 @@ def test_any_valid_design_exports_the_analysed_loop_or_is_refused(kc, derivative
                                                                   current_method, bias, zero_current):
     # Property: a valid paper-cascade config either is refused with a ConfigError, or its
     # exported blocks close exactly the analysed loop and its header renders.
-    from levtune import header
+    from levtune.firmware import header
     from test_simulate import closed_loop_from_blocks
 
     changes = {"gap_loop.kc": kc, "gap_loop.derivative_on": derivative_on,

@@ -1,4 +1,4 @@
-"""levtune.simulate: the reference controllers on the linearised actuator, multi-rate, as run."""
+"""levtune.simulation.linear: the reference controllers on the linearised actuator, multi-rate, as run."""
 
 from __future__ import annotations
 
@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, config_variant
-from levtune import reference, simulate
+from levtune.firmware import reference
+from levtune.simulation import linear as simulate
 from levtune.config import load_config
-from levtune.pipeline import design
-from levtune.lti import interconnect
+from levtune.pipeline.run import design
+from levtune.loop.lti import interconnect
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
 
@@ -23,7 +24,7 @@ def block_system(b, tag):
     """A reference Block as a linear StateSpace on its step-function arguments (the signal
     definitions e = plus - minus, y = plus - offset folded in; offsets drop out of a linear
     model), signals named tag.arg -> tag.output."""
-    from levtune.lti import StateSpace
+    from levtune.loop.lti import StateSpace
 
     index = {a: i for i, a in enumerate(b.arg_names)}
     T = np.zeros((len(b.signals), len(b.args)))
@@ -39,8 +40,8 @@ def closed_loop_from_blocks(d):
     """The as-run closed loop rebuilt from the exported blocks alone (plant ZOH, one sample of
     delay per loop, lifting for the multi-rate cascade): input gap_ref, outputs gap, current and
     the command (i_ref of a cascade, v of state feedback), at the outer-loop rate."""
-    from levtune import discrete
-    from levtune.lti import c2d, lift, unit_delay
+    from levtune.loop import blocks as discrete
+    from levtune.loop.lti import c2d, lift, unit_delay
 
     op = d.operating_point
     blocks = reference.blocks(d)

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from levtune.gap import eq40_polynomials, eq40_stability_limit, oscillator_pid, pid_gain
-from levtune.plant import HybridCircuit, hybrid_k_i, hybrid_k_x
-from levtune.sweep import (
+from levtune.synthesis.oscillator_pid import eq40_polynomials, eq40_stability_limit, oscillator_pid, pid_gain
+from levtune.plant.hybrid import HybridCircuit, hybrid_k_i, hybrid_k_x
+from levtune.synthesis.kc_sweep import (
     KcSweep,
     bisect_boundary,
     cubic_discriminant,

@@ -19,11 +19,12 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_CONFIG, config_variant, run_cli
-from levtune import cascade, sweep_report as sr
-from levtune.pipeline import design
+from levtune.loop import cascade
+from levtune.report import sweep as sr
+from levtune.pipeline.run import design
 from levtune.errors import ConfigError
-from levtune.gap import eq40_polynomials, pid_gain
-from levtune.report import jsonable
+from levtune.synthesis.oscillator_pid import eq40_polynomials, pid_gain
+from levtune.report.pid_cascade import jsonable
 
 RNG_SEED = 20260214
 REL = 1e-9
@@ -255,7 +256,7 @@ def test_retuned_as_run_rows_are_what_design_says_at_that_kc(retuned):
 
 
 def test_least_damped_mode_matches_loops_dominant_mode(sweeper):
-    from levtune.loops import dominant_mode
+    from levtune.loop.analysis import dominant_mode
 
     rows = sweeper.rows(np.linspace(0.5, 8.0, 40))
     for i in range(len(rows)):

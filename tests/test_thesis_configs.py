@@ -15,7 +15,7 @@ import pytest
 
 from conftest import CONFIGS, run_cli
 from levtune.config import load_config
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 
 REL = 0.01
 PD = CONFIGS / "ahmed2016-pd.toml"

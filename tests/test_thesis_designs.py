@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from levtune.cdm import (
+from levtune.synthesis.cdm import (
     cdm_current_pi,
     cdm_pd,
     check_stability_limits,
@@ -24,7 +24,7 @@ from levtune.cdm import (
     stability_limits,
     target_polynomial,
 )
-from levtune.inductance import (
+from levtune.plant.profile import (
     CCore,
     RationalInductance,
     balance_gap,
@@ -38,9 +38,9 @@ from levtune.inductance import (
     profile_k_x,
     zero_power_gap,
 )
-from levtune.observer import disturbance_observer, luenberger_observer, mechanical_model, q_filter
-from levtune.plant import MU0
-from levtune.statefeedback import (
+from levtune.synthesis.observer import disturbance_observer, luenberger_observer, mechanical_model, q_filter
+from levtune.plant.hybrid import MU0
+from levtune.synthesis.state_feedback import (
     three_state_feedback,
     three_state_model,
     zero_power_feedback,

@@ -16,9 +16,9 @@ import pytest
 
 from conftest import CONFIGS, config_variant_of, run_cli
 from levtune.config import load_config
-from levtune.pipeline import design
+from levtune.pipeline.run import design
 from levtune.errors import UnstableDesignError
-from levtune.lti import poles_to_s
+from levtune.loop.lti import poles_to_s
 
 PD = CONFIGS / "ahmed2016-pd.toml"
 OBSERVER_DOB = CONFIGS / "ahmed2016-observer-dob.toml"
@@ -324,7 +324,7 @@ def test_state_feedback_phase_margin_matches_control():
 
 def test_gain_margins_bracket_the_stability_boundary(case):
     # Scaling the loop gain by the reported margins puts a pole on the stability boundary.
-    from levtune.thesis_loops import as_run_model
+    from levtune.loop.assembly import as_run_model
 
     lo, hi = case.closed_loop.gain_interval
     model = as_run_model(case.thesis_loop)
@@ -353,7 +353,7 @@ def test_cdm_current_pi_5ms_is_unstable_at_2ms_and_refused(tmp_path):
     # Table 4.3 rule: tau_c >= 4.5 T; with tau_c = 5 ms at T = 2 ms the discrete current loop is
     # unstable (python-control's poles), so levtune refuses it naming current_loop.tau.
     cfg = config_variant_of(PD, **{"current_loop.tau": 0.005})
-    from levtune.inductance import RationalInductance
+    from levtune.plant.profile import RationalInductance
 
     R = 1.7
     L = float(RationalInductance(0.0151, 9.267e-5, 0.0008391).inductance(8e-3))

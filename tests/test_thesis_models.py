@@ -10,8 +10,8 @@ import pytest
 
 from conftest import CONFIGS
 from levtune.config import Config
-from levtune.pipeline import design
-from levtune.plant import MU0
+from levtune.pipeline.run import design
+from levtune.plant.hybrid import MU0
 
 
 def data(name):

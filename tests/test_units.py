@@ -1,4 +1,4 @@
-"""levtune.units: the minimal pint registry (units.txt) reads unit strings exactly as pint's
+"""levtune.config.units: the minimal pint registry (units.txt) reads unit strings exactly as pint's
 default registry does, to the float bit; whatever it cannot read is left to the default
 registry, so accepted strings, values and error messages are what they were."""
 
@@ -11,7 +11,7 @@ import tomllib
 import pytest
 
 from conftest import ROOT
-from levtune import units
+from levtune.config import units
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +217,7 @@ def _probe(code: str) -> str:
 
 
 def test_pint_is_lazy_and_the_default_registry_is_built_only_when_needed():
-    head = "import sys; from levtune import units; "
+    head = "import sys; from levtune.config import units; "
     assert _probe(head + "print('pint' in sys.modules)") == "False"
     assert _probe(head + "units.to_si('389 uH', 'H'); units.to_si('1.1 mm', 'm'); "
                   "print('pint' in sys.modules, units._registry.cache_info().currsize)") == "True 0"
@@ -228,6 +228,6 @@ def test_pint_is_lazy_and_the_default_registry_is_built_only_when_needed():
 def test_definitions_file_is_package_data():
     from importlib.resources import files
 
-    assert files("levtune").joinpath("units.txt").is_file()
+    assert files("levtune.config").joinpath("units.txt").is_file()
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
-    assert "units.txt" in pyproject["tool"]["setuptools"]["package-data"]["levtune"]
+    assert "config/units.txt" in pyproject["tool"]["setuptools"]["package-data"]["levtune"]

@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune import loops
-from levtune.lti import StateSpace, ss
+from levtune.loop import analysis as loops
+from levtune.loop.lti import StateSpace, ss
 
 
 @dataclass(frozen=True)
@@ -88,7 +88,7 @@ def analyse(loop_gain) -> LoopFigures:
 
     Parameters
     ----------
-    loop_gain : python-control LTI, levtune.lti.StateSpace, or tuple
+    loop_gain : python-control LTI, levtune.loop.lti.StateSpace, or tuple
         A python-control ``StateSpace`` or ``TransferFunction`` (continuous, or discrete with a
         numeric dt), anything else with ``A, B, C, D`` (and ``dt``) or ``num, den`` (and ``dt``)
         attributes, or a tuple ``(A, B, C, D)`` (continuous) / ``(A, B, C, D, dt)``.
@@ -199,7 +199,7 @@ def load_config(source):
 
 def design(config, *, allow_unstable: bool = False):
     """The design of ``config`` (a ``Config``, or what ``load_config`` reads): the whole
-    pipeline of ``levtune design``, as a ``levtune.pipeline.Design``.
+    pipeline of ``levtune design``, as a ``levtune.pipeline.run.Design``.
 
     Its fields: ``operating_point`` (gap [m], bias_current [A], k_i [N/A], k_x [N/m],
     inductance [H], resistance [Ohm], mass [kg], ...), ``current_loop``, ``gap_loop``,
@@ -215,7 +215,7 @@ def design(config, *, allow_unstable: bool = False):
     warning) instead of raising ``UnstableDesignError``.
     """
     from levtune.config import Config
-    from levtune.pipeline import design as run_design
+    from levtune.pipeline.run import design as run_design
 
     if not isinstance(config, Config):
         config = load_config(config)
@@ -227,7 +227,7 @@ MODELS = ("as-run", "continuous")
 
 
 def _assembly(d, model: str):
-    from levtune import thesis_loops
+    from levtune.loop import assembly as thesis_loops
 
     if model not in MODELS:
         raise ValueError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
@@ -243,7 +243,7 @@ def loop_gain(d, model: str = "as-run"):
     margins. Imports python-control."""
     import control
 
-    from levtune.loops import open_loop
+    from levtune.loop.analysis import open_loop
 
     blocks, wiring, command, consumer = _assembly(d, model)
     L = open_loop(blocks, wiring, command, consumer)
@@ -259,7 +259,7 @@ def closed_loop(d, model: str = "as-run"):
     ``loop_gain``. Imports python-control."""
     import control
 
-    from levtune.lti import external_signals, interconnect
+    from levtune.loop.lti import external_signals, interconnect
 
     blocks, wiring, command, _ = _assembly(d, model)
     inputs = list(external_signals(blocks, wiring))

@@ -58,11 +58,11 @@ def design(
     """Design the current loop, the air-gap PID and the zero-current loop; analyse the closed
     loop as it will run."""
     from levtune.config import load_config
-    from levtune.pipeline import design as run_design
-    from levtune import report
+    from levtune.pipeline.run import design as run_design
+    from levtune.report import pid_cascade as report
 
     if plot is not None:
-        from levtune.plots import plot_format
+        from levtune.report.plots import plot_format
 
         plot_format(plot)
     cfg = load_config(config)
@@ -85,7 +85,7 @@ def design(
             console.print(table)
         console.print(report.design_verdict(result))
     if plot is not None:
-        from levtune.plots import design_plots
+        from levtune.report.plots import design_plots
 
         design_plots(result, plot, step)
         typer.echo(f"wrote {plot}", err=True)
@@ -115,7 +115,7 @@ def fit_inductance(
 ) -> None:
     """Fit L(x) = (p1 x + p2)/(x + q1) (thesis Eq. 2.23) to measured points: coefficients,
     residuals, the inverse x = f(L) for sensorless gap estimation, and the config section."""
-    from levtune import fit_inductance as fi
+    from levtune.commands import fit_inductance as fi
     from levtune.errors import ConfigError
 
     from levtune.files import read_text
@@ -180,7 +180,7 @@ def sweep_kc(
     refused (a row is about 200 B in memory and 1 kB as JSON/CSV text: tens of GB). The
     terminal table shows at most 200 evenly spaced rows (--json/--csv hold all).
     """
-    from levtune import sweep_report as sr
+    from levtune.report import sweep as sr
 
     grid = sr.kc_grid(kc_from, kc_to, step, points, kc)
     if json and csv is not None:
@@ -192,11 +192,11 @@ def sweep_kc(
 
         raise ConfigError("--summary prints only the boundaries; leave out --csv", key="--summary")
     if plot is not None:
-        from levtune.plots import plot_format
+        from levtune.report.plots import plot_format
 
         plot_format(plot)
     from levtune.config import load_config
-    from levtune.pipeline import design as run_design
+    from levtune.pipeline.run import design as run_design
 
     cfg = load_config(config)
     try:
@@ -291,7 +291,7 @@ def check(
     r"""Check configs against their \[requirements] (defaults: phase margin >= 30 deg, gain
     margins >= 6 dB, ISO 14839-3 zone A, discrete stability) on the loop as run. Exit 0 all
     pass, 1 a requirement or header failed, 2 a config is invalid."""
-    from levtune import check as checker
+    from levtune.commands import check as checker
 
     reports = checker.check_paths(paths, headers=headers)
     text = checker.render(reports, format.value)
@@ -325,7 +325,7 @@ def export_header(
                                "(the header then carries a warning)"),
 ) -> None:
     """Write the C99 header the firmware ships: the discrete controllers exactly as analysed."""
-    from levtune import header
+    from levtune.firmware import header
     from levtune.config import load_config
     from levtune.errors import ConfigError
     cfg = load_config(config)
@@ -364,7 +364,8 @@ def trace(
 ) -> None:
     """Run levtune's reference difference equations (float32, exactly as the header computes)
     on an input sequence; prints the inputs and the step function's outputs as CSV."""
-    from levtune import header, reference
+    from levtune.firmware import header
+    from levtune.firmware import reference
     from levtune.config import load_config
     from levtune.files import read_text
 

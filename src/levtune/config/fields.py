@@ -13,7 +13,7 @@ from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Fie
 def _unit_parser(unit: str):
     def parse(value: Any) -> Any:
         if isinstance(value, str):
-            from levtune.units import to_si
+            from levtune.config.units import to_si
 
             return to_si(value, unit)
         return value

@@ -24,7 +24,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from levtune.gap import (
+from levtune.synthesis.oscillator_pid import (
     eq40_polynomials,
     eq40_stability_limit,
     eq40_stability_limit_retuned,

@@ -36,7 +36,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune.lti import StateSpace, ss
+from levtune.loop.lti import StateSpace, ss
 
 DCL_VERSION = "TI C2000Ware DCL v3.4 (DCL_VERSION 3040000, DCLF32.h)"
 """The DCL release whose DCL_PI / DCL_PID layout the c2000 initialisers follow."""
@@ -116,8 +116,8 @@ def arm_pid_block(a0, a1, a2, ts, name="pid", out="i_ref") -> StateSpace:
 def arm_pid(design) -> ArmPid:
     """The arm_pid variant of ``design``'s air-gap PID with the float32 coefficients
     arm_pid_init_f32 computes, analysed as run (loops.analyse)."""
-    from levtune.thesis_loops import as_run_model
-    from levtune.loops import analyse
+    from levtune.loop.assembly import as_run_model
+    from levtune.loop.analysis import analyse
 
     g = design.gains
     kp, ki, kd, ts = g.k_pid, g.k_pid / g.tn, g.k_pid * g.tv, g.gap_dt

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.errors import ConfigError
-from levtune.inductance import RationalFit, fit_rational_inductance
+from levtune.plant.profile import RationalFit, fit_rational_inductance
 
 _UNIT = re.compile(r"^\s*(?P<name>[^\[\(]*?)\s*[\[\(]\s*(?P<unit>[^\]\)]+?)\s*[\]\)]\s*$")
 MARKER = "levtune fit-inductance"
@@ -36,8 +36,8 @@ class Points:
 
 
 def _scale(unit: str, si: str, what: str, file: str) -> float:
-    """Factor from ``unit`` to the SI unit ``si`` (pint via levtune.units)."""
-    from levtune.units import to_si
+    """Factor from ``unit`` to the SI unit ``si`` (pint via levtune.config.units)."""
+    from levtune.config.units import to_si
 
     try:
         return to_si(f"1 {unit}", si)
@@ -104,7 +104,7 @@ def parse_range(text: str | None, unit: str, file: str) -> tuple[float, float] |
     """``"min,max"`` in ``unit`` (each part may carry its own unit, "2 mm") -> SI [m]."""
     if text is None:
         return None
-    from levtune.units import to_si
+    from levtune.config.units import to_si
 
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 2:
@@ -150,7 +150,7 @@ def tables(points: Points, result: RationalFit, gap_range):
     """Rich tables: coefficients with the inverse, and the points with their residuals."""
     from rich.table import Table
 
-    from levtune.report import eng
+    from levtune.report.pid_cascade import eng
 
     lo, hi = gap_range
     t = Table(title=f"L(x) = (p1 x + p2)/(x + q1) — {result.points} points, linear least squares "

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune import discrete as dsc
-from levtune.gap import eq40_polynomials
-from levtune.loops import LoopModel, analyse, closed_loop_bandwidth, polynomial_loop, state_space_loop
-from levtune.lti import c2d, interconnect, lift, ss, step_states, unit_delay
+from levtune.loop import blocks as dsc
+from levtune.synthesis.oscillator_pid import eq40_polynomials
+from levtune.loop.analysis import LoopModel, analyse, closed_loop_bandwidth, polynomial_loop, state_space_loop
+from levtune.loop.lti import c2d, interconnect, lift, ss, step_states, unit_delay
 
 
 @dataclass(frozen=True)
@@ -58,7 +58,7 @@ def outer_blocks(g: CascadeGains, dt: float, pid=None):
     PID (or ``pid`` in its place, a block at ``dt`` reading pid.ref, pid.meas and writing
     i_ref) and the zero-current integrator, discrete at ``dt`` (continuous when dt = 0). They
     read gap, current and gap_ref; returns (blocks, wiring), the PID first."""
-    from levtune import thesis_loops
+    from levtune.loop import assembly as thesis_loops
 
     blocks, wiring, _ = thesis_loops.gap_controller(thesis_loops.paper_loop(g, law=pid), dt)
     return blocks, wiring
@@ -113,7 +113,7 @@ def as_run_model(g: CascadeGains, *, gap_controller=None, name: str = "as-run") 
     configured PID (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the
     PID with quantised coefficients; None: the configured PID.
     """
-    from levtune import thesis_loops
+    from levtune.loop import assembly as thesis_loops
 
     return thesis_loops.as_run_model(thesis_loops.paper_loop(g, law=gap_controller), name)
 

@@ -12,13 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from levtune import cascade, plant
+from levtune.loop import cascade
+from levtune.plant import hybrid as plant
 from levtune.config import Config
-from levtune.current import magnitude_optimum
+from levtune.synthesis.magnitude_optimum import magnitude_optimum
 from levtune.errors import ConfigError, UnstableDesignError
-from levtune.gap import OscillatorPID, eq40_stability_limit, oscillator_pid, pd_double_pole, pd_static_error
-from levtune.loops import LoopAnalysis, analyse, stable_at, stable_intervals
-from levtune.zeropower import zero_current_pole
+from levtune.synthesis.oscillator_pid import OscillatorPID, eq40_stability_limit, oscillator_pid, pd_double_pole, pd_static_error
+from levtune.loop.analysis import LoopAnalysis, analyse, stable_at, stable_intervals
+from levtune.synthesis.zero_current import zero_current_pole
 
 EQUILIBRIUM_TOLERANCE = 0.01
 """Relative force imbalance |F(I_0, x0) - m g| / (m g) above which the operating point is not
@@ -138,7 +139,7 @@ class Design:
     notes: tuple[str, ...] = field(default=())
     thesis_loop: Any = None
     """kind: "paper-cascade" (paper 000), or thesis 001's "cdm-cascade", "state-feedback",
-    "zero-power" (levtune.thesis): for those, gains is None, the kc fields NaN, closed_loop_paper
+    "zero-power" (levtune.pipeline.parts): for those, gains is None, the kc fields NaN, closed_loop_paper
     the idealised CDM design model, current_loop* None where there is no current loop, and
     state_feedback, zero_power, observer, dob, cdm ({loop: CDMInfo}) hold the thesis designs.
     notes: facts worth printing that are not warnings (a solved bias current, a settling gap).
@@ -148,9 +149,9 @@ class Design:
 
 def operating_point(config: Config) -> OperatingPoint:
     """Linearise the configured actuator at its design gap and bias current (thesis models and
-    zero-power loops: levtune.thesis.operating_point)."""
+    zero-power loops: levtune.pipeline.parts.operating_point)."""
     if config.actuator.model != "hybrid-circuit" or config.zero_power is not None:
-        from levtune import thesis
+        from levtune.pipeline import parts as thesis
 
         return thesis.operating_point(config)
     a = config.actuator
@@ -181,7 +182,7 @@ def current_loop_design(config: Config, op: OperatingPoint | None = None) -> Cur
     and the gains actually applied; L0 from ``op`` when given, else actuator.coil.inductance."""
     c = config.current_loop
     if c.method == "cdm":
-        from levtune import thesis
+        from levtune.pipeline import parts as thesis
 
         return thesis.cdm_current_loop_design(config, op if op is not None else operating_point(config))
     small = c.small_time_constant or 1.0 / config.drive.pwm_frequency
@@ -235,10 +236,11 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
     unstable design with the refusal as a warning instead of raising UnstableDesignError.
     """
     if config.gap_loop is None or config.gap_loop.method != "oscillator-pid":
-        from levtune import thesis
+        from levtune.pipeline import parts as thesis
 
         return thesis.design(config, reference_models=reference_models, allow_unstable=allow_unstable)
-    from levtune import thesis, thesis_loops
+    from levtune.pipeline import parts as thesis
+    from levtune.loop import assembly as thesis_loops
 
     parts = thesis.assemble(config)
     op, cur, gap, zc, gains, loop = parts.op, parts.cur, parts.gap, parts.zc, parts.gains, parts.loop
@@ -302,7 +304,7 @@ def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
         return kc_interval(kc, analysis.gain_interval)
     if not analysis.stable:
         return (float("nan"), float("nan"))
-    from levtune import thesis_loops
+    from levtune.loop import assembly as thesis_loops
 
     model = thesis_loops.as_run_model if discrete else thesis_loops.continuous_model
 
@@ -320,7 +322,7 @@ def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
 def _unstable_reason(config: Config, parts, as_run: LoopAnalysis) -> tuple[str, str]:
     """(key, message) of an as-run instability: the DOB or observer when the loop is stable
     without it, else the retuned K_c ranges that would be stable."""
-    from levtune import thesis
+    from levtune.pipeline import parts as thesis
 
     loop = parts.loop
     for name, key in (("dob", "dob.tau"), ("observer", "observer.tau")):
@@ -391,7 +393,7 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
     """K_c intervals whose full redesign (T_V, T_N retuned, Eqs. 28, 32) is stable as run,
     from a log scan refined by bisection to 3 significant digits (error-path only). ``loop``:
     the assembled thesis_loops.ThesisLoop (with its observer and DOB); None: the PID alone."""
-    from levtune import thesis_loops
+    from levtune.loop import assembly as thesis_loops
 
     if loop is None:
         loop = thesis_loops.paper_loop(gains)

@@ -158,7 +158,7 @@ def check_config(config, *, file: str = "<config>", lines: dict[str, int] | None
 def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = None):
     """(results, design): check_config and the design it evaluated (None when none exists)."""
     from levtune.config import Requirements
-    from levtune.pipeline import design
+    from levtune.pipeline.run import design
 
     lines = lines or {}
     req = config.requirements or Requirements()
@@ -257,7 +257,7 @@ def step_response(d, step_gap: float):
     a clamp of the controllers (saturation: no longer linear), the whole duration is simulated."""
     import numpy as np
 
-    from levtune.simulate import fast_dt, gap_step, linear_gap_step, reaches_clamp
+    from levtune.simulation.linear import fast_dt, gap_step, linear_gap_step, reaches_clamp
 
     linear = linear_gap_step(d, step_gap)
     if reaches_clamp(d, linear, PEAK_BAND):
@@ -278,7 +278,7 @@ def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Resu
     have no current command: only their coil current is checked, and the finding says so."""
     import numpy as np
 
-    from levtune.simulate import has_gap_reference
+    from levtune.simulation.linear import has_gap_reference
 
     key, line, _ = where
     low, high = d.config.drive.current_limits
@@ -312,7 +312,7 @@ def header_result(design, file: str, headers: Path) -> Result:
     header.render_header makes) with the config's [export] settings."""
     import difflib
 
-    from levtune import header as hdr
+    from levtune.firmware import header as hdr
 
     config, source = design.config, Path(file)
     path = headers / Path(hdr.header_filename(config, source)).name
@@ -356,14 +356,14 @@ def _spectral_radius(poles_z) -> float:
 
 
 def _zone_limit(zone: str) -> str:
-    from levtune.loops import ISO_14839_ZONES
+    from levtune.loop.analysis import ISO_14839_ZONES
 
     limits = dict(ISO_14839_ZONES)
     return f" (Ms < {limits[zone]:g})" if zone in limits else ""
 
 
 def _eng(value, unit: str, digits: int = 4) -> str:
-    from levtune.report import eng
+    from levtune.report.pid_cascade import eng
 
     return eng(value, unit, digits)
 
@@ -544,7 +544,7 @@ def summary(reports) -> str:
 
 def format_json(reports) -> str:
     """A JSON array, one object per config (SI units, degrees and dB; NaN and inf as null)."""
-    from levtune.report import jsonable
+    from levtune.report.pid_cascade import jsonable
 
     data = []
     for report in reports:

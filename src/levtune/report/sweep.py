@@ -1,7 +1,7 @@
 """``levtune sweep-kc``: the K_c grid, the sweep table with the as-run model beside corrected
 Eq. (40), the table's boundaries, and its output (rich tables, streamed JSON and CSV).
 
-The Eq. (40) columns come from :func:`levtune.sweep.sweep_eq40` (closed-form roots, vectorised).
+The Eq. (40) columns come from :func:`levtune.synthesis.kc_sweep.sweep_eq40` (closed-form roots, vectorised).
 The as-run columns come from the foundation's model (c), ``thesis_loops.as_run_model``:
 
 * held timing (default): T_N, T_V stay at the configured design, so K_PID is proportional to
@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune import thesis_loops
+from levtune.loop import assembly as thesis_loops
 from levtune.errors import ConfigError
-from levtune.gap import eq40_stability_limit_retuned, oscillator_pid
-from levtune.lti import poles_to_s
-from levtune.report import eng, jsonable
-from levtune.sweep import CHUNK, KcSweep, bisect_boundary, kc_real_pair, sweep_eq40
+from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
+from levtune.loop.lti import poles_to_s
+from levtune.report.pid_cascade import eng, jsonable
+from levtune.synthesis.kc_sweep import CHUNK, KcSweep, bisect_boundary, kc_real_pair, sweep_eq40
 
 DEFAULT_FROM, DEFAULT_TO, DEFAULT_STEP = 2.5, 4.5, 0.5
 """Default range: paper 000 Fig. 11 (K_c = 2.5 ... 4.5 in steps of 0.5)."""
@@ -718,7 +718,7 @@ def sweep_tables(rows: SweepRows, total: int, sweeper: Sweeper):
 
 def plot_pole_zero(sweeper: Sweeper, grid: KcGrid, bounds: Boundaries, path) -> None:
     """The pole-zero map of Fig. 11 for this sweep (matplotlib imported only here)."""
-    from levtune import plots
+    from levtune.report import plots
 
     idx = shown_indices(len(grid), PLOT_KC_MAX)
     table = sweeper.eq40(grid.at(idx))

@@ -1,4 +1,4 @@
-"""Report of the thesis 001 designs (levtune.thesis): rich tables, JSON-ready dict, verdict.
+"""Report of the thesis 001 designs (levtune.pipeline.parts): rich tables, JSON-ready dict, verdict.
 
 Same conventions as ``report``: SI in JSON (NaN and infinities as null), engineering prefixes in
 tables, the as-run model (c) decides and is shown beside the ideal (a) and continuous (b) ones.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from levtune.report import as_run_pole_table, eng, jsonable, loop_figure_rows, loop_json, pole_rows
+from levtune.report.pid_cascade import as_run_pole_table, eng, jsonable, loop_figure_rows, loop_json, pole_rows
 
 _NAN2 = (float("nan"), float("nan"))
 
@@ -30,7 +30,7 @@ def cdm_json(info) -> dict | None:
 def _profile(d):
     """(profile, fit) of the actuator, or (None, None) for "linearized" / "hybrid-circuit"."""
     if d.config.actuator.model in ("inductance-profile", "c-core"):
-        from levtune.thesis import actuator_profile
+        from levtune.pipeline.parts import actuator_profile
 
         return actuator_profile(d.config)
     return None, None

@@ -18,18 +18,21 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune import cascade, pipeline as dsg, inductance as ind, plant
-from levtune.cdm import (
+from levtune.loop import cascade
+from levtune.pipeline import run as dsg
+from levtune.plant import profile as ind
+from levtune.plant import hybrid as plant
+from levtune.synthesis.cdm import (
     cdm_current_pi, cdm_pd, check_stability_limits, default_stability_indices, polynomial_roots,
     stability_limits,
 )
 from levtune.config import Config
 from levtune.errors import ConfigError, UnstableDesignError
-from levtune.lti import ss
-from levtune.loops import LoopAnalysis, analyse, stable_at, stable_intervals
-from levtune.observer import disturbance_observer, luenberger_observer
-from levtune.statefeedback import three_state_feedback, zero_power_feedback
-from levtune.thesis_loops import CASCADES, ThesisLoop, as_run_model, continuous_model, ideal_model, q_bandwidth
+from levtune.loop.lti import ss
+from levtune.loop.analysis import LoopAnalysis, analyse, stable_at, stable_intervals
+from levtune.synthesis.observer import disturbance_observer, luenberger_observer
+from levtune.synthesis.state_feedback import three_state_feedback, zero_power_feedback
+from levtune.loop.assembly import CASCADES, ThesisLoop, as_run_model, continuous_model, ideal_model, q_bandwidth
 
 CURRENT_LOOP_MIN_PHASE_MARGIN = 45.0
 """Phase margin [deg] below which a CDM current loop is called lightly damped as run."""

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.plant import MU0, Plant
+from levtune.plant.hybrid import MU0, Plant
 
 
 def _f(value):
@@ -223,7 +223,7 @@ def linearise(profile, mass, resistance, gap, current) -> Plant:
 
     mass [kg], resistance [Ohm]. The operating point is taken as given (ERRATA 001-9: a table's
     stated bias need not be an equilibrium; use ``holding_current`` or ``zero_power_gap`` for
-    one). Returns ``levtune.plant.Plant`` (fields are arrays when inputs are).
+    one). Returns ``levtune.plant.hybrid.Plant`` (fields are arrays when inputs are).
     """
     return Plant(
         mass=mass,

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from levtune import reference
+from levtune.firmware import reference
 from levtune.errors import ConfigError
 
 FORMATS = {"q15": (16, 16), "q31": (32, 32)}
@@ -251,9 +251,9 @@ def _dequantised_rows(rows, row_exp, q: QBlock, on_states, on_signals):
 def quantise(design, fmt: str) -> Quantised:
     """Every block of ``design`` in ``fmt``, the duty conversion, and the as-run analysis of the
     gap loop with the quantised gap PID."""
-    from levtune.thesis_loops import as_run_model
-    from levtune.loops import analyse
-    from levtune.lti import StateSpace
+    from levtune.loop.assembly import as_run_model
+    from levtune.loop.analysis import analyse
+    from levtune.loop.lti import StateSpace
 
     sig_bits, mult_bits = _bits(fmt)
     exps = quantity_exponents(design, fmt)
@@ -400,7 +400,7 @@ def emit(w, quantised: Quantised) -> None:
 
 
 def _margins(a) -> str:
-    from levtune.header import _margins as margins
+    from levtune.firmware.header import _margins as margins
 
     return margins(a)
 
@@ -412,7 +412,7 @@ def _term_c(w, term: QTerm, var: str) -> str:
 
 
 def _emit_block(w, q: QBlock) -> None:
-    from levtune.header import emit_clamp, emit_return, emit_state_update
+    from levtune.firmware.header import emit_clamp, emit_return, emit_state_update
 
     b = q.block
     p, up = w.prefix, w.up

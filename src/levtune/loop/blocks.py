@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from levtune.lti import StateSpace, c2d, ss
+from levtune.loop.lti import StateSpace, c2d, ss
 
 METHODS = ("tustin", "backward-euler", "zoh")
 

@@ -4,7 +4,7 @@ The plant is the configured actuator linearised at its operating point
 (``discrete.coil_plant``: mechanics, coil, motional voltage), held by a zero-order hold at the
 current-loop sample time (the same discrete plant as ``cascade.inner_loop_discrete``; for the
 voltage-output state-feedback and zero-power loops, at their own sample time). The controllers
-are the float32 reference difference equations of ``levtune.reference`` (the ones the exported
+are the float32 reference difference equations of ``levtune.firmware.reference`` (the ones the exported
 header runs), with their clamps and anti-windup, at their own rates; for a cascade (paper PID or
 thesis CDM PD, with observer, DOB and zero-current loop where configured):
 
@@ -32,9 +32,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune import discrete as dsc
-from levtune import reference
-from levtune.lti import c2d
+from levtune.loop import blocks as dsc
+from levtune.firmware import reference
+from levtune.loop.lti import c2d
 
 f32 = np.float32
 
@@ -246,8 +246,9 @@ def linear_gap_step(design, step_gap: float, duration: float | None = None) -> L
     no clamp acts, up to its float32 rounding. In closed form, without a loop over the samples:
     the closed loop at the outer-loop rate (lti.step_states, lti.free_states), and for a cascade
     the current loop between the gap samples from its lifted states and the held command."""
-    from levtune import cascade, thesis_loops
-    from levtune.lti import external_signals, free_states, interconnect, step_states
+    from levtune.loop import cascade
+    from levtune.loop import assembly as thesis_loops
+    from levtune.loop.lti import external_signals, free_states, interconnect, step_states
 
     samples = _samples(design, duration)
     m = oversampling(design)

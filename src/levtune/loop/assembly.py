@@ -25,10 +25,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune import cascade
-from levtune import discrete as dsc
-from levtune.lti import StateSpace, c2d, frequency_response, interconnect, unit_delay
-from levtune.loops import LoopModel, polynomial_loop, state_space_loop
+from levtune.loop import cascade
+from levtune.loop import blocks as dsc
+from levtune.loop.lti import StateSpace, c2d, frequency_response, interconnect, unit_delay
+from levtune.loop.analysis import LoopModel, polynomial_loop, state_space_loop
 
 
 @dataclass(frozen=True)

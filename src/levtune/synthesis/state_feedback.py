@@ -12,7 +12,7 @@ the characteristic polynomials (3.16) and (5.8). Control laws (negative feedback
     zero power:   dv = -K x + k_e x_e,  x_e' = i_ref - di                         (Eqs. 5.6-5.7)
 
 Gains are found by matching det(sI - (A - B K)) to the monic CDM target polynomial of tau
-(``levtune.cdm.target_polynomial``). All functions broadcast over numpy arrays; matrices carry the
+(``levtune.synthesis.cdm.target_polynomial``). All functions broadcast over numpy arrays; matrices carry the
 batch on the leading axes, shape (..., n, n).
 """
 
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.cdm import polynomial_roots, target_polynomial
+from levtune.synthesis.cdm import polynomial_roots, target_polynomial
 
 
 def _f(value):

@@ -9,7 +9,7 @@ conditional integration freezes when the output saturates (anti-windup).
 
 The only change of coordinates is on the inputs: the analysed blocks read (ref, meas); here they
 read (e, meas - operating point), with B' = [B_ref, B_ref + B_meas], D' likewise (exact: a column
-that becomes zero is dropped). The C header (``levtune.header``) prints the same
+that becomes zero is dropped). The C header (``levtune.firmware.header``) prints the same
 :func:`plan` that :class:`Controller` evaluates here in numpy float32, term by term in the same
 order, so firmware compiled without FMA contraction reproduces this reference bit for bit.
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from levtune.errors import ConfigError
-from levtune.lti import StateSpace
+from levtune.loop.lti import StateSpace
 
 f32 = np.float32
 
@@ -136,7 +136,7 @@ def current_block(design) -> Block:
     v = V_0 + PI(i_ref - i_meas), V_0 = R I_0 (the coil voltage at the operating point, so the
     zero state is the operating point), clamped to +-V_dc; conditional integration.
     """
-    from levtune import cascade
+    from levtune.loop import cascade
 
     g, cfg = cascade_gains(design), design.config
     analysed = cascade.current_pi(g, g.current_kp, g.current_tn)
@@ -238,7 +238,7 @@ def cascade_blocks(design) -> dict[str, Block]:
     """A cascade's controllers: the blocks of ``thesis_loops.gap_controller`` (the analysed
     objects): the current PI, the observer, the gap law (oscillator PID or CDM PD), the
     zero-current integrator and the DOB with its compensation, those the design has."""
-    from levtune.thesis_loops import gap_controller
+    from levtune.loop.assembly import gap_controller
 
     p = design.thesis_loop
     ctrl, _, _ = gap_controller(p, p.dt)
@@ -277,8 +277,8 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
     (the analysed objects), the observer exported on its own, the rest joined into one
     controller by ``lti.interconnect`` (the current set point i_set is I_0: deviation 0), with
     the set point gap_ref first (three-state feedback, thesis Eq. 3.14)."""
-    from levtune.lti import interconnect
-    from levtune.thesis_loops import state_feedback_controller
+    from levtune.loop.lti import interconnect
+    from levtune.loop.assembly import state_feedback_controller
 
     dt, op, cfg = p.dt, design.operating_point, design.config
     zero_power = p.kind == "zero-power"

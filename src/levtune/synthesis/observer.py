@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.cdm import GAMMA1, polynomial_roots, target_polynomial
+from levtune.synthesis.cdm import GAMMA1, polynomial_roots, target_polynomial
 
 
 def _f(value):

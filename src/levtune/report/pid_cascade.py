@@ -121,7 +121,7 @@ def loop_json(analysis, kc_limit, kc_interval) -> dict:
 def design_json(d) -> dict:
     """``levtune design --json``: one object, SI units, NaN and infinities as null."""
     if d.kind != "paper-cascade":
-        from levtune import report_thesis
+        from levtune.report import cdm_designs as report_thesis
 
         return report_thesis.design_json(d)
     op, cur, gap, pid = d.operating_point, d.current_loop, d.gap_loop, d.gap_loop.pid
@@ -163,7 +163,7 @@ def design_json(d) -> dict:
                                             d.kc_stability_interval_continuous),
         "warnings": list(d.warnings),
     }
-    from levtune.report_thesis import estimator_json
+    from levtune.report.cdm_designs import estimator_json
 
     out.update(estimator_json(d))
     if d.notes:
@@ -176,7 +176,7 @@ def design_tables(d):
     from rich.table import Table
 
     if d.kind != "paper-cascade":
-        from levtune import report_thesis
+        from levtune.report import cdm_designs as report_thesis
 
         return report_thesis.design_tables(d)
     op, cur, gap, pid = d.operating_point, d.current_loop, d.gap_loop, d.gap_loop.pid
@@ -245,7 +245,7 @@ def design_tables(d):
         t.add_row("settles at", eng(op.zero_current_gap, "m"), "zero-current gap")
         tables.append(t)
 
-    from levtune.report_thesis import estimator_tables
+    from levtune.report.cdm_designs import estimator_tables
 
     tables += estimator_tables(d)
     t = Table(title="Closed loop — model (c) as run decides", title_justify="left")
@@ -292,7 +292,7 @@ def as_run_pole_table(analysis, sampled_at: str):
 def design_verdict(d) -> str:
     """One line: the as-run verdict."""
     if d.kind != "paper-cascade":
-        from levtune import report_thesis
+        from levtune.report import cdm_designs as report_thesis
 
         return report_thesis.design_verdict(d)
     a = d.closed_loop

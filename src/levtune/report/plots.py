@@ -138,7 +138,7 @@ def check_step(design, step: float) -> None:
 def as_run_loop_model(design):
     """The LoopModel that ``design.closed_loop`` analysed: the paper cascade's as-run model, or
     the thesis loop's (gains is None for the thesis kinds)."""
-    from levtune import thesis_loops
+    from levtune.loop import assembly as thesis_loops
 
     return thesis_loops.as_run_model(design.thesis_loop)
 
@@ -160,7 +160,7 @@ def _phase_crossings(model, omega, L):
 def design_plots(design, path, step: float = 1e-4) -> None:
     """``levtune design --plot``: as-run loop gain (Bode, gain and phase margins marked), |S| with
     Ms, and the gap, current and voltage responses to a gap set-point step of ``step`` [m]
-    (``levtune.simulate.gap_step``: the reference controllers with their clamps, as run)."""
+    (``levtune.simulation.linear.gap_step``: the reference controllers with their clamps, as run)."""
     check_step(design, step)
     plot_format(path)
     a = design.closed_loop
@@ -174,7 +174,7 @@ def design_plots(design, path, step: float = 1e-4) -> None:
         at_wc = np.interp(np.log(a.crossover), np.log(omega), phase)
         phase += 360.0 * np.round((-180.0 + a.phase_margin_deg - at_wc) / 360.0)
     sens = np.abs(1.0 / (1.0 + L))
-    from levtune.simulate import gap_step
+    from levtune.simulation.linear import gap_step
 
     response = gap_step(design, step)
 

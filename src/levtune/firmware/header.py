@@ -1,12 +1,12 @@
 """``levtune export-header``: one self-contained C99 header per design and target.
 
-The step functions print :func:`levtune.reference.plan` of each :class:`~levtune.reference.Block`
+The step functions print :func:`levtune.firmware.reference.plan` of each :class:`~levtune.firmware.reference.Block`
 (the analysed discrete matrices, rounded once to float32), so the header runs exactly the
 difference equations levtune analysed and ``levtune trace`` evaluates. Adding a block type (state
 feedback, observer, DOB) needs a Block builder in ``reference``; :func:`block_c` emits any of
-them. Targets add vendor formats (``levtune.vendor``): CMSIS-DSP arm_pid and the PWM timer for
+them. Targets add vendor formats (``levtune.firmware.vendor``): CMSIS-DSP arm_pid and the PWM timer for
 stm32, TI DCL initialisers for c2000. ``--fixed q15|q31`` replaces the float step functions by
-integer ones (``levtune.fixedpoint``).
+integer ones (``levtune.firmware.fixedpoint``).
 
 Everything that reaches the text from the config passes :func:`comment_text` or
 :func:`c_identifier`; nothing depends on the clock, so the same input gives the same bytes.
@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from levtune import reference
+from levtune.firmware import reference
 from levtune.errors import ConfigError
 
 TARGETS = ("generic", "stm32", "c2000")
@@ -115,7 +115,7 @@ def _frequency(value) -> float:
     try:
         clock = float(value)
     except (TypeError, ValueError):
-        from levtune.units import to_si
+        from levtune.config.units import to_si
 
         try:
             clock = to_si(str(value), "Hz")
@@ -138,7 +138,7 @@ def header_filename(config, source) -> str:
 def design_for_export(config, force: bool = False):
     """The design to export; an as-run unstable design only with ``force`` (then its warnings
     say so)."""
-    from levtune.pipeline import design
+    from levtune.pipeline.run import design
     from levtune.errors import UnstableDesignError
 
     try:
@@ -339,7 +339,7 @@ def render(design, *, config_name: str, config_bytes: bytes, settings: Settings,
             block_c(w, block)
         _duty(w, cfg.drive.dc_link)
     else:
-        from levtune import fixedpoint
+        from levtune.firmware import fixedpoint
 
         fixed = fixedpoint.quantise(design, s.fixed)
         fixedpoint.emit(w, fixed)
@@ -356,7 +356,7 @@ def render(design, *, config_name: str, config_bytes: bytes, settings: Settings,
 
 
 def vendor_dcl_version() -> str:
-    from levtune.vendor import DCL_VERSION
+    from levtune.firmware.vendor import DCL_VERSION
 
     return DCL_VERSION
 
@@ -644,13 +644,13 @@ def _sensors(w: Writer, sensors, fixed, design) -> None:
                    f"    return (float)counts * {w.up}{up}_SENSOR_SCALE + {w.up}{up}_SENSOR_OFFSET;\n}}")
         w.line()
     if fixed is not None:
-        from levtune import fixedpoint
+        from levtune.firmware import fixedpoint
 
         fixedpoint.emit_sensors(w, scales, fixed, design)
 
 
 def _stm32(w: Writer, design, s: Settings) -> list[str]:
-    from levtune import vendor
+    from levtune.firmware import vendor
 
     warnings = []
     cfg = design.config
@@ -723,7 +723,7 @@ def _stm32(w: Writer, design, s: Settings) -> list[str]:
 
 
 def _c2000(w: Writer, blocks) -> list[str]:
-    from levtune import vendor
+    from levtune.firmware import vendor
 
     warnings = []
     controllers = []

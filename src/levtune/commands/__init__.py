@@ -1,0 +1,1 @@
+"""Subcommands whose logic is more than parsing and rendering."""

@@ -1,0 +1,1 @@
+"""The design pipeline: config -> operating point -> parts' designs -> analysed loop."""

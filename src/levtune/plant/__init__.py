@@ -1,0 +1,1 @@
+"""Actuator models: force, inductance and the operating point they linearise at."""

@@ -1,0 +1,1 @@
+"""Sampled-data simulation of the loop with the reference controllers."""

@@ -1,0 +1,1 @@
+"""The design formulas: gains from the operating point (pure, vectorised)."""
