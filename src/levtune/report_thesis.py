@@ -325,8 +325,9 @@ def estimator_tables(d) -> list:
 def design_verdict(d) -> str:
     """One line: the as-run verdict."""
     a = d.closed_loop
-    marginal = " but marginal" if any(w.startswith("marginal") for w in d.warnings) else ""
-    return (f"verdict (model (c), as run): stable{marginal} — phase margin {a.phase_margin_deg:.1f}°, "
+    state = "stable" if a.stable else "UNSTABLE"
+    marginal = " but marginal" if a.stable and any(w.startswith("marginal") for w in d.warnings) else ""
+    return (f"verdict (model (c), as run): {state}{marginal} — phase margin {a.phase_margin_deg:.1f}°, "
             f"gain margins {a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB, Ms "
             f"{a.peak_sensitivity:.2f} (ISO 14839-3 zone {a.iso14839_zone}), least-damped ζ "
             f"{a.dominant.zeta:.3f} at {eng(a.dominant.fn, 'Hz', 3)}")
