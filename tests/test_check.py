@@ -10,7 +10,6 @@ from xml.etree import ElementTree as ET
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, PAPER_CONFIG, run_cli
 
 from levtune.commands import check
@@ -448,8 +447,8 @@ def test_header_gate_passes_fails_with_a_diff_and_requires_the_header(tmp_path):
 
 def test_header_gate_renders_exactly_what_export_header_renders(tmp_path):
     """check renders with the design it already has; it must equal header.render_header."""
-    from levtune.firmware import header
     from levtune.config import load_config
+    from levtune.firmware import header
 
     config = write(tmp_path, "p.toml", PAPER_TEXT + '\n[export]\ntarget = "stm32"\nprefix = "mag_"\n'
                    'file = "../firmware/maglev.h"\n')

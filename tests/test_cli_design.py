@@ -8,7 +8,6 @@ import sys
 import tomllib
 
 import pytest
-
 from conftest import PAPER_CONFIG, run_cli
 
 LOOP_KEYS = {"stable", "poles", "dominant", "phase_margin_deg", "gain_margin_lower_db",

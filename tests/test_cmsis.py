@@ -6,14 +6,13 @@ from __future__ import annotations
 import functools
 import re
 
+import cmsisdsp as dsp
 import numpy as np
 import pytest
-
-import cmsisdsp as dsp
 from conftest import CONFIGS, PAPER_CONFIG
-from levtune.firmware import header
-from levtune.firmware import vendor
+
 from levtune.config import load_config
+from levtune.firmware import header, vendor
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
 FORMATS = (None, "q15", "q31")

@@ -15,10 +15,10 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-
 from conftest import config_variant, run_cli
-from levtune.pipeline.run import design
 from test_thesis_loops import _c2d, _dob, _observer, _one_period, _plant, _same_poles
+
+from levtune.pipeline.run import design
 
 METHODS = {"backward-euler": "backward_diff"}
 
@@ -134,7 +134,7 @@ def test_dob_scales_the_kc_interval_by_redesign_not_by_loop_gain():
     assert stable(lo * 1.001) and not stable(lo * 0.999)
     assert stable(hi * 0.999) and not stable(hi * 1.001)
     # ... and the loop-gain interval (what scaling L would give) is a different one
-    from levtune.pipeline.run import kc_interval
+    from levtune.pipeline.verdicts import kc_interval
 
     assert kc_interval(3.5, d.closed_loop.gain_interval)[1] != pytest.approx(hi, rel=1e-3)
 

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import PAPER_CONFIG, run_cli
 
 SOURCE = PAPER_CONFIG.read_text(encoding="utf-8")

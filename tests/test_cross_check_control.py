@@ -6,12 +6,12 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-
 from conftest import config_variant
-from levtune.loop import cascade
+
+from levtune.loop import assembly, cascade
 from levtune.loop import blocks as discrete
-from levtune.pipeline.run import design
 from levtune.loop.lti import c2d, frequency_response
+from levtune.pipeline.run import design
 
 VARIANTS = {
     "paper": {},
@@ -231,7 +231,7 @@ def test_peak_sensitivity_matches_dense_control_frequency_response(paper_design)
 def test_gain_margins_are_where_the_loop_goes_unstable(variant):
     # Lower/upper gain margins: scaling the loop gain by the margin factor puts a pole on the
     # stability boundary; checked with python-control's poles of the scaled closed loop.
-    model = cascade.as_run_model(variant.gains)
+    model = assembly.cascade_model(variant.gains)
     lo, hi = variant.closed_loop.gain_interval
     for k, inside in ((lo * 1.001, True), (lo * 0.999, False), (hi * 0.999, True), (hi * 1.001, False)):
         poles = model.closed_poles(np.array([k]))[0]

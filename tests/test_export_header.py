@@ -10,14 +10,12 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, PAPER_CONFIG, config_variant, paper_config_data, run_cli
-from levtune.firmware import header
-from levtune.firmware import reference
-from levtune.firmware import vendor
+
 from levtune.config import load_config
-from levtune.pipeline.run import design
 from levtune.errors import ConfigError
+from levtune.firmware import header, reference, vendor
+from levtune.pipeline.run import design
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
 TARGETS = ("generic", "stm32", "c2000")

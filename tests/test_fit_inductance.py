@@ -7,12 +7,12 @@ import tomllib
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, run_cli
-from levtune.config import load_config
-from levtune.pipeline.run import design
+
 from levtune.commands.fit_inductance import read_points
+from levtune.config import load_config
 from levtune.errors import ConfigError
+from levtune.pipeline.run import design
 from levtune.plant.profile import RationalInductance
 
 # Eq. 2.23 with ERRATA 001-1 (p2 = 9.267e-5, printed 9.267e-3).

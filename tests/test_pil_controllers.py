@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS
-from levtune.firmware import fixedpoint
-from levtune.firmware import header
-from levtune.firmware import reference
-from levtune.simulation import linear as simulate
-from levtune.config import load_config
-from levtune.pipeline.run import design
 from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, target_missing
+
+from levtune.config import load_config
+from levtune.firmware import fixedpoint, header, reference
+from levtune.pipeline.run import design
+from levtune.simulation import linear as simulate
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
 REL = 1e-5

@@ -7,7 +7,6 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from pil import (
     TARGETS,
     CompileError,

@@ -11,8 +11,8 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-
 from conftest import PAPER_CONFIG, run_cli
+
 from levtune.report import plots
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -173,9 +173,9 @@ def test_design_plot_marks_the_margins(captured, paper_design):
 
 
 def test_gain_margin_marks_sit_where_the_margins_are(paper_design):
-    from levtune.loop import cascade
+    from levtune.loop import assembly
 
-    model = cascade.as_run_model(paper_design.gains)
+    model = assembly.cascade_model(paper_design.gains)
     omega = np.geomspace(2 * np.pi * 0.1, np.pi / model.dt * (1 - 1e-9), 3000)
     crossings = plots._phase_crossings(model, omega, model.loop_gain(omega))
     L = model.loop_gain(crossings)

@@ -4,12 +4,12 @@ refused with a ConfigError; no other exception escapes (DESIGN.md, Tests)."""
 from __future__ import annotations
 
 import numpy as np
+from conftest import config_variant
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import config_variant
-from levtune.pipeline.run import design
 from levtune.errors import ConfigError
+from levtune.pipeline.run import design
 
 finite = dict(allow_nan=False, allow_infinity=False)
 

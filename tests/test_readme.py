@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 from conftest import ROOT
+
 from levtune.config import reference_markdown
 
 README = (ROOT / "README.md").read_text(encoding="utf-8")
@@ -41,9 +42,9 @@ def test_python_api_example_runs_and_prints_what_it_says(capsys, monkeypatch):
 def test_api_objects_are_the_analysed_loop():
     import control
     import numpy as np
+    from conftest import CONFIGS
 
     import levtune
-    from conftest import CONFIGS
 
     for path in sorted(CONFIGS.glob("*.toml")):
         d = levtune.design(path.read_text(encoding="utf-8"))

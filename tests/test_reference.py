@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import CONFIGS, config_variant, run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from conftest import CONFIGS, config_variant, run_cli
-from levtune.loop import cascade
-from levtune.firmware import reference
 from levtune.config import load_config
-from levtune.pipeline.run import design
 from levtune.errors import ConfigError
+from levtune.firmware import reference
+from levtune.loop import assembly
+from levtune.pipeline.run import design
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
 f32 = np.float32
@@ -35,10 +35,10 @@ def _simulate64(block, signals):
 
 def test_paper_blocks_are_the_analysed_matrices(paper_design):
     # The gap PID and zero-current integrator are exactly the discrete blocks model (c) is built
-    # from (cascade.outer_blocks in cascade.as_run_model), and the input recombination
+    # from (assembly.cascade_controllers in assembly.cascade_model), and the input recombination
     # (ref, meas) -> (e, meas - x0) is exact.
     g = paper_design.gains
-    (analysed_pid, analysed_zc), _ = cascade.outer_blocks(g, g.gap_dt)
+    (analysed_pid, analysed_zc), _ = assembly.cascade_controllers(g, g.gap_dt)
     blocks = reference.blocks(paper_design)
     gap, zc = blocks["gap"], blocks["zero_current"]
     for name in ("A", "B", "C", "D"):
@@ -231,8 +231,9 @@ def test_any_valid_design_exports_the_analysed_loop_or_is_refused(kc, derivative
                                                                   current_method, bias, zero_current):
     # Property: a valid paper-cascade config either is refused with a ConfigError, or its
     # exported blocks close exactly the analysed loop and its header renders.
-    from levtune.firmware import header
     from test_simulate import closed_loop_from_blocks
+
+    from levtune.firmware import header
 
     changes = {"gap_loop.kc": kc, "gap_loop.derivative_on": derivative_on,
                "gap_loop.derivative_filter_n": filter_n, "gap_loop.discretization": gap_method,

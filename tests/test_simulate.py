@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, config_variant
-from levtune.firmware import reference
-from levtune.simulation import linear as simulate
+
 from levtune.config import load_config
-from levtune.pipeline.run import design
+from levtune.firmware import reference
 from levtune.loop.lti import interconnect
+from levtune.pipeline.run import design
+from levtune.simulation import linear as simulate
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
 

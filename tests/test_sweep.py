@@ -11,7 +11,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from levtune.synthesis.oscillator_pid import eq40_polynomials, eq40_stability_limit, oscillator_pid, pid_gain
 from levtune.plant.hybrid import HybridCircuit, hybrid_k_i, hybrid_k_x
 from levtune.synthesis.kc_sweep import (
     KcSweep,
@@ -24,6 +23,7 @@ from levtune.synthesis.kc_sweep import (
     quadratic_roots,
     sweep_eq40,
 )
+from levtune.synthesis.oscillator_pid import eq40_polynomials, eq40_stability_limit, oscillator_pid, pid_gain
 
 PAPER = HybridCircuit(remanence=0.87, relative_permeability=1.04, thickness=1e-3,
                       pole_area=4e-4, turns=140)

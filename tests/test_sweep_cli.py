@@ -1,7 +1,7 @@
 """``levtune sweep-kc``: the table beside the as-run model, its boundaries, output and bad input.
 
 Oracles: numpy.roots of corrected Eq. (40) (ERRATA 000-1) for the poles, brute-force scans for the
-boundaries, cascade.as_run_model built per row (and ``levtune design`` at each K_c) for the
+boundaries, assembly.cascade_model built per row (and ``levtune design`` at each K_c) for the
 as-run columns, report.jsonable for the JSON encoding.
 """
 
@@ -17,14 +17,14 @@ import tracemalloc
 
 import numpy as np
 import pytest
-
 from conftest import PAPER_CONFIG, config_variant, run_cli
-from levtune.loop import cascade
-from levtune.report import sweep as sr
-from levtune.pipeline.run import design
+
 from levtune.errors import ConfigError
+from levtune.loop import assembly
+from levtune.pipeline.run import design
+from levtune.report import sweep as sr
+from levtune.report.format import jsonable
 from levtune.synthesis.oscillator_pid import eq40_polynomials, pid_gain
-from levtune.report.pid_cascade import jsonable
 
 RNG_SEED = 20260214
 REL = 1e-9
@@ -237,7 +237,7 @@ def test_held_as_run_rows_equal_the_model_built_per_row(sweeper, paper_design):
     op = paper_design.operating_point
     for i, k in enumerate(kc):
         gains = dataclasses.replace(paper_design.gains, k_pid=float(pid_gain(op.k_i, op.k_x, k * op.k_x)))
-        ref = cascade.as_run_model(gains).closed_poles(np.array([1.0]))[0]
+        ref = assembly.cascade_model(gains).closed_poles(np.array([1.0]))[0]
         np.testing.assert_allclose(np.sort_complex(rows.poles_as_run_z[i]), np.sort_complex(ref),
                                    rtol=1e-9, atol=1e-12)
         assert rows.stable_as_run[i] == bool(np.all(np.abs(ref) < 1))

@@ -6,10 +6,9 @@ from __future__ import annotations
 import json
 
 import pytest
+from conftest import CONFIGS, run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from conftest import CONFIGS, run_cli
 
 PD = (CONFIGS / "ahmed2016-pd.toml").read_text(encoding="utf-8")
 OBS = (CONFIGS / "ahmed2016-observer-dob.toml").read_text(encoding="utf-8")
@@ -172,7 +171,8 @@ def test_rule_violations_warn_and_exit_zero(tmp_path, case):
         at_limit = tmp_path / "limit.toml"
         at_limit.write_text(edit(source, ("tau = 0.05                        #", "gammas = [2.5, 0.4]\ntau = 0.05 #")), encoding="utf-8")
         from levtune.config import load_config
-        from levtune.pipeline.parts import assemble, rule_warnings
+        from levtune.pipeline.parts import assemble
+        from levtune.pipeline.verdicts import rule_warnings
 
         config = load_config(at_limit)
         rules = rule_warnings(config, assemble(config))
@@ -195,8 +195,8 @@ def test_thesis_designs_are_stable_or_refused(mass, k_i, k_x, L, tau, tau_c, kin
     # Property (DESIGN.md, Tests): over the valid parameter space a thesis design is either
     # stable as run or refused with a ConfigError; no other exception escapes.
     from levtune.config import parse_config
-    from levtune.pipeline.run import design
     from levtune.errors import ConfigError
+    from levtune.pipeline.run import design
 
     loops = {
         "cdm-pd": f'[current_loop]\nmethod = "cdm"\nsample_time = 2e-3\ntau = {tau_c!r}\n\n'

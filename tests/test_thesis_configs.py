@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, run_cli
+
 from levtune.config import load_config
 from levtune.pipeline.run import design
 

@@ -13,17 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from levtune.synthesis.cdm import (
-    cdm_current_pi,
-    cdm_pd,
-    check_stability_limits,
-    default_stability_indices,
-    equivalent_time_constant,
-    polynomial_roots,
-    stability_indices,
-    stability_limits,
-    target_polynomial,
-)
+from levtune.plant.hybrid import MU0
 from levtune.plant.profile import (
     CCore,
     RationalInductance,
@@ -38,8 +28,18 @@ from levtune.plant.profile import (
     profile_k_x,
     zero_power_gap,
 )
+from levtune.synthesis.cdm import (
+    cdm_current_pi,
+    cdm_pd,
+    check_stability_limits,
+    default_stability_indices,
+    equivalent_time_constant,
+    polynomial_roots,
+    stability_indices,
+    stability_limits,
+    target_polynomial,
+)
 from levtune.synthesis.observer import disturbance_observer, luenberger_observer, mechanical_model, q_filter
-from levtune.plant.hybrid import MU0
 from levtune.synthesis.state_feedback import (
     three_state_feedback,
     three_state_model,

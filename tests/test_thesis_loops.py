@@ -13,12 +13,12 @@ from __future__ import annotations
 import control
 import numpy as np
 import pytest
-
 from conftest import CONFIGS, config_variant_of, run_cli
+
 from levtune.config import load_config
-from levtune.pipeline.run import design
 from levtune.errors import UnstableDesignError
 from levtune.loop.lti import poles_to_s
+from levtune.pipeline.run import design
 
 PD = CONFIGS / "ahmed2016-pd.toml"
 OBSERVER_DOB = CONFIGS / "ahmed2016-observer-dob.toml"

@@ -7,8 +7,8 @@ import tomllib
 
 import numpy as np
 import pytest
-
 from conftest import CONFIGS
+
 from levtune.config import Config
 from levtune.pipeline.run import design
 from levtune.plant.hybrid import MU0

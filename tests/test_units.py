@@ -9,8 +9,8 @@ import sys
 import tomllib
 
 import pytest
-
 from conftest import ROOT
+
 from levtune.config import units
 
 

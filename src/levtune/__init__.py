@@ -1,6 +1,6 @@
 """levtune: controller tuning for magnetic levitation actuators."""
 
-__version__ = "0.1.0"
+from levtune.version import __version__ as __version__
 
 __all__ = ["LoopFigures", "analyse", "closed_loop", "design", "load_config", "loop_gain"]
 

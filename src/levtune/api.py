@@ -190,7 +190,8 @@ def load_config(source):
         For every user mistake, naming the file (``<config>`` for text), the key and what would
         be valid.
     """
-    from levtune.config import load_config as load_file, parse_config
+    from levtune.config import load_config as load_file
+    from levtune.config import parse_config
 
     if isinstance(source, str) and ("\n" in source or "=" in source):
         return parse_config(source)

@@ -57,9 +57,9 @@ def design(
 ) -> None:
     """Design the current loop, the air-gap PID and the zero-current loop; analyse the closed
     loop as it will run."""
+    from levtune import report
     from levtune.config import load_config
     from levtune.pipeline.run import design as run_design
-    from levtune.report import pid_cascade as report
 
     if plot is not None:
         from levtune.report.plots import plot_format
@@ -117,7 +117,6 @@ def fit_inductance(
     residuals, the inverse x = f(L) for sensorless gap estimation, and the config section."""
     from levtune.commands import fit_inductance as fi
     from levtune.errors import ConfigError
-
     from levtune.files import read_text
 
     text = read_text(data)
@@ -325,9 +324,9 @@ def export_header(
                                "(the header then carries a warning)"),
 ) -> None:
     """Write the C99 header the firmware ships: the discrete controllers exactly as analysed."""
-    from levtune.firmware import header
     from levtune.config import load_config
     from levtune.errors import ConfigError
+    from levtune.firmware import header
     cfg = load_config(config)
     try:
         settings = header.settings_for(cfg, target=target, prefix=prefix, fixed=fixed,
@@ -364,10 +363,9 @@ def trace(
 ) -> None:
     """Run levtune's reference difference equations (float32, exactly as the header computes)
     on an input sequence; prints the inputs and the step function's outputs as CSV."""
-    from levtune.firmware import header
-    from levtune.firmware import reference
     from levtune.config import load_config
     from levtune.files import read_text
+    from levtune.firmware import header, reference
 
     cfg = load_config(config)
     try:

@@ -363,7 +363,7 @@ def _zone_limit(zone: str) -> str:
 
 
 def _eng(value, unit: str, digits: int = 4) -> str:
-    from levtune.report.pid_cascade import eng
+    from levtune.report.format import eng
 
     return eng(value, unit, digits)
 
@@ -544,7 +544,7 @@ def summary(reports) -> str:
 
 def format_json(reports) -> str:
     """A JSON array, one object per config (SI units, degrees and dB; NaN and inf as null)."""
-    from levtune.report.pid_cascade import jsonable
+    from levtune.report.format import jsonable
 
     data = []
     for report in reports:

@@ -150,7 +150,7 @@ def tables(points: Points, result: RationalFit, gap_range):
     """Rich tables: coefficients with the inverse, and the points with their residuals."""
     from rich.table import Table
 
-    from levtune.report.pid_cascade import eng
+    from levtune.report.format import eng
 
     lo, hi = gap_range
     t = Table(title=f"L(x) = (p1 x + p2)/(x + q1) — {result.points} points, linear least squares "

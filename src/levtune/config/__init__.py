@@ -19,7 +19,14 @@ from typing import Any
 from pydantic import BaseModel, Field, ValidationError
 
 from levtune.config.actuator import (
-    ACTUATOR_MODELS, Actuator, CCore, Coil, Drive, Inductance, Linearized, Magnet,
+    ACTUATOR_MODELS,
+    Actuator,
+    CCore,
+    Coil,
+    Drive,
+    Inductance,
+    Linearized,
+    Magnet,
 )
 from levtune.config.fields import Positive, Quantity, Section, _model_of
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors

@@ -7,7 +7,12 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from levtune.config.fields import (
-    Current, Length, Positive, Quantity, Range, Section,
+    Current,
+    Length,
+    Positive,
+    Quantity,
+    Range,
+    Section,
 )
 
 

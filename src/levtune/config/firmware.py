@@ -7,7 +7,9 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from levtune.config.fields import (
-    Positive, Quantity, Section,
+    Positive,
+    Quantity,
+    Section,
 )
 
 

@@ -7,7 +7,12 @@ from typing import Literal
 from pydantic import Field
 
 from levtune.config.fields import (
-    DISCRETIZATION_HELP, Discretization, Positive, Quantity, Section, Time,
+    DISCRETIZATION_HELP,
+    Discretization,
+    Positive,
+    Quantity,
+    Section,
+    Time,
 )
 
 

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from levtune.firmware import reference
 from levtune.errors import ConfigError
+from levtune.firmware import reference
 
 FORMATS = {"q15": (16, 16), "q31": (32, 32)}
 """format: (signal bits, multiplier bits); states are int32 in both."""
@@ -251,8 +251,8 @@ def _dequantised_rows(rows, row_exp, q: QBlock, on_states, on_signals):
 def quantise(design, fmt: str) -> Quantised:
     """Every block of ``design`` in ``fmt``, the duty conversion, and the as-run analysis of the
     gap loop with the quantised gap PID."""
-    from levtune.loop.assembly import as_run_model
     from levtune.loop.analysis import analyse
+    from levtune.loop.assembly import as_run_model
     from levtune.loop.lti import StateSpace
 
     sig_bits, mult_bits = _bits(fmt)
@@ -370,7 +370,7 @@ def emit(w, quantised: Quantised) -> None:
                   for unit, e in exps.items()),
         "Worst-case rounding: see each block (coefficient rounding on the largest signal plus\n"
         "0.5 LSB per rounded term, per step).",
-        (f"Gap loop with the quantised gap PID, as run: {_margins(quantised.gap_analysis)}."
+        (f"Gap loop with the quantised gap PID, as run: {margins_text(quantised.gap_analysis)}."
          if quantised.gap_analysis is not None else
          "The loop with quantised coefficients is not re-analysed for this design kind; the\n"
          "coefficient rounding of each block is stated with it."),
@@ -399,8 +399,8 @@ def emit(w, quantised: Quantised) -> None:
     w.line()
 
 
-def _margins(a) -> str:
-    from levtune.firmware.header import _margins as margins
+def margins_text(a) -> str:
+    from levtune.firmware.c_writer import margins_text as margins
 
     return margins(a)
 
@@ -412,7 +412,7 @@ def _term_c(w, term: QTerm, var: str) -> str:
 
 
 def _emit_block(w, q: QBlock) -> None:
-    from levtune.firmware.header import emit_clamp, emit_return, emit_state_update
+    from levtune.firmware.c_writer import emit_clamp, emit_return, emit_state_update
 
     b = q.block
     p, up = w.prefix, w.up

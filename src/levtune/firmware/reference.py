@@ -277,8 +277,8 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
     (the analysed objects), the observer exported on its own, the rest joined into one
     controller by ``lti.interconnect`` (the current set point i_set is I_0: deviation 0), with
     the set point gap_ref first (three-state feedback, thesis Eq. 3.14)."""
-    from levtune.loop.lti import interconnect
     from levtune.loop.assembly import state_feedback_controller
+    from levtune.loop.lti import interconnect
 
     dt, op, cfg = p.dt, design.operating_point, design.config
     zero_power = p.kind == "zero-power"

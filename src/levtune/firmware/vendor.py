@@ -116,8 +116,8 @@ def arm_pid_block(a0, a1, a2, ts, name="pid", out="i_ref") -> StateSpace:
 def arm_pid(design) -> ArmPid:
     """The arm_pid variant of ``design``'s air-gap PID with the float32 coefficients
     arm_pid_init_f32 computes, analysed as run (loops.analyse)."""
-    from levtune.loop.assembly import as_run_model
     from levtune.loop.analysis import analyse
+    from levtune.loop.assembly import as_run_model
 
     g = design.gains
     kp, ki, kd, ts = g.k_pid, g.k_pid / g.tn, g.k_pid * g.tv, g.gap_dt

@@ -15,7 +15,12 @@ from typing import Callable
 import numpy as np
 
 from levtune.loop.lti import (
-    StateSpace, external_signals, frequency_response, frequency_response_function, interconnect, is_stable,
+    StateSpace,
+    external_signals,
+    frequency_response,
+    frequency_response_function,
+    interconnect,
+    is_stable,
     poles_to_s,
 )
 

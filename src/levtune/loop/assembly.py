@@ -25,10 +25,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune.loop import cascade
 from levtune.loop import blocks as dsc
-from levtune.loop.lti import StateSpace, c2d, frequency_response, interconnect, unit_delay
+from levtune.loop import cascade
 from levtune.loop.analysis import LoopModel, polynomial_loop, state_space_loop
+from levtune.loop.lti import StateSpace, c2d, frequency_response, interconnect, unit_delay
 
 
 @dataclass(frozen=True)
@@ -281,3 +281,21 @@ def q_bandwidth(q_den) -> float:
     a, b, _ = (float(v) for v in q_den)
     c = b * b - 2.0 * a
     return float(np.sqrt((-c + np.sqrt(c * c + 4.0 * a * a)) / (2.0 * a * a)))
+
+
+def cascade_model(g: cascade.CascadeGains, law=None, name: str = "as-run") -> LoopModel:
+    """Model (c) of the oscillator-PID cascade of ``g`` alone (no observer, no DOB).
+
+    law: a discrete block at the gap-loop sample time to analyse in place of the configured PID
+    (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the PID with
+    quantised coefficients; None: the configured PID.
+    """
+    return as_run_model(paper_loop(g, law=law), name)
+
+
+def cascade_controllers(g: cascade.CascadeGains, dt: float, law=None):
+    """The gap loop's controllers of the oscillator-PID cascade of ``g`` (``gap_controller``):
+    the PID (or ``law`` in its place) and the zero-current integrator, discrete at ``dt``
+    (continuous when dt = 0); returns (blocks, wiring), the PID first."""
+    blocks, wiring, _ = gap_controller(paper_loop(g, law=law), dt)
+    return blocks, wiring

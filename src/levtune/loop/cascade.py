@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.loop import blocks as dsc
-from levtune.synthesis.oscillator_pid import eq40_polynomials
 from levtune.loop.analysis import LoopModel, analyse, closed_loop_bandwidth, polynomial_loop, state_space_loop
 from levtune.loop.lti import c2d, interconnect, lift, ss, step_states, unit_delay
+from levtune.synthesis.oscillator_pid import eq40_polynomials
 
 
 @dataclass(frozen=True)
@@ -51,17 +51,6 @@ def paper_model(g: CascadeGains) -> LoopModel:
     num, den = eq40_polynomials(g.mass, g.k_i, g.k_x, g.k_pid, g.tn, g.tv)
     open_den = np.array([g.tn * g.mass, 0.0, g.tn * g.k_x, 0.0])
     return polynomial_loop("paper", num, open_den, np.inf)
-
-
-def outer_blocks(g: CascadeGains, dt: float, pid=None):
-    """The gap loop's controllers of the paper cascade (``thesis_loops.gap_controller``): the
-    PID (or ``pid`` in its place, a block at ``dt`` reading pid.ref, pid.meas and writing
-    i_ref) and the zero-current integrator, discrete at ``dt`` (continuous when dt = 0). They
-    read gap, current and gap_ref; returns (blocks, wiring), the PID first."""
-    from levtune.loop import assembly as thesis_loops
-
-    blocks, wiring, _ = thesis_loops.gap_controller(thesis_loops.paper_loop(g, law=pid), dt)
-    return blocks, wiring
 
 
 def inner_loop_continuous(g: CascadeGains):
@@ -104,18 +93,6 @@ def inner_loop_lifted(g: CascadeGains):
     gap sample (lti.lift). Input inner.i_cmd, outputs gap, current."""
     factor = round(g.gap_dt / g.current_dt)
     return lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
-
-
-def as_run_model(g: CascadeGains, *, gap_controller=None, name: str = "as-run") -> LoopModel:
-    """Model (c) of the paper cascade of ``g`` (``thesis_loops.as_run_model``).
-
-    gap_controller: a discrete block at the gap-loop sample time to analyse in place of the
-    configured PID (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the
-    PID with quantised coefficients; None: the configured PID.
-    """
-    from levtune.loop import assembly as thesis_loops
-
-    return thesis_loops.as_run_model(thesis_loops.paper_loop(g, law=gap_controller), name)
 
 
 @dataclass(frozen=True)

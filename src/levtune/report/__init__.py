@@ -1,1 +1,35 @@
-"""Tables, JSON and plots."""
+"""Tables, JSON and plots. ``design_json``, ``design_tables`` and ``design_verdict`` render a
+design of any kind: the oscillator-PID cascade (``pid_cascade``) or the CDM designs
+(``cdm_designs``: CDM cascade, state feedback, zero power)."""
+
+from __future__ import annotations
+
+from levtune.report.format import eng, jsonable
+
+
+def _renderer(d):
+    if d.kind == "paper-cascade":
+        from levtune.report import pid_cascade
+
+        return pid_cascade
+    from levtune.report import cdm_designs
+
+    return cdm_designs
+
+
+def design_json(d) -> dict:
+    """``levtune design --json``: one object, SI units, NaN and infinities as null."""
+    return _renderer(d).design_json(d)
+
+
+def design_tables(d) -> list:
+    """The rich tables of ``levtune design``."""
+    return _renderer(d).design_tables(d)
+
+
+def design_verdict(d) -> str:
+    """The one-line verdict under the tables (model (c) as run decides)."""
+    return _renderer(d).design_verdict(d)
+
+
+__all__ = ["design_json", "design_tables", "design_verdict", "eng", "jsonable"]

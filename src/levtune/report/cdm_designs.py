@@ -8,7 +8,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from levtune.report.pid_cascade import as_run_pole_table, eng, jsonable, loop_figure_rows, loop_json, pole_rows
+from levtune.report.estimators import estimator_json, estimator_tables
+from levtune.report.format import (
+    _cdm_rows,
+    _table,
+    as_run_pole_table,
+    cdm_json,
+    eng,
+    jsonable,
+    loop_figure_rows,
+    loop_json,
+    pole_rows,
+)
 
 _NAN2 = (float("nan"), float("nan"))
 
@@ -19,28 +30,13 @@ KIND_TITLES = {
 }
 
 
-def cdm_json(info) -> dict | None:
-    """The ``cdm`` object of a loop designed by the coefficient diagram method."""
-    if info is None:
-        return None
-    return {"tau": info.tau, "gammas": list(info.gammas), "coefficients": list(info.coefficients),
-            "stability_limits": list(info.stability_limits), "target_poles": info.target_poles}
-
-
 def _profile(d):
     """(profile, fit) of the actuator, or (None, None) for "linearized" / "hybrid-circuit"."""
     if d.config.actuator.model in ("inductance-profile", "c-core"):
-        from levtune.pipeline.parts import actuator_profile
+        from levtune.plant.operating_point import actuator_profile
 
         return actuator_profile(d.config)
     return None, None
-
-
-def _brief(a) -> dict:
-    return {"stable": a.stable, "phase_margin_deg": a.phase_margin_deg,
-            "gain_margin_lower_db": a.gain_margin_lower_db, "gain_margin_upper_db": a.gain_margin_upper_db,
-            "peak_sensitivity": a.peak_sensitivity, "iso14839_zone": a.iso14839_zone or None,
-            "dominant_zeta": a.dominant.zeta, "dominant_fn": a.dominant.fn}
 
 
 def design_json(d) -> dict:
@@ -123,26 +119,6 @@ def design_json(d) -> dict:
     return jsonable(out)
 
 
-def estimator_json(d) -> dict:
-    """The "observer" and "dob" objects of ``levtune design --json`` (those the design has)."""
-    cfg, out = d.config, {}
-    ob = d.observer
-    if ob is not None:
-        out["observer"] = {"method": cfg.observer.method, "l1": ob.l1, "l2": ob.l2, "poles": ob.poles,
-                           "tau": ob.tau, "sample_time": ob.sample_time,
-                           "discretization": ob.discretization, "cdm": cdm_json(d.cdm.get("observer"))}
-    dob = d.dob
-    if dob is not None:
-        out["dob"] = {
-            "tau": dob.tau, "q_num": list(dob.q_num), "q_den": list(dob.q_den),
-            "qinv_num": list(dob.qinv_num), "qinv_den": list(dob.qinv_den), "poles": dob.poles,
-            "bandwidth_hz": dob.bandwidth / (2 * np.pi), "sample_time": dob.sample_time,
-            "discretization": dob.discretization, "cdm": cdm_json(d.cdm.get("dob")),
-            "effect": {"with_dob": _brief(d.closed_loop), "without_dob": _brief(dob.without_dob)},
-        }
-    return jsonable(out)
-
-
 # ---------------------------------------------------------------------------------------------
 # Tables
 
@@ -151,27 +127,6 @@ def _state_gain_rows(t, k, note: str) -> None:
     """Rows k1 [V/m], k2 [V·s/m], k3 [V/A] of a state-feedback gain (thesis Eq. 3.14)."""
     for name, value, unit in zip(("k1", "k2", "k3"), k, ("V/m", "V·s/m", "V/A")):
         t.add_row(name, eng(value, unit), note)
-
-
-def _table(title):
-    from rich.table import Table
-
-    t = Table(title=title, title_justify="left")
-    t.add_column("quantity"), t.add_column("value", justify="right"), t.add_column("note")
-    return t
-
-
-def _poly(coefficients) -> str:
-    return "[" + ", ".join(f"{c + 0.0:.4g}" for c in coefficients) + "]"  # + 0.0: no "-0"
-
-
-def _cdm_rows(t, info, what="target"):
-    if info is None:
-        return
-    gammas = ", ".join(f"{g:g}" for g in info.gammas)
-    limits = ", ".join(f"{g:.3g}" for g in info.stability_limits)
-    t.add_row("CDM tau", eng(info.tau, "s"), f"stability indices [{gammas}], limits γ* [{limits}] (Eq. 3.8)")
-    t.add_row(f"CDM {what} polynomial", _poly(info.coefficients), "highest power first")
 
 
 def design_tables(d):
@@ -291,34 +246,6 @@ def design_tables(d):
         tables.append(t)
 
     tables.append(as_run_pole_table(d.closed_loop, eng(d.closed_loop.dt, "s")))
-    return tables
-
-
-def estimator_tables(d) -> list:
-    """The observer and DOB tables of ``levtune design`` (those the design has)."""
-    tables = []
-    ob = d.observer
-    if ob is not None:
-        t = _table("Luenberger observer (thesis Eqs. 4.17-4.18)")
-        t.add_row("l1", f"{ob.l1:.5g} 1/s", "γ1/τ_O")
-        t.add_row("l2", f"{ob.l2:.5g} 1/s²", "γ1/τ_O² − k_x/m")
-        t.add_row("poles", ", ".join(r[0] for r in pole_rows(ob.poles)), "rad/s, eig(A − L C)")
-        _cdm_rows(t, d.cdm.get("observer"))
-        t.add_row("runs at", eng(ob.sample_time, "s"), f"{ob.discretization} of its dynamics; inputs Δi, gap")
-        tables.append(t)
-    dob = d.dob
-    if dob is not None:
-        t = _table("Disturbance observer (Q filter of thesis Eq. 4.20, nominal plant Eq. 2.15)")
-        t.add_row("Q(s)", f"1 / {_poly(dob.q_den)}", "denominator highest power first")
-        t.add_row("Q G_po⁻¹", f"{_poly(dob.qinv_num)} / {_poly(dob.qinv_den)}", "A/m, proper")
-        t.add_row("Q bandwidth", eng(dob.bandwidth / (2 * np.pi), "Hz"), "−3 dB")
-        t.add_row("runs at", eng(dob.sample_time, "s"), f"{dob.discretization}; u = u_c − d̂ on the current command")
-        w, a = dob.without_dob, d.closed_loop
-        t.add_row("as run without → with DOB: PM", f"{w.phase_margin_deg:.1f}° → {a.phase_margin_deg:.1f}°", "")
-        t.add_row("  upper gain margin", f"{w.gain_margin_upper_db:.2f} → {a.gain_margin_upper_db:.2f} dB", "")
-        t.add_row("  peak sensitivity Ms", f"{w.peak_sensitivity:.2f} → {a.peak_sensitivity:.2f}", "")
-        t.add_row("  least-damped ζ", f"{w.dominant.zeta:.3f} → {a.dominant.zeta:.3f}", "")
-        tables.append(t)
     return tables
 
 

@@ -2,128 +2,23 @@
 
 from __future__ import annotations
 
-import math
-from typing import Any
-
 import numpy as np
 
-_PREFIXES = {-15: "f", -12: "p", -9: "n", -6: "µ", -3: "m", 0: "", 3: "k", 6: "M", 9: "G"}
-
-
-def eng(value, unit: str = "", digits: int = 4) -> str:
-    """Engineering notation with an SI prefix: eng(389e-6, 'H') -> '389 µH', eng(-11532, 'A/m')
-    -> '-11.53 kA/m'. NaN -> 'n/a', infinities -> '∞'."""
-    if value is None or (isinstance(value, float) and math.isnan(value)) or (
-        isinstance(value, np.floating) and np.isnan(value)
-    ):
-        return "n/a"
-    value = float(value)
-    if math.isinf(value):
-        return ("-∞" if value < 0 else "∞") + (f" {unit}" if unit else "")
-    if value == 0:
-        return f"0 {unit}".strip()
-    exponent = int(math.floor(math.log10(abs(value)) / 3) * 3)
-    exponent = max(min(exponent, 9), -15)
-    if unit in ("", "-", "deg", "dB", "%") or unit.startswith("°"):
-        exponent = 0 if -3 <= math.log10(abs(value)) < 6 else exponent
-        if exponent == 0:
-            return f"{_sig(value, digits)} {unit}".strip()
-    scaled = value / 10**exponent
-    text = _sig(scaled, digits)
-    if text.lstrip("-") == "1000" and exponent < 9:  # rounding pushed it into the next prefix
-        exponent += 3
-        text = _sig(value / 10**exponent, digits)
-    return f"{text} {_PREFIXES[exponent]}{unit}".strip()
-
-
-def _sig(value: float, digits: int) -> str:
-    text = f"{value:.{digits}g}"
-    if "e" in text:
-        text = f"{value:.{max(digits - 1, 0)}e}"
-    return text
-
-
-def jsonable(value: Any) -> Any:
-    """Convert numpy scalars/arrays, complex numbers, tuples and dataclasses to JSON types;
-    NaN and infinities become None."""
-    if isinstance(value, dict):
-        return {k: jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return [jsonable(v) for v in value.tolist()]
-    if isinstance(value, (complex, np.complexfloating)):
-        return [jsonable(value.real), jsonable(value.imag)]
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        value = float(value)
-        return value if math.isfinite(value) else None
-    return value
-
-
-def pole_rows(poles_s, poles_z=None):
-    """Rows for a damp() table: pole, z, damping ratio, natural frequency [Hz] (python-control's
-    damp() layout); conjugate pairs shown once as re ± j·im. A negative real z maps to a single
-    s-plane pole at the Nyquist frequency (re + j·pi/T), shown as such."""
-    rows = []
-    for i, p in enumerate(poles_s):
-        if not np.isfinite(p) or p.imag < 0:
-            continue
-        magnitude = abs(p)
-        zeta = -p.real / magnitude if magnitude else float("nan")
-        z = None if poles_z is None else poles_z[i]
-        if z is not None and abs(z.imag) < 1e-12 and z.real < 0:
-            text = f"{p.real:.4g} + j{p.imag:.4g} (Nyquist)"
-        elif abs(p.imag) < 1e-9 * max(magnitude, 1):
-            text = f"{p.real:.4g}"
-        else:
-            text = f"{p.real:.4g} ± j{p.imag:.4g}"
-        rows.append((text, "" if z is None else _z_text(z), f"{zeta:.3f}", eng(magnitude / (2 * np.pi), "Hz")))
-    return rows
-
-
-def _z_text(z) -> str:
-    if abs(z.imag) < 1e-12:
-        return f"{z.real:.5f}"
-    return f"{z.real:.5f} ± j{abs(z.imag):.5f}"
-
+from levtune.report.estimators import estimator_json, estimator_tables
+from levtune.report.format import (
+    as_run_pole_table,
+    eng,
+    jsonable,
+    loop_figure_rows,
+    loop_json,
+)
 
 # ---------------------------------------------------------------------------------------------
 # levtune design
 
 
-def loop_json(analysis, kc_limit, kc_interval) -> dict:
-    """The closed_loop* object of ``levtune design --json`` (SI units)."""
-    a = analysis
-    return {
-        "model": a.model,
-        "sample_time": a.dt or None,
-        "stable": a.stable,
-        "poles": a.poles,
-        "poles_z": a.poles_z,
-        "dominant": {"zeta": a.dominant.zeta, "fn": a.dominant.fn, "fd": a.dominant.fd},
-        "phase_margin_deg": a.phase_margin_deg,
-        "crossover": a.crossover,
-        "gain_margin_lower_db": a.gain_margin_lower_db,
-        "gain_margin_upper_db": a.gain_margin_upper_db,
-        "delay_margin_s": a.delay_margin_s,
-        "peak_sensitivity": a.peak_sensitivity,
-        "iso14839_zone": a.iso14839_zone or None,
-        "noise_gain": a.noise_gain,
-        "kc_stability_limit": kc_limit,
-        "kc_stability_interval": list(kc_interval),
-    }
-
-
 def design_json(d) -> dict:
     """``levtune design --json``: one object, SI units, NaN and infinities as null."""
-    if d.kind != "paper-cascade":
-        from levtune.report import cdm_designs as report_thesis
-
-        return report_thesis.design_json(d)
     op, cur, gap, pid = d.operating_point, d.current_loop, d.gap_loop, d.gap_loop.pid
     out = {
         "kind": d.kind,
@@ -163,8 +58,6 @@ def design_json(d) -> dict:
                                             d.kc_stability_interval_continuous),
         "warnings": list(d.warnings),
     }
-    from levtune.report.cdm_designs import estimator_json
-
     out.update(estimator_json(d))
     if d.notes:
         out["notes"] = list(d.notes)
@@ -175,10 +68,6 @@ def design_tables(d):
     """The rich tables of ``levtune design``."""
     from rich.table import Table
 
-    if d.kind != "paper-cascade":
-        from levtune.report import cdm_designs as report_thesis
-
-        return report_thesis.design_tables(d)
     op, cur, gap, pid = d.operating_point, d.current_loop, d.gap_loop, d.gap_loop.pid
     tables = []
 
@@ -245,8 +134,6 @@ def design_tables(d):
         t.add_row("settles at", eng(op.zero_current_gap, "m"), "zero-current gap")
         tables.append(t)
 
-    from levtune.report.cdm_designs import estimator_tables
-
     tables += estimator_tables(d)
     t = Table(title="Closed loop — model (c) as run decides", title_justify="left")
     t.add_column("")
@@ -263,38 +150,8 @@ def design_tables(d):
     return tables
 
 
-def loop_figure_rows(t, loops) -> None:
-    """The rows of a closed-loop table shared by every design kind, one column per LoopAnalysis
-    of ``loops``: stability, least-damped pair, phase, gain and delay margins, Ms."""
-    t.add_row("stable", *("yes" if a.stable else "NO" for a in loops))
-    t.add_row("least-damped pair ζ", *(f"{a.dominant.zeta:.3f}" for a in loops))
-    t.add_row("  natural / damped freq.", *(f"{eng(a.dominant.fn, 'Hz', 3)} / {eng(a.dominant.fd, 'Hz', 3)}" for a in loops))
-    t.add_row("phase margin", *(f"{a.phase_margin_deg:.1f}° @ {eng(a.crossover / (2 * np.pi), 'Hz', 3)}" for a in loops))
-    t.add_row("gain margin lower / upper", *(f"{a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB" for a in loops))
-    t.add_row("delay margin", *(eng(a.delay_margin_s, "s", 3) for a in loops))
-    t.add_row("peak sensitivity Ms (ISO 14839-3)", *(f"{a.peak_sensitivity:.2f} ({a.iso14839_zone})" for a in loops))
-
-
-def as_run_pole_table(analysis, sampled_at: str):
-    """The damp() table of model (c)'s closed-loop poles (``analysis``: its LoopAnalysis), z at
-    ``sampled_at`` (words or a time)."""
-    from rich.table import Table
-
-    t = Table(title=f"Closed-loop poles, model (c) as run (z at {sampled_at}, s = ln z / T)",
-              title_justify="left")
-    for col in ("pole s [rad/s]", "z", "ζ", "f_n"):
-        t.add_column(col, justify="right")
-    for row in pole_rows(analysis.poles, analysis.poles_z):
-        t.add_row(*row)
-    return t
-
-
 def design_verdict(d) -> str:
     """One line: the as-run verdict."""
-    if d.kind != "paper-cascade":
-        from levtune.report import cdm_designs as report_thesis
-
-        return report_thesis.design_verdict(d)
     a = d.closed_loop
     state = "stable" if a.stable else "UNSTABLE"
     marginal = " but marginal" if d.warnings and a.stable else ""

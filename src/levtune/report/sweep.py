@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.loop import assembly as thesis_loops
 from levtune.errors import ConfigError
-from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
+from levtune.loop import assembly as thesis_loops
 from levtune.loop.lti import poles_to_s
-from levtune.report.pid_cascade import eng, jsonable
+from levtune.report.format import eng, jsonable
 from levtune.synthesis.kc_sweep import CHUNK, KcSweep, bisect_boundary, kc_real_pair, sweep_eq40
+from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
 
 DEFAULT_FROM, DEFAULT_TO, DEFAULT_STEP = 2.5, 4.5, 0.5
 """Default range: paper 000 Fig. 11 (K_c = 2.5 ... 4.5 in steps of 0.5)."""

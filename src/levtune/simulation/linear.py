@@ -15,7 +15,7 @@ thesis CDM PD, with observer, DOB and zero-current loop where configured):
 
 (the observer, then the gap controller, then the DOB at each gap sample; a state-feedback
 loop computes v[n] from the sample n and applies it at n + 1), i.e. one sample of computation
-delay on each loop, exactly the timing of ``cascade.as_run_model`` / ``thesis_loops.as_run_model``
+delay on each loop, exactly the timing of ``loop.assembly.as_run_model``
 (model (c)); without saturation the simulation is that model's step response to float32
 rounding. The plant update is written out term by term (no BLAS), so a C port with the same
 order reproduces it bit for bit (tests/test_simulate.py).
@@ -32,8 +32,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.loop import blocks as dsc
 from levtune.firmware import reference
+from levtune.loop import blocks as dsc
 from levtune.loop.lti import c2d
 
 f32 = np.float32
@@ -246,8 +246,8 @@ def linear_gap_step(design, step_gap: float, duration: float | None = None) -> L
     no clamp acts, up to its float32 rounding. In closed form, without a loop over the samples:
     the closed loop at the outer-loop rate (lti.step_states, lti.free_states), and for a cascade
     the current loop between the gap samples from its lifted states and the held command."""
-    from levtune.loop import cascade
     from levtune.loop import assembly as thesis_loops
+    from levtune.loop import cascade
     from levtune.loop.lti import external_signals, free_states, interconnect, step_states
 
     samples = _samples(design, duration)
