@@ -23,7 +23,34 @@ def paper_design():
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """Run ``python -m levtune ARGS`` in a subprocess (exit codes and stderr as a user sees them)."""
+    """Run the levtune CLI on ARGS in-process, as the console script does (``cli.run``: exit code,
+    stdout and stderr as a user sees them); an unexpected exception gives exit 1 and its
+    traceback on stderr, as the interpreter would. Tests of what a fresh process imports start
+    one of their own (``run_cli_subprocess``)."""
+    import contextlib
+    import traceback
+
+    from click.testing import CliRunner
+
+    from levtune import cli
+
+    argv = [str(a) for a in args]
+    with contextlib.ExitStack() as stack:
+        if cwd is not None:
+            stack.enter_context(contextlib.chdir(cwd))
+        out, err, _ = stack.enter_context(CliRunner().isolation())
+        try:
+            code = cli.run(argv)
+        except Exception:  # what the interpreter prints for an uncaught exception
+            traceback.print_exc(file=sys.stderr)
+            code = 1
+        sys.stdout.flush(), sys.stderr.flush()
+        stdout, stderr = out.getvalue().decode(), err.getvalue().decode()
+    return subprocess.CompletedProcess(["levtune", *argv], code, stdout, stderr)
+
+
+def run_cli_subprocess(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run ``python -m levtune ARGS`` in a fresh subprocess."""
     return subprocess.run([sys.executable, "-m", "levtune", *map(str, args)], capture_output=True,
                           text=True, cwd=cwd, timeout=120)
 

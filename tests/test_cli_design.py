@@ -8,7 +8,7 @@ import sys
 import tomllib
 
 import pytest
-from conftest import PAPER_CONFIG, run_cli
+from conftest import PAPER_CONFIG, run_cli, run_cli_subprocess
 
 LOOP_KEYS = {"stable", "poles", "dominant", "phase_margin_deg", "gain_margin_lower_db",
              "gain_margin_upper_db", "delay_margin_s", "peak_sensitivity", "iso14839_zone",
@@ -122,3 +122,11 @@ def test_fast_commands_do_not_import_heavy_modules(argv):
     )
     result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)
     assert "HEAVY []" in result.stderr, result.stderr[-500:]
+
+
+@pytest.mark.parametrize("args", [("design", "missing.toml"), ("design", str(PAPER_CONFIG), "--json"),
+                                  ("sweep-kc", str(PAPER_CONFIG), "--kc", "3,x")])
+def test_in_process_runner_is_the_console_script(args):
+    # The tests call the CLI in-process (conftest.run_cli); the console script gives the same.
+    ours, theirs = run_cli(*args), run_cli_subprocess(*args)
+    assert (ours.returncode, ours.stdout, ours.stderr) == (theirs.returncode, theirs.stdout, theirs.stderr)

@@ -392,19 +392,34 @@ def _reraise_with_file(exc: Exception, config: Path):
     raise exc
 
 
-def main() -> None:
-    """Console entry point: user errors print one message and exit 2, never a traceback."""
+def report_error(exc) -> int:
+    """Print a user error (ConfigError) on stderr as one message; the exit code, 2."""
+    from rich.markup import escape
+
+    _console(stderr=True).print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)
+    return 2
+
+
+def run(argv: list[str]) -> int:
+    """Run the CLI on ``argv`` (without the program name) and return the exit code: 0, 1 for
+    findings (``check``), 2 for a user error, printed as one message, never a traceback."""
     from levtune.errors import ConfigError
 
+    try:
+        app(args=argv, prog_name="levtune")
+    except SystemExit as done:
+        code = done.code
+        return code if isinstance(code, int) else (0 if code is None else 1)
+    except ConfigError as exc:
+        return report_error(exc)
+    return 0
+
+
+def main() -> None:
+    """Console entry point (see ``run``)."""
     # levtune's matrices have a few dozen rows at most: BLAS threads only add synchronisation,
     # and on a loaded machine they cost far more than they give (levtune check of 100 configs:
     # 40 s instead of 7 s with two cores busy). Set before numpy loads; the user's value wins.
     for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(variable, "1")
-    try:
-        app()
-    except ConfigError as exc:
-        from rich.markup import escape
-
-        _console(stderr=True).print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)
-        sys.exit(2)
+    sys.exit(run(sys.argv[1:]))
