@@ -118,18 +118,18 @@ def test_dob_scales_the_kc_interval_by_redesign_not_by_loop_gain():
     # break: the K_c interval is found by rebuilding the loop, and its ends are where it fails.
     from dataclasses import replace
 
-    from levtune.loop import assembly as thesis_loops
+    from levtune.loop import assembly
     from levtune.loop.analysis import stable_at
 
     d = design(config_variant(dob={"tau": 0.01}))
     lo, hi = d.kc_stability_interval
     assert 2.0 < lo < 3.5 < hi
-    g, loop = d.gains, d.thesis_loop
+    g, loop = d.gains, d.loop_parts
 
     def stable(kc):
         k = (kc - 1.0) / (3.5 - 1.0)
         trial = replace(loop, cascade=replace(g, k_pid=g.k_pid * k))
-        return bool(stable_at(thesis_loops.as_run_model(trial), [1.0])[0])
+        return bool(stable_at(assembly.as_run_model(trial), [1.0])[0])
 
     assert stable(lo * 1.001) and not stable(lo * 0.999)
     assert stable(hi * 0.999) and not stable(hi * 1.001)

@@ -327,7 +327,7 @@ def test_gain_margins_bracket_the_stability_boundary(case):
     from levtune.loop.assembly import as_run_model
 
     lo, hi = case.closed_loop.gain_interval
-    model = as_run_model(case.thesis_loop)
+    model = as_run_model(case.loop_parts)
     checked = 0
     for k, inside in ((lo * 1.001, True), (lo * 0.999, False), (hi * 0.999, True), (hi * 1.001, False)):
         if k == 0 or not np.isfinite(k):

@@ -113,4 +113,4 @@ def test_cdm_cascade_with_the_zero_current_loop():
     slow = r.closed_loop.poles[np.argmax(r.closed_loop.poles.real)]
     assert abs(slow.imag) < 1e-9
     assert slow.real == pytest.approx(r.zero_current.pole_estimate, rel=0.05)
-    assert r.closed_loop.stable and r.thesis_loop.zero_current_gain == 0.5e-3
+    assert r.closed_loop.stable and r.loop_parts.zero_current_gain == 0.5e-3

@@ -209,7 +209,7 @@ def design(config, *, allow_unstable: bool = False):
     poles, dominant mode, phase_margin_deg, gain_margin_lower_db / _upper_db, delay_margin_s,
     peak_sensitivity and iso14839_zone), ``closed_loop_paper`` (model (a), the design's ideal
     assumptions), ``closed_loop_continuous`` (model (b)), ``warnings`` and ``notes``. The
-    assembled loop is ``thesis_loop``; ``loop_gain`` and ``closed_loop`` turn it into
+    assembled loop is ``loop_parts``; ``loop_gain`` and ``closed_loop`` turn it into
     python-control objects.
 
     allow_unstable=True returns a design that is unstable as run (with the refusal as a
@@ -228,11 +228,11 @@ MODELS = ("as-run", "continuous")
 
 
 def _assembly(d, model: str):
-    from levtune.loop import assembly as thesis_loops
+    from levtune.loop import assembly
 
     if model not in MODELS:
         raise ValueError(f"model must be one of {', '.join(MODELS)}, got {model!r}")
-    return thesis_loops.model_blocks(d.thesis_loop, discrete=model == "as-run")
+    return assembly.model_blocks(d.loop_parts, discrete=model == "as-run")
 
 
 def loop_gain(d, model: str = "as-run"):

@@ -277,7 +277,7 @@ def quantise(design, fmt: str) -> Quantised:
             Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
         analysed = gap.analysed
         variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
-        gap_analysis = analyse(as_run_model(replace(design.thesis_loop, law=variant),
+        gap_analysis = analyse(as_run_model(replace(design.loop_parts, law=variant),
                                             name=f"as-run with {fmt} gap PID"))
         if not gap_analysis.stable:
             warnings.append(f"fixed point {fmt}: the loop with the quantised gap PID is UNSTABLE as run")

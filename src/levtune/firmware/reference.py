@@ -1,7 +1,7 @@
 """The controllers as the MCU runs them: discrete blocks and their float32 difference equations.
 
 A :class:`Block` is a named discrete state space: the matrices (Ad, Bd, Cd, Dd) that the as-run
-analysis (``thesis_loops.as_run_model``) discretised with ``discrete.discretize``, plus what the MCU
+analysis (``assembly.as_run_model``) discretised with ``discrete.discretize``, plus what the MCU
 adds around them: how the block inputs are formed from the step function's absolute arguments
 (errors e = ref - meas, measurements minus the operating point), a feed-forward on the output
 (the bias current I_0, the coil voltage R I_0), an output clamp, and the states that
@@ -111,10 +111,10 @@ def from_reference_form(ss: StateSpace) -> tuple[np.ndarray, np.ndarray, tuple[i
 
 def cascade_gains(design):
     """The CascadeGains of a cascade design: the paper's, or the current loop and timing of a
-    thesis CDM cascade (its ``thesis_loop.cascade``); None otherwise."""
+    thesis CDM cascade (its ``loop_parts.cascade``); None otherwise."""
     if design.gains is not None:
         return design.gains
-    loop = getattr(design, "thesis_loop", None)
+    loop = getattr(design, "loop_parts", None)
     return loop.cascade if loop is not None else None
 
 
@@ -235,12 +235,12 @@ def _observer_block(design, analysed, method) -> Block:
 
 
 def cascade_blocks(design) -> dict[str, Block]:
-    """A cascade's controllers: the blocks of ``thesis_loops.gap_controller`` (the analysed
+    """A cascade's controllers: the blocks of ``assembly.gap_controller`` (the analysed
     objects): the current PI, the observer, the gap law (oscillator PID or CDM PD), the
     zero-current integrator and the DOB with its compensation, those the design has."""
     from levtune.loop.assembly import gap_controller
 
-    p = design.thesis_loop
+    p = design.loop_parts
     ctrl, _, _ = gap_controller(p, p.dt)
     by_input = {b.inputs[0].split(".")[0]: b for b in ctrl}
     op = design.operating_point
@@ -273,7 +273,7 @@ def cascade_blocks(design) -> dict[str, Block]:
 
 
 def _state_feedback_blocks(design, p) -> dict[str, Block]:
-    """Three-state / zero-power feedback: the blocks of ``thesis_loops.state_feedback_controller``
+    """Three-state / zero-power feedback: the blocks of ``assembly.state_feedback_controller``
     (the analysed objects), the observer exported on its own, the rest joined into one
     controller by ``lti.interconnect`` (the current set point i_set is I_0: deviation 0), with
     the set point gap_ref first (three-state feedback, thesis Eq. 3.14)."""
@@ -329,7 +329,7 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
 
 def blocks(design) -> dict[str, Block]:
     """Every controller of a design, by name, in the order the header lists them."""
-    p = design.thesis_loop
+    p = design.loop_parts
     if p.kind in ("paper-cascade", "cdm-cascade"):
         return cascade_blocks(design)
     if p.kind in ("state-feedback", "zero-power"):

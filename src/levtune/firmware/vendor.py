@@ -4,7 +4,7 @@ CMSIS-DSP ``arm_pid_f32`` is a *different controller* from the one levtune analy
 (velocity) form y[n] = y[n-1] + A0 e[n] + A1 e[n-1] + A2 e[n-2] with A0 = Kp + Ki Ts + Kd/Ts,
 A1 = -Kp - 2 Kd/Ts, A2 = Kd/Ts (backward-Euler integral, backward-difference derivative), no
 derivative filter, no anti-windup, derivative on the error. :func:`arm_pid` builds it as a block
-and analyses the as-run loop with it in place of the PID (``thesis_loops.as_run_model``). The
+and analyses the as-run loop with it in place of the PID (``assembly.as_run_model``). The
 coefficients are those ``arm_pid_init_f32`` computes in float32 from the float32 instance gains
 (:func:`arm_pid_init_f32`), and the analysis uses exactly them; :func:`arm_pid_f32` runs the
 controller sample by sample in float32 in CMSIS's operation order.
@@ -123,7 +123,7 @@ def arm_pid(design) -> ArmPid:
     kp, ki, kd, ts = g.k_pid, g.k_pid / g.tn, g.k_pid * g.tv, g.gap_dt
     a0, a1, a2 = (float(v) for v in arm_pid_init_f32(kp, ki * ts, kd / ts))
     block = arm_pid_block(a0, a1, a2, ts)
-    analysis = analyse(as_run_model(replace(design.thesis_loop, law=block), name="as-run with arm_pid"))
+    analysis = analyse(as_run_model(replace(design.loop_parts, law=block), name="as-run with arm_pid"))
     return ArmPid(kp, ki, kd, ts, a0, a1, a2, analysis, block)
 
 

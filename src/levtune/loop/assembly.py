@@ -32,7 +32,7 @@ from levtune.loop.lti import StateSpace, c2d, frequency_response, interconnect, 
 
 
 @dataclass(frozen=True)
-class ThesisLoop:
+class LoopParts:
     """What the thesis loop models need (SI).
 
     kind: "paper-cascade" (the oscillator PID behind a current loop), "cdm-cascade" (the CDM PD
@@ -71,7 +71,7 @@ class ThesisLoop:
     """law: a discrete block at ``dt`` run in place of the designed gap law of a cascade (the
     CMSIS arm_pid variant, the PID with quantised coefficients), same inputs and output."""
 
-    def without(self, *parts: str) -> "ThesisLoop":
+    def without(self, *parts: str) -> "LoopParts":
         """The same loop with "observer", "dob" and/or "ke" (the override) taken out."""
         changes = {p: None for p in parts if p in ("observer", "dob")}
         return replace(self, **changes)
@@ -87,7 +87,7 @@ def _noise_gain(blocks, wiring, command: str, dt: float) -> float:
     return float(abs(controller.D[0, 0]))
 
 
-def gap_controller(p: ThesisLoop, dt: float):
+def gap_controller(p: LoopParts, dt: float):
     """The CDM cascade's gap controller: the observer (when configured) and the PD on its
     estimates or on the measured gap, the zero-current integrator and the DOB with its
     compensation, discrete at ``dt`` (continuous when dt = 0). Reads gap, current, gap_ref and
@@ -121,7 +121,7 @@ def gap_controller(p: ThesisLoop, dt: float):
     return blocks, wiring, command
 
 
-def _gap_law(p: ThesisLoop, dt: float) -> StateSpace:
+def _gap_law(p: LoopParts, dt: float) -> StateSpace:
     """The cascade's gap law at ``dt``: the CDM PD (``pd``; on the observer's estimates when
     there is one) or the oscillator PID of ``cascade`` (paper 000 Eq. 37; with an observer its
     derivative path reads the estimated velocity, ``dsc.pid_velocity_block``)."""
@@ -139,7 +139,7 @@ def _gap_law(p: ThesisLoop, dt: float) -> StateSpace:
     return dsc.sampled(block, dt, g.gap_method)
 
 
-def _cascade_blocks(p: ThesisLoop, discrete: bool):
+def _cascade_blocks(p: LoopParts, discrete: bool):
     g = p.cascade
     if discrete:
         inner = cascade.inner_loop_lifted(g)
@@ -160,14 +160,14 @@ def _cascade_blocks(p: ThesisLoop, discrete: bool):
     return [inner, hold, *ctrl_blocks], wiring, command
 
 
-def _state_plant(p: ThesisLoop) -> StateSpace:
+def _state_plant(p: LoopParts) -> StateSpace:
     """The coil with voltage input, outputs (gap, velocity, current) (thesis Eq. 2.22)."""
     coil = dsc.coil_plant(p.mass, p.k_i, p.k_x, p.inductance, p.resistance)
     return StateSpace(coil.A, coil.B, np.eye(3), np.zeros((3, 1)), 0.0, coil.inputs,
                       ("gap", "velocity", "current"))
 
 
-def state_feedback_controller(p: ThesisLoop, dt: float, with_observer: bool = True):
+def state_feedback_controller(p: LoopParts, dt: float, with_observer: bool = True):
     """The state-feedback (zero power: four-state) controller at ``dt`` (continuous when dt = 0):
     the feedback law with its set-point gain k_ref on gap_ref (thesis Eq. 3.14) or, zero power,
     with the current integral x_e of i_set - current (Eq. 5.6), and the velocity from the
@@ -197,7 +197,7 @@ def state_feedback_controller(p: ThesisLoop, dt: float, with_observer: bool = Tr
     return ctrl, wiring
 
 
-def _state_feedback_blocks(p: ThesisLoop, discrete: bool, with_observer: bool = True):
+def _state_feedback_blocks(p: LoopParts, discrete: bool, with_observer: bool = True):
     dt = p.dt if discrete else 0.0
     plant = _state_plant(p)
     if discrete:
@@ -215,13 +215,13 @@ CASCADES = ("paper-cascade", "cdm-cascade")
 """Kinds whose gap controller commands the current of an inner current loop."""
 
 
-def _blocks(p: ThesisLoop, discrete: bool, with_observer: bool = True):
+def _blocks(p: LoopParts, discrete: bool, with_observer: bool = True):
     if p.kind in CASCADES:
         return _cascade_blocks(p, discrete)
     return _state_feedback_blocks(p, discrete, with_observer)
 
 
-def as_run_blocks(p: ThesisLoop):
+def as_run_blocks(p: LoopParts):
     """Model (c) as blocks and wiring for ``lti.interconnect``: [the plant (the cascade's lifted
     inner loop, input inner.i_cmd; or the ZOH coil, input plant.v), the hold (one sample of
     delay, input apply.in), the controllers]; returns (blocks, wiring, command), command: the
@@ -229,21 +229,21 @@ def as_run_blocks(p: ThesisLoop):
     return _blocks(p, discrete=True)
 
 
-def model_blocks(p: ThesisLoop, discrete: bool):
+def model_blocks(p: LoopParts, discrete: bool):
     """Model (c) (discrete) or (b) as (blocks, wiring, command, consumer): the loop is broken
     where ``consumer`` (the hold) reads ``command``."""
     blocks, wiring, command = _blocks(p, discrete)
     return blocks, wiring, command, "apply.in"
 
 
-def _model(p: ThesisLoop, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
+def _model(p: LoopParts, name: str, discrete: bool, with_observer: bool = True) -> LoopModel:
     blocks, wiring, command = _blocks(p, discrete, with_observer)
     controllers = [b for b in blocks[1:] if "apply.in" not in b.inputs]
     noise = _noise_gain(controllers, wiring, command, blocks[0].dt)
     return state_space_loop(name, blocks, wiring, command, "apply.in", noise)
 
 
-def ideal_model(p: ThesisLoop) -> LoopModel:
+def ideal_model(p: LoopParts) -> LoopModel:
     """Model (a), the thesis's design model (see module docstring)."""
     if p.kind == "paper-cascade":
         return cascade.paper_model(p.cascade)
@@ -257,20 +257,20 @@ def ideal_model(p: ThesisLoop) -> LoopModel:
     return _model(p, "ideal", discrete=False, with_observer=False)
 
 
-def continuous_model(p: ThesisLoop) -> LoopModel:
+def continuous_model(p: LoopParts) -> LoopModel:
     """Model (b), continuous (see module docstring)."""
     return _model(p, "continuous", discrete=False)
 
 
-def as_run_model(p: ThesisLoop, name: str = "as-run") -> LoopModel:
+def as_run_model(p: LoopParts, name: str = "as-run") -> LoopModel:
     """Model (c), sampled as the MCU runs it (see module docstring). It decides every verdict."""
     return _model(p, name, discrete=True)
 
 
-def paper_loop(g: cascade.CascadeGains, **parts) -> ThesisLoop:
+def pid_cascade_loop(g: cascade.CascadeGains, **parts) -> LoopParts:
     """The paper cascade of ``g`` (oscillator PID, zero-current loop of g.zero_current_gain)
     with optional ``parts`` (observer, dob, law and their methods)."""
-    return ThesisLoop(kind="paper-cascade", mass=g.mass, k_i=g.k_i, k_x=g.k_x, inductance=g.inductance,
+    return LoopParts(kind="paper-cascade", mass=g.mass, k_i=g.k_i, k_x=g.k_x, inductance=g.inductance,
                       resistance=g.resistance, dt=g.gap_dt, cascade=g, zero_current_gain=g.zero_current_gain,
                       zero_current_method=g.zero_current_method, **parts)
 
@@ -290,12 +290,12 @@ def cascade_model(g: cascade.CascadeGains, law=None, name: str = "as-run") -> Lo
     (inputs pid.ref, pid.meas; output i_ref), e.g. the CMSIS arm_pid variant or the PID with
     quantised coefficients; None: the configured PID.
     """
-    return as_run_model(paper_loop(g, law=law), name)
+    return as_run_model(pid_cascade_loop(g, law=law), name)
 
 
 def cascade_controllers(g: cascade.CascadeGains, dt: float, law=None):
     """The gap loop's controllers of the oscillator-PID cascade of ``g`` (``gap_controller``):
     the PID (or ``law`` in its place) and the zero-current integrator, discrete at ``dt``
     (continuous when dt = 0); returns (blocks, wiring), the PID first."""
-    blocks, wiring, _ = gap_controller(paper_loop(g, law=law), dt)
+    blocks, wiring, _ = gap_controller(pid_cascade_loop(g, law=law), dt)
     return blocks, wiring

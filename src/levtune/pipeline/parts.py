@@ -1,5 +1,5 @@
 """Thesis 001 (Ahmed 2016) designs in the pipeline: Config -> operating point -> CDM designs ->
-closed-loop analyses (models of ``thesis_loops``), the same contract as ``design.design``.
+closed-loop analyses (models of ``assembly``), the same contract as ``design.design``.
 
 Actuators: "inductance-profile" (L(x) of Eq. 2.23, fitted or given, magnet current i_m of
 Sec. 5.2), "c-core" (Eq. 2.6, magnets by Eq. 5.3) and "linearized" (k_i, k_x, L0 given).
@@ -22,7 +22,7 @@ from levtune.config import Config
 from levtune.errors import ConfigError
 from levtune.loop import cascade
 from levtune.loop.analysis import analyse
-from levtune.loop.assembly import CASCADES, ThesisLoop, as_run_model, q_bandwidth
+from levtune.loop.assembly import CASCADES, LoopParts, as_run_model, q_bandwidth
 from levtune.loop.lti import ss
 from levtune.pipeline.results import (
     CDMInfo,
@@ -176,11 +176,11 @@ class _Parts:
     zc: ZeroCurrentDesign | None
     gains: cascade.CascadeGains | None
     cdm: dict
-    loop: ThesisLoop
+    loop: LoopParts
 
 
 def assemble(config: Config) -> _Parts:
-    """Operating point, every loop's design and the ThesisLoop the models are built from."""
+    """Operating point, every loop's design and the LoopParts the models are built from."""
     kind = design_kind(config)
     check_structure(config, kind)
     op = operating_point(config)
@@ -213,7 +213,7 @@ def assemble(config: Config) -> _Parts:
         obs, observer_block, cdm["observer"] = _observer_design(config, op, dt)
     if config.dob is not None:
         dob, dob_block, cdm["dob"] = _dob_parts(config, op)
-    loop = ThesisLoop(
+    loop = LoopParts(
         kind=kind, mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance,
         resistance=op.resistance, dt=dt, cascade=gains,
         pd=None if gap is None or gap.pd is None else (gap.pd.k_p, gap.pd.k_d, gap.pd.tau_d, gap.pd.k_ref),

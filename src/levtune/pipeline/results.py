@@ -92,14 +92,14 @@ class Design:
     dob: Any = None
     cdm: dict = field(default_factory=dict)
     notes: tuple[str, ...] = field(default=())
-    thesis_loop: Any = None
+    loop_parts: Any = None
     """kind: "paper-cascade" (paper 000), or thesis 001's "cdm-cascade", "state-feedback",
     "zero-power" (levtune.pipeline.parts): for those, gains is None, the kc fields NaN, closed_loop_paper
     the idealised CDM design model, current_loop* None where there is no current loop, and
     state_feedback, zero_power, observer, dob, cdm ({loop: CDMInfo}) hold the thesis designs.
     notes: facts worth printing that are not warnings (a solved bias current, a settling gap).
-    thesis_loop: the thesis_loops.ThesisLoop the models were built from (the thesis kinds'
-    counterpart of gains: thesis_loops.as_run_model(d.thesis_loop) is the analysed loop)."""
+    loop_parts: the assembly.LoopParts the models were built from (the thesis kinds'
+    counterpart of gains: assembly.as_run_model(d.loop_parts) is the analysed loop)."""
 
 
 @dataclass(frozen=True)

@@ -80,7 +80,7 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
         kc_stability_interval_continuous=(verdicts._kc_stability_interval(config, parts, continuous, discrete=False)
                                           if continuous else (float("nan"), float("nan"))),
         gains=gains, warnings=tuple(warnings), observer=parts.obs, dob=dob_result(config, parts),
-        cdm=parts.cdm, notes=tuple(notes), thesis_loop=loop,
+        cdm=parts.cdm, notes=tuple(notes), loop_parts=loop,
     )
 
 
@@ -133,5 +133,5 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
         kc_stability_limit=float("nan"), kc_stability_interval=nan2,
         kc_stability_interval_continuous=nan2, gains=None, warnings=tuple(warnings),
         kind=kind, state_feedback=sf, zero_power=zp, observer=obs, dob=dob_design, cdm=cdm,
-        notes=tuple(notes), thesis_loop=loop,
+        notes=tuple(notes), loop_parts=loop,
     )

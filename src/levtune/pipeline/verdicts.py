@@ -11,7 +11,7 @@ from levtune.config import Config
 from levtune.errors import ConfigError
 from levtune.loop import cascade
 from levtune.loop.analysis import LoopAnalysis, stable_at, stable_intervals
-from levtune.loop.assembly import CASCADES, ThesisLoop, as_run_model
+from levtune.loop.assembly import CASCADES, LoopParts, as_run_model
 from levtune.pipeline.parts import _gammas, _Parts, assemble
 from levtune.plant.operating_point import OperatingPoint
 from levtune.synthesis.cdm import check_stability_limits
@@ -48,9 +48,9 @@ def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
         return kc_interval(kc, analysis.gain_interval)
     if not analysis.stable:
         return (float("nan"), float("nan"))
-    from levtune.loop import assembly as thesis_loops
+    from levtune.loop import assembly
 
-    model = thesis_loops.as_run_model if discrete else thesis_loops.continuous_model
+    model = assembly.as_run_model if discrete else assembly.continuous_model
 
     def stable(k: float) -> bool:
         trial = replace(parts.loop, cascade=replace(parts.gains, k_pid=parts.gains.k_pid * float(k)))
@@ -118,16 +118,16 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
                          kc_range=(2.0, 100.0), points=60, loop=None) -> list[tuple[float, float]]:
     """K_c intervals whose full redesign (T_V, T_N retuned, Eqs. 28, 32) is stable as run,
     from a log scan refined by bisection to 3 significant digits (error-path only). ``loop``:
-    the assembled thesis_loops.ThesisLoop (with its observer and DOB); None: the PID alone."""
-    from levtune.loop import assembly as thesis_loops
+    the assembled assembly.LoopParts (with its observer and DOB); None: the PID alone."""
+    from levtune.loop import assembly
 
     if loop is None:
-        loop = thesis_loops.paper_loop(gains)
+        loop = assembly.pid_cascade_loop(gains)
 
     def stable(kc: float) -> bool:
         pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, config.gap_loop.tn_over_tv)
         trial = replace(gains, k_pid=float(pid.k_pid), tn=float(pid.tn), tv=float(pid.tv))
-        return bool(stable_at(thesis_loops.as_run_model(replace(loop, cascade=trial)), [1.0])[0])
+        return bool(stable_at(assembly.as_run_model(replace(loop, cascade=trial)), [1.0])[0])
 
     grid = kc_range[0] + np.geomspace(1e-3, kc_range[1] - kc_range[0], points)
     return stable_intervals(stable, grid, rel=1e-4)
@@ -236,12 +236,12 @@ def _current_damping_warning(config: Config, cur, analysis: LoopAnalysis):
             "and one sample of delay"]
 
 
-def stable_loop(loop: ThesisLoop) -> bool:
+def stable_loop(loop: LoopParts) -> bool:
     """Whether the as-run loop is stable at nominal gain (eigenvalues only, no margins)."""
     return bool(stable_at(as_run_model(loop), [1.0])[0])
 
 
-def _culprit(config: Config, kind: str, loop: ThesisLoop) -> str:
+def _culprit(config: Config, kind: str, loop: LoopParts) -> str:
     """The key most responsible for an as-run instability: the DOB or observer when the loop
     is stable without it, the integral-gain override, else the loop's tau."""
     if loop.dob is not None and stable_loop(loop.without("dob")):
@@ -263,7 +263,7 @@ def _culprit(config: Config, kind: str, loop: ThesisLoop) -> str:
     return "gap_loop.tau"
 
 
-def unstable_message(config: Config, kind: str, loop: ThesisLoop, as_run: LoopAnalysis, key: str) -> str:
+def unstable_message(config: Config, kind: str, loop: LoopParts, as_run: LoopAnalysis, key: str) -> str:
     worst = float(np.max(np.abs(as_run.poles_z)))
     if kind in CASCADES:
         timing = (f"the sampled cascade (gap loop {config.gap_loop.sample_time:g} s, current loop "

@@ -138,9 +138,9 @@ def check_step(design, step: float) -> None:
 def as_run_loop_model(design):
     """The LoopModel that ``design.closed_loop`` analysed: the paper cascade's as-run model, or
     the thesis loop's (gains is None for the thesis kinds)."""
-    from levtune.loop import assembly as thesis_loops
+    from levtune.loop import assembly
 
-    return thesis_loops.as_run_model(design.thesis_loop)
+    return assembly.as_run_model(design.loop_parts)
 
 
 def _phase_crossings(model, omega, L):

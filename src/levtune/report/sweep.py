@@ -2,7 +2,7 @@
 Eq. (40), the table's boundaries, and its output (rich tables, streamed JSON and CSV).
 
 The Eq. (40) columns come from :func:`levtune.synthesis.kc_sweep.sweep_eq40` (closed-form roots, vectorised).
-The as-run columns come from the foundation's model (c), ``thesis_loops.as_run_model``:
+The as-run columns come from the foundation's model (c), ``assembly.as_run_model``:
 
 * held timing (default): T_N, T_V stay at the configured design, so K_PID is proportional to
   (K_c - 1) (Eq. 38 with c = K_c k_delta) and the as-run poles at K_c are
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.errors import ConfigError
-from levtune.loop import assembly as thesis_loops
+from levtune.loop import assembly
 from levtune.loop.lti import poles_to_s
 from levtune.report.format import eng, jsonable
 from levtune.synthesis.kc_sweep import CHUNK, KcSweep, bisect_boundary, kc_real_pair, sweep_eq40
@@ -227,14 +227,14 @@ class Sweeper:
     def model(self):
         """The design's as-run LoopModel (c)."""
         if self._model is None:
-            self._model = thesis_loops.as_run_model(self.design.thesis_loop)
+            self._model = assembly.as_run_model(self.design.loop_parts)
         return self._model
 
     @property
     def rebuilds(self) -> bool:
         """Whether the as-run loop is rebuilt per K_c: retuned timing, or a DOB, which reads the
         applied command, so that scaling K_PID is not scaling the loop gain at the break."""
-        return self.retune or self.design.thesis_loop.dob is not None
+        return self.retune or self.design.loop_parts.dob is not None
 
     def as_run_available(self, rows: int) -> bool:
         """Whether as-run columns are computed for a table of ``rows`` rows."""
@@ -271,7 +271,7 @@ class Sweeper:
 
     def _retuned_model(self, k_pid, tv, tn):
         gains = dataclasses.replace(self.design.gains, k_pid=float(k_pid), tv=float(tv), tn=float(tn))
-        return thesis_loops.as_run_model(dataclasses.replace(self.design.thesis_loop, cascade=gains))
+        return assembly.as_run_model(dataclasses.replace(self.design.loop_parts, cascade=gains))
 
     def _retuned_stable(self, kc) -> np.ndarray:
         """As-run stability of the design retuned at each K_c (bool, shape of kc)."""

@@ -242,11 +242,11 @@ class LinearStep:
 
 def linear_gap_step(design, step_gap: float, duration: float | None = None) -> LinearStep:
     """The step of :func:`gap_step` on the as-run model, model (c) (``cascade.as_run_blocks``,
-    ``thesis_loops.as_run_blocks``), in float64 and without clamps: what gap_step computes while
+    ``assembly.as_run_blocks``), in float64 and without clamps: what gap_step computes while
     no clamp acts, up to its float32 rounding. In closed form, without a loop over the samples:
     the closed loop at the outer-loop rate (lti.step_states, lti.free_states), and for a cascade
     the current loop between the gap samples from its lifted states and the held command."""
-    from levtune.loop import assembly as thesis_loops
+    from levtune.loop import assembly
     from levtune.loop import cascade
     from levtune.loop.lti import external_signals, free_states, interconnect, step_states
 
@@ -254,7 +254,7 @@ def linear_gap_step(design, step_gap: float, duration: float | None = None) -> L
     m = oversampling(design)
     op = design.operating_point
     g = reference.cascade_gains(design)
-    blocks, wiring, command = thesis_loops.as_run_blocks(design.thesis_loop)
+    blocks, wiring, command = assembly.as_run_blocks(design.loop_parts)
     external = external_signals(blocks, wiring)
     produced = {name for b in blocks for name in b.outputs}
     if g is not None:
