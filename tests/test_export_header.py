@@ -14,7 +14,7 @@ from conftest import CONFIGS, PAPER_CONFIG, config_variant, paper_config_data, r
 
 from levtune.config import load_config
 from levtune.errors import ConfigError
-from levtune.firmware import header, reference, vendor
+from levtune.firmware import controllers, header, vendor
 from levtune.pipeline.run import design
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
@@ -79,7 +79,7 @@ def use_everything(text: str, d, fixed) -> str:
     zero = "0.0f" if fixed is None else "0"
     lines = ["#include <stdint.h>", MOCK_VENDOR, '#include "controller.h"', "int use(void);",
              "int use(void)", "{", "    volatile float sink = 0.0f;", "    volatile int32_t isink = 0;"]
-    for name, b in reference.blocks(d).items():
+    for name, b in controllers.blocks(d).items():
         args = ", ".join([zero] * len(b.args))
         lines += [f"    {{\n        levtune_{name}_state s;\n        levtune_{name}_init(&s);"]
         if len(b.outputs) == 1:
@@ -145,7 +145,7 @@ def test_header_layout_and_provenance():
     for literal in re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?|\d+e[-+]?\d+)(?![\w.])", code):
         pytest.fail(f"float literal without f suffix: {literal}")
     # the coefficients are the float32 roundings of the analysed matrices
-    gap = reference.blocks(bundled_design(PAPER_CONFIG))["gap"]
+    gap = controllers.blocks(bundled_design(PAPER_CONFIG))["gap"]
     assert f"#define LEVTUNE_GAP_C_0_0 {header.c_float(gap.C[0, 0])}" in text
 
 
@@ -445,7 +445,7 @@ DCL_CASES = {
 def test_dcl_values_are_the_analysed_controller(name):
     d = (bundled_design(CONFIGS / "ahmed2016-pd.toml") if name == "ahmed2016-pd"
          else design(config_variant(**DCL_CASES[name])))
-    blocks = reference.blocks(d)
+    blocks = controllers.blocks(d)
     rng = np.random.default_rng(2)
     x0 = d.operating_point.gap
     ref, meas = x0 + rng.normal(0, 1e-5, 300), x0 + rng.normal(0, 1e-5, 300)

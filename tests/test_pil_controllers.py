@@ -16,7 +16,7 @@ from conftest import CONFIGS
 from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, target_missing
 
 from levtune.config import load_config
-from levtune.firmware import fixedpoint, header, reference
+from levtune.firmware import controllers, fixedpoint, header, reference
 from levtune.pipeline.run import design
 from levtune.simulation import linear as simulate
 
@@ -101,7 +101,7 @@ def agreement(actual, wanted, floor):
 
 
 def _loops(d):
-    return list(reference.blocks(d).values())
+    return list(controllers.blocks(d).values())
 
 
 @pytest.mark.parametrize("target", ["cortex-m7", "host"])
@@ -197,7 +197,7 @@ def closed_loop_driver(d, step: float, samples: int, prefix="levtune_") -> str:
     """The loop of simulate.run in C: the header's controllers, the ZOH plant in double with the
     same operation order, one sample of delay per loop. Emits gap, current[, command], v."""
     p = simulate.plant(d)
-    blocks = reference.blocks(d)
+    blocks = controllers.blocks(d)
     m = simulate.oversampling(d)
     cascade_loop = "current" in blocks
     with_ref = simulate.has_gap_reference(d)
@@ -287,7 +287,7 @@ def test_host_closed_loop_matches_the_python_loop(case, size, tmp_path):
     sim = simulate.gap_step(d, step, 0.4)
     out = build_and_run("host", {"controller.h": text}, closed_loop_driver(d, step, sim.t.size), tmp_path)
     c = parse_float32_lines(out)
-    cols = [sim.gap, sim.current] + ([sim.i_ref] if "current" in reference.blocks(d) else []) + [sim.voltage]
+    cols = [sim.gap, sim.current] + ([sim.i_ref] if "current" in controllers.blocks(d) else []) + [sim.voltage]
     py = np.column_stack(cols).astype(np.float32)
     np.testing.assert_array_equal(c.view(np.uint32), py.view(np.uint32))
     low, high = d.config.actuator.gap_range

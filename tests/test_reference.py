@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from levtune.config import load_config
 from levtune.errors import ConfigError
-from levtune.firmware import reference
+from levtune.firmware import controllers, reference
 from levtune.loop import assembly
 from levtune.pipeline.run import design
 
@@ -39,7 +39,7 @@ def test_paper_blocks_are_the_analysed_matrices(paper_design):
     # (ref, meas) -> (e, meas - x0) is exact.
     g = paper_design.gains
     (analysed_pid, analysed_zc), _ = assembly.cascade_controllers(g, g.gap_dt)
-    blocks = reference.blocks(paper_design)
+    blocks = controllers.blocks(paper_design)
     gap, zc = blocks["gap"], blocks["zero_current"]
     for name in ("A", "B", "C", "D"):
         np.testing.assert_array_equal(getattr(gap.analysed, name), getattr(analysed_pid, name))
@@ -55,12 +55,12 @@ def test_paper_blocks_are_the_analysed_matrices(paper_design):
 
 def test_error_derivative_pid_reads_only_the_error():
     d = design(config_variant(**{"gap_loop.derivative_on": "error", "gap_loop.kc": 4.0}))
-    assert [s.name for s in reference.blocks(d)["gap"].signals] == ["e"]
+    assert [s.name for s in controllers.blocks(d)["gap"].signals] == ["e"]
 
 
 @pytest.mark.parametrize("name", ["current", "gap", "zero_current"])
 def test_float32_reference_tracks_the_float64_block(paper_design, name):
-    block = reference.blocks(paper_design)[name]
+    block = controllers.blocks(paper_design)[name]
     rng = np.random.default_rng(3)
     op = paper_design.operating_point
     n = 300
@@ -95,7 +95,7 @@ def _wind(block, args_high, args_low, steps=50):
 def test_anti_windup_stops_the_integrator_in_both_directions(paper_design, name):
     # Peers shipped sign errors here (pysimCoder): with K_PID < 0 the integral state must move
     # *down* to push i_ref up, and conditional integration must stop it in both clamps.
-    block = reference.blocks(paper_design)[name]
+    block = controllers.blocks(paper_design)[name]
     op = paper_design.operating_point
     high = {"current": (50.0, 0.0), "gap": (op.gap - 1e-3, op.gap), "zero_current": (-20.0,)}[name]
     low = {"current": (-50.0, 0.0), "gap": (op.gap + 1e-3, op.gap), "zero_current": (20.0,)}[name]
@@ -118,7 +118,7 @@ def test_anti_windup_stops_the_integrator_in_both_directions(paper_design, name)
 def test_clamped_integrator_unwinds_when_the_error_reverses(paper_design):
     # Clamped high, then an error that pulls the output back: the state moves (conditional
     # integration only blocks updates that push further into the clamp).
-    block = reference.blocks(paper_design)["current"]
+    block = controllers.blocks(paper_design)["current"]
     c = reference.Controller(block)
     for _ in range(20):
         c.step(50.0, 0.0)
@@ -129,7 +129,7 @@ def test_clamped_integrator_unwinds_when_the_error_reverses(paper_design):
 
 def test_recovery_from_saturation_is_immediate(paper_design):
     # After 200 samples pinned at +5 A, i_ref follows a reversed error within one sample.
-    block = reference.blocks(paper_design)["gap"]
+    block = controllers.blocks(paper_design)["gap"]
     c = reference.Controller(block)
     x0 = paper_design.operating_point.gap
     for _ in range(200):
@@ -140,7 +140,7 @@ def test_recovery_from_saturation_is_immediate(paper_design):
 
 
 def test_plan_is_what_the_controller_evaluates(paper_design):
-    block = reference.blocks(paper_design)["gap"]
+    block = controllers.blocks(paper_design)["gap"]
     plan = reference.plan(block)
     m = reference.coefficients32(block)
     # zero coefficients never appear; coefficients are the float32 matrix entries
@@ -167,7 +167,7 @@ def test_float32_text_round_trips():
 
 
 def test_trace_csv_errors(paper_design):
-    block = reference.blocks(paper_design)["gap"]
+    block = controllers.blocks(paper_design)["gap"]
     with pytest.raises(ConfigError, match="missing column gap_meas"):
         reference.parse_trace_csv("gap_ref\n0.001\n", block, "in.csv")
     with pytest.raises(ConfigError, match=r"line 3, column gap_meas: 'x' is not a number"):
@@ -192,7 +192,7 @@ def test_trace_cli_matches_the_reference(tmp_path, paper_design):
     lines = out.read_text().splitlines()
     assert lines[0] == "gap_ref,gap_meas,i_ref"
     got = np.array([float(line.split(",")[2]) for line in lines[1:]], dtype=np.float32)
-    block = reference.blocks(paper_design)["gap"]
+    block = controllers.blocks(paper_design)["gap"]
     expected = reference.Controller(block).run({"gap_ref": [r[0] for r in rows], "gap_meas": [r[1] for r in rows]})
     np.testing.assert_array_equal(got.view(np.uint32), expected[:, 0].view(np.uint32))
 

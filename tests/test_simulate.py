@@ -7,7 +7,7 @@ import pytest
 from conftest import CONFIGS, config_variant
 
 from levtune.config import load_config
-from levtune.firmware import reference
+from levtune.firmware import controllers
 from levtune.loop.lti import interconnect
 from levtune.pipeline.run import design
 from levtune.simulation import linear as simulate
@@ -44,7 +44,7 @@ def closed_loop_from_blocks(d):
     from levtune.loop.lti import c2d, lift, unit_delay
 
     op = d.operating_point
-    blocks = reference.blocks(d)
+    blocks = controllers.blocks(d)
     fast = simulate.fast_dt(d)
     plant = c2d(discrete.coil_plant(op.mass, op.k_i, op.k_x, op.inductance, op.resistance), fast)
     if "current" in blocks:
@@ -128,7 +128,7 @@ def test_small_step_of_every_bundled_config_is_linear(bundled):
         lin = _linear_step(d, 0.0, k, initial_gap=-step)
     op = d.operating_point
     scale = np.max(np.abs(lin), axis=0)
-    cascade_loop = "current" in reference.blocks(d)
+    cascade_loop = "current" in controllers.blocks(d)
     assert not np.any(np.abs(sim.voltage) >= d.config.drive.dc_link)
     np.testing.assert_allclose(sim.gap[::m][:k] - op.gap, lin[:, 0], atol=3e-4 * scale[0])
     np.testing.assert_allclose(sim.current[::m][:k] - op.bias_current, lin[:, 1], atol=3e-4 * scale[1])

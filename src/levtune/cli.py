@@ -365,11 +365,11 @@ def trace(
     on an input sequence; prints the inputs and the step function's outputs as CSV."""
     from levtune.config import load_config
     from levtune.files import read_text
-    from levtune.firmware import header, reference
+    from levtune.firmware import controllers, header, reference
 
     cfg = load_config(config)
     try:
-        block = reference.block_for_loop(header.design_for_export(cfg), loop)
+        block = controllers.block_for_loop(header.design_for_export(cfg), loop)
     except Exception as exc:
         _reraise_with_file(exc, config)
     columns = reference.parse_trace_csv(read_text(input), block, str(input))

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from levtune.errors import ConfigError
-from levtune.firmware import reference
+from levtune.firmware import controllers, reference
 
 FORMATS = {"q15": (16, 16), "q31": (32, 32)}
 """format: (signal bits, multiplier bits); states are int32 in both."""
@@ -257,7 +257,7 @@ def quantise(design, fmt: str) -> Quantised:
 
     sig_bits, mult_bits = _bits(fmt)
     exps = quantity_exponents(design, fmt)
-    blocks = {name: quantise_block(b, fmt, exps) for name, b in reference.blocks(design).items()}
+    blocks = {name: quantise_block(b, fmt, exps) for name, b in controllers.blocks(design).items()}
     duty_exp = -(sig_bits - 1)
     duty = (make_term(1.0 / (2.0 * design.config.drive.dc_link), exps["V"], duty_exp, ("s", 0), mult_bits,
                       "duty scale"), 1 << (sig_bits - 2), (1 << (sig_bits - 1)) - 1)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from levtune.errors import ConfigError
-from levtune.firmware import reference
+from levtune.firmware import controllers, reference
 from levtune.firmware.c_writer import (
     Writer,
     block_c,
@@ -219,7 +219,7 @@ def render(design, *, config_name: str, config_bytes: bytes, settings: Settings,
             raise ConfigError("the discrete closed loop as run is unstable; levtune refuses to export it "
                               "(--force writes it anyway, with a warning in the header)")
         warnings.append("FORCED EXPORT: the discrete closed loop as run is UNSTABLE; do not run this")
-    blocks = reference.blocks(design)
+    blocks = controllers.blocks(design)
     cfg = design.config
     w = Writer(s.prefix)
     up = w.up

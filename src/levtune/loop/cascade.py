@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.loop import blocks as dsc
-from levtune.loop.analysis import LoopModel, analyse, closed_loop_bandwidth, polynomial_loop, state_space_loop
+from levtune.loop.analysis import LoopModel, analyse, polynomial_loop, state_space_loop
+from levtune.loop.frequency import closed_loop_bandwidth
 from levtune.loop.lti import c2d, interconnect, lift, ss, step_states, unit_delay
 from levtune.synthesis.oscillator_pid import eq40_polynomials
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.firmware import reference
+from levtune.firmware import controllers, reference
 from levtune.loop import blocks as dsc
 from levtune.loop.lti import c2d
 
@@ -112,15 +112,15 @@ def plant(design) -> Plant:
 
 def fast_dt(design) -> float:
     """Current-loop sample time of a cascade, else the state-feedback loop's [s]."""
-    g = reference.cascade_gains(design)
+    g = controllers.cascade_gains(design)
     if g is not None:
         return g.current_dt
-    return reference.blocks(design)["state_feedback"].dt
+    return controllers.blocks(design)["state_feedback"].dt
 
 
 def oversampling(design) -> int:
     """Fast samples per outer-loop sample (1 for state feedback)."""
-    g = reference.cascade_gains(design)
+    g = controllers.cascade_gains(design)
     return round(g.gap_dt / g.current_dt) if g is not None else 1
 
 
@@ -159,7 +159,7 @@ def _samples(design, duration: float | None) -> int:
 
 def has_gap_reference(design) -> bool:
     """False for the zero-power loop, which settles where the magnets hold the load."""
-    return "gap_ref" in {a for b in reference.blocks(design).values() for a in b.arg_names}
+    return "gap_ref" in {a for b in controllers.blocks(design).values() for a in b.arg_names}
 
 
 def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) -> StepResponse:
@@ -167,7 +167,7 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     the outer-loop samples), from rest at the operating point shifted by ``initial_offset`` [m]
     in gap (the controllers' states at rest)."""
     p = plant(design)
-    ctrl = {name: reference.Controller(b) for name, b in reference.blocks(design).items()}
+    ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
     m = oversampling(design)
     dc_link = design.config.drive.dc_link
     gap_ref = np.asarray(gap_ref, dtype=float)
@@ -246,14 +246,13 @@ def linear_gap_step(design, step_gap: float, duration: float | None = None) -> L
     no clamp acts, up to its float32 rounding. In closed form, without a loop over the samples:
     the closed loop at the outer-loop rate (lti.step_states, lti.free_states), and for a cascade
     the current loop between the gap samples from its lifted states and the held command."""
-    from levtune.loop import assembly
-    from levtune.loop import cascade
+    from levtune.loop import assembly, cascade
     from levtune.loop.lti import external_signals, free_states, interconnect, step_states
 
     samples = _samples(design, duration)
     m = oversampling(design)
     op = design.operating_point
-    g = reference.cascade_gains(design)
+    g = controllers.cascade_gains(design)
     blocks, wiring, command = assembly.as_run_blocks(design.loop_parts)
     external = external_signals(blocks, wiring)
     produced = {name for b in blocks for name in b.outputs}
@@ -302,8 +301,8 @@ CLAMPED = {"current": "voltage", "state_feedback": "voltage", "gap": "gap_output
 def reaches_clamp(design, response, tolerance: float) -> bool:
     """Whether a clamped signal of ``response`` (StepResponse or LinearStep) comes within
     ``tolerance`` of its swing (plus 1e-6 of the limit) of a clamp of the exported controllers
-    (``reference.blocks``: drive.current_limits, +-V_dc, the gap-correction range)."""
-    for name, block in reference.blocks(design).items():
+    (``controllers.blocks``: drive.current_limits, +-V_dc, the gap-correction range)."""
+    for name, block in controllers.blocks(design).items():
         if name not in CLAMPED or block.outputs[0].clamp is None:
             continue
         low, high = block.outputs[0].clamp
