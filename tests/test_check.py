@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS, PAPER_CONFIG, run_cli
 
-from levtune.commands import check
+from levtune.commands import check, check_output
 from levtune.config import Requirements, parse_config
 from levtune.errors import ConfigError
 
@@ -359,7 +359,7 @@ def mixed_reports(tmp_path_factory):
 
 def test_github_annotations_point_at_the_toml_line(mixed_reports):
     root, reports = mixed_reports
-    out = check.format_github(reports)
+    out = check_output.format_github(reports)
     kc = line_of(PAPER_TEXT, "kc = ")
     assert (f"::error file={root / 'b.toml'},line={kc},title=levtune check%3A requirements.min_phase_margin"
             f"::phase margin 21.1° as run, required ≥ 30° (default)") in out.splitlines()
@@ -372,13 +372,13 @@ def test_github_annotations_point_at_the_toml_line(mixed_reports):
 
 def test_github_escapes_workflow_command_syntax():
     r = check.Result("a,b", "n", "fail", 0, 1, "", ">=", False, "50% done\nnext", "x:y.toml", 3)
-    out = check.format_github([check.ConfigReport("x:y.toml", "x", (r,))])
+    out = check_output.format_github([check.ConfigReport("x:y.toml", "x", (r,))])
     assert out.splitlines()[0] == "::error file=x%3Ay.toml,line=3,title=levtune check%3A a%2Cb::50%25 done%0Anext"
 
 
 def test_json_is_one_object_per_config(mixed_reports):
     root, reports = mixed_reports
-    data = json.loads(check.format_json(reports))
+    data = json.loads(check_output.format_json(reports))
     assert [d["file"] for d in data] == [str(root / n) for n in ("a.toml", "b.toml", "c.toml")]
     assert [d["status"] for d in data] == ["pass", "fail", "error"]
     pm = next(r for r in data[1]["results"] if r["key"] == "requirements.min_phase_margin")
@@ -389,7 +389,7 @@ def test_json_is_one_object_per_config(mixed_reports):
 
 def test_junit_xml_counts_and_failures(mixed_reports):
     root, reports = mixed_reports
-    tree = ET.fromstring(check.format_junit(reports))
+    tree = ET.fromstring(check_output.format_junit(reports))
     assert tree.tag == "testsuites"
     suites = tree.findall("testsuite")
     assert [s.get("name") for s in suites] == [str(root / n) for n in ("a.toml", "b.toml", "c.toml")]
@@ -410,8 +410,8 @@ def test_output_file_gets_the_format_and_stdout_the_text(tmp_path):
 
 def test_text_report_is_deterministic(mixed_reports):
     _, reports = mixed_reports
-    assert check.format_text(reports) == check.format_text(reports)
-    assert check.format_junit(reports) == check.format_junit(reports)
+    assert check_output.format_text(reports) == check_output.format_text(reports)
+    assert check_output.format_junit(reports) == check_output.format_junit(reports)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -496,7 +496,7 @@ def test_key_lines_follow_tables_dotted_keys_and_multiline_values():
         "[requirements]",                           # 19
         "min_phase_margin = '20 deg'",              # 20
     ])
-    lines = check.key_lines(text)
+    lines = check_output.key_lines(text)
     assert lines["actuator"] == 2 and lines["actuator.name"] == 3
     assert lines["actuator.quoted key"] == 4 and lines["actuator.gap_range"] == 5
     assert lines["actuator.notes"] == 9 and "actuator.kc" not in lines
@@ -504,9 +504,9 @@ def test_key_lines_follow_tables_dotted_keys_and_multiline_values():
     assert lines["actuator.inline"] == 13
     assert lines["gap_loop"] == 15 and lines["gap_loop.kc"] == 16
     assert lines["points.x"] == 18 and lines["requirements.min_phase_margin"] == 20
-    assert check.lookup_line(lines, "actuator.inline.y") == 13  # inside an inline table: its key
-    assert check.lookup_line(lines, "gap_loop.sample_time") == 15  # absent key: its table
-    assert check.lookup_line(lines, "zero_current.gain") == 1 and check.lookup_line(lines, "") == 1
+    assert check_output.lookup_line(lines, "actuator.inline.y") == 13  # inside an inline table: its key
+    assert check_output.lookup_line(lines, "gap_loop.sample_time") == 15  # absent key: its table
+    assert check_output.lookup_line(lines, "zero_current.gain") == 1 and check_output.lookup_line(lines, "") == 1
 
 
 def test_key_lines_of_every_bundled_config_match_tomllib():
@@ -523,7 +523,7 @@ def test_key_lines_of_every_bundled_config_match_tomllib():
     for path in CONFIGS.glob("*.toml"):
         text = path.read_text(encoding="utf-8")
         rows = text.splitlines()
-        lines = check.key_lines(text)
+        lines = check_output.key_lines(text)
         for parts in leaves(tomllib.loads(text)):
             line = lines[".".join(parts)]
             assert rows[line - 1].lstrip().startswith(parts[-1]), (path.name, parts, line)

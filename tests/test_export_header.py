@@ -14,7 +14,7 @@ from conftest import CONFIGS, PAPER_CONFIG, config_variant, paper_config_data, r
 
 from levtune.config import load_config
 from levtune.errors import ConfigError
-from levtune.firmware import controllers, header, vendor
+from levtune.firmware import controllers, header, targets, vendor
 from levtune.pipeline.run import design
 
 BUNDLED = sorted(CONFIGS.glob("*.toml"))
@@ -497,7 +497,7 @@ def test_sensors_section_converts_counts(tmp_path):
                        "current": {"sensitivity": "0.206 V/A", "offset": "1.65 V"}}
     cfg_path = write_toml(tmp_path, data)
     d = design(load_config(cfg_path))
-    scales = header.sensor_scales(d.config.sensors)
+    scales = targets.sensor_scales(d.config.sensors)
     lsb = 3.3 / 4096
     counts = 2000
     assert counts * scales["gap"][0] + scales["gap"][1] == pytest.approx((counts * lsb - 0.3) / 2000.0)
@@ -578,7 +578,7 @@ def test_fixed_point_duty_and_sensor_conversions_equal_the_integer_reference(tmp
     d = design(load_config(write_toml(tmp_path, data)))
     text = header.render(d, config_name="a.toml", config_bytes=b"", settings=header.Settings(fixed=fmt)).text
     quantised = fixedpoint.quantise(d, fmt)
-    terms = fixedpoint.sensor_terms(header.sensor_scales(d.config.sensors), fmt, d)
+    terms = fixedpoint.sensor_terms(targets.sensor_scales(d.config.sensors), fmt, d)
     top = (1 << (fixedpoint.FORMATS[fmt][0] - 1)) - 1
     voltages = np.unique(np.linspace(-top - 1, top, 257).astype(np.int64))
     counts = np.arange(0, 4096, 15)

@@ -291,14 +291,15 @@ def check(
     margins >= 6 dB, ISO 14839-3 zone A, discrete stability) on the loop as run. Exit 0 all
     pass, 1 a requirement or header failed, 2 a config is invalid."""
     from levtune.commands import check as checker
+    from levtune.commands import check_output
 
     reports = checker.check_paths(paths, headers=headers)
-    text = checker.render(reports, format.value)
+    text = check_output.render(reports, format.value)
     if output is not None:
         from levtune.files import write_atomic
 
         write_atomic(output, text)
-        text = checker.render(reports, "text")
+        text = check_output.render(reports, "text")
     typer.echo(text, nl=False)
     raise typer.Exit(checker.exit_code(reports))
 
