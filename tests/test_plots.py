@@ -136,10 +136,11 @@ def captured(monkeypatch):
 
 
 def test_pole_zero_map_contents(captured, paper_design):
+    from levtune.pipeline import kc_sweep
     from levtune.report import sweep as sr
 
-    s = sr.Sweeper(paper_design)
-    sr.plot_pole_zero(s, sr.kc_grid(), s.boundaries(), "pz.png")
+    s = kc_sweep.Sweeper(paper_design)
+    sr.plot_pole_zero(s, kc_sweep.kc_grid(), s.boundaries(), "pz.png")
     (fig,) = captured
     ax, bar = fig.axes  # the map and its colour bar
     assert "[rad/s]" in ax.get_xlabel() and "[rad/s]" in ax.get_ylabel()

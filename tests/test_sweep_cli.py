@@ -21,6 +21,7 @@ from conftest import PAPER_CONFIG, config_variant, run_cli
 
 from levtune.errors import ConfigError
 from levtune.loop import assembly
+from levtune.pipeline import kc_sweep
 from levtune.pipeline.run import design
 from levtune.report import sweep as sr
 from levtune.report.format import jsonable
@@ -49,12 +50,12 @@ def _rel_err(ours, ref):
 
 @pytest.fixture(scope="module")
 def sweeper(paper_design):
-    return sr.Sweeper(paper_design)
+    return kc_sweep.Sweeper(paper_design)
 
 
 @pytest.fixture(scope="module")
 def retuned(paper_design):
-    return sr.Sweeper(paper_design, retune=True)
+    return kc_sweep.Sweeper(paper_design, retune=True)
 
 
 @pytest.fixture(scope="module")
@@ -139,14 +140,14 @@ def test_kc_at_or_below_two_is_not_an_error():
 
 
 def test_grid_values():
-    np.testing.assert_array_equal(sr.kc_grid().block(0, 10), [2.5, 3.0, 3.5, 4.0, 4.5])
-    np.testing.assert_array_equal(sr.kc_grid(2.5, 4.4, 0.5).block(0, 10), [2.5, 3.0, 3.5, 4.0])
-    np.testing.assert_array_equal(sr.kc_grid(2.0, 3.0, points=11).block(0, 20), np.linspace(2, 3, 11))
-    g = sr.kc_grid(2.0, 3.0, 0.1)
+    np.testing.assert_array_equal(kc_sweep.kc_grid().block(0, 10), [2.5, 3.0, 3.5, 4.0, 4.5])
+    np.testing.assert_array_equal(kc_sweep.kc_grid(2.5, 4.4, 0.5).block(0, 10), [2.5, 3.0, 3.5, 4.0])
+    np.testing.assert_array_equal(kc_sweep.kc_grid(2.0, 3.0, points=11).block(0, 20), np.linspace(2, 3, 11))
+    g = kc_sweep.kc_grid(2.0, 3.0, 0.1)
     assert len(g) == 11 and g.at(10) == 3.0
-    assert sr.kc_grid(kc_list="3.5, 2.5 4").values == (3.5, 2.5, 4.0)
-    big = sr.kc_grid(2.0, 12.0, points=sr.MAX_POINTS)  # accepted, never materialised
-    assert len(big) == sr.MAX_POINTS and big.at(sr.MAX_POINTS - 1) == 12.0
+    assert kc_sweep.kc_grid(kc_list="3.5, 2.5 4").values == (3.5, 2.5, 4.0)
+    big = kc_sweep.kc_grid(2.0, 12.0, points=kc_sweep.MAX_POINTS)  # accepted, never materialised
+    assert len(big) == kc_sweep.MAX_POINTS and big.at(kc_sweep.MAX_POINTS - 1) == 12.0
     assert big.block(5 * 10**7, 5 * 10**7 + 3).shape == (3,)
 
 
@@ -266,8 +267,8 @@ def test_least_damped_mode_matches_loops_dominant_mode(sweeper):
 
 
 def test_retune_over_the_cap_leaves_as_run_columns_out(retuned, monkeypatch):
-    monkeypatch.setattr(sr, "RETUNE_AS_RUN_MAX", 3)
-    grid = sr.kc_grid(2.5, 4.5, points=5)
+    monkeypatch.setattr(kc_sweep, "RETUNE_AS_RUN_MAX", 3)
+    grid = kc_sweep.kc_grid(2.5, 4.5, points=5)
     out = io.StringIO()
     sr.write_json(out, retuned, grid, retuned.boundaries())
     data = _strict_json(out.getvalue())
@@ -320,7 +321,7 @@ def test_retuned_boundaries_agree_with_brute_force(retuned):
 def test_boundaries_on_another_actuator():
     d = design(config_variant(**{"actuator.mass": 2.0, "gap_loop.kc": 3.0, "gap_loop.tn_over_tv": 6,
                                  "zero_current": None}))
-    s = sr.Sweeper(d)
+    s = kc_sweep.Sweeper(d)
     b = s.boundaries()
     lo, hi = b.kc_stability_interval_as_run
     assert lo < 3.0 < hi
@@ -375,7 +376,7 @@ def test_table_shows_evenly_spaced_rows_of_a_long_sweep():
 
 
 def test_summary_memory_does_not_grow_with_the_sweep(sweeper):
-    grid = sr.kc_grid(2.0, 12.0, points=2_000_000)  # 2e6 rows would be ~400 MB held at once
+    grid = kc_sweep.kc_grid(2.0, 12.0, points=2_000_000)  # 2e6 rows would be ~400 MB held at once
     tracemalloc.start()
     counts = sr.summary_counts(sweeper, grid)
     _, peak = tracemalloc.get_traced_memory()
@@ -394,7 +395,7 @@ def test_streamed_json_memory_is_bounded(sweeper):
     bounds = sweeper.boundaries()
 
     def peak(blocks):
-        grid = sr.kc_grid(2.0, 8.0, points=blocks * sr.OUTPUT_BLOCK)
+        grid = kc_sweep.kc_grid(2.0, 8.0, points=blocks * sr.OUTPUT_BLOCK)
         sink = Sink()
         tracemalloc.start()
         sr.write_json(sink, sweeper, grid, bounds)
@@ -429,5 +430,5 @@ def test_sweep_kc_does_not_import_heavy_modules(extra):
 
 def test_module_errors_name_the_option():
     with pytest.raises(ConfigError) as info:
-        sr.kc_grid(3.0, 2.0)
+        kc_sweep.kc_grid(3.0, 2.0)
     assert info.value.key == "--from" and "swap" in str(info.value)

@@ -179,9 +179,10 @@ def sweep_kc(
     refused (a row is about 200 B in memory and 1 kB as JSON/CSV text: tens of GB). The
     terminal table shows at most 200 evenly spaced rows (--json/--csv hold all).
     """
+    from levtune.pipeline import kc_sweep
     from levtune.report import sweep as sr
 
-    grid = sr.kc_grid(kc_from, kc_to, step, points, kc)
+    grid = kc_sweep.kc_grid(kc_from, kc_to, step, points, kc)
     if json and csv is not None:
         from levtune.errors import ConfigError
 
@@ -200,7 +201,7 @@ def sweep_kc(
     cfg = load_config(config)
     try:
         result = run_design(cfg)
-        sweeper = sr.Sweeper(result, retune=retune)
+        sweeper = kc_sweep.Sweeper(result, retune=retune)
     except Exception as exc:
         _reraise_with_file(exc, config)
     bounds = sweeper.boundaries()

@@ -242,7 +242,7 @@ class LinearStep:
 
 def linear_gap_step(design, step_gap: float, duration: float | None = None) -> LinearStep:
     """The step of :func:`gap_step` on the as-run model, model (c) (``assembly.as_run_blocks``),
-    ``assembly.as_run_blocks``), in float64 and without clamps: what gap_step computes while
+    in float64 and without clamps: what gap_step computes while
     no clamp acts, up to its float32 rounding. In closed form, without a loop over the samples:
     the closed loop at the outer-loop rate (lti.step_states, lti.free_states), and for a cascade
     the current loop between the gap samples from its lifted states and the held command."""
