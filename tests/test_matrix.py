@@ -11,24 +11,24 @@ actuators and loop timings (see that module).
 
 from __future__ import annotations
 
-import contextlib
 import io
 import json
 import math
 import re
 
+import conftest
 import matrix as M  # before numpy: it keeps BLAS single-threaded (see tests/matrix.py)
 import numpy as np
 import pytest
-import typer
+from pil import c_float_array, compile_cortex_m7, parse_float32_lines, run_qemu, target_missing
 from rich.console import Console
+from test_pil_controllers import expected, pil_inputs
 
-from levtune import cli, fixedpoint, header, reference, report, vendor
+from levtune import report
 from levtune.config import parse_config
 from levtune.errors import ConfigError, UnstableDesignError
-from levtune.pipeline import design
-from pil import c_float_array, compile_cortex_m7, parse_float32_lines, run_qemu, target_missing
-from test_pil_controllers import expected, pil_inputs
+from levtune.firmware import controllers, fixedpoint, header, settings, vendor
+from levtune.pipeline.run import design
 
 COMBOS = M.combinations()
 VALID = [c for c in COMBOS if not M.violations(c)]
@@ -141,19 +141,19 @@ def check_design_report_export(combo: M.Combo, slower: float = 1.0) -> bool:
         assert not stable_as_run(forced)
 
     # export: every target, float32 and fixed point
-    assert set(reference.blocks(d)) == combo.blocks
+    assert set(controllers.blocks(d)) == combo.blocks
     source = M.config_text(combo, slower).encode()
-    for target in header.TARGETS:
+    for target in settings.TARGETS:
         for fixed in FIXED:
-            settings = header.settings_for(cfg, target=target, fixed=fixed, force=not stable)
-            h = header.render(d, config_name="matrix.toml", config_bytes=source, settings=settings)
+            chosen = settings.settings_for(cfg, target=target, fixed=fixed, force=not stable)
+            h = header.render(d, config_name="matrix.toml", config_bytes=source, settings=chosen)
             for name in combo.blocks:
                 assert f"levtune_{name}_step(" in h.text, (target, fixed, name)
             assert ("FORCED EXPORT" in h.text) == (not stable)
             if not stable:
                 with pytest.raises(ConfigError, match="--force"):
                     header.render(d, config_name="matrix.toml", config_bytes=source,
-                                  settings=header.settings_for(cfg, target=target, fixed=fixed))
+                                  settings=settings.settings_for(cfg, target=target, fixed=fixed))
     return stable
 
 
@@ -184,24 +184,10 @@ def config_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("matrix")
 
 
-_COMMAND = None
-
-
 def run_cli(*args) -> tuple[int, str]:
-    """``levtune ARGS`` in-process: the typer app's click command (built once: typer builds it
-    from every command's signature at each call, 5 ms), with the console entry point's handling
-    of a ConfigError (levtune.cli.main: the message on stderr, exit 2). Returns (exit code,
-    everything printed)."""
-    global _COMMAND
-    if _COMMAND is None:
-        _COMMAND = typer.main.get_command(cli.app)
-    out = io.StringIO()
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
-            _COMMAND.main(list(map(str, args)), prog_name="levtune", standalone_mode=False)
-    except ConfigError as exc:
-        return 2, f"{out.getvalue()}error: {exc}"
-    return 0, out.getvalue()
+    """``levtune ARGS`` in-process (conftest.run_cli); (exit code, what it printed on stderr)."""
+    result = conftest.run_cli(*args)
+    return result.returncode, result.stderr
 
 
 @pytest.mark.parametrize("combo", INVALID, ids=combo_id)
@@ -264,8 +250,8 @@ def test_stable_combinations_pass_the_cortex_m7_pil_check(plant, tmp_path):
         prefix = f"m{i:02d}_"
         sources[f"{prefix}controller.h"] = header.render(
             d, config_name="matrix.toml", config_bytes=M.config_text(combo).encode(),
-            settings=header.Settings(prefix=prefix)).text
-        for block in reference.blocks(d).values():
+            settings=settings.Settings(prefix=prefix)).text
+        for block in controllers.blocks(d).values():
             inputs = pil_inputs(d, block, steps=PIL_STEPS, seed=12 + i)
             runners.append(_block_runner(prefix, block, inputs))
             calls.append(f"    run_{prefix}{block.name}();")

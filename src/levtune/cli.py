@@ -5,6 +5,7 @@ Heavy modules are imported inside the commands so that ``levtune --help`` stays 
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 from enum import Enum
@@ -402,13 +403,19 @@ def report_error(exc) -> int:
     return 2
 
 
+@functools.cache
+def _command():
+    """The click command of ``app``, built once (typer builds it from the commands' signatures)."""
+    return typer.main.get_command(app)
+
+
 def run(argv: list[str]) -> int:
     """Run the CLI on ``argv`` (without the program name) and return the exit code: 0, 1 for
     findings (``check``), 2 for a user error, printed as one message, never a traceback."""
     from levtune.errors import ConfigError
 
     try:
-        app(args=argv, prog_name="levtune")
+        _command().main(args=argv, prog_name="levtune")
     except SystemExit as done:
         code = done.code
         return code if isinstance(code, int) else (0 if code is None else 1)
