@@ -14,7 +14,7 @@ import difflib
 import math
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, Field, ValidationError
 
@@ -28,7 +28,7 @@ from levtune.config.actuator import (
     Linearized,
     Magnet,
 )
-from levtune.config.fields import Positive, Quantity, Section, _model_of
+from levtune.config.fields import SI, Positive, Quantity, Section, _model_of
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower
 from levtune.config.requirements import Requirements
@@ -45,7 +45,7 @@ __all__ = [
 class Environment(Section):
     """[environment]."""
 
-    gravity: Quantity("m/s^2", **Positive) = Field(9.80665, description="g [m/s^2]")
+    gravity: Annotated[float, SI("m/s^2", **Positive)] = Field(9.80665, description="g [m/s^2]")
 
 
 class Config(Section):
@@ -261,9 +261,10 @@ def _field_names(model: type[BaseModel], loc: tuple[str, ...]) -> list[str]:
         field = model.model_fields.get(part)
         if field is None:
             return []
-        model = _model_of(field.annotation)
-        if model is None:
+        sub = _model_of(field.annotation)
+        if sub is None:
             return []
+        model = sub
     return list(model.model_fields)
 
 

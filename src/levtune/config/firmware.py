@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 
 from levtune.config.fields import (
+    SI,
     Positive,
-    Quantity,
     Section,
 )
 
@@ -16,11 +16,11 @@ from levtune.config.fields import (
 class GapSensor(Section):
     """[sensors.gap]: the air-gap sensor, output = gain * gap + offset."""
 
-    gain: Quantity("V/m") | None = Field(
+    gain: Annotated[float, SI("V/m")] | None = Field(
         None, description="sensitivity [V/m] (may be negative); alternative to counts_per_metre")
-    counts_per_metre: Quantity("1/m") | None = Field(
+    counts_per_metre: Annotated[float, SI("1/m")] | None = Field(
         None, description="sensitivity in ADC counts per metre [1/m]; alternative to gain")
-    offset: Quantity("V") | None = Field(None, description="output at zero gap [V]")
+    offset: Annotated[float, SI("V")] | None = Field(None, description="output at zero gap [V]")
     offset_counts: float | None = Field(None, allow_inf_nan=False,
                                         description="output at zero gap in ADC counts [-]")
 
@@ -31,7 +31,10 @@ class GapSensor(Section):
 
     def counts_per_unit(self, lsb: float | None) -> float:
         """ADC counts per metre, with ``lsb`` = volts per count."""
-        return self.counts_per_metre if self.gain is None else self.gain / lsb
+        if self.gain is None:
+            assert self.counts_per_metre is not None  # _one_each: exactly one of the two is given
+            return self.counts_per_metre
+        return self.gain / _volts_per_count(lsb)
 
     def offset_in_counts(self, lsb: float | None) -> float:
         return _offset_counts(self, lsb)
@@ -40,11 +43,11 @@ class GapSensor(Section):
 class CurrentSensor(Section):
     """[sensors.current]: the coil-current sensor, output = sensitivity * i + offset."""
 
-    sensitivity: Quantity("V/A") | None = Field(
+    sensitivity: Annotated[float, SI("V/A")] | None = Field(
         None, description="sensitivity [V/A], e.g. 0.206 V/A; alternative to counts_per_ampere")
-    counts_per_ampere: Quantity("1/A") | None = Field(
+    counts_per_ampere: Annotated[float, SI("1/A")] | None = Field(
         None, description="sensitivity in ADC counts per ampere [1/A]; alternative to sensitivity")
-    offset: Quantity("V") | None = Field(None, description="output at 0 A [V], e.g. V_ref/2")
+    offset: Annotated[float, SI("V")] | None = Field(None, description="output at 0 A [V], e.g. V_ref/2")
     offset_counts: float | None = Field(None, allow_inf_nan=False,
                                         description="output at 0 A in ADC counts [-]")
 
@@ -55,13 +58,16 @@ class CurrentSensor(Section):
 
     def counts_per_unit(self, lsb: float | None) -> float:
         """ADC counts per ampere, with ``lsb`` = volts per count."""
-        return self.counts_per_ampere if self.sensitivity is None else self.sensitivity / lsb
+        if self.sensitivity is None:
+            assert self.counts_per_ampere is not None  # _one_each: exactly one of the two is given
+            return self.counts_per_ampere
+        return self.sensitivity / _volts_per_count(lsb)
 
     def offset_in_counts(self, lsb: float | None) -> float:
         return _offset_counts(self, lsb)
 
 
-def _sensor_check(sensor, volts: str, counts: str) -> None:
+def _sensor_check(sensor: GapSensor | CurrentSensor, volts: str, counts: str) -> None:
     if (getattr(sensor, volts) is None) == (getattr(sensor, counts) is None):
         raise ValueError(f"give exactly one of {volts} (volts) or {counts} (ADC counts)")
     scale = getattr(sensor, volts) if getattr(sensor, volts) is not None else getattr(sensor, counts)
@@ -71,10 +77,17 @@ def _sensor_check(sensor, volts: str, counts: str) -> None:
         raise ValueError("give at most one of offset (volts) or offset_counts")
 
 
-def _offset_counts(sensor, lsb: float | None) -> float:
+def _offset_counts(sensor: GapSensor | CurrentSensor, lsb: float | None) -> float:
     if sensor.offset is not None:
-        return sensor.offset / lsb
+        return sensor.offset / _volts_per_count(lsb)
     return sensor.offset_counts or 0.0
+
+
+def _volts_per_count(lsb: float | None) -> float:
+    """The ADC's LSB [V] a sensor given in volts needs (Sensors asks for adc_reference then)."""
+    if lsb is None:
+        raise ValueError("a sensor given in volts needs adc_reference (the ADC reference voltage)")
+    return lsb
 
 
 class Sensors(Section):
@@ -82,7 +95,7 @@ class Sensors(Section):
     and amperes (value = counts * scale + offset), so firmware never hand-copies a scale factor."""
 
     adc_bits: int = Field(description="ADC resolution [bit]", ge=1, le=32)
-    adc_reference: Quantity("V", **Positive) | None = Field(
+    adc_reference: Annotated[float, SI("V", **Positive)] | None = Field(
         None, description="ADC reference voltage [V], 1 LSB = adc_reference / 2^adc_bits; needed "
         "when a sensor is given in volts")
     gap: GapSensor | None = None
@@ -114,7 +127,7 @@ class Export(Section):
                              "default <config stem>.h")
     fixed: Literal["q15", "q31"] | None = Field(
         None, description="integer controllers for FPU-less parts instead of float32")
-    timer_clock: Quantity("Hz", **Positive) = Field(
+    timer_clock: Annotated[float, SI("Hz", **Positive)] = Field(
         216e6, description="stm32 timer clock [Hz] (STM32F767 of paper 000: 216 MHz)")
 
     @field_validator("prefix")

@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import Field
 
 from levtune.config.fields import (
     DISCRETIZATION_HELP,
+    SI,
     Discretization,
     Positive,
-    Quantity,
     Section,
     Time,
 )
@@ -27,14 +27,14 @@ class CurrentLoop(Section):
     tau: Time | None = Field(
         None, description="method cdm: equivalent time constant tau_c [s] (thesis Table 4.3: 0.01)"
     )
-    gammas: list[Quantity("", **Positive)] | None = Field(
+    gammas: list[Annotated[float, SI("", **Positive)]] | None = Field(
         None, description="method cdm: stability index [gamma_1] [-]; default [2.5] (Manabe)"
     )
     small_time_constant: Time | None = Field(
         None, description="T_s of paper 000 Eq. 14 [s] (magnitude-optimum), also the small lag of "
         "the continuous model (b); default 1/pwm_frequency (ERRATA 000-2)"
     )
-    applied_kp: Quantity("ohm", **Positive) | None = Field(
+    applied_kp: Annotated[float, SI("ohm", **Positive)] | None = Field(
         None, description="gain the MCU runs when it differs from the computed one [V/A]"
     )
     applied_tn: Time | None = Field(None, description="reset time the MCU runs [s]")
@@ -51,21 +51,21 @@ class GapLoop(Section):
         "three states (dx, dx', di), voltage output, thesis Eqs. 3.16-3.20 (no [current_loop])"
     )
     sample_time: Time = Field(description="gap-loop sample period [s]")
-    kc: Quantity("", **Positive) | None = Field(
+    kc: Annotated[float, SI("", **Positive)] | None = Field(
         None, description="oscillator-pid: spring-constant factor, c = kc k_x [-]"
     )
     tau: Time | None = Field(
         None, description="cdm-pd, state-feedback: CDM equivalent time constant tau [s] (thesis: "
         "0.05 for the PD, tau_3 = 0.035 for state feedback)"
     )
-    gammas: list[Quantity("", **Positive)] | None = Field(
+    gammas: list[Annotated[float, SI("", **Positive)]] | None = Field(
         None, description="cdm-pd, state-feedback: stability indices [gamma_1, gamma_2] [-]; "
         "default [2.5, 2] (Manabe)"
     )
-    tn_over_tv: Quantity("", **Positive) = Field(
+    tn_over_tv: Annotated[float, SI("", **Positive)] = Field(
         9.0, description="oscillator-pid: T_N = tn_over_tv T_V [-]"
     )
-    derivative_filter_n: Quantity("", **Positive) = Field(
+    derivative_filter_n: Annotated[float, SI("", **Positive)] = Field(
         10.0, description="oscillator-pid: derivative filter T_f = T_V / N [-]"
     )
     derivative_on: Literal["measurement", "error"] = Field(
@@ -78,7 +78,7 @@ class GapLoop(Section):
 class ZeroCurrent(Section):
     """[zero_current]: the integral loop of paper 000 Fig. 5."""
 
-    gain: Quantity("m/(A*s)", **Positive) = Field(description="K_r [m/(A s)]")
+    gain: Annotated[float, SI("m/(A*s)", **Positive)] = Field(description="K_r [m/(A s)]")
     discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
 
 
@@ -91,10 +91,10 @@ class ZeroPower(Section):
     )
     sample_time: Time = Field(description="zero-power loop sample period [s] (thesis: T_pwm = 2e-3)")
     tau: Time = Field(description="CDM equivalent time constant tau_z [s] (Table 5.1: 0.075)")
-    gammas: list[Quantity("", **Positive)] | None = Field(
+    gammas: list[Annotated[float, SI("", **Positive)]] | None = Field(
         None, description="stability indices [gamma_1, gamma_2, gamma_3] [-]; default [2.5, 2, 2]"
     )
-    ke: Quantity("V/(A*s)") | None = Field(
+    ke: Annotated[float, SI("V/(A*s)")] | None = Field(
         None, description="integral gain k_e the MCU runs [V/(A s)]; default the Sec. 5.3 formula "
         "(ERRATA 001-4: about -40; Table 5.1 prints a hand-tuned -5)"
     )
@@ -110,7 +110,7 @@ class Observer(Section):
         description="tau_O [s], target 1 + tau_O s + tau_O^2/gamma_1 s^2 (Table 4.3: 0.012; the "
         "text says 0.01, ERRATA 001-7); rule tau_O <= 0.4 tau (Eq. 4.21)"
     )
-    gammas: list[Quantity("", **Positive)] | None = Field(
+    gammas: list[Annotated[float, SI("", **Positive)]] | None = Field(
         None, description="stability index [gamma_1] [-]; default [2.5]"
     )
     discretization: Discretization = Field("zoh", description=DISCRETIZATION_HELP)
@@ -124,7 +124,7 @@ class DOB(Section):
         description="tau_Q [s], Q(s) = 1/(tau_Q^2/gamma_1 s^2 + tau_Q s + 1) (Table 4.3: 0.01); "
         "rule tau_Q <= 0.4 tau (Sec. 4.2.2)"
     )
-    gammas: list[Quantity("", **Positive)] | None = Field(
+    gammas: list[Annotated[float, SI("", **Positive)]] | None = Field(
         None, description="stability index [gamma_1] [-]; default [2.5]"
     )
     discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)

@@ -8,8 +8,8 @@ from typing import Annotated, Any, Literal
 from pydantic import BeforeValidator, Field
 
 from levtune.config.fields import (
+    SI,
     Positive,
-    Quantity,
     Section,
 )
 
@@ -26,9 +26,8 @@ def _parse_angle(value: Any) -> Any:
     import re
 
     match = re.fullmatch(rf"\s*({_NUMBER})\s*([a-z°]*)\s*", value)
-    unit = match.group(2) if match else None
-    if unit is not None and (unit == "" or unit in _ANGLE_UNITS):
-        return float(match.group(1)) * _ANGLE_UNITS.get(unit, 1.0)
+    if match is not None and (match.group(2) == "" or match.group(2) in _ANGLE_UNITS):
+        return float(match.group(1)) * _ANGLE_UNITS.get(match.group(2), 1.0)
     raise ValueError(f"cannot read {value!r} as an angle; write degrees: 30 or \"30 deg\" (or \"0.5 rad\")")
 
 
@@ -62,7 +61,7 @@ class Requirements(Section):
         6.0, description="gain reduction that destabilises (positive) [dB]")
     min_gain_margin_upper: Decibel = Field(
         6.0, description="gain increase that destabilises (positive) [dB]")
-    min_delay_margin: Quantity("s", ge=0) | None = Field(None, description="extra loop delay tolerated [s]")
+    min_delay_margin: Annotated[float, SI("s", ge=0)] | None = Field(None, description="extra loop delay tolerated [s]")
     max_peak_sensitivity: float | None = Field(None, gt=0, allow_inf_nan=False,
                                                description="Ms = max |1/(1 + L)| [-]")
     max_iso14839_zone: Literal["A", "B", "C", "D"] = Field(
@@ -71,7 +70,7 @@ class Requirements(Section):
         "zeta of the least-damped closed-loop pole pair [-] (never the target oscillator's)"))
     min_bandwidth_separation: float | None = Field(None, gt=0, allow_inf_nan=False, description=(
         "current-loop closed-loop bandwidth / gap-loop crossover frequency [-]"))
-    step_gap: Quantity("m") | None = Field(None, description=(
+    step_gap: Annotated[float, SI("m")] | None = Field(None, description=(
         "gap step simulated for the current check [m], signed (+ opens the gap)"))
-    max_step_current: Quantity("A", **Positive) | None = Field(None, description=(
+    max_step_current: Annotated[float, SI("A", **Positive)] | None = Field(None, description=(
         "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
