@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from pydantic import BaseModel
+from pydantic.fields import FieldInfo
 
 from levtune.config import Config
 from levtune.config.fields import _model_of
@@ -52,18 +53,19 @@ def _reference_section(model: type[BaseModel], prefix: str, lines: list[str]) ->
         _reference_section(sub, f"{name}.", lines)
 
 
-def _unit_of(field) -> str | None:
-    """The SI unit a Quantity() field declares, looking through Optional and tuple types."""
+def _unit_of(field: FieldInfo) -> str | None:
+    """The SI unit an SI() field declares, looking through Optional and tuple types."""
     extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
-    if "unit" in extra:
-        return extra["unit"]
+    unit = extra.get("unit")  # the unit string SI() puts there
+    if isinstance(unit, str):
+        return unit
     stack = [field.annotation]
     while stack:
         annotation = stack.pop()
         for meta in getattr(annotation, "__metadata__", ()):
-            extra = getattr(meta, "json_schema_extra", None)
-            if isinstance(extra, dict) and "unit" in extra:
-                return extra["unit"]
+            meta_extra = getattr(meta, "json_schema_extra", None)
+            if isinstance(meta_extra, dict) and "unit" in meta_extra:
+                return meta_extra["unit"]
         stack.extend(getattr(annotation, "__args__", ()))
     return None
 
