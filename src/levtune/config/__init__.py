@@ -14,7 +14,7 @@ import difflib
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from pydantic import BaseModel, Field, ValidationError
 
@@ -39,6 +39,7 @@ __all__ = [
     "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
     "Observer", "Quantity", "Requirements", "Sensors", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
+    "required",
 ]
 
 
@@ -70,6 +71,20 @@ class Config(Section):
         if self.gap_loop is None or self.current_loop is None:
             return 1
         return round(self.gap_loop.sample_time / self.current_loop.sample_time)
+
+
+_T = TypeVar("_T")
+
+
+def required(value: _T | None, key: str) -> _T:
+    """``value``, the optional section or key ``key`` that the design at hand reads.
+
+    A config from ``parse_config`` has it wherever the design reads it (``consistency_problems``
+    refuses the config otherwise, with the reason); a Config built some other way gets this
+    ConfigError naming the key, not an AttributeError on None."""
+    if value is None:
+        raise ConfigError(f"{key} is needed by this design but not given", key=key)
+    return value
 
 
 # ---------------------------------------------------------------------------------------------
