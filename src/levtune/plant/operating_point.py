@@ -8,7 +8,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune.config import Config
+from levtune.config import Config, required
 from levtune.errors import ConfigError
 from levtune.plant import hybrid as plant
 from levtune.plant import profile as ind
@@ -61,7 +61,8 @@ def hybrid_point(config: Config) -> OperatingPoint:
         holding_current=float(plant.hybrid_holding_current(circuit, weight, a.gap)),
         force=float(plant.hybrid_force(circuit, bias, a.gap)), weight=weight,
         k_i=float(plant.hybrid_k_i(circuit, bias, a.gap)), k_x=k_x,
-        inductance=a.coil.inductance, resistance=a.coil.resistance, mass=a.mass,
+        inductance=required(a.coil.inductance, "actuator.coil.inductance"), resistance=a.coil.resistance,
+        mass=a.mass,
         open_loop_pole=float(plant.open_loop_pole(a.mass, k_x)),
         zero_current_gap=float(plant.hybrid_zero_current_gap(circuit, weight)),
         circuit_inductance=float(plant.hybrid_coil_inductance(circuit, a.gap)),
@@ -70,17 +71,20 @@ def hybrid_point(config: Config) -> OperatingPoint:
 
 def hybrid_circuit(config: Config) -> plant.HybridCircuit:
     """The magnetic circuit of a "hybrid-circuit" actuator."""
-    m, coil = config.actuator.magnet, config.actuator.coil
-    return plant.HybridCircuit(m.remanence, m.relative_permeability, m.thickness, m.area, coil.turns)
+    m = required(config.actuator.magnet, "actuator.magnet")
+    turns = required(config.actuator.coil.turns, "actuator.coil.turns")
+    return plant.HybridCircuit(m.remanence, m.relative_permeability, m.thickness, m.area, turns)
 
 
-def actuator_profile(config: Config):
+def actuator_profile(
+    config: Config,
+) -> tuple[ind.RationalInductance | ind.CCore, ind.RationalFit | None]:
     """The L(x) profile of an "inductance-profile" or "c-core" actuator, and the RationalFit when
     it was fitted from measured points (else None). ConfigError for an unphysical profile."""
     a = config.actuator
     low, high = a.gap_range
     if a.model == "inductance-profile":
-        s = a.inductance
+        s = required(a.inductance, "actuator.inductance")
         if s.points is not None:
             gap, value = np.array(s.points, dtype=float).T
             try:
@@ -89,14 +93,17 @@ def actuator_profile(config: Config):
                 raise ConfigError(f"cannot fit L(x) = (p1 x + p2)/(x + q1) to the points: {exc}",
                                   key="actuator.inductance.points") from None
             return fit.profile(s.magnet_current), fit
-        profile = ind.RationalInductance(s.p1, s.p2, s.q1, s.magnet_current)
-        _check_profile(profile, low, high, "actuator.inductance")
-        return profile, None
-    c = a.c_core
+        # Inductance._one_source: without points, all of p1, p2 and q1 are given
+        assert s.p1 is not None and s.p2 is not None and s.q1 is not None
+        rational = ind.RationalInductance(s.p1, s.p2, s.q1, s.magnet_current)
+        _check_profile(rational, low, high, "actuator.inductance")
+        return rational, None
+    c = required(a.c_core, "actuator.c_core")
+    turns = required(a.coil.turns, "actuator.coil.turns")
     coercivity = c.coercivity or 0.0
     if c.magnet_current is not None:  # i_m = 2 H_c l_m / N (ERRATA 001-6) solved for H_c
-        coercivity = c.magnet_current * a.coil.turns / (2.0 * c.magnet_thickness)
-    profile = ind.CCore(a.coil.turns, c.pole_area, c.core_length, c.core_permeability,
+        coercivity = c.magnet_current * turns / (2.0 * c.magnet_thickness)
+    profile = ind.CCore(turns, c.pole_area, c.core_length, c.core_permeability,
                         c.magnet_thickness, coercivity)
     _check_profile(profile, low, high, "actuator.c_core")
     return profile, None
@@ -125,7 +132,7 @@ def operating_point(config: Config) -> OperatingPoint:
     # the loop that drives the coil current to zero, if any: it needs a magnet to hold the weight
     outer = "zero_power" if zero_power else ("zero_current" if config.zero_current is not None else None)
     if a.model == "linearized":
-        lin = a.linearized
+        lin = required(a.linearized, "actuator.linearized")
         if outer and lin.magnet_current <= 0:
             _no_magnet(config, outer)
         bias = a.bias_current if a.bias_current is not None else (0.0 if zero_power else np.nan)
