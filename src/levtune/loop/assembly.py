@@ -22,6 +22,7 @@ applied (behind the break), so its path is part of the loop seen at the break.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -73,8 +74,15 @@ class LoopParts:
 
     def without(self, *parts: str) -> "LoopParts":
         """The same loop with "observer", "dob" and/or "ke" (the override) taken out."""
-        changes = {p: None for p in parts if p in ("observer", "dob")}
+        changes: dict[str, Any] = {p: None for p in parts if p in ("observer", "dob")}
         return replace(self, **changes)
+
+
+def _cascade_of(p: LoopParts) -> cascade.CascadeGains:
+    """The current loop and timing of a cascade, which both cascade kinds carry."""
+    if p.cascade is None:
+        raise ValueError(f"a {p.kind!r} loop without its cascade (CascadeGains) has no current loop to model")
+    return p.cascade
 
 
 def _noise_gain(blocks, wiring, command: str, dt: float) -> float:
@@ -131,7 +139,7 @@ def _gap_law(p: LoopParts, dt: float) -> StateSpace:
         k_p, k_d, tau_d, k_ref = p.pd
         block = (dsc.pd_velocity_block if p.observer is not None else dsc.pd_block)(k_p, k_d, tau_d, k_ref)
         return dsc.sampled(block, dt, p.pd_method)
-    g = p.cascade
+    g = _cascade_of(p)
     if p.observer is not None:
         block = dsc.pid_velocity_block(g.k_pid, g.tn, g.tv)
     else:
@@ -140,7 +148,7 @@ def _gap_law(p: LoopParts, dt: float) -> StateSpace:
 
 
 def _cascade_blocks(p: LoopParts, discrete: bool):
-    g = p.cascade
+    g = _cascade_of(p)
     if discrete:
         inner = cascade.inner_loop_lifted(g)
         dt = inner.dt
@@ -246,8 +254,10 @@ def _model(p: LoopParts, name: str, discrete: bool, with_observer: bool = True) 
 def ideal_model(p: LoopParts) -> LoopModel:
     """Model (a), the thesis's design model (see module docstring)."""
     if p.kind == "paper-cascade":
-        return cascade.paper_model(p.cascade)
+        return cascade.paper_model(_cascade_of(p))
     if p.kind == "cdm-cascade":
+        if p.pd is None:
+            raise ValueError("a 'cdm-cascade' loop without its PD gains (pd)")
         k_p, k_d, tau_d, _ = p.pd
         # L(s) = PD(s) G(s), G = -k_i/(m s^2 + k_x), PD = (k_P (tau_D s + 1) + k_D s)/(tau_D s + 1);
         # 1 + L = 0 is the denominator of Eq. (3.3) (ERRATA 001-10).
