@@ -92,11 +92,14 @@ def interconnect(blocks, wiring, inputs, outputs) -> StateSpace:
     u_index = {name: i for i, name in enumerate(u_names)}
     for name in outputs:
         if name in y_index:
-            rows_x.append(Y_x[y_index[name]]), rows_r.append(Y_r[y_index[name]])
+            rows_x.append(Y_x[y_index[name]])
+            rows_r.append(Y_r[y_index[name]])
         elif name in u_index:
-            rows_x.append(U_x[u_index[name]]), rows_r.append(U_r[u_index[name]])
+            rows_x.append(U_x[u_index[name]])
+            rows_r.append(U_r[u_index[name]])
         else:
-            rows_x.append(np.zeros(n)), rows_r.append(np.eye(len(inputs))[r_index[name]])
+            rows_x.append(np.zeros(n))
+            rows_r.append(np.eye(len(inputs))[r_index[name]])
     return StateSpace(
         A + B @ U_x, B @ U_r, np.array(rows_x).reshape(len(outputs), n),
         np.array(rows_r).reshape(len(outputs), len(inputs)), dts.pop(), tuple(inputs), tuple(outputs),
