@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterator
 from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
+from typing import IO, Any
 
 from levtune.errors import ConfigError
 
@@ -30,7 +32,7 @@ def write_atomic(path: Path, text: str) -> None:
 
 
 @contextmanager
-def open_atomic(path: Path, binary: bool = False):
+def open_atomic(path: Path, binary: bool = False) -> Iterator[IO[Any]]:
     """A file handle for ``path`` written like :func:`write_atomic` (temp file + rename on
     success), for output that is streamed in pieces (large CSV/JSON tables, images)."""
     path = Path(path)
@@ -40,6 +42,7 @@ def open_atomic(path: Path, binary: bool = False):
     except OSError as exc:
         raise ConfigError(f"cannot write here ({exc.strerror})", file=str(path)) from None
     try:
+        handle: IO[Any]
         if binary:
             handle = os.fdopen(fd, "wb")
         else:

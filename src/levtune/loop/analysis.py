@@ -249,6 +249,7 @@ def stable_intervals(stable, grid, rel: float) -> list[tuple[float, float]]:
         if ok[i]:
             start = edge
         else:
+            assert start is not None  # ok[i - 1]: stable since grid[0] or since the last rising edge
             bounds.append((start, edge))
     if ok[-1] and start is not None:
         bounds.append((start, float(grid[-1])))

@@ -328,6 +328,7 @@ def sweep_eq40(mass, k_i, k_x, kc, tn_over_tv, *, tv_held=None, tn_held=None,
             out = {k: np.empty((n,) + v.shape[1:], dtype=v.dtype) for k, v in rows.items()}
         for k, v in rows.items():
             out[k][start:start + chunk] = v
+    assert out is not None  # range(0, max(n, 1), chunk) runs at least once, even for no K_c
     for v in out.values():
         v.setflags(write=False)
     return KcSweep(**{k: out[k] for k in _ROW_FIELDS},
