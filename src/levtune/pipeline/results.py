@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -12,6 +12,9 @@ from levtune.loop import cascade
 from levtune.loop.analysis import LoopAnalysis
 from levtune.plant.operating_point import OperatingPoint
 from levtune.synthesis.oscillator_pid import OscillatorPID
+
+if TYPE_CHECKING:  # for the annotation only: loop.assembly is imported by whoever builds a Design
+    from levtune.loop.assembly import LoopParts
 
 
 @dataclass(frozen=True)
@@ -26,8 +29,8 @@ class CurrentLoopDesign:
     small_time_constant: float
     sample_time: float
     tau: float = float("nan")
-    cdm: Any = None
-    """tau: tau_c of a CDM PI [s] (NaN otherwise); cdm: its thesis.CDMInfo."""
+    cdm: CDMInfo | None = None
+    """tau: tau_c of a CDM PI [s] (NaN otherwise); cdm: its CDMInfo."""
 
     @property
     def ki(self) -> float:
@@ -52,8 +55,8 @@ class GapLoopDesign:
     pd_double_pole: float
     pd_static_error: float
     tau: float = float("nan")
-    pd: Any = None
-    cdm: Any = None
+    pd: PDGains | None = None
+    cdm: CDMInfo | None = None
 
 
 @dataclass(frozen=True)
@@ -70,29 +73,29 @@ class Design:
 
     config: Config
     operating_point: OperatingPoint
-    current_loop: CurrentLoopDesign
-    gap_loop: GapLoopDesign
+    current_loop: CurrentLoopDesign | None
+    gap_loop: GapLoopDesign | None
     zero_current: ZeroCurrentDesign | None
     closed_loop: LoopAnalysis
     closed_loop_paper: LoopAnalysis | None
     closed_loop_continuous: LoopAnalysis | None
-    current_loop_analysis: LoopAnalysis
+    current_loop_analysis: LoopAnalysis | None
     current_loop_bandwidth: float
-    current_step_applied: cascade.CurrentStep
-    current_step_computed: cascade.CurrentStep
+    current_step_applied: cascade.CurrentStep | None
+    current_step_computed: cascade.CurrentStep | None
     kc_stability_limit: float
     kc_stability_interval: tuple[float, float]
     kc_stability_interval_continuous: tuple[float, float]
     gains: cascade.CascadeGains | None
     warnings: tuple[str, ...] = field(default=())
     kind: str = "paper-cascade"
-    state_feedback: Any = None
-    zero_power: Any = None
-    observer: Any = None
-    dob: Any = None
-    cdm: dict = field(default_factory=dict)
+    state_feedback: StateFeedbackDesign | None = None
+    zero_power: ZeroPowerDesign | None = None
+    observer: ObserverDesign | None = None
+    dob: DOBDesign | None = None
+    cdm: dict[str, CDMInfo] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default=())
-    loop_parts: Any = None
+    loop_parts: LoopParts | None = None
     """kind: "paper-cascade" (paper 000), or thesis 001's "cdm-cascade", "state-feedback",
     "zero-power" (levtune.pipeline.parts): for those, gains is None, the kc fields NaN, closed_loop_paper
     the idealised CDM design model, current_loop* None where there is no current loop, and
