@@ -18,12 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.config import Config
+from levtune.config import Config, required
 from levtune.errors import ConfigError
 from levtune.loop import cascade
 from levtune.loop.analysis import analyse
 from levtune.loop.assembly import CASCADES, LoopParts, as_run_model, q_bandwidth
-from levtune.loop.lti import ss
+from levtune.loop.lti import StateSpace, ss
 from levtune.pipeline.results import (
     CDMInfo,
     CurrentLoopDesign,
@@ -44,7 +44,7 @@ from levtune.synthesis.cdm import (
     stability_limits,
 )
 from levtune.synthesis.magnitude_optimum import magnitude_optimum
-from levtune.synthesis.observer import disturbance_observer, luenberger_observer
+from levtune.synthesis.observer import DisturbanceObserver, disturbance_observer, luenberger_observer
 from levtune.synthesis.oscillator_pid import OscillatorPID, oscillator_pid, pd_double_pole, pd_static_error
 from levtune.synthesis.state_feedback import three_state_feedback, zero_power_feedback
 from levtune.synthesis.zero_current import zero_current_pole
@@ -62,7 +62,7 @@ def design_kind(config: Config) -> str:
     if config.zero_power is not None:
         return "zero-power"
     return {"oscillator-pid": "paper-cascade", "cdm-pd": "cdm-cascade",
-            "state-feedback": "state-feedback"}[config.gap_loop.method]
+            "state-feedback": "state-feedback"}[required(config.gap_loop, "gap_loop").method]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -85,13 +85,14 @@ def _gammas(section, order: int) -> tuple[float, ...]:
 
 def cdm_current_loop_design(config: Config, op: OperatingPoint) -> CurrentLoopDesign:
     """CDM current PI (thesis Table 4.3, ERRATA 001-3) on 1/(L0 s + R), with the applied gains."""
-    c = config.current_loop
+    c = required(config.current_loop, "current_loop")
+    tau = required(c.tau, "current_loop.tau")
     gammas = _gammas(c, 2)
-    pi = cdm_current_pi(op.inductance, op.resistance, c.tau, gammas[0])
+    pi = cdm_current_pi(op.inductance, op.resistance, tau, gammas[0])
     kp, ki = float(pi.kp), float(pi.ki)
     if not kp > 0:
         raise ConfigError(
-            f"tau = {c.tau:g} s gives K_P = {gammas[0]:g} L0/tau - R = {kp:.4g} V/A <= 0: the CDM PI "
+            f"tau = {tau:g} s gives K_P = {gammas[0]:g} L0/tau - R = {kp:.4g} V/A <= 0: the CDM PI "
             f"would be slower than the coil itself (L0/R = {op.inductance / op.resistance:.4g} s); "
             f"choose tau < {gammas[0] * op.inductance / op.resistance:.4g} s",
             key="current_loop.tau",
@@ -99,18 +100,19 @@ def cdm_current_loop_design(config: Config, op: OperatingPoint) -> CurrentLoopDe
     small = c.small_time_constant or 1.0 / config.drive.pwm_frequency
     return CurrentLoopDesign(
         c.method, kp, kp / ki, c.applied_kp or kp, c.applied_tn or kp / ki, small, c.sample_time,
-        tau=c.tau, cdm=cdm_info(c.tau, gammas, pi.target),
+        tau=tau, cdm=cdm_info(tau, gammas, pi.target),
     )
 
 
 def _pd_design(config: Config, op: OperatingPoint) -> GapLoopDesign:
-    g = config.gap_loop
+    g = required(config.gap_loop, "gap_loop")
+    tau = required(g.tau, "gap_loop.tau")
     gammas = _gammas(g, 3)
-    pd = cdm_pd(op.mass, op.k_i, op.k_x, g.tau, gammas)
+    pd = cdm_pd(op.mass, op.k_i, op.k_x, tau, gammas)
     gains = PDGains(float(pd.k_p), float(pd.k_d), float(pd.tau_d), float(pd.k_ref))
     return GapLoopDesign(
         g.method, None, g.sample_time, np.nan, "measurement", np.nan, np.nan,
-        tau=g.tau, pd=gains, cdm=cdm_info(g.tau, gammas, pd.target),
+        tau=tau, pd=gains, cdm=cdm_info(tau, gammas, pd.target),
     )
 
 
@@ -118,18 +120,19 @@ def _velocity(config: Config) -> str:
     return "observer" if config.observer is not None else "backward difference"
 
 
-def _state_feedback_design(config: Config, op: OperatingPoint):
-    g = config.gap_loop
+def _state_feedback_design(config: Config, op: OperatingPoint) -> tuple[GapLoopDesign, StateFeedbackDesign]:
+    g = required(config.gap_loop, "gap_loop")
+    tau = required(g.tau, "gap_loop.tau")
     gammas = _gammas(g, 3)
-    sf = three_state_feedback(op.mass, op.k_i, op.k_x, op.inductance, op.resistance, g.tau, gammas)
+    sf = three_state_feedback(op.mass, op.k_i, op.k_x, op.inductance, op.resistance, tau, gammas)
     gap = GapLoopDesign(g.method, None, g.sample_time, np.nan, "", np.nan, np.nan,
-                            tau=g.tau, cdm=cdm_info(g.tau, gammas, sf.target))
+                            tau=tau, cdm=cdm_info(tau, gammas, sf.target))
     k = (float(sf.k1), float(sf.k2), float(sf.k3))
-    return gap, StateFeedbackDesign(k, float(sf.k_ref), g.tau, g.sample_time, _velocity(config))
+    return gap, StateFeedbackDesign(k, float(sf.k_ref), tau, g.sample_time, _velocity(config))
 
 
-def _zero_power_design(config: Config, op: OperatingPoint):
-    z = config.zero_power
+def _zero_power_design(config: Config, op: OperatingPoint) -> tuple[ZeroPowerDesign, CDMInfo]:
+    z = required(config.zero_power, "zero_power")
     gammas = _gammas(z, 4)
     zp = zero_power_feedback(op.mass, op.k_i, op.k_x, op.inductance, op.resistance, z.tau, gammas,
                              k_e=z.ke)
@@ -140,8 +143,8 @@ def _zero_power_design(config: Config, op: OperatingPoint):
     return design, cdm_info(z.tau, gammas, zp.target)
 
 
-def _observer_design(config: Config, op: OperatingPoint, dt: float):
-    o = config.observer
+def _observer_design(config: Config, op: OperatingPoint, dt: float) -> tuple[ObserverDesign, StateSpace, CDMInfo]:
+    o = required(config.observer, "observer")
     gammas = _gammas(o, 2)
     ob = luenberger_observer(op.mass, op.k_i, op.k_x, o.tau, gammas[0])
     block = ss(ob.a, ob.b, ob.c, ob.d, inputs=("obs.i", "obs.y"), outputs=("x_hat", "v_hat"))
@@ -149,8 +152,8 @@ def _observer_design(config: Config, op: OperatingPoint, dt: float):
     return design, block, cdm_info(o.tau, gammas, ob.target)
 
 
-def _dob_parts(config: Config, op: OperatingPoint):
-    d = config.dob
+def _dob_parts(config: Config, op: OperatingPoint) -> tuple[DisturbanceObserver, StateSpace, CDMInfo]:
+    d = required(config.dob, "dob")
     gammas = _gammas(d, 2)
     dob = disturbance_observer(op.mass, op.k_i, op.k_x, d.tau, gammas[0])
     block = ss(dob.a, dob.b, dob.c, dob.d, inputs=("dob.u", "dob.y"), outputs=("d_hat",))
@@ -172,10 +175,10 @@ class _Parts:
     sf: StateFeedbackDesign | None
     zp: ZeroPowerDesign | None
     obs: ObserverDesign | None
-    dob: object
+    dob: DisturbanceObserver | None
     zc: ZeroCurrentDesign | None
     gains: cascade.CascadeGains | None
-    cdm: dict
+    cdm: dict[str, CDMInfo]
     loop: LoopParts
 
 
@@ -219,11 +222,13 @@ def assemble(config: Config) -> _Parts:
         pd=None if gap is None or gap.pd is None else (gap.pd.k_p, gap.pd.k_d, gap.pd.tau_d, gap.pd.k_ref),
         pd_method=config.gap_loop.discretization if config.gap_loop else "tustin",
         gain=sf.k if sf else (zp.k if zp else None), k_ref=sf.k_ref if sf else 0.0, ke=zp.ke if zp else None,
-        ke_method=config.zero_power.discretization if zp else "tustin",
-        observer=observer_block, observer_method=config.observer.discretization if obs else "zoh",
-        dob=dob_block, dob_method=config.dob.discretization if dob is not None else "tustin",
+        # each part above is designed exactly when its section is given (zp: [zero_power])
+        ke_method=config.zero_power.discretization if config.zero_power is not None else "tustin",
+        observer=observer_block,
+        observer_method=config.observer.discretization if config.observer is not None else "zoh",
+        dob=dob_block, dob_method=config.dob.discretization if config.dob is not None else "tustin",
         zero_current_gain=zc.gain if zc else 0.0,
-        zero_current_method=config.zero_current.discretization if zc else "tustin",
+        zero_current_method=config.zero_current.discretization if config.zero_current is not None else "tustin",
     )
     return _Parts(kind, op, cur, gap, sf, zp, obs, dob, zc, gains, cdm, loop)
 
@@ -233,15 +238,17 @@ def dob_result(config: Config, parts: _Parts) -> DOBDesign | None:
     dob = parts.dob
     if dob is None:
         return None
+    section = required(config.dob, "dob")
     without = analyse(as_run_model(parts.loop.without("dob")))
     return DOBDesign(
-        config.dob.tau, tuple(map(float, dob.q_num)), tuple(map(float, dob.q_den)),
+        section.tau, tuple(map(float, dob.q_num)), tuple(map(float, dob.q_den)),
         tuple(map(float, dob.qinv_num)), tuple(map(float, dob.qinv_den)), dob.poles,
-        q_bandwidth(dob.q_den), parts.loop.dt, config.dob.discretization, without,
+        q_bandwidth(dob.q_den), parts.loop.dt, section.discretization, without,
     )
 
 
-def _cascade_gains(config, op, cur, gap) -> cascade.CascadeGains:
+def _cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign,
+                   gap: GapLoopDesign) -> cascade.CascadeGains:
     """The current loop and timing of a CDM cascade in the foundation's CascadeGains (the PID
     fields, unused here, are NaN)."""
     nan = float("nan")
@@ -250,13 +257,15 @@ def _cascade_gains(config, op, cur, gap) -> cascade.CascadeGains:
         current_kp=cur.applied_kp, current_tn=cur.applied_tn, small_time_constant=cur.small_time_constant,
         k_pid=nan, tn=nan, tv=nan, filter_n=nan, derivative_on="measurement", zero_current_gain=0.0,
         current_dt=cur.sample_time, gap_dt=gap.sample_time,
-        current_method=config.current_loop.discretization, gap_method=config.gap_loop.discretization,
+        current_method=required(config.current_loop, "current_loop").discretization,
+        gap_method=required(config.gap_loop, "gap_loop").discretization,
     )
 
 
-def check_structure(config: Config, kind: str):
+def check_structure(config: Config, kind: str) -> None:
     """Observer / DOB sections on designs without what they need."""
-    if config.observer is not None and kind == "paper-cascade" and config.gap_loop.derivative_on == "error":
+    if (config.observer is not None and kind == "paper-cascade"
+            and required(config.gap_loop, "gap_loop").derivative_on == "error"):
         raise ConfigError(
             "with [observer] the oscillator PID's derivative path reads the observer's velocity "
             "estimate, which is the derivative of the measured gap, not of the error; set "
@@ -272,42 +281,54 @@ def check_structure(config: Config, kind: str):
 def current_loop_design(config: Config, op: OperatingPoint | None = None) -> CurrentLoopDesign:
     """Magnitude-optimum PI (paper 000 Eqs. 12, 14) or CDM PI (thesis Table 4.3, needs ``op``)
     and the gains actually applied; L0 from ``op`` when given, else actuator.coil.inductance."""
-    c = config.current_loop
+    c = required(config.current_loop, "current_loop")
     if c.method == "cdm":
         return cdm_current_loop_design(config, op if op is not None else operating_point(config))
     small = c.small_time_constant or 1.0 / config.drive.pwm_frequency
-    inductance = op.inductance if op is not None else config.actuator.coil.inductance
+    inductance = (op.inductance if op is not None
+                  else required(config.actuator.coil.inductance, "actuator.coil.inductance"))
     kp, tn = (float(v) for v in magnitude_optimum(inductance, config.actuator.coil.resistance, small))
     return CurrentLoopDesign(c.method, kp, tn, c.applied_kp or kp, c.applied_tn or tn, small, c.sample_time)
 
 
 def gap_loop_design(config: Config, op: OperatingPoint) -> GapLoopDesign:
     """Oscillator PID of paper 000 Sec. 3.2; refuses K_c <= 2 (no real d in Eq. 32)."""
-    g = config.gap_loop
-    if g.kc <= 2.0:
+    g = required(config.gap_loop, "gap_loop")
+    kc = required(g.kc, "gap_loop.kc")
+    if kc <= 2.0:
         raise ConfigError(
-            f"kc = {g.kc:g}: the damping constant d of Eq. 32 exists only for kc > 2 "
+            f"kc = {kc:g}: the damping constant d of Eq. 32 exists only for kc > 2 "
             "(c = kc k_x must be stiffer than 2 k_x); the paper uses 2.5 to 4.5",
             key="gap_loop.kc",
         )
-    pid = oscillator_pid(op.mass, op.k_i, op.k_x, g.kc, g.tn_over_tv)
+    pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, g.tn_over_tv)
     pid = OscillatorPID(**{k: float(v) for k, v in vars(pid).items()})
     return GapLoopDesign(g.method, pid, g.sample_time, g.derivative_filter_n, g.derivative_on,
-                         float(pd_double_pole(op.mass, pid.d)), float(pd_static_error(g.kc)))
+                         float(pd_double_pole(op.mass, pid.d)), float(pd_static_error(kc)))
 
 
-def cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign, gap: GapLoopDesign):
+def cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign,
+                  gap: GapLoopDesign) -> cascade.CascadeGains:
     """The numbers the cascade models need, with the applied current gains."""
+    pid = _pid_of(gap)
     zc = config.zero_current.gain if config.zero_current else 0.0
     return cascade.CascadeGains(
         mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance, resistance=op.resistance,
         current_kp=cur.applied_kp, current_tn=cur.applied_tn, small_time_constant=cur.small_time_constant,
-        k_pid=gap.pid.k_pid, tn=gap.pid.tn, tv=gap.pid.tv, filter_n=gap.derivative_filter_n,
+        k_pid=pid.k_pid, tn=pid.tn, tv=pid.tv, filter_n=gap.derivative_filter_n,
         derivative_on=gap.derivative_on, zero_current_gain=zc,
         current_dt=cur.sample_time, gap_dt=gap.sample_time,
-        current_method=config.current_loop.discretization, gap_method=config.gap_loop.discretization,
+        current_method=required(config.current_loop, "current_loop").discretization,
+        gap_method=required(config.gap_loop, "gap_loop").discretization,
         zero_current_method=config.zero_current.discretization if config.zero_current else "tustin",
     )
+
+
+def _pid_of(gap: GapLoopDesign) -> OscillatorPID:
+    """The oscillator PID of an "oscillator-pid" gap loop (the CDM methods have none)."""
+    if gap.pid is None:
+        raise ValueError(f'gap loop method "{gap.method}" has no oscillator PID')
+    return gap.pid
 
 
 def _zero_current_design(config: Config, op: OperatingPoint) -> ZeroCurrentDesign | None:
