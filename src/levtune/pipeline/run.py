@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from levtune.config import Config
-from levtune.errors import UnstableDesignError
+from levtune.config import Config, required
+from levtune.errors import ConfigError, UnstableDesignError
 from levtune.loop import assembly, cascade
 from levtune.loop.analysis import analyse
 from levtune.pipeline import verdicts
@@ -40,6 +40,11 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
     """The oscillator-PID cascade (paper 000) with whatever other parts the config has."""
     parts = assemble(config)
     op, cur, gap, zc, gains, loop = parts.op, parts.cur, parts.gap, parts.zc, parts.gains, parts.loop
+    # design() sends an "oscillator-pid" gap loop here: assemble designs all of these for it
+    # unless [zero_power] is given too (then the kind is "zero-power"), which parse_config refuses
+    if cur is None or gap is None or gap.pid is None or gains is None:
+        raise ConfigError("[zero_power] (state-feedback-integral) is the whole controller: four states, "
+                          "voltage output; remove [gap_loop]", key="gap_loop")
     warnings = list(verdicts._operating_point_checks(config, op))
     warnings += verdicts.rule_warnings(config, parts)
     paper = analyse(assembly.ideal_model(loop)) if reference_models else None
@@ -54,7 +59,8 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
             error = UnstableDesignError(
                 f"the discrete current loop (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s at "
                 f"{cur.sample_time:g} s with one sample of delay) is unstable; lower applied_kp",
-                key="current_loop.applied_kp" if config.current_loop.applied_kp else "current_loop",
+                key="current_loop.applied_kp" if required(config.current_loop, "current_loop").applied_kp
+                else "current_loop",
             )
         if not allow_unstable:
             raise error
@@ -65,9 +71,9 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
         if not allow_unstable:
             raise UnstableDesignError(message, key=key)
         warnings.append(f"UNSTABLE as run: {message}")
-    message = verdicts.marginal_warning(as_run, paper, "idealised paper model")
-    if message:
-        warnings.append(message)
+    marginal = verdicts.marginal_warning(as_run, paper, "idealised paper model")
+    if marginal:
+        warnings.append(marginal)
     notes = list(verdicts._observer_notes(config))
     return Design(
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
@@ -97,7 +103,7 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
 
     current_analysis, bandwidth = None, np.nan
     step_applied = step_computed = None
-    if gains is not None:
+    if gains is not None and cur is not None:  # a CDM cascade has both, the other kinds neither
         current_analysis, bandwidth = cascade.current_loop_analysis(gains)
         if not current_analysis.stable:
             message = verdicts.current_unstable_message(config, cur, current_analysis)
@@ -117,9 +123,9 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
         warnings.append(f"UNSTABLE as run: {message}")
     ideal = analyse(assembly.ideal_model(loop)) if reference_models else None
     continuous = analyse(assembly.continuous_model(loop)) if reference_models else None
-    message = verdicts.marginal_warning(as_run, ideal, "idealised CDM design model")
-    if message:
-        warnings.append(message)
+    marginal = verdicts.marginal_warning(as_run, ideal, "idealised CDM design model")
+    if marginal:
+        warnings.append(marginal)
     dob_design = dob_result(config, parts)
     if zp is not None and zp.ke_override:
         notes.append(f"zero_power.ke = {zp.ke:g} V/(A s) applied (override); the Sec. 5.3 formula "
