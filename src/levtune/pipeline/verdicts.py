@@ -7,7 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from levtune.config import Config
+from levtune.config import Config, required
 from levtune.errors import ConfigError
 from levtune.loop import cascade
 from levtune.loop.analysis import LoopAnalysis, stable_at, stable_intervals
@@ -43,7 +43,7 @@ def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
     """The K_c interval (T_N, T_V held) over which the loop is stable. Scaling K_PID scales the
     loop gain at the break unless a DOB reads the applied command, so the loop-gain interval
     serves (``kc_interval``) without a DOB; with one, K_PID itself is scaled and bisected."""
-    kc = config.gap_loop.kc
+    kc = _kc(config)
     if parts.loop.dob is None:
         return kc_interval(kc, analysis.gain_interval)
     if not analysis.stable:
@@ -102,10 +102,21 @@ def _operating_point_checks(config: Config, op: OperatingPoint):
         )
 
 
+def _kc(config: Config) -> float:
+    return required(required(config.gap_loop, "gap_loop").kc, "gap_loop.kc")
+
+
+def _cascade_timing(config: Config) -> tuple[float, float]:
+    """The sample times [s] of a cascade's gap loop and current loop."""
+    return (required(config.gap_loop, "gap_loop").sample_time,
+            required(config.current_loop, "current_loop").sample_time)
+
+
 def _unstable_message(config: Config, gains: cascade.CascadeGains, op: OperatingPoint, loop=None) -> str:
-    kc = config.gap_loop.kc
-    timing = (f"the sampled loop (gap {config.gap_loop.sample_time:g} s, current "
-              f"{config.current_loop.sample_time:g} s, one sample of delay each)")
+    kc = _kc(config)
+    gap_dt, current_dt = _cascade_timing(config)
+    timing = (f"the sampled loop (gap {gap_dt:g} s, current "
+              f"{current_dt:g} s, one sample of delay each)")
     intervals = retuned_kc_intervals(config, gains, op, loop=loop)
     if not intervals:
         return (f"{timing} is unstable at kc = {kc:g} and at every kc from 2 to 100 (T_V, T_N retuned); "
@@ -123,9 +134,10 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
 
     if loop is None:
         loop = assembly.pid_cascade_loop(gains)
+    tn_over_tv = required(config.gap_loop, "gap_loop").tn_over_tv
 
     def stable(kc: float) -> bool:
-        pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, config.gap_loop.tn_over_tv)
+        pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, tn_over_tv)
         trial = replace(gains, k_pid=float(pid.k_pid), tn=float(pid.tn), tv=float(pid.tv))
         return bool(stable_at(assembly.as_run_model(replace(loop, cascade=trial)), [1.0])[0])
 
@@ -186,7 +198,7 @@ def _rule_warnings(config: Config, kind, cur, gap, zp, cdm):
                        "Eq. 3.8; the CDM target loses its damping there")
     tau = gap.tau if gap is not None else (zp.tau if zp is not None else np.nan)
     if cur is not None and cur.cdm is not None:
-        t = config.current_loop.sample_time
+        t = cur.sample_time  # = current_loop.sample_time
         if cur.tau < TAU_C_MIN_SAMPLES * t:
             out.append(f"current_loop.tau = {cur.tau:g} s is shorter than 4.5 T = "
                        f"{TAU_C_MIN_SAMPLES * t:.4g} s (thesis Sec. 3.1.3: T = 0.1 T_rc, T_rc = 2.2 tau_c)")
@@ -209,7 +221,7 @@ def _rule_warnings(config: Config, kind, cur, gap, zp, cdm):
 
 
 def current_key(config: Config) -> str:
-    c = config.current_loop
+    c = required(config.current_loop, "current_loop")
     if c.applied_kp is not None or c.applied_tn is not None:
         return "current_loop.applied_kp" if c.applied_kp is not None else "current_loop.applied_tn"
     return "current_loop.tau" if c.method == "cdm" else "current_loop"
@@ -221,7 +233,8 @@ def current_unstable_message(config: Config, cur, analysis: LoopAnalysis) -> str
             f"{cur.applied_ki:.4g} V/(A s))" if cur.method == "cdm" else
             f"PI (kp {cur.applied_kp:.4g} Ohm, tn {cur.applied_tn:.4g} s)")
     hint = (f"choose tau >= {TAU_C_MIN_SAMPLES * cur.sample_time:.3g} s (thesis: tau_c >= 4.5 T)"
-            if cur.method == "cdm" and config.current_loop.applied_kp is None else "lower the gains")
+            if cur.method == "cdm" and required(config.current_loop, "current_loop").applied_kp is None
+            else "lower the gains")
     return (f"the discrete current loop, {what} at {cur.sample_time:g} s with one sample of delay, is "
             f"unstable as run (largest |z| = {worst:.4f}); {hint}")
 
@@ -248,12 +261,14 @@ def _culprit(config: Config, kind: str, loop: LoopParts) -> str:
         return "dob.tau"
     if loop.observer is not None and stable_loop(loop.without("observer")):
         return "observer.tau"
-    cur = config.current_loop
-    if (kind == "cdm-cascade" and cur.method == "cdm" and cur.applied_kp is None
-            and cur.tau > TAU_C_RANGE[1] * config.gap_loop.tau):
-        return "current_loop.tau"  # the bandwidth separation is broken (thesis Sec. 4.2.3)
+    if kind == "cdm-cascade":
+        cur = required(config.current_loop, "current_loop")
+        if cur.method == "cdm" and cur.applied_kp is None:
+            tau_c = required(cur.tau, "current_loop.tau")
+            if tau_c > TAU_C_RANGE[1] * required(required(config.gap_loop, "gap_loop").tau, "gap_loop.tau"):
+                return "current_loop.tau"  # the bandwidth separation is broken (thesis Sec. 4.2.3)
     if kind == "zero-power":
-        z = config.zero_power
+        z = required(config.zero_power, "zero_power")
         if z.ke is not None:
             formula = zero_power_feedback(loop.mass, loop.k_i, loop.k_x, loop.inductance,
                                           loop.resistance, z.tau, _gammas(z, 4)).k_e_formula
@@ -264,10 +279,12 @@ def _culprit(config: Config, kind: str, loop: LoopParts) -> str:
 
 
 def unstable_message(config: Config, kind: str, loop: LoopParts, as_run: LoopAnalysis, key: str) -> str:
+    assert as_run.poles_z is not None  # the analysis of the sampled (as-run) model has z-plane poles
     worst = float(np.max(np.abs(as_run.poles_z)))
     if kind in CASCADES:
-        timing = (f"the sampled cascade (gap loop {config.gap_loop.sample_time:g} s, current loop "
-                  f"{config.current_loop.sample_time:g} s, one sample of delay each)")
+        gap_dt, current_dt = _cascade_timing(config)
+        timing = (f"the sampled cascade (gap loop {gap_dt:g} s, current loop "
+                  f"{current_dt:g} s, one sample of delay each)")
     else:
         timing = f"the sampled {kind} loop ({loop.dt:g} s, voltage applied one sample late)"
     parts = [p for p, block in (("observer", loop.observer), ("DOB", loop.dob)) if block is not None]
