@@ -8,6 +8,7 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 
@@ -170,6 +171,13 @@ class SweepRows:
         return len(self.eq40)
 
 
+class _HeldTiming(TypedDict, total=False):
+    """The timing keywords of sweep_eq40 and kc_real_pair: none (retuned) or both (held) [s]."""
+
+    tv_held: float
+    tn_held: float
+
+
 class Sweeper:
     """The sweep of one design: Eq. (40) rows, as-run rows and boundaries, held or retuned."""
 
@@ -184,7 +192,7 @@ class Sweeper:
         self.plant = (op.mass, op.k_i, op.k_x)
         self.tn_over_tv = float(design.config.gap_loop.tn_over_tv)
         self.kc_design = float(pid.kc)
-        self.timing = {} if retune else {"tv_held": float(pid.tv), "tn_held": float(pid.tn)}
+        self.timing: _HeldTiming = {} if retune else {"tv_held": float(pid.tv), "tn_held": float(pid.tn)}
         self._model = None
 
     @property
@@ -247,9 +255,11 @@ class Sweeper:
         flat = kc.reshape(-1)
         out = np.zeros(flat.shape, dtype=bool)
         pid = oscillator_pid(*self.plant, flat, self.tn_over_tv)
+        # one design per K_c: the fields are arrays like flat (oscillator_pid broadcasts)
+        k_pid, tv, tn = np.asarray(pid.k_pid), np.asarray(pid.tv), np.asarray(pid.tn)
         for i, value in enumerate(flat):
             if value > 2.0 and np.isfinite(value):
-                z = self._retuned_model(pid.k_pid[i], pid.tv[i], pid.tn[i]).closed_poles(np.array([1.0]))
+                z = self._retuned_model(k_pid[i], tv[i], tn[i]).closed_poles(np.array([1.0]))
                 out[i] = bool(np.all(np.abs(z) < 1.0))
         return out.reshape(kc.shape)
 
@@ -281,7 +291,8 @@ class Sweeper:
             interval = self._retuned_interval()
         else:
             limit = float(d.kc_stability_limit)
-            interval = tuple(float(v) for v in d.kc_stability_interval)
+            low, high = d.kc_stability_interval
+            interval = (float(low), float(high))
         pid = d.gap_loop.pid
         return Boundaries(self.timing_name, self.kc_design, float(pid.tv), float(pid.tn),
                           self.tn_over_tv, limit, interval, real_pair)
