@@ -181,6 +181,7 @@ def c2000_section(w: Writer, blocks) -> list[str]:
             w.define(f"DCL_{tag}_{k.upper()}", c_float(v), units.get(k, ""))
         w.define(f"DCL_{tag}_T", c_float(block.dt), "s, css->T")
         members = [k for k in f]
+        active: tuple[str, ...]
         if dcl.kind == "DCL_PI":
             active = ("Kp", "Ki", "i10", "Umax", "Umin", "i6", "i11", "Imax", "Imin")
             state = {"i10": "0.0f", "i6": "1.0f", "i11": "0.0f"}

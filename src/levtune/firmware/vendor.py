@@ -33,10 +33,14 @@ linear range the difference equations are the same.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from levtune.loop.lti import StateSpace, ss
+
+if TYPE_CHECKING:  # arm_pid imports it when it analyses
+    from levtune.loop.analysis import LoopAnalysis
 
 DCL_VERSION = "TI C2000Ware DCL v3.4 (DCL_VERSION 3040000, DCLF32.h)"
 """The DCL release whose DCL_PI / DCL_PID layout the c2000 initialisers follow."""
@@ -64,7 +68,7 @@ class ArmPid:
     a0: float
     a1: float
     a2: float
-    analysis: object
+    analysis: LoopAnalysis
     block: StateSpace
 
     @property
