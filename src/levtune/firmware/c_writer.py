@@ -126,10 +126,10 @@ def block_c(w: Writer, block: reference.Block) -> None:
         if sig.minus is None and np.float32(sig.offset) != 0:
             w.define(f"{B}_{sig.name.upper()}_OFFSET", c_float(sig.offset), "operating point")
     for mat in ("A", "B", "C", "D"):
-        a = m32[mat]
-        for i in range(a.shape[0]):
-            for j in range(a.shape[1]):
-                w.define(f"{B}_{mat}_{i}_{j}", c_float(a[i, j]))
+        matrix = m32[mat]
+        for i in range(matrix.shape[0]):
+            for j in range(matrix.shape[1]):
+                w.define(f"{B}_{mat}_{i}_{j}", c_float(matrix[i, j]))
     if block.name == "dob" and block.analysed is not None and block.analysed.n_states == 2:
         _dob_biquads(w, block)
     w.line()
@@ -257,8 +257,8 @@ def _dob_biquads(w: Writer, block) -> None:
               "H(z) = (B0 + B1 z^-1 + B2 z^-2) / (1 + A1 z^-1 + A2 z^-2); H_u = Q(z), H_y = Q(z) G_po^-1(z)\n"
               "(CMSIS arm_biquad_cascade_df1_f32 expects {B0, B1, B2, -A1, -A2}).")
     for tag, col, sign in (("U", 0, -1.0), ("Y", 1, 1.0)):
-        coeffs = biquad(dob.A, dob.B[:, col], dob.C[0], dob.D[0, col])
-        coeffs = tuple(sign * v for v in coeffs[:3]) + coeffs[3:]
+        b0, b1, b2, a1, a2 = biquad(dob.A, dob.B[:, col], dob.C[0], dob.D[0, col])
+        coeffs = (sign * b0, sign * b1, sign * b2, a1, a2)
         unit = "-" if tag == "U" else "A/m"
         for name, v in zip(("B0", "B1", "B2", "A1", "A2"), coeffs):
             w.define(f"DOB_{tag}_{name}", c_float(v), unit if name.startswith("B") else "-")

@@ -213,7 +213,7 @@ def _state_feedback_blocks(design, p) -> dict[str, Block]:
         args = [("gap_meas", "m"), ("i_meas", "A")]
         signals = [Signal("y", "gap_meas", offset=op.gap, description="gap_meas - x0 [m]")]
     signals.append(Signal("i", "i_meas", offset=op.bias_current, description="i_meas - I_0 [A]"))
-    integrators = ()
+    integrators: tuple[tuple[int, int], ...] = ()
     states = []
     if zero_power:
         integrators = ((0, 0),)

@@ -184,15 +184,15 @@ class Controller:
 
     def update(self, *args) -> list:
         """:meth:`step` with the outputs as a list of float32 scalars."""
-        args = [f32(a) for a in args]
+        values = [f32(a) for a in args]
         s = []
         for plus, minus, offset in self._signals:
             if minus is not None:
-                s.append(args[plus] - args[minus])
+                s.append(values[plus] - values[minus])
             elif offset != 0:
-                s.append(args[plus] - offset)
+                s.append(values[plus] - offset)
             else:
-                s.append(args[plus])
+                s.append(values[plus])
         x = self.x
         y, saturation = [], []
         for i, row in enumerate(self._outputs):
@@ -305,7 +305,7 @@ def parse_trace_csv(text: str, block: Block, file: str) -> dict[str, np.ndarray]
             file=file,
         )
     index = {name: header.index(name) for name in needed}
-    data = {name: [] for name in needed}
+    data: dict[str, list[float]] = {name: [] for name in needed}
     for line, row in enumerate(rows[1:], start=2):
         for name, j in index.items():
             text_value = row[j].strip() if j < len(row) else ""
