@@ -276,6 +276,7 @@ def quantise(design, fmt: str) -> Quantised:
             Bq = np.column_stack([gap.B[:, 0], -gap.B[:, 0]])
             Dq = np.column_stack([gap.D[:, 0], -gap.D[:, 0]])
         analysed = gap.analysed
+        assert analysed is not None  # controllers exports every block with the StateSpace it analysed
         variant = StateSpace(gap.A, Bq, gap.C, Dq, analysed.dt, analysed.inputs, analysed.outputs)
         gap_analysis = analyse(as_run_model(replace(design.loop_parts, law=variant),
                                             name=f"as-run with {fmt} gap PID"))
@@ -433,7 +434,7 @@ def _emit_block(w, q: QBlock) -> None:
         + ", ".join(f"{o.name} {err:.3g} {o.unit}" for o, err in zip(b.outputs, q.input_error)) + ".",
     )
     for i, (o, c) in enumerate(zip(b.outputs, q.output_clamp)):
-        if c is not None:
+        if c is not None and o.clamp is not None:  # c is o.clamp in integer units: both or neither
             w.define(f"{B}_{o.name.upper()}_QMIN", f"({c[0]})", f"{o.clamp[0]:.6g} {o.unit}")
             w.define(f"{B}_{o.name.upper()}_QMAX", f"({c[1]})", f"{o.clamp[1]:.6g} {o.unit}")
     state_type = f"{p}{b.name}_state"
