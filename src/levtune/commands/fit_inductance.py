@@ -78,11 +78,8 @@ def read_points(text: str, *, file: str = "<csv>", gap_unit: str | None = None,
         if swap:
             header_units.reverse()
         rows = rows[1:]
-    units = [gap_unit or header_units[0], inductance_unit or header_units[1]]
-    for unit, what, option in zip(units, ("gap", "inductance"), ("--gap-unit", "--inductance-unit")):
-        if unit is None:
-            raise ConfigError(f"no {what} unit: write it in the header (e.g. 'gap [mm], inductance [mH]') "
-                              f"or give {option}", file=file)
+    units = [_given_unit(gap_unit or header_units[0], "gap", "--gap-unit", file),
+             _given_unit(inductance_unit or header_units[1], "inductance", "--inductance-unit", file)]
     values = []
     for n, row in rows:
         cells = [cell.strip() for cell in row]
@@ -98,6 +95,13 @@ def read_points(text: str, *, file: str = "<csv>", gap_unit: str | None = None,
     data = np.array(values, dtype=float)
     return Points(data[:, 0] * _scale(units[0], "m", "gap", file),
                   data[:, 1] * _scale(units[1], "H", "inductance", file), units[0], units[1])
+
+
+def _given_unit(unit: str | None, what: str, option: str, file: str) -> str:
+    if unit is None:
+        raise ConfigError(f"no {what} unit: write it in the header (e.g. 'gap [mm], inductance [mH]') "
+                          f"or give {option}", file=file)
+    return unit
 
 
 def parse_range(text: str | None, unit: str, file: str) -> tuple[float, float] | None:
@@ -155,7 +159,9 @@ def tables(points: Points, result: RationalFit, gap_range):
     lo, hi = gap_range
     t = Table(title=f"L(x) = (p1 x + p2)/(x + q1) — {result.points} points, linear least squares "
               f"+ {result.steps} Gauss-Newton steps", title_justify="left")
-    t.add_column("quantity"), t.add_column("value", justify="right"), t.add_column("note")
+    t.add_column("quantity")
+    t.add_column("value", justify="right")
+    t.add_column("note")
     t.add_row("p1", f"{result.p1:.6g} H", "L as x → ∞")
     t.add_row("p2", f"{result.p2:.6g} H·m", "")
     t.add_row("q1", f"{result.q1:.6g} m", "pole of L at x = −q1")
