@@ -342,8 +342,8 @@ def sweep_tables(rows: SweepRows, total: int, sweeper: Sweeper):
                f"what Table 2 prints — not closed-loop poles){shown}",
                [f"{name} [{unit}]" if unit and name != "K_c" else name
                 for name, (unit, _) in zip(names, columns)])
-    for cells in zip(*(c for _, c in columns)):
-        a.add_row(*cells)
+    for design_row in zip(*(c for _, c in columns)):
+        a.add_row(*design_row)
     tables.append(a)
 
     zeros = ""
