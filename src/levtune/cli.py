@@ -71,16 +71,17 @@ def design(
         result = run_design(cfg)
     except Exception as exc:  # attribute design-time user errors to the file
         _reraise_with_file(exc, config)
-    data = report.design_json(result) if json or output is not None else None
-    if output is not None:
-        from levtune.files import write_toml
+    if json or output is not None:
+        data = report.design_json(result)
+        if output is not None:
+            from levtune.files import write_toml
 
-        write_toml(output, data, header=f"levtune design of {config.name}")
-    if json:
-        import json as json_module
+            write_toml(output, data, header=f"levtune design of {config.name}")
+        if json:
+            import json as json_module
 
-        typer.echo(json_module.dumps(data, indent=2, allow_nan=False))
-    else:
+            typer.echo(json_module.dumps(data, indent=2, allow_nan=False))
+    if not json:
         console = _console()
         for table in report.design_tables(result):
             console.print(table)
@@ -223,7 +224,7 @@ def sweep_kc(
         for table in sr.sweep_tables(sweeper.rows(grid.at(idx)), len(grid), sweeper):
             console.print(table)
     if not json:
-        if summary:
+        if counts is not None:  # --summary
             typer.echo(f"{grid.describe()}: Eq. 40 stable in {counts['stable_rows']}, all poles real in "
                        f"{counts['all_real_rows']} rows ({sweeper.timing_name} timing)")
         for line in sr.boundary_lines(bounds):
