@@ -24,9 +24,9 @@ def paper_design():
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run the levtune CLI on ARGS in-process, as the console script does (``cli.run``: exit code,
-    stdout and stderr as a user sees them); an unexpected exception gives exit 1 and its
-    traceback on stderr, as the interpreter would. Tests of what a fresh process imports start
-    one of their own (``run_cli_subprocess``)."""
+    stdout and stderr as a user sees them). A bug that cli.run reports as an internal error
+    fails the test. Tests of what a fresh process imports start one of their own
+    (``run_cli_subprocess``)."""
     import contextlib
     import traceback
 
@@ -46,6 +46,9 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
             code = 1
         sys.stdout.flush(), sys.stderr.flush()
         stdout, stderr = out.getvalue().decode(), err.getvalue().decode()
+    # cli.run turns a bug into an "internal error" message and exit 2 for users; a test must see
+    # it as the failure it is, not as a clean refusal.
+    assert "internal error:" not in stderr, stderr
     return subprocess.CompletedProcess(["levtune", *argv], code, stdout, stderr)
 
 

@@ -422,7 +422,28 @@ def run(argv: list[str]) -> int:
         return code if isinstance(code, int) else (0 if code is None else 1)
     except ConfigError as exc:
         return report_error(exc)
+    except Exception as exc:  # a bug, not the user's: one line, the file, where to report it
+        if os.environ.get("LEVTUNE_TRACEBACK"):
+            raise
+        return report_internal_error(exc, argv)
     return 0
+
+
+def report_internal_error(exc: Exception, argv: list[str]) -> int:
+    """The last-resort message for an unexpected exception: "internal error", the file the
+    command was working on, the exception, and where to report it; the exit code, 2."""
+    from rich.markup import escape
+
+    from levtune.version import __version__
+
+    files = [a for a in argv if not a.startswith("-") and os.path.isfile(a)]
+    where = f"{files[0]}: " if files else ""
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
+    _console(stderr=True).print(
+        f"[red]internal error:[/red] {escape(where)}{escape(text)} (levtune {__version__}); this is a "
+        "bug in levtune, not in your input: please report it to the levtune issue tracker with the "
+        "config and the command line (LEVTUNE_TRACEBACK=1 shows the traceback)", soft_wrap=True)
+    return 2
 
 
 def main() -> None:

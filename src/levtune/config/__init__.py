@@ -16,7 +16,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from levtune.config.actuator import (
     ACTUATOR_MODELS,
@@ -30,7 +30,7 @@ from levtune.config.actuator import (
 )
 from levtune.config.fields import SI, Positive, Quantity, Section, _model_of
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
-from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower
+from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
 from levtune.config.requirements import Requirements
 from levtune.errors import ConfigError
 
@@ -64,6 +64,19 @@ class Config(Section):
     requirements: Requirements | None = None
     sensors: Sensors | None = None
     export: Export | None = None
+
+    @model_validator(mode="after")
+    def _one_gap_sample_time(self) -> Config:
+        """From the config boundary on, the gap loop's sample time is exactly an integer number
+        of current-loop samples when the two agree to 1e-9 (e.g. "50 us" against 50e-6, one
+        rounding step apart), so every block of the sampled loop runs at one period."""
+        gap, cur = self.gap_loop, self.current_loop
+        if gap is not None and cur is not None:
+            ratio = gap.sample_time / cur.sample_time
+            m = round(ratio)
+            if m >= 1 and abs(ratio - m) <= 1e-9 * m and gap.sample_time != m * cur.sample_time:
+                return self.model_copy(update={"gap_loop": gap.model_copy(update={"sample_time": m * cur.sample_time})})
+        return self
 
     @property
     def oversampling(self) -> int:
@@ -127,6 +140,7 @@ def consistency_problems(config: Config):
                 f"{config.gap_loop.sample_time:g} s must be an integer multiple (>= 1) of "
                 f"current_loop.sample_time ({config.current_loop.sample_time:g} s)"
             )
+    yield from timing_problems(config)
     yield from _model_section_problems(a)
     if a.model == "hybrid-circuit":
         if a.magnet is None:

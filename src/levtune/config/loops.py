@@ -16,6 +16,21 @@ from levtune.config.fields import (
 )
 
 
+MIN_SAMPLE_TIME = 1e-7
+"""Shortest sample period levtune analyses [s]: a 10 MHz control loop."""
+MAX_SAMPLE_TIME = 1.0
+"""Longest sample period [s]: a levitation loop sampled slower than 1 Hz cannot hold a magnet."""
+MAX_OVERSAMPLING = 1000
+"""Most current-loop samples per gap-loop sample levtune analyses [-]."""
+TAU_PER_SAMPLE = (1e-3, 1e5)
+"""Range of a designed time constant (CDM tau, tau_O, tau_Q, T_V) in sample periods of the loop
+that runs it [-]: below, its dynamics are gone within a thousandth of a sample; above, it is
+100 000 samples slow. Outside it the discretisation is meaningless (and overflows)."""
+
+SampleTime = Annotated[float, SI("s", ge=MIN_SAMPLE_TIME, le=MAX_SAMPLE_TIME)]
+"""A sample period [s] between MIN_SAMPLE_TIME and MAX_SAMPLE_TIME."""
+
+
 class CurrentLoop(Section):
     """[current_loop]: the inner PI current loop."""
 
@@ -23,7 +38,7 @@ class CurrentLoop(Section):
         description='"magnitude-optimum" = paper 000 Eqs. 12, 14; "cdm" = coefficient diagram, '
         "K_P = 2.5 L0/tau - R, K_I = 2.5 L0/tau^2 (thesis Table 4.3, ERRATA 001-3)"
     )
-    sample_time: Time = Field(description="current-loop sample period [s]")
+    sample_time: SampleTime = Field(description="current-loop sample period [s], 1e-7 to 1")
     tau: Time | None = Field(
         None, description="method cdm: equivalent time constant tau_c [s] (thesis Table 4.3: 0.01)"
     )
@@ -50,9 +65,9 @@ class GapLoop(Section):
         'approximate derivative, thesis Eqs. 3.2-3.5 (needs [current_loop]); "state-feedback" = '
         "three states (dx, dx', di), voltage output, thesis Eqs. 3.16-3.20 (no [current_loop])"
     )
-    sample_time: Time = Field(description="gap-loop sample period [s]")
-    kc: Annotated[float, SI("", **Positive)] | None = Field(
-        None, description="oscillator-pid: spring-constant factor, c = kc k_x [-]"
+    sample_time: SampleTime = Field(description="gap-loop sample period [s], 1e-7 to 1")
+    kc: Annotated[float, SI("", gt=0, le=1e4)] | None = Field(
+        None, description="oscillator-pid: spring-constant factor, c = kc k_x [-], up to 1e4"
     )
     tau: Time | None = Field(
         None, description="cdm-pd, state-feedback: CDM equivalent time constant tau [s] (thesis: "
@@ -62,11 +77,11 @@ class GapLoop(Section):
         None, description="cdm-pd, state-feedback: stability indices [gamma_1, gamma_2] [-]; "
         "default [2.5, 2] (Manabe)"
     )
-    tn_over_tv: Annotated[float, SI("", **Positive)] = Field(
-        9.0, description="oscillator-pid: T_N = tn_over_tv T_V [-]"
+    tn_over_tv: Annotated[float, SI("", ge=0.01, le=1e4)] = Field(
+        9.0, description="oscillator-pid: T_N = tn_over_tv T_V [-], 0.01 to 1e4"
     )
-    derivative_filter_n: Annotated[float, SI("", **Positive)] = Field(
-        10.0, description="oscillator-pid: derivative filter T_f = T_V / N [-]"
+    derivative_filter_n: Annotated[float, SI("", ge=0.1, le=1e4)] = Field(
+        10.0, description="oscillator-pid: derivative filter T_f = T_V / N [-], 0.1 to 1e4"
     )
     derivative_on: Literal["measurement", "error"] = Field(
         "measurement", description='oscillator-pid: "measurement" (no kick on set-point steps) or '
@@ -89,7 +104,7 @@ class ZeroPower(Section):
     method: Literal["state-feedback-integral"] = Field(
         description="four-state feedback with the current integral, thesis Eqs. 5.6-5.9 (ERRATA 001-4, 001-5)"
     )
-    sample_time: Time = Field(description="zero-power loop sample period [s] (thesis: T_pwm = 2e-3)")
+    sample_time: SampleTime = Field(description="zero-power loop sample period [s], 1e-7 to 1 (thesis: T_pwm = 2e-3)")
     tau: Time = Field(description="CDM equivalent time constant tau_z [s] (Table 5.1: 0.075)")
     gammas: list[Annotated[float, SI("", **Positive)]] | None = Field(
         None, description="stability indices [gamma_1, gamma_2, gamma_3] [-]; default [2.5, 2, 2]"
@@ -128,3 +143,41 @@ class DOB(Section):
         None, description="stability index [gamma_1] [-]; default [2.5]"
     )
     discretization: Discretization = Field("tustin", description=DISCRETIZATION_HELP)
+
+
+def timing_problems(config) -> list[tuple[str, str]]:
+    """The sample times and time constants against each other, as (key, message): the
+    oversampling ratio (at most MAX_OVERSAMPLING) and every configured time constant within
+    TAU_PER_SAMPLE sample periods of the loop that runs it."""
+    out = []
+    cur, gap, zp = config.current_loop, config.gap_loop, config.zero_power
+    if gap is not None and cur is not None:
+        ratio = gap.sample_time / cur.sample_time
+        if ratio > MAX_OVERSAMPLING * (1 + 1e-9):
+            out.append(("gap_loop.sample_time", (
+                f"{gap.sample_time:g} s is {ratio:.4g} current-loop samples ({cur.sample_time:g} s); "
+                f"levtune analyses at most {MAX_OVERSAMPLING} current samples per gap sample")))
+    outer = (gap.sample_time, "gap_loop") if gap is not None else (
+        (zp.sample_time, "zero_power") if zp is not None else None)
+    checked = []
+    if cur is not None:
+        checked += [("current_loop.tau", cur.tau, cur.sample_time, "current_loop"),
+                    ("current_loop.small_time_constant", cur.small_time_constant, cur.sample_time, "current_loop"),
+                    ("current_loop.applied_tn", cur.applied_tn, cur.sample_time, "current_loop")]
+    if gap is not None:
+        checked.append(("gap_loop.tau", gap.tau, gap.sample_time, "gap_loop"))
+    if zp is not None:
+        checked.append(("zero_power.tau", zp.tau, zp.sample_time, "zero_power"))
+    if outer is not None:
+        for name in ("observer", "dob"):
+            section = getattr(config, name)
+            if section is not None:
+                checked.append((f"{name}.tau", section.tau, *outer))
+    lo, hi = TAU_PER_SAMPLE
+    for key, tau, period, loop in checked:
+        if tau is not None and not lo * period <= tau <= hi * period:
+            out.append((key, (
+                f"{tau:g} s is {tau / period:.3g} sample periods of {loop}.sample_time ({period:g} s); "
+                f"levtune analyses time constants of {lo:g} to {hi:g} sample periods: choose "
+                f"{key} between {lo * period:.3g} and {hi * period:.3g} s")))
+    return out

@@ -152,14 +152,17 @@ def c2d(sys: StateSpace, dt: float, method: str = "zoh") -> StateSpace:
 def lift(sys: StateSpace, factor: int, inputs_held=True) -> StateSpace:
     """The same discrete system seen every ``factor`` samples, inputs held over the whole period.
 
-    x[k+M] = A^M x[k] + sum_j A^j B u; outputs sampled at the slow instants (D kept).
+    x[k+M] = A^M x[k] + sum_{j<M} A^j B u; outputs sampled at the slow instants (D kept).
+    A^M and the sum by repeated squaring (2 log2 M products, not M): with P_k = A^k and
+    S_k = sum_{j<k} A^j, P_{2k} = P_k^2, S_{2k} = S_k + P_k S_k and S_{k+1} = I + A S_k.
     """
-    A_pow = np.eye(sys.n_states)
-    B_sum = np.zeros_like(sys.B)
-    for _ in range(factor):
-        B_sum = B_sum + A_pow @ sys.B
-        A_pow = A_pow @ sys.A
-    return StateSpace(A_pow, B_sum, sys.C, sys.D, sys.dt * factor, sys.inputs, sys.outputs)
+    n = sys.n_states
+    P, S = np.eye(n), np.zeros((n, n))  # P_k, S_k for k = the bits of factor read so far
+    for bit in bin(int(factor))[2:]:
+        P, S = P @ P, S + P @ S
+        if bit == "1":
+            P, S = sys.A @ P, np.eye(n) + sys.A @ S
+    return StateSpace(P, S @ sys.B, sys.C, sys.D, sys.dt * factor, sys.inputs, sys.outputs)
 
 
 def frequency_response(sys: StateSpace, omega, output=0, input=0) -> np.ndarray:

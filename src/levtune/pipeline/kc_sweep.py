@@ -19,6 +19,8 @@ from levtune.synthesis.kc_sweep import KcSweep, bisect_boundary, kc_real_pair, s
 from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
 
 DEFAULT_FROM, DEFAULT_TO, DEFAULT_STEP = 2.5, 4.5, 0.5
+KC_MAX = 1e4
+"""Largest |K_c| swept [-] (the config's gap_loop.kc bound): beyond it the gains overflow."""
 """The K_c range of paper 000 Fig. 11."""
 
 MAX_POINTS = 10**8
@@ -97,8 +99,8 @@ def kc_grid(kc_from=None, kc_to=None, step=None, points=None, kc_list=None) -> K
     start = DEFAULT_FROM if kc_from is None else float(kc_from)
     stop = DEFAULT_TO if kc_to is None else float(kc_to)
     for name, value in (("--from", start), ("--to", stop)):
-        if not math.isfinite(value):
-            raise ConfigError(f"must be a finite number, got {value:g}", key=name)
+        if not (math.isfinite(value) and abs(value) <= KC_MAX):
+            raise ConfigError(f"must be a finite number from {-KC_MAX:g} to {KC_MAX:g}, got {value:g}", key=name)
     if start > stop:
         raise ConfigError(f"reversed range: --from {start:g} lies above --to {stop:g}; swap them",
                           key="--from")
@@ -131,8 +133,8 @@ def parse_kc_list(text: str) -> tuple[float, ...]:
         except ValueError:
             raise ConfigError(f"{token!r} is not a number; give a comma-separated list such as "
                               "--kc 2.5,3,3.5", key="--kc") from None
-        if not math.isfinite(value):
-            raise ConfigError(f"{token!r} is not a finite number", key="--kc")
+        if not (math.isfinite(value) and abs(value) <= KC_MAX):
+            raise ConfigError(f"{token!r} is not a finite number from {-KC_MAX:g} to {KC_MAX:g}", key="--kc")
         values.append(value)
     _check_count(len(values), "--kc")
     return tuple(values)
@@ -182,11 +184,14 @@ class Sweeper:
     """The sweep of one design: Eq. (40) rows, as-run rows and boundaries, held or retuned."""
 
     def __init__(self, design, retune: bool = False) -> None:
-        op, pid = design.operating_point, design.gap_loop.pid
-        if pid is None or design.gap_loop.method != "oscillator-pid":
+        op, gap = design.operating_point, design.gap_loop
+        pid = gap.pid if gap is not None else None
+        if gap is None or pid is None or gap.method != "oscillator-pid":
+            what = (f"gap loop is {gap.method!r}" if gap is not None else
+                    "controller is the zero-power loop [zero_power]")
             raise ConfigError(
                 f"sweep-kc sweeps the spring-constant factor K_c of the oscillator PID (paper 000); this "
-                f"config's gap loop is {design.gap_loop.method!r}, which has no K_c", key="gap_loop.method")
+                f"config's {what}, which has no K_c", key="gap_loop.method" if gap is not None else "zero_power")
         self.design = design
         self.retune = bool(retune)
         self.plant = (op.mass, op.k_i, op.k_x)

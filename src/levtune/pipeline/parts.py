@@ -182,11 +182,33 @@ class _Parts:
     loop: LoopParts
 
 
+MAX_POLE_SAMPLES = 20.0
+"""Largest p T of the open-loop unstable pole p [rad/s] and the outer loop's sample time T [s]
+that levtune analyses: e^(p T) = 5e8, the gap grows 500 million-fold in one sample. A sampled
+loop with one sample of delay loses that pole long before (about p T > 1)."""
+
+
+def check_sample_time(config: Config, op: OperatingPoint) -> None:
+    """The outer loop's sample time against the plant's own time scale, the unstable pole
+    sqrt(-k_x/m) (ConfigError naming the sample time beyond MAX_POLE_SAMPLES)."""
+    section = "gap_loop" if config.gap_loop is not None else "zero_power"
+    loop = config.gap_loop if config.gap_loop is not None else config.zero_power
+    pole = op.open_loop_pole
+    if loop is None or not np.isfinite(pole) or pole * loop.sample_time <= MAX_POLE_SAMPLES:
+        return
+    raise ConfigError(
+        f"{loop.sample_time:g} s is {pole * loop.sample_time:.3g} time constants of the actuator's "
+        f"unstable pole ({pole:.4g} rad/s, sqrt(-k_x/m)): the gap grows e^{pole * loop.sample_time:.3g}-fold "
+        f"within one sample, which no sampled loop can catch; choose a sample time well below "
+        f"{1.0 / pole:.3g} s", key=f"{section}.sample_time")
+
+
 def assemble(config: Config) -> _Parts:
     """Operating point, every loop's design and the LoopParts the models are built from."""
     kind = design_kind(config)
     check_structure(config, kind)
     op = operating_point(config)
+    check_sample_time(config, op)
     cdm: dict[str, CDMInfo] = {}
     cur = gap = sf = zp = obs = None
     zc = _zero_current_design(config, op)
