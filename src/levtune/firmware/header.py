@@ -216,10 +216,10 @@ def render(design, *, config_name: str, config_bytes: bytes, settings: Settings,
             block_c(w, block)
         duty_section(w, cfg.drive.dc_link)
     else:
-        from levtune.firmware import fixedpoint
+        from levtune.firmware import fixedpoint, fixedpoint_c
 
         fixed = fixedpoint.quantise(design, s.fixed)
-        fixedpoint.emit(w, fixed)
+        fixedpoint_c.emit(w, fixed)
         warnings.extend(fixed.warnings)
     if cfg.sensors is not None:
         sensor_section(w, cfg.sensors, s.fixed, design)

@@ -63,9 +63,9 @@ def sensor_section(w: Writer, sensors, fixed, design) -> None:
                    f"    return (float)counts * {w.up}{up}_SENSOR_SCALE + {w.up}{up}_SENSOR_OFFSET;\n}}")
         w.line()
     if fixed is not None:
-        from levtune.firmware import fixedpoint
+        from levtune.firmware import fixedpoint_c
 
-        fixedpoint.emit_sensors(w, scales, fixed, design)
+        fixedpoint_c.emit_sensors(w, scales, fixed, design)
 
 
 def stm32_section(w: Writer, design, s: Settings) -> list[str]:
