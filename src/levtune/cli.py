@@ -23,6 +23,9 @@ app = typer.Typer(
 )
 
 CONFIG_ARG = typer.Argument(..., help="actuator config (TOML)", show_default=False)
+PATH = "<path>"
+"""Metavar of the output options: they are read as strings, so that the output check sees
+"" and a trailing '/' (pathlib drops both)."""
 
 
 def _console(stderr: bool = False):
@@ -49,9 +52,10 @@ def note(message: str) -> None:
 def design(
     config: Path = CONFIG_ARG,
     json: bool = typer.Option(False, "--json", help="print one JSON object (SI units) instead of tables"),
-    output: Optional[Path] = typer.Option(None, "--output", "-o", help="write the resolved design as TOML"),
-    plot: Optional[Path] = typer.Option(
-        None, "--plot", help="draw the as-run loop gain (Bode, gain/phase margins), |S| with Ms and the "
+    output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH,
+                                         help="write the resolved design as TOML"),
+    plot: Optional[str] = typer.Option(
+        None, "--plot", metavar=PATH, help="draw the as-run loop gain (Bode, gain/phase margins), |S| with Ms and the "
         "gap/current step responses to FILE.png or FILE.svg (imports matplotlib only then)"),
     step: float = typer.Option(1e-4, "--step", help="gap set-point step for --plot, in m (0.1 mm as in "
                                "Figs. 9/12; negative moves toward the stator)"),
@@ -60,37 +64,41 @@ def design(
     loop as it will run."""
     from levtune import report
     from levtune.config import load_config
+    from levtune.files import all_or_none, check_outputs
     from levtune.pipeline.run import design as run_design
 
-    if plot is not None:
+    output_path, plot_path = check_outputs((output, "--output", "design.toml"), (plot, "--plot", "design.png"))
+    if plot_path is not None:
         from levtune.report.plots import plot_format
 
-        plot_format(plot)
+        plot_format(plot_path)
     cfg = load_config(config)
     try:
         result = run_design(cfg)
     except Exception as exc:  # attribute design-time user errors to the file
         _reraise_with_file(exc, config)
-    if json or output is not None:
-        data = report.design_json(result)
-        if output is not None:
-            from levtune.files import write_toml
+    with all_or_none():  # the TOML file and the plot: both or neither
+        if json or output_path is not None:
+            data = report.design_json(result)
+            if output_path is not None:
+                from levtune.files import write_toml
 
-            write_toml(output, data, header=f"levtune design of {config.name}")
-        if json:
-            import json as json_module
+                write_toml(output_path, data, header=f"levtune design of {config.name}")
+            if json:
+                import json as json_module
 
-            typer.echo(json_module.dumps(data, indent=2, allow_nan=False))
-    if not json:
-        console = _console()
-        for table in report.design_tables(result):
-            console.print(table)
-        console.print(report.design_verdict(result))
-    if plot is not None:
-        from levtune.report.plots import design_plots
+                typer.echo(json_module.dumps(data, indent=2, allow_nan=False))
+        if not json:
+            console = _console()
+            for table in report.design_tables(result):
+                console.print(table)
+            console.print(report.design_verdict(result))
+        if plot_path is not None:
+            from levtune.report.plots import design_plots
 
-        design_plots(result, plot, step)
-        typer.echo(f"wrote {plot}", err=True)
+            design_plots(result, plot_path, step)
+    if plot_path is not None:
+        typer.echo(f"wrote {plot_path}", err=True)
     for message in result.notes:
         note(message)
     for message in result.warnings:
@@ -101,8 +109,8 @@ def design(
 def fit_inductance(
     data: Path = typer.Argument(..., help="CSV of (gap, inductance) points, header e.g. "
                                 "'gap \\[mm], inductance \\[mH]'", show_default=False),
-    output: Optional[Path] = typer.Option(
-        None, "--output", "-o", help="write the \\[actuator.inductance] section to FILE.toml (never "
+    output: Optional[str] = typer.Option(
+        None, "--output", "-o", metavar=PATH, help="write the \\[actuator.inductance] section to FILE.toml (never "
         "overwrites a file this command did not write)", show_default=False),
     gap_unit: Optional[str] = typer.Option(None, "--gap-unit", help="unit of the gap column, e.g. mm "
                                            "(overrides the header)", show_default=False),
@@ -119,25 +127,27 @@ def fit_inductance(
     residuals, the inverse x = f(L) for sensorless gap estimation, and the config section."""
     from levtune.commands import fit_inductance as fi
     from levtune.errors import ConfigError
-    from levtune.files import read_text
+    from levtune.files import check_output_path, read_text
 
+    output_path = None if output is None else check_output_path(output, "--output", example="inductance.toml")
     text = read_text(data)
     points = fi.read_points(text, file=str(data), gap_unit=gap_unit, inductance_unit=inductance_unit)
     limits = fi.parse_range(gap_range, points.gap_unit, str(data))
     result = fi.fit(points, file=str(data), gap_range=limits, refine_steps=refine_steps)
     limits = limits or (float(points.gap.min()), float(points.gap.max()))
-    if output is not None:
+    if output_path is not None:
         from levtune.files import write_toml
 
-        if output.exists() and fi.MARKER not in output.read_text(encoding="utf-8", errors="replace")[:200]:
+        if output_path.exists() and fi.MARKER not in fi.file_start(output_path):
             raise ConfigError("file exists and was not written by fit-inductance; refusing to "
-                              "overwrite it (paste the section into your config instead)", file=str(output))
-        write_toml(output, fi.section(result), header=fi.header_text(data.name, result, limits))
+                              "overwrite it (paste the section into your config instead)",
+                              file=str(output_path), key="--output")
+        write_toml(output_path, fi.section(result), header=fi.header_text(data.name, result, limits))
     console = _console()
     for table in fi.tables(points, result, limits):
         console.print(table)
-    if output is not None:
-        typer.echo(f"wrote {output}", err=True)
+    if output_path is not None:
+        typer.echo(f"wrote {output_path}", err=True)
 
 
 @app.command("sweep-kc")
@@ -156,9 +166,9 @@ def sweep_kc(
     retune: bool = typer.Option(False, "--retune", help="recompute T_V (Eqs. 28, 32) and T_N = "
                                 "tn_over_tv T_V at every K_c instead of holding the design's"),
     json: bool = typer.Option(False, "--json", help="print one JSON object (SI units, NaN as null)"),
-    csv: Optional[Path] = typer.Option(None, "--csv", help="write the rows to FILE (complex values as "
+    csv: Optional[str] = typer.Option(None, "--csv", metavar=PATH, help="write the rows to FILE (complex values as "
                                        "re/im columns)", show_default=False),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="draw the pole-zero map (like Fig. 11) "
+    plot: Optional[str] = typer.Option(None, "--plot", metavar=PATH, help="draw the pole-zero map (like Fig. 11) "
                                         "to FILE.png or FILE.svg", show_default=False),
     summary: bool = typer.Option(False, "--summary", help="compute every Eq. 40 row and all "
                                  "boundaries, print only the boundaries (for timing large sweeps)"),
@@ -193,10 +203,13 @@ def sweep_kc(
         from levtune.errors import ConfigError
 
         raise ConfigError("--summary prints only the boundaries; leave out --csv", key="--summary")
-    if plot is not None:
+    from levtune.files import all_or_none, check_outputs
+
+    csv_path, plot_path = check_outputs((csv, "--csv", "sweep.csv"), (plot, "--plot", "sweep.png"))
+    if plot_path is not None:
         from levtune.report.plots import plot_format
 
-        plot_format(plot)
+        plot_format(plot_path)
     from levtune.config import load_config
     from levtune.pipeline.run import design as run_design
 
@@ -209,20 +222,23 @@ def sweep_kc(
     bounds = sweeper.boundaries()
     counts = sr.summary_counts(sweeper, grid) if summary else None
     written = len(grid)
-    if json:
-        sr.write_json(sys.stdout, sweeper, grid, bounds, summary=counts)
-    elif csv is not None:
-        from levtune.files import open_atomic
+    with all_or_none():  # the CSV file and the plot: both or neither
+        if plot_path is not None:  # drawn first: the CSV's "wrote" line comes when both are done
+            sr.plot_pole_zero(sweeper, grid, bounds, plot_path)
+        if json:
+            sr.write_json(sys.stdout, sweeper, grid, bounds, summary=counts)
+        elif csv_path is not None:
+            from levtune.files import open_atomic
 
-        with open_atomic(csv) as handle:
-            as_run = sr.write_csv(handle, sweeper, grid)
-        typer.echo(f"wrote {csv}: {len(grid)} rows" + ("" if as_run else " (as-run columns empty: see note)"))
-    elif not summary:
-        console = _console()
-        idx = sr.shown_indices(len(grid))
-        written = idx.size
-        for table in sr.sweep_tables(sweeper.rows(grid.at(idx)), len(grid), sweeper):
-            console.print(table)
+            with open_atomic(csv_path) as handle:
+                as_run = sr.write_csv(handle, sweeper, grid)
+            typer.echo(f"wrote {csv_path}: {len(grid)} rows" + ("" if as_run else " (as-run columns empty: see note)"))
+        elif not summary:
+            console = _console()
+            idx = sr.shown_indices(len(grid))
+            written = idx.size
+            for table in sr.sweep_tables(sweeper.rows(grid.at(idx)), len(grid), sweeper):
+                console.print(table)
     if not json:
         if counts is not None:  # --summary
             typer.echo(f"{grid.describe()}: Eq. 40 stable in {counts['stable_rows']}, all poles real in "
@@ -231,9 +247,8 @@ def sweep_kc(
             typer.echo(line)
         for note in sr.notes(sweeper, written, sweeper.as_run_available(written), summary)[:-1]:
             typer.echo(f"note: {note}")
-    if plot is not None:
-        sr.plot_pole_zero(sweeper, grid, bounds, plot)
-        typer.echo(f"wrote {plot}", err=True)
+    if plot_path is not None:
+        typer.echo(f"wrote {plot_path}", err=True)
 
 
 @app.command()
@@ -254,15 +269,17 @@ def schema(
 
 
 @app.command()
-def init(path: Path = typer.Argument(Path("actuator.toml"), help="where to write the starter config")) -> None:
+def init(path: str = typer.Argument("actuator.toml",
+                                    help="where to write the starter config")) -> None:
     """Write a commented starter config (the paper's actuator); refuses to overwrite."""
     from levtune.errors import ConfigError
-    from levtune.files import starter_config, write_new
+    from levtune.files import check_output_path, starter_config, write_new
 
-    if path.exists():
-        raise ConfigError("file exists; levtune init never overwrites (choose another path)", file=str(path))
-    write_new(path, starter_config())
-    typer.echo(f"wrote {path}")
+    if os.path.lexists(path) and not os.path.isdir(path):
+        raise ConfigError("file exists; levtune init never overwrites (choose another path)", file=path)
+    target = check_output_path(path, "PATH", example="actuator.toml")
+    write_new(target, starter_config())
+    typer.echo(f"wrote {target}")
 
 
 class CheckFormat(str, Enum):
@@ -282,11 +299,11 @@ def check(
         help="text (one finding per line), json (one object per config), github (workflow "
         "annotations at the TOML line), junit (JUnit XML)",
     ),
-    output: Optional[Path] = typer.Option(
-        None, "--output", "-o", help="write the report to FILE; the text report then goes to stdout"
+    output: Optional[str] = typer.Option(
+        None, "--output", "-o", metavar=PATH, help="write the report to FILE; the text report then goes to stdout"
     ),
-    headers: Optional[Path] = typer.Option(
-        None, "--headers", help="directory of committed headers: each must equal what export-header "
+    headers: Optional[str] = typer.Option(
+        None, "--headers", metavar=PATH, help="directory of committed headers: each must equal what export-header "
         "writes (unified diff when not)",
     ),
 ) -> None:
@@ -295,13 +312,16 @@ def check(
     pass, 1 a requirement or header failed, 2 a config is invalid."""
     from levtune.commands import check as checker
     from levtune.commands import check_output
+    from levtune.files import check_output_path
 
-    reports = checker.check_paths(paths, headers=headers)
+    extension = {"text": "txt", "github": "txt", "json": "json", "junit": "xml"}[format.value]
+    output_path = None if output is None else check_output_path(output, "--output", example=f"check.{extension}")
+    reports = checker.check_paths(paths, headers=None if headers is None else checker.headers_dir(headers))
     text = check_output.render(reports, format.value)
-    if output is not None:
+    if output_path is not None:
         from levtune.files import write_atomic
 
-        write_atomic(output, text)
+        write_atomic(output_path, text)
         text = check_output.render(reports, "text")
     typer.echo(text, nl=False)
     raise typer.Exit(checker.exit_code(reports))
@@ -313,8 +333,8 @@ def export_header(
     target: Optional[str] = typer.Option(
         None, "--target", help="stm32 (+ CMSIS-DSP arm_pid, PWM timer), c2000 (+ TI DCL initialisers) "
         "or generic; default: \\[export] target, else generic", show_default=False),
-    output: Optional[Path] = typer.Option(
-        None, "--output", "-o", help="header file ('-' = stdout); default: \\[export] file, else "
+    output: Optional[str] = typer.Option(
+        None, "--output", "-o", metavar=PATH, help="header file ('-' = stdout); default: \\[export] file, else "
         "<config stem>.h next to the config", show_default=False),
     prefix: Optional[str] = typer.Option(
         None, "--prefix", help="prefix of every C identifier; default: \\[export] prefix, else levtune_",
@@ -329,9 +349,18 @@ def export_header(
 ) -> None:
     """Write the C99 header the firmware ships: the discrete controllers exactly as analysed."""
     from levtune.config import load_config
-    from levtune.errors import ConfigError
+    from levtune.files import STDOUT, check_output_path
     from levtune.firmware import header
     cfg = load_config(config)
+    example = f"{config.stem}.h"
+    if output is not None:
+        path = check_output_path(output, "--output", example=example, stdout=True)
+    elif cfg.export is not None and cfg.export.file:  # relative to the config's folder, as written
+        path = check_output_path(os.path.join(config.parent, cfg.export.file), "export.file",
+                                 example=example, file=str(config))
+    else:
+        path = check_output_path(config.parent / header.header_filename(cfg, config), "--output",
+                                 example=example)
     try:
         settings = header.settings_for(cfg, target=target, prefix=prefix, fixed=fixed,
                                        timer_clock=timer_clock, force=force)
@@ -339,12 +368,9 @@ def export_header(
                                config_bytes=config.read_bytes(), settings=settings)
     except Exception as exc:
         _reraise_with_file(exc, config)
-    if output is not None and str(output) == "-":
+    if output == STDOUT:
         typer.echo(result.text, nl=False)
     else:
-        path = output if output is not None else config.parent / header.header_filename(cfg, config)
-        if path.is_dir():
-            raise ConfigError("is a directory; give the header's file name", file=str(path))
         changed = header.write_header(path, result.text)
         typer.echo(f"{'wrote' if changed else 'unchanged'} {path}", err=True)
     for message in result.warnings:
@@ -362,15 +388,17 @@ def trace(
                                "zero-current: i_meas; observer: i_meas, gap_meas; dob: i_ref, i_applied, "
                                "gap_meas; state-feedback: gap_ref, gap_meas, i_meas, zero power without "
                                "gap_ref)", show_default=False),
-    output: Optional[Path] = typer.Option(None, "--output", "-o", help="write the CSV to FILE "
-                                          "instead of stdout", show_default=False),
+    output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="write the CSV to "
+                                         "FILE instead of stdout ('-' = stdout)", show_default=False),
 ) -> None:
     """Run levtune's reference difference equations (float32, exactly as the header computes)
     on an input sequence; prints the inputs and the step function's outputs as CSV."""
     from levtune.config import load_config
-    from levtune.files import read_text
+    from levtune.files import STDOUT, check_output_path, read_text
     from levtune.firmware import controllers, header, reference
 
+    output_path = None if output is None else check_output_path(output, "--output", example="trace.csv",
+                                                                 stdout=True)
     cfg = load_config(config)
     try:
         block = controllers.block_for_loop(header.design_for_export(cfg), loop)
@@ -379,13 +407,13 @@ def trace(
     columns = reference.parse_trace_csv(read_text(input), block, str(input))
     result = reference.trace(block, columns, cfg.drive.dc_link)
     csv_text = reference.format_trace_csv(columns, result)
-    if output is None:
+    if output_path is None or output == STDOUT:
         typer.echo(csv_text, nl=False)
     else:
         from levtune.files import write_atomic
 
-        write_atomic(output, csv_text)
-        typer.echo(f"wrote {output}", err=True)
+        write_atomic(output_path, csv_text)
+        typer.echo(f"wrote {output_path}", err=True)
 
 
 def _reraise_with_file(exc: Exception, config: Path):

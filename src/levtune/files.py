@@ -4,9 +4,11 @@ input text read with one error for people."""
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
+from contextvars import ContextVar
 from importlib import resources
 from pathlib import Path
 from typing import IO, Any
@@ -24,6 +26,129 @@ def read_text(path) -> str:
         raise ConfigError(f"cannot read the file ({exc})", file=str(path)) from None
 
 
+STDOUT = "-"
+"""The output path meaning standard output, for the commands that support it."""
+
+NAME_MAX = 255
+"""Bytes per file name when the file system does not say (os.pathconf PC_NAME_MAX)."""
+
+_TEMP_EXTRA = len(".") + len(".") + 8 + len(".tmp")
+"""Bytes a temporary file name adds to its prefix (mkstemp: 8 random characters)."""
+
+
+def shown_path(path: str) -> str:
+    """``path`` for a message: long paths abbreviated in the middle."""
+    return path if len(path) <= 80 else f"{path[:40]}…{path[-30:]}"
+
+
+def _name_max(folder: str) -> int:
+    try:
+        return int(os.pathconf(folder, "PC_NAME_MAX"))
+    except (OSError, ValueError):
+        return NAME_MAX
+
+
+def check_name(path, option: str, *, example: str = "out.txt", file: str | None = None) -> str:
+    """The checks of :func:`check_output_path` that need no file system access beyond the name
+    limit: ``path`` (str or Path) not empty, no NUL, not naming a directory ('/' at the end, '.',
+    '..'), its last part short enough. Returns the path as a string. ConfigError naming
+    ``option`` (an option such as ``--output`` or a config key such as ``export.file``; ``file``:
+    the config holding that key)."""
+    raw = os.fspath(path)
+    if not isinstance(raw, str):
+        raw = os.fsdecode(raw)
+
+    def refuse(message: str) -> ConfigError:
+        if file is not None:  # a config key: the file is the config, the message names the path
+            return ConfigError(f"{shown_path(raw)!r} {message}", file=file, key=option)
+        return ConfigError(message, file=shown_path(raw) or None, key=option)
+
+    if not raw:
+        raise refuse(f"is empty; give a file name, e.g. {example}")
+    if "\0" in raw:
+        raise refuse(f"contains a NUL character; give a file name, e.g. {example}")
+    separators = tuple(s for s in (os.sep, os.altsep) if s)
+    if raw.endswith(separators):
+        raise refuse(f"ends in {raw[-1]!r}, so it names a directory; give a file name, e.g. "
+                     f"{raw}{example}")
+    folder, name = os.path.split(raw)
+    if name in (".", ".."):
+        raise refuse(f"is a directory; give a file name inside it, e.g. {os.path.join(raw, example)}")
+    limit = _name_max(folder or ".")
+    size = len(os.fsencode(name))
+    if size > limit:
+        raise refuse(f"has a file name of {size} bytes; this file system allows at most {limit} bytes "
+                     f"per name: choose a shorter one, e.g. {os.path.join(folder, example)}")
+    return raw
+
+
+def check_output_path(path, option: str, *, example: str = "out.txt", file: str | None = None,
+                      stdout: bool = False) -> Path:
+    """``path`` (str or Path, as given) checked as a file to write, before anything is computed
+    or written: not empty, not a directory (an existing one, or a path ending in '/'), in an
+    existing writable folder, a name the file system allows (PC_NAME_MAX, else 255 bytes), and
+    either new or an existing regular file. ``stdout``: '-' is accepted (standard output).
+    ConfigError naming ``option`` (``--output``, or a config key with ``file`` the config) and
+    what would be valid; the path back as a Path.
+
+    Check a path as a string: ``Path("out/")`` and ``Path("")`` have already lost what is wrong."""
+    raw = check_name(path, option, example=example, file=file)
+    if stdout and raw == STDOUT:
+        return Path(raw)
+
+    def refuse(message: str) -> ConfigError:
+        if file is not None:
+            return ConfigError(f"{shown_path(raw)!r} {message}", file=file, key=option)
+        return ConfigError(message, file=shown_path(raw), key=option)
+
+    folder = os.path.dirname(raw)
+    try:
+        status = os.stat(folder or ".")
+    except FileNotFoundError:
+        raise refuse(f"is in a folder that does not exist ({shown_path(folder)}); create the folder "
+                     "first or give a path in an existing one") from None
+    except NotADirectoryError:
+        raise refuse("is not in a folder: part of the path is a file; give a path in an existing "
+                     "folder") from None
+    except OSError as exc:
+        raise refuse(f"cannot be written ({exc.strerror})") from None
+    if not stat.S_ISDIR(status.st_mode):
+        raise refuse(f"is not in a folder ({shown_path(folder)} is a file); give a path in an existing folder")
+    if not os.access(folder or ".", os.W_OK | os.X_OK):
+        raise refuse(f"is in a folder this user cannot write ({shown_path(folder or '.')}); choose another")
+    try:
+        status = os.stat(raw)
+    except FileNotFoundError:  # a new file (or a dangling symbolic link, replaced by the file)
+        return Path(raw)
+    except OSError as exc:
+        raise refuse(f"cannot be written ({exc.strerror})") from None
+    if stat.S_ISDIR(status.st_mode):
+        raise refuse(f"is a directory; give a file name inside it, e.g. {os.path.join(raw, example)}")
+    if not stat.S_ISREG(status.st_mode):
+        raise refuse("exists and is not a regular file (a device, pipe or socket); give the name of a "
+                     f"new or regular file, e.g. {os.path.join(folder, example)}")
+    return Path(raw)
+
+
+def check_outputs(*targets) -> list[Path | None]:
+    """:func:`check_output_path` of each ``(path, option, example)`` (path None: not asked for),
+    all before any is written, and no two naming the same file."""
+    checked: list[Path | None] = []
+    seen: dict[str, str] = {}
+    for path, option, example in targets:
+        if path is None:
+            checked.append(None)
+            continue
+        out = check_output_path(path, option, example=example)
+        key = os.path.normcase(os.path.abspath(out))
+        if key in seen:
+            raise ConfigError(f"names the same file as {seen[key]}; give each output its own file",
+                              file=str(out), key=option)
+        seen[key] = option
+        checked.append(out)
+    return checked
+
+
 def write_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` via a temporary file in the same folder and a rename, so a
     reader never sees a partial file and a failure leaves the old file untouched."""
@@ -31,33 +156,88 @@ def write_atomic(path: Path, text: str) -> None:
         handle.write(text)
 
 
+_BATCH: ContextVar[list[tuple[str, Path]] | None] = ContextVar("levtune_output_batch", default=None)
+
+
+@contextmanager
+def all_or_none() -> Iterator[None]:
+    """Every :func:`open_atomic` inside is one output of a run: its temporary file is renamed
+    only when the whole block succeeds, so a failed run leaves no output (old files keep their
+    content). Should a rename itself fail at the end, the files this run created are removed
+    again (a file that existed is never deleted). Nested blocks join the outer one."""
+    if _BATCH.get() is not None:
+        yield
+        return
+    pending: list[tuple[str, Path]] = []
+    token = _BATCH.set(pending)
+    try:
+        yield
+    except BaseException:
+        for tmp, _ in pending:
+            Path(tmp).unlink(missing_ok=True)
+        raise
+    finally:
+        _BATCH.reset(token)
+    created: list[Path] = []
+    for done, (tmp, path) in enumerate(pending):
+        existed = os.path.lexists(path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            for later, _ in pending[done:]:
+                Path(later).unlink(missing_ok=True)
+            for new in created:
+                new.unlink(missing_ok=True)
+            raise ConfigError(f"cannot write the file ({exc.strerror or exc})", file=str(path)) from None
+        if not existed:
+            created.append(path)
+
+
+def _temp_prefix(name: str, folder: str) -> str:
+    """``.name.`` with the name shortened so that the temporary file's name fits the limit."""
+    budget = max(_name_max(folder) - _TEMP_EXTRA, 1)
+    encoded = os.fsencode(name)
+    if len(encoded) > budget:
+        name = os.fsdecode(encoded[:budget].decode("utf-8", errors="ignore").encode("utf-8"))
+    return f".{name}."
+
+
 @contextmanager
 def open_atomic(path: Path, binary: bool = False) -> Iterator[IO[Any]]:
     """A file handle for ``path`` written like :func:`write_atomic` (temp file + rename on
-    success), for output that is streamed in pieces (large CSV/JSON tables, images)."""
+    success), for output that is streamed in pieces (large CSV/JSON tables, images). Inside
+    :func:`all_or_none` the rename waits for the end of the block. Any OSError (creating,
+    writing or renaming the file) becomes a ConfigError naming the file."""
     path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
+    directory = str(path.parent) if str(path.parent) else "."
     try:
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix=f".{path.name}.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix=_temp_prefix(path.name, directory), suffix=".tmp")
     except OSError as exc:
-        raise ConfigError(f"cannot write here ({exc.strerror})", file=str(path)) from None
+        raise ConfigError(f"cannot write here ({exc.strerror or exc})", file=str(path)) from None
+    batch = _BATCH.get()
     try:
         handle: IO[Any]
         if binary:
             handle = os.fdopen(fd, "wb")
         else:
             handle = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
-        with handle:
-            yield handle
-        os.replace(tmp, path)
+        try:
+            with handle:
+                yield handle
+            if batch is None:
+                os.replace(tmp, path)
+        except OSError as exc:
+            raise ConfigError(f"cannot write the file ({exc.strerror or exc})", file=str(path)) from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if batch is not None:
+        batch.append((tmp, path))
 
 
 def write_new(path: Path, text: str) -> None:
     """Write a file that must not exist yet (atomic, refuses to overwrite)."""
-    if Path(path).exists():
+    if os.path.lexists(path):
         raise ConfigError("file exists; refusing to overwrite", file=str(path))
     write_atomic(path, text)
 

@@ -16,6 +16,7 @@ ruff's convention (0 clean, 1 a requirement failed, 2 a config is invalid; 2 win
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -103,10 +104,24 @@ def config_paths(paths) -> list[tuple[str, ConfigError | None]]:
     return found
 
 
+def headers_dir(raw: str) -> Path:
+    """The ``--headers`` option as given (a string: ``Path("")`` would be the current folder):
+    an existing directory, else ConfigError naming the option."""
+    from levtune.files import shown_path
+
+    if not raw:
+        raise ConfigError("--headers is empty; give the directory holding the committed headers, "
+                          "e.g. include")
+    if "\0" in raw or not os.path.isdir(raw):  # isdir: False, never an OSError, for any string
+        raise ConfigError("--headers must be an existing directory holding the committed headers",
+                          file=shown_path(raw.replace("\0", "\\0")))
+    return Path(raw)
+
+
 def check_paths(paths, headers: Path | None = None) -> list[ConfigReport]:
     """Check every config named by ``paths`` (see config_paths); ``headers``: the directory
     holding the committed headers, or None to skip the header gate."""
-    if headers is not None and not Path(headers).is_dir():
+    if headers is not None and not os.path.isdir(headers):  # never an OSError
         raise ConfigError("--headers must be an existing directory holding the committed headers",
                           file=str(headers))
     reports = []
@@ -314,17 +329,24 @@ def header_result(design, file: str, headers: Path) -> Result:
     header.render_header makes) with the config's [export] settings."""
     import difflib
 
+    from levtune.files import check_name
     from levtune.firmware import header as hdr
 
     config, source = design.config, Path(file)
-    path = headers / Path(hdr.header_filename(config, source)).name
+    name = hdr.header_filename(config, source)
+    if config.export is not None and config.export.file:  # what export-header would refuse
+        check_name(name, "export.file", example=f"{source.stem}.h", file=file)
+    path = headers / Path(name).name
     expected = hdr.render(design, config_name=source.name, config_bytes=source.read_bytes(),
                           settings=hdr.settings_for(config)).text
     shown, name = str(path), path.name
-    if not path.is_file():
+    if not os.path.isfile(path):  # False, never an OSError
         return Result("header", "header", "fail", None, name, "", "equal", False,
                       f"header {shown} is missing; run levtune export-header {file} -o {shown}", shown, 1)
-    actual = path.read_bytes().decode("utf-8", errors="replace")
+    try:
+        actual = path.read_bytes().decode("utf-8", errors="replace")
+    except OSError as exc:
+        raise ConfigError(f"cannot read the committed header {shown} ({exc.strerror})", key="--headers") from None
     if actual == expected:
         return Result("header", "header", "pass", shown, name, "", "equal", False,
                       f"header {shown} is up to date", shown, 1)

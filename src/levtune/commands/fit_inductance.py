@@ -21,6 +21,10 @@ from levtune.errors import ConfigError
 from levtune.plant.profile import RationalFit, fit_rational_inductance
 
 _UNIT = re.compile(r"^\s*(?P<name>[^\[\(]*?)\s*[\[\(]\s*(?P<unit>[^\]\)]+?)\s*[\]\)]\s*$")
+SHOWN_POINTS = 50
+"""The points table lists every point up to this many, else the SHOWN_ENDS smallest and
+largest gaps and a count (10^6 points: a second instead of minutes of terminal output)."""
+SHOWN_ENDS = 10
 MARKER = "levtune fit-inductance"
 """First-line marker of the TOML files this command writes (it overwrites only those)."""
 
@@ -53,13 +57,38 @@ def _number(text: str) -> float | None:
     return value
 
 
+def csv_rows(text: str, file: str):
+    """(line number, cells) of each CSV record; a malformed record (a cell over the csv module's
+    field limit, 128 KiB; a stray quote in strict mode) is a ConfigError naming the file and line."""
+    reader = csv.reader(io.StringIO(text))
+    try:
+        for row in reader:
+            yield reader.line_num, row
+    except csv.Error as exc:
+        raise ConfigError(f"line {reader.line_num}: not a valid CSV record ({_csv_reason(exc)})",
+                          file=file) from None
+
+
+def _csv_reason(exc: Exception) -> str:
+    text = str(exc)
+    if "field larger than field limit" in text:
+        return (f"a cell is longer than {csv.field_size_limit()} characters; a cell holds one number")
+    return text
+
+
 def read_points(text: str, *, file: str = "<csv>", gap_unit: str | None = None,
                 inductance_unit: str | None = None) -> Points:
     """Parse a two-column CSV of (gap, inductance); units from the header row (``name [unit]``
     or ``name (unit)``) unless given as options (options win). Blank lines and lines starting
     with '#' are skipped."""
-    rows = [(n, row) for n, row in enumerate(csv.reader(io.StringIO(text)), start=1)
-            if row and any(cell.strip() for cell in row) and not row[0].lstrip().startswith("#")]
+    rows = []
+    for n, row in csv_rows(text, file):  # one pass, cheap tests first (10^6 rows in about a second)
+        if not row:
+            continue
+        head = row[0].lstrip()
+        if head.startswith("#") or (not head and not any(cell.strip() for cell in row)):
+            continue
+        rows.append((n, row))
     if not rows:
         raise ConfigError("no data rows: expected a header such as 'gap [mm], inductance [mH]' "
                           "and one (gap, inductance) pair per line", file=file)
@@ -82,17 +111,23 @@ def read_points(text: str, *, file: str = "<csv>", gap_unit: str | None = None,
              _given_unit(inductance_unit or header_units[1], "inductance", "--inductance-unit", file)]
     values = []
     for n, row in rows:
+        if len(row) == 2:
+            try:  # float() ignores the surrounding whitespace, as the cells' strip() below
+                values.append((float(row[0]), float(row[1])))
+                continue
+            except ValueError:
+                pass
         cells = [cell.strip() for cell in row]
         if len(cells) != 2:
             raise ConfigError(f"line {n}: expected 2 values (gap, inductance), got {len(cells)}", file=file)
         numbers = [_number(cell) for cell in cells]
-        if any(v is None for v in numbers):
-            bad = cells[numbers.index(None)]
-            raise ConfigError(f"line {n}: {bad!r} is not a number", file=file)
-        values.append(numbers[::-1] if swap else numbers)
+        bad = cells[numbers.index(None)]
+        raise ConfigError(f"line {n}: {bad!r} is not a number", file=file)
     if not values:
         raise ConfigError("no data rows after the header", file=file)
     data = np.array(values, dtype=float)
+    if swap:
+        data = data[:, ::-1]
     return Points(data[:, 0] * _scale(units[0], "m", "gap", file),
                   data[:, 1] * _scale(units[1], "H", "inductance", file), units[0], units[1])
 
@@ -136,6 +171,16 @@ def fit(points: Points, *, file: str, gap_range=None, refine_steps: int = 5) -> 
         raise ConfigError(f"cannot fit L(x) = (p1 x + p2)/(x + q1): {exc}", file=file) from None
 
 
+def file_start(path) -> str:
+    """The first 200 characters of an existing output file (where MARKER would be)."""
+    try:
+        with open(path, "rb") as handle:
+            return handle.read(800).decode("utf-8", errors="replace")[:200]
+    except OSError as exc:
+        raise ConfigError(f"cannot read the existing file ({exc.strerror})", file=str(path),
+                          key="--output") from None
+
+
 def section(result: RationalFit) -> dict:
     """The ``[actuator.inductance]`` section as a TOML-ready dict (SI)."""
     return {"actuator": {"inductance": {"p1": result.p1, "p2": result.p2, "q1": result.q1}}}
@@ -176,10 +221,20 @@ def tables(points: Points, result: RationalFit, gap_range):
     p = Table(title="Points", title_justify="left")
     for col in ("gap", "L measured", "L fit", "residual", "x = f(L measured)"):
         p.add_column(col, justify="right")
-    order = np.argsort(points.gap)
-    fitted = result.inductance(points.gap)
-    back = result.inverse(points.inductance)
-    for i in order:
-        p.add_row(eng(points.gap[i], "m"), eng(points.inductance[i], "H"), eng(fitted[i], "H"),
-                  eng(fitted[i] - points.inductance[i], "H"), eng(back[i], "m"))
+    order = np.argsort(points.gap, kind="stable")
+    n = order.size
+    if n > SHOWN_POINTS:  # a table of every point would take longer to print than the fit
+        p.title = (f"Points: the {SHOWN_ENDS} smallest and {SHOWN_ENDS} largest gaps of {n} "
+                   f"(more than {SHOWN_POINTS} points are summarised)")
+        shown = [order[:SHOWN_ENDS], order[-SHOWN_ENDS:]]
+    else:
+        shown = [order]
+    for part, rows in enumerate(shown):
+        if part:
+            p.add_row("…", f"{n - 2 * SHOWN_ENDS} more points", "", "", "")
+        fitted = result.inductance(points.gap[rows])
+        back = result.inverse(points.inductance[rows])
+        for k, i in enumerate(rows):
+            p.add_row(eng(points.gap[i], "m"), eng(points.inductance[i], "H"), eng(fitted[k], "H"),
+                      eng(fitted[k] - points.inductance[i], "H"), eng(back[k], "m"))
     return [t, p]

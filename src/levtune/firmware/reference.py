@@ -292,7 +292,20 @@ def parse_trace_csv(text: str, block: Block, file: str) -> dict[str, np.ndarray]
     columns are ignored). Raises ConfigError naming the file, line and column."""
     import csv
 
-    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
+    reader = csv.reader(text.splitlines())
+    rows = []
+    while True:
+        try:
+            r = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as exc:  # e.g. a cell over the field limit (128 KiB): not a number
+            reason = str(exc)
+            if "field larger than field limit" in reason:
+                reason = f"a cell is longer than {csv.field_size_limit()} characters; a cell holds one number"
+            raise ConfigError(f"line {reader.line_num}: not a valid CSV record ({reason})", file=file) from None
+        if r and any(c.strip() for c in r):
+            rows.append(r)
     needed, _ = trace_columns(block)
     if not rows:
         raise ConfigError(f"empty CSV; expected a header row with columns {', '.join(needed)}", file=file)
