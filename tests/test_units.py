@@ -166,9 +166,11 @@ def test_other_pint_units_are_still_accepted_with_the_same_value(text, unit):
     assert bits(units.to_si(text, unit)) == bits(reference(text, unit))
 
 
+# "", "abc" and "1 mm + 1 s" were here too: they are now refused before pint sees them, with
+# messages of their own (tests/test_unit_strings.py).
 BAD = [("389 uF", "H"), ("389 mm2", "m^2"), ("400 mm2", "m^2"), ("389e-6", "H"), ("1 mm", "H"),
-       ("5 kg", ""), ("3 inch", "H"), ("0.5 mm/A", "m/(A*s)"), ("", "m"), ("abc", "m"),
-       ("0x10 mm", "m"), ("1 mm + 1 s", "m"), ("1.1 mm mm", "m"), ("1 degC", "K"), ("10 kHz", "s"),
+       ("5 kg", ""), ("3 inch", "H"), ("0.5 mm/A", "m/(A*s)"),
+       ("0x10 mm", "m"), ("1.1 mm mm", "m"), ("1 degC", "K"), ("10 kHz", "s"),
        ("2 amps", "A"), ("2 mrads", "")]  # pint reads these as attometre/s and millirad (dose)
 
 
@@ -186,11 +188,12 @@ def test_errors_are_reported_as_before(text, unit):
     assert "dimension" in expected or "cannot read" in expected
 
 
-# Odd strings: whatever pint made of them before (a value, a message, or an exception that is
-# not a ValueError), it still makes of them.
-ODD = ["1..5 mm", "1 mm 2", "1,5 mm", "1_000 mm", "1 mm # c", "2**3 mm", "1 mm + 1 m", "- 1 mm",
-       "nan mm", "inf mm", "1e999 mm", "mm", "1 mm)", "1 mm(", "1 mm**", "'1 mm'", "1 / 0 mm",
-       "1 mm ** mm", "1e", "1 u", "1 µ", "lambda mm", "1 dimensionless", "True"]
+# Odd strings that are in the grammar of a value: whatever pint made of them before, it still
+# makes of them. The other odd strings this list held ("1..5 mm", "1 mm 2", "1,5 mm", "1_000 mm",
+# "1 mm # c", "2**3 mm", "1 mm + 1 m", "- 1 mm", "nan mm", "inf mm", "1e999 mm", "mm", "1 mm)",
+# "1 mm(", "1 mm**", "'1 mm'", "1 / 0 mm", "1 mm ** mm", "1e", "lambda mm", "True") were read to
+# a wrong value or crashed; they are now refused before pint sees them (tests/test_unit_strings.py).
+ODD = ["1 u", "1 µ", "1 dimensionless"]
 
 
 def outcome(convert, text):
