@@ -382,3 +382,21 @@ def test_design_output_any_path(path, tmp_path):
             assert listing(root) == before
     finally:
         shutil.rmtree(root)
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    # mkstemp creates 0600 files; an output file gets what open() would give it (0666 less the
+    # umask), or keeps the mode of the file it replaces
+    import os
+    import stat
+
+    umask = os.umask(0o022)
+    try:
+        out = tmp_path / "design.toml"
+        assert run_cli("design", PAPER_CONFIG, "-o", out).returncode == 0
+        assert stat.S_IMODE(out.stat().st_mode) == 0o644
+        out.chmod(0o600)
+        assert run_cli("design", PAPER_CONFIG, "-o", out).returncode == 0
+        assert stat.S_IMODE(out.stat().st_mode) == 0o600
+    finally:
+        os.umask(umask)

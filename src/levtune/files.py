@@ -202,6 +202,17 @@ def _temp_prefix(name: str, folder: str) -> str:
     return f".{name}."
 
 
+def _file_mode(path: Path) -> int:
+    """The permissions of a file written at ``path``: those of the file it replaces, else what
+    open() would give a new file (0666 less the umask), not mkstemp's private 0600."""
+    try:
+        return stat.S_IMODE(os.stat(path).st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 @contextmanager
 def open_atomic(path: Path, binary: bool = False) -> Iterator[IO[Any]]:
     """A file handle for ``path`` written like :func:`write_atomic` (temp file + rename on
@@ -216,6 +227,7 @@ def open_atomic(path: Path, binary: bool = False) -> Iterator[IO[Any]]:
         raise ConfigError(f"cannot write here ({exc.strerror or exc})", file=str(path)) from None
     batch = _BATCH.get()
     try:
+        os.chmod(tmp, _file_mode(path))
         handle: IO[Any]
         if binary:
             handle = os.fdopen(fd, "wb")
