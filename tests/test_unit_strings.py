@@ -206,7 +206,8 @@ def write_csv(path):
 @pytest.mark.parametrize("option, value", [
     ("--gap-unit", "9**9**9"), ("--gap-unit", "1/0"), ("--gap-unit", "mm)"), ("--gap-unit", "'mm'"),
     ("--gap-range", "0 mm,9**9**9"), ("--gap-range", "0 mm,1/0"), ("--gap-range", "(0 mm,12 mm"),
-    ("--gap-range", "mm,12 mm"),
+    ("--gap-range", "mm,12 mm"), ("--gap-range", "-inf,inf"), ("--gap-range", "1_0,12"),
+    ("--gap-range", "0x1,12"),
 ])
 def test_fit_inductance_options_are_refused_cleanly(tmp_path, option, value):
     data = write_csv(tmp_path / "L.csv")
@@ -216,6 +217,22 @@ def test_fit_inductance_options_are_refused_cleanly(tmp_path, option, value):
     assert len(lines) == 1 and "Traceback" not in result.stderr and result.stdout == "", result.stderr
     assert str(data) in lines[0], lines[0]
     assert run_cli("fit-inductance", data).returncode == 0
+
+
+@pytest.mark.parametrize("cell", ["inf", "nan", "1_0", "0x10", "1e999"])
+def test_csv_cells_are_plain_finite_numbers(tmp_path, cell):
+    # float() reads all of these; a cell of a measured profile is a decimal number
+    data = tmp_path / "L.csv"
+    data.write_text(f"gap [mm], inductance [mH]\n0, 50\n1, 40\n2, {cell}\n3, 30\n", encoding="utf-8")
+    result = run_cli("fit-inductance", data)
+    assert result.returncode == 2 and f"{cell!r} is not a number" in result.stderr, result.stderr
+
+
+@pytest.mark.parametrize("value, words", [("216_000_000", "digit separator"), ("inf", "not a finite number"),
+                                          ("nan", "not a finite number")])
+def test_timer_clock_is_a_plain_number_or_a_frequency(value, words):
+    result = run_cli("export-header", PAPER_CONFIG, "--target", "stm32", "--timer-clock", value, "-o", "-")
+    assert result.returncode == 2 and words in result.stderr and "--timer-clock" in result.stderr, result.stderr
 
 
 def test_fit_inductance_header_units_are_refused_cleanly(tmp_path):

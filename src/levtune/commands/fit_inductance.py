@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import math
 import re
 from dataclasses import dataclass
 
@@ -50,11 +51,10 @@ def _scale(unit: str, si: str, what: str, file: str) -> float:
 
 
 def _number(text: str) -> float | None:
-    try:
-        value = float(text)
-    except ValueError:
-        return None
-    return value
+    """A CSV cell or --gap-range part as a finite decimal number, else None."""
+    from levtune.config.units import plain_number
+
+    return plain_number(text)
 
 
 def csv_rows(text: str, file: str):
@@ -111,10 +111,14 @@ def read_points(text: str, *, file: str = "<csv>", gap_unit: str | None = None,
              _given_unit(inductance_unit or header_units[1], "inductance", "--inductance-unit", file)]
     values = []
     for n, row in rows:
-        if len(row) == 2:
-            try:  # float() ignores the surrounding whitespace, as the cells' strip() below
-                values.append((float(row[0]), float(row[1])))
-                continue
+        if len(row) == 2 and "_" not in row[0] and "_" not in row[1]:
+            # the fast path: float() ignores the surrounding whitespace, as the cells' strip()
+            # below; its extras beyond a decimal number ('1_0', 'inf', 'nan') take the slow path
+            try:
+                x, y = float(row[0]), float(row[1])
+                if math.isfinite(x) and math.isfinite(y):
+                    values.append((x, y))
+                    continue
             except ValueError:
                 pass
         cells = [cell.strip() for cell in row]

@@ -35,6 +35,7 @@ may not be allowed to). The shipped file is as fast on every run and writes noth
 from __future__ import annotations
 
 import math
+import re
 import unicodedata
 from functools import lru_cache
 from pathlib import Path
@@ -436,3 +437,17 @@ class _UnitExpression:
             self.refuse(f"write the minus sign {c!r} as '-'")
         self.refuse(f"{c!r} is not allowed in a value (a number, then units with '*', '/', '^' "
                     f"and parentheses)")
+
+
+_PLAIN_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+
+
+def plain_number(text: str) -> float | None:
+    """``text`` (surrounding white space ignored) as a finite decimal number, or None: the
+    grammar's number alone, so that float()'s extras ('1_000', 'inf', 'nan', '0x10') are not
+    read as numbers."""
+    stripped = text.strip()
+    if len(stripped) > MAX_LENGTH or not _PLAIN_NUMBER.fullmatch(stripped):
+        return None
+    value = float(stripped)
+    return value if math.isfinite(value) else None

@@ -65,11 +65,10 @@ def settings_for(config, *, target: str | None = None, prefix: str | None = None
 
 
 def _frequency(value) -> float:
-    try:
-        clock = float(value)
-    except (TypeError, ValueError):
-        from levtune.config.units import to_si
+    from levtune.config.units import plain_number, to_si
 
+    clock = value if isinstance(value, float) else plain_number(str(value))
+    if clock is None:
         try:
             clock = to_si(str(value), "Hz")
         except ValueError as exc:
