@@ -15,15 +15,85 @@ from typing import IO, Any
 
 from levtune.errors import ConfigError
 
+CONFIG_SIZE_LIMIT = 1 << 20
+"""Bytes a config may have (1 MiB; the bundled configs have ~3 KiB): a bigger file is refused
+before it is parsed, so a huge or endless input costs neither memory nor minutes."""
 
-def read_text(path) -> str:
-    """The UTF-8 text of ``path``; ConfigError naming the file when it is missing or unreadable."""
+DATA_SIZE_LIMIT = 64 << 20
+"""Bytes a data input may have (trace and fit-inductance CSVs: 64 MiB, ~10^6 rows)."""
+
+UTF8_BOM = "\ufeff"
+
+
+def _size(limit: int) -> str:
+    return f"{limit >> 20} MiB" if limit >= 1 << 20 and not limit % (1 << 20) else f"{limit} bytes"
+
+
+def read_text(path, limit: int = DATA_SIZE_LIMIT) -> str:
+    """The UTF-8 text of the regular file ``path``, at most ``limit`` bytes (a config:
+    CONFIG_SIZE_LIMIT; data: DATA_SIZE_LIMIT, the default), with a leading UTF-8 byte-order mark
+    dropped and newlines made "\\n" (as text mode reads them). ConfigError naming the file when
+    it is missing, not a regular file (a FIFO, /dev/zero, a folder: refused before it is opened,
+    and opened non-blocking, so nothing waits for a writer or reads forever), larger than
+    ``limit``, unreadable or not UTF-8."""
+    name = str(path)
     try:
-        return Path(path).read_text(encoding="utf-8")
+        status = os.stat(path)
     except FileNotFoundError:
-        raise ConfigError("no such file", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read the file ({exc})", file=str(path)) from None
+        raise ConfigError("no such file", file=name) from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL in the path
+        raise ConfigError(f"cannot read the file ({getattr(exc, 'strerror', None) or exc})", file=name) from None
+    _check_readable(status, limit, name)
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
+    try:
+        fd = os.open(path, flags)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the file ({exc.strerror})", file=name) from None
+    try:
+        _check_readable(os.fstat(fd), limit, name)  # the file opened is the one checked
+        data = _read_at_most(fd, limit + 1)
+    except OSError as exc:
+        raise ConfigError(f"cannot read the file ({exc.strerror})", file=name) from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise ConfigError(f"is larger than {_size(limit)}, the most levtune reads from such a file", file=name)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise ConfigError(f"is not UTF-8 text (byte 0x{data[exc.start]:02x} on line {line}); save it as "
+                          "UTF-8", file=name) from None
+    text = text.removeprefix(UTF8_BOM)
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    return text
+
+
+def _check_readable(status: os.stat_result, limit: int, name: str) -> None:
+    if stat.S_ISDIR(status.st_mode):
+        raise ConfigError("is a directory; give the path of a file", file=name)
+    if not stat.S_ISREG(status.st_mode):
+        kind = ("a named pipe (FIFO)" if stat.S_ISFIFO(status.st_mode) else
+                "a device" if stat.S_ISCHR(status.st_mode) or stat.S_ISBLK(status.st_mode) else
+                "a socket" if stat.S_ISSOCK(status.st_mode) else "not a regular file")
+        raise ConfigError(f"is {kind}, not a regular file; levtune reads its input from a regular file",
+                          file=name)
+    if status.st_size > limit:
+        raise ConfigError(f"is larger than {_size(limit)} ({status.st_size} bytes), the most levtune "
+                          "reads from such a file", file=name)
+
+
+def _read_at_most(fd: int, size: int) -> bytes:
+    chunks: list[bytes] = []
+    left = size
+    while left > 0:
+        chunk = os.read(fd, min(left, 1 << 20))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
 
 
 STDOUT = "-"

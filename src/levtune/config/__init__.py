@@ -11,7 +11,8 @@ firmware, requirements); everything is importable from here.
 from __future__ import annotations
 
 import difflib
-import math
+import re
+import sys
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -28,7 +29,7 @@ from levtune.config.actuator import (
     Linearized,
     Magnet,
 )
-from levtune.config.fields import SI, Positive, Quantity, Section, _model_of
+from levtune.config.fields import SI, KeyedValueError, Positive, Quantity, Section, _model_of, shown
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
 from levtune.config.requirements import Requirements
@@ -105,25 +106,78 @@ def required(value: _T | None, key: str) -> _T:
 
 
 def load_config(path: str | Path) -> Config:
-    """Read, parse and validate a TOML config; every user mistake raises ConfigError."""
-    from levtune.files import read_text
+    """Read, parse and validate a TOML config; every user mistake raises ConfigError (a regular
+    file of at most files.CONFIG_SIZE_LIMIT bytes, see files.read_text)."""
+    from levtune.files import CONFIG_SIZE_LIMIT, read_text
 
-    return parse_config(read_text(path), file=str(path))
+    return parse_config(read_text(path, limit=CONFIG_SIZE_LIMIT), file=str(path))
+
+
+MAX_KEY_PARTS = 32
+"""A dotted key or table header has at most this many parts (levtune's keys have 3): tomllib
+takes time quadratic in it (a 100 000-part [a.a.a...] header ran for minutes)."""
+
+_KEY_PART = r"""(?:(?<![\w-])[\w-]++|"[^"\\\n]*+"|'[^'\n]*+')"""
+_LONG_KEY = re.compile(rf"{_KEY_PART}(?:[ \t]*+\.[ \t]*+{_KEY_PART}){{{MAX_KEY_PARTS}}}")
+_LONG_INTEGER = re.compile(r"(?<![\w.])[+-]?\d(?:_?\d){4000,}")
 
 
 def parse_config(text: str, *, file: str = "<config>") -> Config:
-    """Parse TOML text into a validated Config (see load_config)."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"TOML syntax error: {exc}", file=file) from None
+    """Parse TOML text into a validated Config (see load_config). A leading byte-order mark is
+    dropped; a text over files.CONFIG_SIZE_LIMIT, an integer of more digits than Python converts,
+    nesting deeper than the parser's stack and keys of more than MAX_KEY_PARTS parts are
+    ConfigErrors naming the file (and the line where it is known), never another exception."""
+    from levtune.files import CONFIG_SIZE_LIMIT, UTF8_BOM
+
+    text = text.removeprefix(UTF8_BOM)
+    if len(text) > CONFIG_SIZE_LIMIT or len(text) * 4 > CONFIG_SIZE_LIMIT and (
+            len(text.encode("utf-8", "surrogatepass")) > CONFIG_SIZE_LIMIT):
+        raise ConfigError(f"is larger than {CONFIG_SIZE_LIMIT >> 20} MiB, the most levtune reads "
+                          "from a config", file=file)
+    data = _toml(text, file)
     try:
         config = Config.model_validate(data)
     except ValidationError as exc:
         raise _translate(exc, file) from None
+    except RecursionError:
+        raise ConfigError("values are nested too deeply to be checked; levtune's values are "
+                          "numbers, strings and short arrays", file=file) from None
     for key, message in consistency_problems(config):
         raise ConfigError(message, file=file, key=key)
     return config
+
+
+def _line(text: str, match: re.Match[str] | None) -> str:
+    return f" (line {text.count(chr(10), 0, match.start()) + 1})" if match is not None else ""
+
+
+def _toml(text: str, file: str) -> dict[str, Any]:
+    """``tomllib.loads(text)``; every failure of it a ConfigError naming the file."""
+    long_key = _LONG_KEY.search(text)
+    if long_key is not None:
+        raise ConfigError(f"a dotted key or table header of more than {MAX_KEY_PARTS} parts"
+                          f"{_line(text, long_key)}; levtune's keys are at most 3 deep, e.g. "
+                          "[actuator.coil]", file=file)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        message = str(exc)
+        if len(message) > 200:
+            message = message[:200] + "..."
+        raise ConfigError(f"TOML syntax error: {message}", file=file) from None
+    except ValueError as exc:  # an integer of more digits than int() converts
+        limit = sys.get_int_max_str_digits()
+        if "integer string conversion" not in str(exc):
+            raise ConfigError(f"TOML value error: {shown(str(exc))}", file=file) from None
+        where = _line(text, _LONG_INTEGER.search(text))
+        raise ConfigError(f"an integer of more than {limit} digits{where}; write such a number as "
+                          "a float (e.g. 1e4300) or, better, the value itself", file=file) from None
+    except RecursionError:
+        raise ConfigError("arrays or inline tables nested too deeply for the TOML parser (about 1000 "
+                          "levels); levtune's values nest at most 2 deep, e.g. points = [[1e-3, "
+                          "0.05], ...]", file=file) from None
+    except MemoryError:
+        raise ConfigError("too large or too deeply nested to parse", file=file) from None
 
 
 def consistency_problems(config: Config):
@@ -253,35 +307,52 @@ def _translate(exc: ValidationError, file: str) -> ConfigError:
     errors.sort(key=lambda e: e["type"] != "extra_forbidden")
     first = errors[0]
     loc = tuple(str(part) for part in first["loc"])
-    key = ".".join(loc)
     kind = first["type"]
+    error = first.get("ctx", {}).get("error")
+    if kind == "value_error" and isinstance(error, KeyedValueError):
+        loc += tuple(error.key.split("."))  # a section's check that knows the key at fault
+    key = ".".join(_shown_key(part) for part in loc)
     if kind == "extra_forbidden":
         known = _field_names(Config, loc[:-1])
-        close = difflib.get_close_matches(loc[-1], known, n=1)
+        close = difflib.get_close_matches(loc[-1][:100], known, n=1)
         hint = f"; did you mean {close[0]!r}?" if close else ""
         message = f"unknown key{hint} Valid keys here: {', '.join(known)}"
     elif kind == "missing":
         message = "required key is missing"
+    elif kind == "bool_for_number":
+        message = f"{_leaf(loc)} = {shown(first.get('input'))}: {first['msg']}"
     elif kind == "literal_error":
         msg = first["msg"]
-        message = f"invalid value {first.get('input')!r}; {msg[:1].lower()}{msg[1:]}"
+        message = f"invalid value {shown(first.get('input'))}; {msg[:1].lower()}{msg[1:]}"
     else:
         message = first["msg"]
         if message.startswith("Value error, "):
             message = message[len("Value error, "):]
         value = first.get("input")
         if not isinstance(value, dict) and kind != "value_error":
-            message = f"invalid value {_show(value)}: {message}"
+            message = f"invalid value {shown(value)}: {message}"
     more = len(errors) - 1
     if more:
         message += f" (and {more} more problem{'s' if more > 1 else ''})"
     return ConfigError(message, file=file, key=key)
 
 
-def _show(value: Any) -> str:
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    return repr(value)
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]{1,80}")
+
+
+def _shown_key(part: str) -> str:
+    """A part of a dotted key as a message shows it: bare, else quoted and cut (TOML allows any
+    quoted key: 1 MB of it, or a newline, would not make one line)."""
+    return part if _BARE_KEY.fullmatch(part) else shown(part, 40)
+
+
+def _leaf(loc: tuple[str, ...]) -> str:
+    """The key as written in its table: ``turns``, or ``gammas[0]`` for an array element."""
+    indexes = ""
+    while loc and loc[-1].isdigit():
+        indexes = f"[{loc[-1]}]{indexes}"
+        loc = loc[:-1]
+    return (_shown_key(loc[-1]) if loc else "") + indexes
 
 
 def _field_names(model: type[BaseModel], loc: tuple[str, ...]) -> list[str]:

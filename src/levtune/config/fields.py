@@ -1,6 +1,9 @@
 """Field types of the config: SI floats that also accept unit strings, and the section base.
 
 pint is imported only when a value actually is a string with a unit (it costs ~0.2 s).
+Every numeric field refuses a TOML boolean (pydantic would read ``true`` as 1): the check lives
+in the field factories here (``SI``, ``Number``, ``Integer``), so a field defined with them
+cannot forget it.
 """
 
 from __future__ import annotations
@@ -10,10 +13,63 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 from pydantic.fields import FieldInfo
+from pydantic_core import PydanticCustomError
+
+SHOWN = 80
+"""At most this many characters of a value are echoed in a message."""
+
+MAX_QUANTITY_LENGTH = 64
+"""A string longer than this is no number with a unit (as units.MAX_LENGTH; used by the angle
+and decibel fields, which do not go through units.to_si)."""
+
+
+def shown(value: Any, limit: int = SHOWN) -> str:
+    """``value`` as a message echoes it: TOML spelling for booleans and non-finite floats,
+    cut to about ``limit`` characters (with the full length said) so a 1 MB value is not echoed."""
+    import math
+    import reprlib
+
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, int):
+        try:
+            text = repr(value)
+        except ValueError:  # more digits than Python converts (sys.get_int_max_str_digits)
+            return f"an integer of {value.bit_length()} bits"
+        return text if len(text) <= limit else f"{text[:limit - 20]}... ({len(text)} digits)"
+    if isinstance(value, str):
+        text = repr(value)
+        return text if len(text) <= limit else f"{repr(value[:limit - 25])[:-1]}...' ({len(value)} characters)"
+    brief = reprlib.Repr()
+    brief.maxlevel, brief.maxstring, brief.maxother = 3, limit // 2, limit // 2
+    try:
+        text = brief.repr(value)
+    except (ValueError, RecursionError):
+        return f"a {type(value).__name__}"
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+class KeyedValueError(ValueError):
+    """A section check's error about one key of the section: the message then names
+    ``section.key`` (e.g. actuator.inductance.q1) rather than the section."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(message)
+        self.key = key
+
+
+def refuse_bool(value: Any) -> Any:
+    """A TOML boolean is no number: refuse it before pydantic reads ``true`` as 1."""
+    if isinstance(value, bool):
+        raise PydanticCustomError("bool_for_number", "a boolean, expected a number")
+    return value
 
 
 def _unit_parser(unit: str) -> Callable[[Any], Any]:
     def parse(value: Any) -> Any:
+        refuse_bool(value)
         if isinstance(value, str):
             from levtune.config.units import to_si
 
@@ -40,6 +96,21 @@ def Quantity(unit: str, **constraints: Any) -> Any:
     ``pydantic.create_model`` and the like; in an annotation write the Annotated form, which
     type checkers understand)."""
     return Annotated[float, SI(unit, **constraints)]
+
+
+def Number(**constraints: Any) -> FieldInfo:
+    """The metadata of a plain float field (no unit): finite, never a boolean
+    (``max_peak_sensitivity: Annotated[float | None, Number(gt=0)] = None``)."""
+    info = Field(allow_inf_nan=False, **constraints)
+    info.metadata.insert(0, BeforeValidator(refuse_bool))
+    return info
+
+
+def Integer(**constraints: Any) -> FieldInfo:
+    """The metadata of an int field: strict (no boolean, no string, no float)."""
+    info = Field(strict=True, **constraints)
+    info.metadata.insert(0, BeforeValidator(refuse_bool))
+    return info
 
 
 def _min_below_max(unit: str) -> AfterValidator:

@@ -8,8 +8,12 @@ from pydantic import Field, field_validator, model_validator
 
 from levtune.config.fields import (
     SI,
+    Integer,
+    KeyedValueError,
+    Number,
     Positive,
     Section,
+    shown,
 )
 
 
@@ -21,8 +25,8 @@ class GapSensor(Section):
     counts_per_metre: Annotated[float, SI("1/m")] | None = Field(
         None, description="sensitivity in ADC counts per metre [1/m]; alternative to gain")
     offset: Annotated[float, SI("V")] | None = Field(None, description="output at zero gap [V]")
-    offset_counts: float | None = Field(None, allow_inf_nan=False,
-                                        description="output at zero gap in ADC counts [-]")
+    offset_counts: Annotated[float, Number()] | None = Field(
+        None, description="output at zero gap in ADC counts [-]")
 
     @model_validator(mode="after")
     def _one_each(self) -> "GapSensor":
@@ -48,8 +52,8 @@ class CurrentSensor(Section):
     counts_per_ampere: Annotated[float, SI("1/A")] | None = Field(
         None, description="sensitivity in ADC counts per ampere [1/A]; alternative to sensitivity")
     offset: Annotated[float, SI("V")] | None = Field(None, description="output at 0 A [V], e.g. V_ref/2")
-    offset_counts: float | None = Field(None, allow_inf_nan=False,
-                                        description="output at 0 A in ADC counts [-]")
+    offset_counts: Annotated[float, Number()] | None = Field(
+        None, description="output at 0 A in ADC counts [-]")
 
     @model_validator(mode="after")
     def _one_each(self) -> "CurrentSensor":
@@ -70,9 +74,9 @@ class CurrentSensor(Section):
 def _sensor_check(sensor: GapSensor | CurrentSensor, volts: str, counts: str) -> None:
     if (getattr(sensor, volts) is None) == (getattr(sensor, counts) is None):
         raise ValueError(f"give exactly one of {volts} (volts) or {counts} (ADC counts)")
-    scale = getattr(sensor, volts) if getattr(sensor, volts) is not None else getattr(sensor, counts)
-    if scale == 0:
-        raise ValueError("the sensor sensitivity must not be 0")
+    given = volts if getattr(sensor, volts) is not None else counts
+    if getattr(sensor, given) == 0:
+        raise KeyedValueError(given, "the sensor sensitivity must not be 0")
     if sensor.offset is not None and sensor.offset_counts is not None:
         raise ValueError("give at most one of offset (volts) or offset_counts")
 
@@ -94,7 +98,7 @@ class Sensors(Section):
     """[sensors]: ADC and sensor scaling; the exported header then converts ADC counts to metres
     and amperes (value = counts * scale + offset), so firmware never hand-copies a scale factor."""
 
-    adc_bits: int = Field(description="ADC resolution [bit]", ge=1, le=32)
+    adc_bits: Annotated[int, Integer(ge=1, le=32)] = Field(description="ADC resolution [bit]")
     adc_reference: Annotated[float, SI("V", **Positive)] | None = Field(
         None, description="ADC reference voltage [V], 1 LSB = adc_reference / 2^adc_bits; needed "
         "when a sensor is given in volts")
@@ -108,7 +112,8 @@ class Sensors(Section):
             for s, v in ((self.gap, "gain"), (self.current, "sensitivity"))
         )
         if uses_volts and self.adc_reference is None:
-            raise ValueError("a sensor given in volts needs adc_reference (the ADC reference voltage)")
+            raise KeyedValueError("adc_reference", "a sensor given in volts needs adc_reference (the ADC "
+                                  "reference voltage)")
         if self.gap is None and self.current is None:
             raise ValueError("give [sensors.gap] and/or [sensors.current]")
         return self
@@ -136,7 +141,7 @@ class Export(Section):
         import re
 
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,23}", value):
-            raise ValueError(f"prefix {value!r} is not a C identifier prefix: a letter, then letters, "
+            raise ValueError(f"prefix {shown(value)} is not a C identifier prefix: a letter, then letters, "
                              "digits or '_', at most 24 characters (e.g. 'levtune_')")
         return value
 

@@ -8,9 +8,13 @@ from typing import Annotated, Any, Literal
 from pydantic import BeforeValidator, Field
 
 from levtune.config.fields import (
+    MAX_QUANTITY_LENGTH,
     SI,
+    Number,
     Positive,
     Section,
+    refuse_bool,
+    shown,
 )
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -21,25 +25,31 @@ _ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0,
 def _parse_angle(value: Any) -> Any:
     """Degrees: a number, or a string "30 deg" / "30°" / "0.5 rad" (a bare number means deg).
     Not via pint, which treats an angle as dimensionless and would read "30" as 30 rad."""
-    if not isinstance(value, str):
+    if not isinstance(refuse_bool(value), str):
         return value
     import re
+
+    if len(value) > MAX_QUANTITY_LENGTH:
+        raise ValueError(f"cannot read {shown(value)} as an angle; write degrees: 30 or \"30 deg\"")
 
     match = re.fullmatch(rf"\s*({_NUMBER})\s*([a-z°]*)\s*", value)
     if match is not None and (match.group(2) == "" or match.group(2) in _ANGLE_UNITS):
         return float(match.group(1)) * _ANGLE_UNITS.get(match.group(2), 1.0)
-    raise ValueError(f"cannot read {value!r} as an angle; write degrees: 30 or \"30 deg\" (or \"0.5 rad\")")
+    raise ValueError(f"cannot read {shown(value)} as an angle; write degrees: 30 or \"30 deg\" (or \"0.5 rad\")")
 
 
 def _parse_decibel(value: Any) -> Any:
     """Decibels: a number, or a string "6 dB" (pint cannot convert logarithmic units)."""
-    if not isinstance(value, str):
+    if not isinstance(refuse_bool(value), str):
         return value
     import re
 
+    if len(value) > MAX_QUANTITY_LENGTH:
+        raise ValueError(f"cannot read {shown(value)} as a gain margin; write decibels: 6 or \"6 dB\"")
+
     match = re.fullmatch(rf"\s*({_NUMBER})\s*(dB)?\s*", value)
     if match is None:
-        raise ValueError(f"cannot read {value!r} as a gain margin; write decibels: 6 or \"6 dB\"")
+        raise ValueError(f"cannot read {shown(value)} as a gain margin; write decibels: 6 or \"6 dB\"")
     return float(match.group(1))
 
 
@@ -62,13 +72,13 @@ class Requirements(Section):
     min_gain_margin_upper: Decibel = Field(
         6.0, description="gain increase that destabilises (positive) [dB]")
     min_delay_margin: Annotated[float, SI("s", ge=0)] | None = Field(None, description="extra loop delay tolerated [s]")
-    max_peak_sensitivity: float | None = Field(None, gt=0, allow_inf_nan=False,
-                                               description="Ms = max |1/(1 + L)| [-]")
+    max_peak_sensitivity: Annotated[float, Number(gt=0)] | None = Field(
+        None, description="Ms = max |1/(1 + L)| [-]")
     max_iso14839_zone: Literal["A", "B", "C", "D"] = Field(
         "A", description="ISO 14839-3 sensitivity zone (A: Ms < 3, B: < 4, C: < 5)")
-    min_damping: float | None = Field(None, ge=-1, le=1, allow_inf_nan=False, description=(
+    min_damping: Annotated[float, Number(ge=-1, le=1)] | None = Field(None, description=(
         "zeta of the least-damped closed-loop pole pair [-] (never the target oscillator's)"))
-    min_bandwidth_separation: float | None = Field(None, gt=0, allow_inf_nan=False, description=(
+    min_bandwidth_separation: Annotated[float, Number(gt=0)] | None = Field(None, description=(
         "current-loop closed-loop bandwidth / gap-loop crossover frequency [-]"))
     step_gap: Annotated[float, SI("m")] | None = Field(None, description=(
         "gap step simulated for the current check [m], signed (+ opens the gap)"))
