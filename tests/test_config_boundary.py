@@ -343,3 +343,17 @@ def test_mutated_configs_load_or_raise_config_error(tmp_path, text):
             assert len(str(exc)) < len(str(path)) + 400, str(exc)[:500]
         else:
             assert isinstance(config, Config)
+
+
+def test_boolean_refusal_keeps_bounds_and_schema():
+    # The refusal runs before the bounds, which still apply and still show in the JSON Schema.
+    from levtune.config import json_schema, parse_config
+    from levtune.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="sensors.adc_bits: invalid value 0: Input should be greater"):
+        parse_config(PAPER + SENSORS.replace("adc_bits = 12", "adc_bits = 0"))
+    with pytest.raises(ConfigError, match="max_peak_sensitivity: invalid value -1.0"):
+        parse_config(edit(PAPER, "max_peak_sensitivity = 3.1", "max_peak_sensitivity = -1.0"))
+    defs = json_schema()["$defs"]
+    assert defs["Sensors"]["properties"]["adc_bits"]["maximum"] == 32
+    assert defs["Requirements"]["properties"]["max_peak_sensitivity"]["anyOf"][0]["exclusiveMinimum"] == 0

@@ -102,14 +102,14 @@ def Number(**constraints: Any) -> FieldInfo:
     """The metadata of a plain float field (no unit): finite, never a boolean
     (``max_peak_sensitivity: Annotated[float | None, Number(gt=0)] = None``)."""
     info = Field(allow_inf_nan=False, **constraints)
-    info.metadata.insert(0, BeforeValidator(refuse_bool))
+    info.metadata.append(BeforeValidator(refuse_bool))  # last: it runs first, the JSON schema keeps the bounds
     return info
 
 
 def Integer(**constraints: Any) -> FieldInfo:
     """The metadata of an int field: strict (no boolean, no string, no float)."""
     info = Field(strict=True, **constraints)
-    info.metadata.insert(0, BeforeValidator(refuse_bool))
+    info.metadata.append(BeforeValidator(refuse_bool))  # last: it runs first, the JSON schema keeps the bounds
     return info
 
 
