@@ -45,7 +45,7 @@ CASES = [
     ("coefficients-and-points", PD, [("q1 = 0.0008391", "q1 = 0.0008391\npoints = [[1e-3, 0.05]]")],
      "actuator.inductance", ["not both"]),
     ("incomplete-coefficients", PD, [("q1 = 0.0008391                    # m\n", "")],
-     "actuator.inductance", ["missing q1"]),
+     "actuator.inductance.q1", ["missing q1"]),
     ("non-positive-L-in-range", PD, [("p1 = 0.0151 ", "p1 = -0.02  ")], "actuator.inductance",
      ["must be positive", "gap_range"]),
     ("pole-in-range", PD, [("q1 = 0.0008391 ", "q1 = -0.002    ")], "actuator.inductance", ["pole"]),
@@ -97,7 +97,7 @@ CASES = [
     ("c-core-magnet-without-thickness", PD, [
         ('model = "inductance-profile"', 'model = "c-core"'),
         (PROFILE, "[actuator.c_core]\npole_area = 1.2e-3\ncore_length = 0.25\ncore_permeability = 2000\n"
-                  "coercivity = 9e5\n")], "actuator.c_core", ["magnet_thickness"]),
+                  "coercivity = 9e5\n")], "actuator.c_core.magnet_thickness", ["magnet_thickness"]),
     ("c-core-without-turns", PD, [
         ('model = "inductance-profile"', 'model = "c-core"'),
         (PROFILE, "[actuator.c_core]\npole_area = 1.2e-3\ncore_length = 0.25\ncore_permeability = 2000\n"),

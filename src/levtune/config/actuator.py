@@ -10,6 +10,7 @@ from levtune.config.fields import (
     SI,
     Current,
     CurrentRange,
+    KeyedValueError,
     Length,
     LengthRange,
     Positive,
@@ -81,8 +82,9 @@ class Inductance(Section):
         if self.points is not None and given:
             raise ValueError("give either p1, p2, q1 or points, not both")
         if self.points is None and len(given) != 3:
-            missing = ", ".join(n for n in ("p1", "p2", "q1") if n not in given)
-            raise ValueError(f"give p1, p2 and q1 (missing {missing}) or measured points = [[gap, L], ...]")
+            missing = [n for n in ("p1", "p2", "q1") if n not in given]
+            message = f"give p1, p2 and q1 (missing {', '.join(missing)}) or measured points = [[gap, L], ...]"
+            raise KeyedValueError(missing[0], message) if given else ValueError(message)
         return self
 
 
@@ -109,9 +111,10 @@ class CCore(Section):
             raise ValueError("give either coercivity or magnet_current for the magnet, not both")
         has_source = self.coercivity is not None or self.magnet_current is not None
         if has_source and self.magnet_thickness == 0:
-            raise ValueError("a magnet needs its thickness: give magnet_thickness (l_m > 0)")
+            raise KeyedValueError("magnet_thickness", "a magnet needs its thickness: give magnet_thickness (l_m > 0)")
         if self.magnet_thickness > 0 and not has_source:
-            raise ValueError("magnet_thickness > 0 needs the magnet's coercivity (H_c) or magnet_current (i_m)")
+            raise KeyedValueError("coercivity", "magnet_thickness > 0 needs the magnet's coercivity (H_c) or "
+                                  "magnet_current (i_m)")
         return self
 
 

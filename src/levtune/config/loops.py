@@ -15,7 +15,6 @@ from levtune.config.fields import (
     Time,
 )
 
-
 MIN_SAMPLE_TIME = 1e-7
 """Shortest sample period levtune analyses [s]: a 10 MHz control loop."""
 MAX_SAMPLE_TIME = 1.0
