@@ -1,0 +1,205 @@
+"""Fuzzing levtune's entry points with mutated bundled configs (issue 13).
+
+A mutation changes one value of a bundled config (or deletes it, adds an unknown key, nests it,
+or damages the TOML text itself), and a command runs on the result in-process. The contract:
+exit 0, or exit 2 with one line on stderr naming the file and the key; never a traceback or an
+internal error; no output file left after a failure; and within a watchdog's time. A value that
+is never valid for a number (a boolean, a decimal comma, arithmetic, a bare unit, a table...)
+must be refused.
+
+``python tests/fuzz.py --runs 5000 --seed N`` runs N mutations outside pytest and prints the
+counts of each outcome, for a fuzz run that no one tuned.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+import signal
+import sys
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
+WATCHDOG_S = 60
+
+NEVER_A_NUMBER = [
+    True, False, "30,0 V", "3,5", "mm", "9**9**9", "2**2**2**2**2**2 kg", "1/0", "(1 s", "10**400 s",
+    "", "   ", "\x00", "1 mm\x00", "1..5 mm", "1 mm 2", "'1 mm'", "1 mm)", [1, 2], {"a": 1},
+    "x" * 100_000,
+]
+EXTREME = [0, -0.0, -1, 1, 2**63 - 1, -(2**63), 10**30, 1e308, -1e308, 5e-324, 1e-308, 1e-12, 1e40,
+           0.5, 2.0, 1e3, 1e-6, 7]
+UNIT_STRINGS = ["389 uH", "1.1 mm", "0.87 T", "10 kHz", "50 us", "1e-3 s", "400 mm^2", "0.5 mm/(A*s)",
+                "5300 g", "-1 mm", "1e308 m", "1 kV", "3 A", "1 s", "2 ms", "1 m/s", "1 Hz"]
+TEXT_DAMAGE = ["\ufeff", "[[", "= 1", "a = ", "[actuator]\n", "\x00", "x = 1\nx = 2\n", "[" * 2000,
+               "a = " + "[" * 2000 + "]" * 2000, "a = " + "9" * 5000]
+COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/design.toml"),
+            ("export-header", "--output", "{out}/x.h"), ("export-header", "--target", "stm32", "--output", "-"),
+            ("check",), ("sweep-kc", "--points", "3")]
+
+
+@dataclass(frozen=True)
+class Case:
+    config: Path
+    path: tuple[str, ...]
+    kind: str
+    value: object
+    command: tuple[str, ...]
+
+    @property
+    def must_refuse(self) -> bool:
+        return self.kind == "never-a-number"
+
+
+@dataclass(frozen=True)
+class Outcome:
+    code: int | None
+    stderr: str
+    problem: str  # "" when the contract holds
+
+
+def leaves(data, prefix=()):
+    """Every (path, value) of the TOML data's scalar and array leaves."""
+    for key, value in data.items():
+        if isinstance(value, dict):
+            yield from leaves(value, (*prefix, key))
+        else:
+            yield (*prefix, key), value
+
+
+def make_case(rng: random.Random) -> Case:
+    config = rng.choice(CONFIGS)
+    data = tomllib.loads(config.read_text(encoding="utf-8"))
+    items = list(leaves(data))
+    path, value = rng.choice(items)
+    numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+    kinds = ["delete", "extreme", "unit", "unknown-key", "text"] + (["never-a-number"] * 3 if numeric else [])
+    kind = rng.choice(kinds)
+    new = {"delete": None, "extreme": rng.choice(EXTREME), "unit": rng.choice(UNIT_STRINGS),
+           "never-a-number": rng.choice(NEVER_A_NUMBER), "unknown-key": rng.choice(EXTREME),
+           "text": rng.choice(TEXT_DAMAGE)}[kind]
+    return Case(config, path, kind, new, rng.choice(COMMANDS))
+
+
+def config_text(case: Case) -> str:
+    """The mutated config as TOML text."""
+    import tomli_w
+
+    text = case.config.read_text(encoding="utf-8")
+    if case.kind == "text":
+        lines = text.splitlines(keepends=True)
+        where = hash(case.path) % len(lines)
+        return "".join(lines[:where]) + str(case.value) + "".join(lines[where:])
+    data = tomllib.loads(text)
+    node = data
+    for key in case.path[:-1]:
+        node = node[key]
+    if case.kind == "delete":
+        del node[case.path[-1]]
+    elif case.kind == "unknown-key":
+        node[case.path[-1] + "_x"] = case.value
+    else:
+        node[case.path[-1]] = case.value
+    return tomli_w.dumps(data)
+
+
+class Hang(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def watchdog(seconds: float):
+    """Raise Hang in the main thread after ``seconds`` (a bound, not a timed assertion)."""
+    def alarm(signum, frame):
+        raise Hang(f"no answer after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def run_case(case: Case, folder: Path) -> Outcome:
+    """Run ``case`` in ``folder`` (empty) and judge it against the contract."""
+    from click.testing import CliRunner
+
+    from levtune import cli
+
+    config = folder / "config.toml"
+    out = folder / "out"
+    out.mkdir()
+    try:
+        config.write_text(config_text(case), encoding="utf-8")
+    except (TypeError, ValueError) as exc:  # tomli_w cannot write it: nothing to test
+        return Outcome(None, str(exc), "")
+    args = [a.format(out=out) for a in case.command]
+    argv = [args[0], str(config), *args[1:]]
+    try:
+        with watchdog(WATCHDOG_S), CliRunner().isolation() as (out_stream, err, _):
+            code = cli.run(argv)
+            sys.stdout.flush(), sys.stderr.flush()
+            stdout = out_stream.getvalue().decode(errors="replace")
+            stderr = err.getvalue().decode(errors="replace")
+    except Hang as exc:
+        return Outcome(None, str(exc), "hang")
+    if "internal error:" in stderr or "Traceback" in stderr:
+        return Outcome(code, stderr, "traceback")
+    if code not in (0, 1, 2):
+        return Outcome(code, stderr, f"exit code {code}")
+    if code == 2:
+        if args[0] == "check":  # a checker's finding: "FILE:LINE: KEY: error: MESSAGE" on stdout
+            errors = [line for line in stdout.splitlines() if ": error: " in line]
+            named = len(errors) == 1 and errors[0].startswith(f"{config}:")
+        else:
+            errors = [line for line in stderr.strip().splitlines() if line.startswith("error:")]
+            named = len(errors) == 1 and errors[0].startswith(f"error: {config}")
+        if not named:
+            return Outcome(code, stdout + stderr, "message")
+        if any(out.iterdir()):
+            return Outcome(code, stderr, "partial file")
+    if code == 0 and case.must_refuse:
+        return Outcome(code, stderr, "accepted invalid")
+    return Outcome(code, stderr, "")
+
+
+def main(argv: list[str]) -> None:
+    import argparse
+    import collections
+    import tempfile
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=500)
+    parser.add_argument("--seed", type=int, default=None)
+    opts = parser.parse_args(argv)
+    seed = opts.seed if opts.seed is not None else random.SystemRandom().randrange(2**32)
+    rng = random.Random(seed)
+    counts: collections.Counter[str] = collections.Counter()
+    examples: dict[str, Case] = {}
+    for _ in range(opts.runs):
+        case = make_case(rng)
+        with tempfile.TemporaryDirectory() as folder:
+            outcome = run_case(case, Path(folder))
+        label = outcome.problem or ("skipped" if outcome.code is None else f"exit {outcome.code}")
+        counts[label] += 1
+        examples.setdefault(label, case)
+    print(f"seed {seed}, {opts.runs} runs:")
+    for label in ("exit 0", "exit 1", "exit 2", "skipped", "traceback", "hang", "message",
+                  "partial file", "accepted invalid"):
+        print(f"  {label:17s} {counts.get(label, 0)}")
+    for label, case in examples.items():
+        if label not in ("exit 0", "exit 1", "exit 2", "skipped"):
+            shown = repr(case.value)
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
+            print(f"  e.g. {label}: {case.config.name} {'.'.join(case.path)} {case.kind} {shown} "
+                  f"{' '.join(case.command)}")
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(ROOT / "src"))
+    main(sys.argv[1:])

@@ -1,0 +1,39 @@
+"""The bad-input contract under fuzzing (issue 13): mutated bundled configs through every
+command, in-process (tests/fuzz.py). A few hundred examples in CI; LEVTUNE_FUZZ_EXAMPLES=N runs N
+per command (e.g. 5000 for a long run), and ``python tests/fuzz.py --runs N`` counts outcomes
+with a fresh seed."""
+
+from __future__ import annotations
+
+import os
+import random
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import fuzz
+
+EXAMPLES = int(os.environ.get("LEVTUNE_FUZZ_EXAMPLES", "30"))
+
+
+@pytest.mark.parametrize("command", fuzz.COMMANDS, ids=lambda c: " ".join(c).replace("{out}/", ""))
+@settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1))
+def test_mutated_configs_keep_the_contract(command, seed, tmp_path_factory):
+    case = fuzz.make_case(random.Random(seed))
+    case = fuzz.Case(case.config, case.path, case.kind, case.value, command)
+    outcome = fuzz.run_case(case, tmp_path_factory.mktemp("fuzz"))
+    assert not outcome.problem, (outcome.problem, case, outcome.stderr[-2000:])
+
+
+@pytest.mark.parametrize("value", fuzz.NEVER_A_NUMBER, ids=repr)
+def test_never_a_number_is_refused_for_every_numeric_key_kind(value, tmp_path):
+    # one numeric key of each section kind, each with every never-a-number value
+    for config, path in [(fuzz.CONFIGS[-1], ("drive", "dc_link")), (fuzz.CONFIGS[-1], ("actuator", "coil", "turns")),
+                         (fuzz.CONFIGS[0], ("dob", "tau")), (fuzz.CONFIGS[-1], ("gap_loop", "kc"))]:
+        case = fuzz.Case(config, path, "never-a-number", value, ("design",))
+        folder = tmp_path / "-".join(path)
+        folder.mkdir()
+        outcome = fuzz.run_case(case, folder)
+        assert outcome.code == 2 and not outcome.problem, (path, value, outcome)
