@@ -50,7 +50,8 @@ CURRENT_T = "sample_time = 50e-6               # s (Table 2)"
 
 
 @pytest.mark.parametrize("old, new, key, words", [
-    (GAP_T, "sample_time = 1e308", "gap_loop.sample_time", ["less than or equal to 1"]),
+    (GAP_T, "sample_time = 1e308", "gap_loop.sample_time", ["magnitudes levtune computes with"]),
+    (GAP_T, "sample_time = 2.5", "gap_loop.sample_time", ["less than or equal to 1"]),
     (GAP_T, "sample_time = 1e40", "gap_loop.sample_time", []),
     (GAP_T, "sample_time = 9223372036854775807", "gap_loop.sample_time", []),
     (CURRENT_T, "sample_time = 1e-12", "current_loop.sample_time", ["greater than or equal to"]),
@@ -68,8 +69,8 @@ CURRENT_TAU = "tau = 0.01                        # s, tau_c (Table 4.3)"
 
 
 @pytest.mark.parametrize("section, value, key", [
-    (DOB_TAU, "tau = 1e-308", "dob.tau"),
-    (OBSERVER_TAU, "tau = 1e300", "observer.tau"),
+    (DOB_TAU, "tau = 1e-9", "dob.tau"),
+    (OBSERVER_TAU, "tau = 1e3", "observer.tau"),
 ])
 def test_time_constants_far_from_the_sample_time_are_refused(tmp_path, section, value, key):
     line = _refused(tmp_path, _edit(OBSERVER_DOB, section, value), key, "sample periods", "choose")
@@ -154,3 +155,34 @@ def test_an_unexpected_exception_is_one_line_and_exit_2(monkeypatch, tmp_path):
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"internal error: {PAPER_CONFIG}: RuntimeError: boom second line")
     assert "report it" in lines[0] and "Traceback" not in stderr
+
+
+@pytest.mark.parametrize("old, new, refused", [
+    ("mass = 5.3 ", "mass = 1e308 ", True), ("mass = 5.3 ", "mass = 1e-16 ", True),
+    ("mass = 5.3 ", 'mass = "1e20 kg" ', True), ("bias_current = 0.0 ", "bias_current = 1e-200 ", False),
+])
+def test_magnitudes_beyond_float64_arithmetic_are_refused(tmp_path, old, new, refused):
+    # a positive quantity divides: its magnitude is bounded both ways; a signed one only above
+    from levtune.config import ConfigError, parse_config
+
+    text = _edit(PAPER, old, new)
+    if refused:
+        with pytest.raises(ConfigError, match="magnitudes levtune computes with") as err:
+            parse_config(text)
+        assert err.value.key == "actuator.mass"
+    else:
+        assert parse_config(text).actuator.bias_current == 1e-200
+
+
+def test_what_float64_cannot_carry_is_a_config_error_naming_the_loop(monkeypatch):
+    from levtune.config import ConfigError, load_config
+    from levtune.loop import analysis
+    from levtune.pipeline import run
+
+    def overflowing(model):
+        raise np.linalg.LinAlgError("Array must not contain infs or NaNs")
+
+    monkeypatch.setattr(run, "analyse", overflowing)
+    with pytest.raises(ConfigError, match="cannot be analysed in float64") as err:
+        run.design(load_config(PAPER_CONFIG))
+    assert err.value.key == "gap_loop" and analysis.analyse is not overflowing

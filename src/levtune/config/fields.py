@@ -67,14 +67,37 @@ def refuse_bool(value: Any) -> Any:
     return value
 
 
-def _unit_parser(unit: str) -> Callable[[Any], Any]:
+MAGNITUDE = (1e-15, 1e15)
+"""The magnitudes of an SI value (besides 0) levtune computes with: an actuator's quantities lie
+well inside (a 1 nH inductance, a 1 um gap, a 216 MHz clock); beyond, products of them in the
+loop's float64 matrices overflow or vanish."""
+
+
+def check_magnitude(value: Any, unit: str, positive: bool = True) -> Any:
+    """Refuse a number (already in SI) whose magnitude lies above MAGNITUDE, or, for a field
+    that must be positive (a mass, an inductance, a time: they divide), below it. A signed
+    field's tiny value behaves as 0 and passes; 0 passes, for the field's own checks."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        low, high = MAGNITUDE
+        if isinstance(value, float) and value != value or value in (float("inf"), float("-inf")):
+            return value  # NaN and infinities: the field's own "finite number" error
+        magnitude = abs(float(value)) if abs(value) < 1e300 else float("inf")
+        if magnitude > high or (positive and 0 < magnitude < low):
+            raise PydanticCustomError(
+                "magnitude", f"beyond the magnitudes levtune computes with: up to {high:g} "
+                f"{unit or '(no unit)'} in SI" + (f", and at least {low:g} for this positive quantity"
+                                                  if positive else ""))
+    return value
+
+
+def _unit_parser(unit: str, positive: bool) -> Callable[[Any], Any]:
     def parse(value: Any) -> Any:
         refuse_bool(value)
         if isinstance(value, str):
             from levtune.config.units import to_si
 
-            return to_si(value, unit)
-        return value
+            value = to_si(value, unit)
+        return check_magnitude(value, unit, positive)
 
     return parse
 
@@ -87,7 +110,8 @@ def SI(unit: str, **constraints: Any) -> FieldInfo:
     FieldInfo's metadata in order, exactly as ``Annotated[float, BeforeValidator(...),
     Field(...)]`` would (the form this replaces, which needed a call in the annotation)."""
     info = Field(allow_inf_nan=False, json_schema_extra={"unit": unit}, **constraints)
-    info.metadata.insert(0, BeforeValidator(_unit_parser(unit), json_schema_input_type=float | str))
+    positive = constraints.get("gt") == 0 or constraints.get("ge", 0) > 0
+    info.metadata.insert(0, BeforeValidator(_unit_parser(unit, positive), json_schema_input_type=float | str))
     return info
 
 

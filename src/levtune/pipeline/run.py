@@ -31,9 +31,19 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
     (``export-header --force``, every design kind) returns an as-run unstable design with the
     refusal as a warning instead of raising UnstableDesignError.
     """
-    if config.gap_loop is None or config.gap_loop.method != "oscillator-pid":
-        return _cdm_design(config, reference_models=reference_models, allow_unstable=allow_unstable)
-    return _pid_cascade_design(config, reference_models=reference_models, allow_unstable=allow_unstable)
+    run = _pid_cascade_design if config.gap_loop is not None and config.gap_loop.method == "oscillator-pid" \
+        else _cdm_design
+    try:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return run(config, reference_models=reference_models, allow_unstable=allow_unstable)
+    except (np.linalg.LinAlgError, OverflowError, ZeroDivisionError) as exc:
+        # What the config-boundary checks let through but float64 cannot carry: one message
+        # naming the loop whose analysis failed, never a NumPy exception.
+        key = "gap_loop" if config.gap_loop is not None else "zero_power"
+        raise ConfigError(
+            f"the loop cannot be analysed in float64 ({exc}): the actuator's and the controller's "
+            "values together are beyond what its matrices can carry; check their magnitudes and units",
+            key=key) from None
 
 
 def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstable: bool) -> Design:
