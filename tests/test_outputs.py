@@ -400,3 +400,15 @@ def test_written_files_get_the_usual_permissions(tmp_path):
         assert stat.S_IMODE(out.stat().st_mode) == 0o600
     finally:
         os.umask(umask)
+
+
+@pytest.mark.parametrize("command", [("design", "{cfg}", "-o", "{cfg}"), ("sweep-kc", "{cfg}", "--csv", "{cfg}"),
+                                     ("check", "{cfg}", "--output", "{cfg}"),
+                                     ("export-header", "{cfg}", "-o", "{cfg}")])
+def test_an_output_is_never_the_input(tmp_path, command):
+    cfg = tmp_path / "actuator.toml"
+    cfg.write_bytes(PAPER_CONFIG.read_bytes())
+    result = run_cli(*(a.format(cfg=cfg) for a in command))
+    assert result.returncode == 2 and "is the input file this command reads" in result.stderr, result.stderr
+    assert cfg.read_bytes() == PAPER_CONFIG.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["actuator.toml"]

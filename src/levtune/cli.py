@@ -67,7 +67,8 @@ def design(
     from levtune.files import all_or_none, check_outputs
     from levtune.pipeline.run import design as run_design
 
-    output_path, plot_path = check_outputs((output, "--output", "design.toml"), (plot, "--plot", "design.png"))
+    output_path, plot_path = check_outputs((output, "--output", "design.toml"), (plot, "--plot", "design.png"),
+                                           inputs=(config,))
     if plot_path is not None:
         from levtune.report.plots import plot_format
 
@@ -129,7 +130,8 @@ def fit_inductance(
     from levtune.errors import ConfigError
     from levtune.files import check_output_path, read_text
 
-    output_path = None if output is None else check_output_path(output, "--output", example="inductance.toml")
+    output_path = None if output is None else check_output_path(output, "--output", example="inductance.toml",
+                                                                 inputs=(data,))
     text = read_text(data)
     points = fi.read_points(text, file=str(data), gap_unit=gap_unit, inductance_unit=inductance_unit)
     limits = fi.parse_range(gap_range, points.gap_unit, str(data))
@@ -205,7 +207,8 @@ def sweep_kc(
         raise ConfigError("--summary prints only the boundaries; leave out --csv", key="--summary")
     from levtune.files import all_or_none, check_outputs
 
-    csv_path, plot_path = check_outputs((csv, "--csv", "sweep.csv"), (plot, "--plot", "sweep.png"))
+    csv_path, plot_path = check_outputs((csv, "--csv", "sweep.csv"), (plot, "--plot", "sweep.png"),
+                                        inputs=(config,))
     if plot_path is not None:
         from levtune.report.plots import plot_format
 
@@ -315,7 +318,8 @@ def check(
     from levtune.files import check_output_path
 
     extension = {"text": "txt", "github": "txt", "json": "json", "junit": "xml"}[format.value]
-    output_path = None if output is None else check_output_path(output, "--output", example=f"check.{extension}")
+    output_path = None if output is None else check_output_path(output, "--output", example=f"check.{extension}",
+                                                                 inputs=paths)
     reports = checker.check_paths(paths, headers=None if headers is None else checker.headers_dir(headers))
     text = check_output.render(reports, format.value)
     if output_path is not None:
@@ -354,10 +358,10 @@ def export_header(
     cfg = load_config(config)
     example = f"{config.stem}.h"
     if output is not None:
-        path = check_output_path(output, "--output", example=example, stdout=True)
+        path = check_output_path(output, "--output", example=example, stdout=True, inputs=(config,))
     elif cfg.export is not None and cfg.export.file:  # relative to the config's folder, as written
         path = check_output_path(os.path.join(config.parent, cfg.export.file), "export.file",
-                                 example=example, file=str(config))
+                                 example=example, file=str(config), inputs=(config,))
     else:
         path = check_output_path(config.parent / header.header_filename(cfg, config), "--output",
                                  example=example)
@@ -398,7 +402,7 @@ def trace(
     from levtune.firmware import controllers, header, reference
 
     output_path = None if output is None else check_output_path(output, "--output", example="trace.csv",
-                                                                 stdout=True)
+                                                                 stdout=True, inputs=(config, input))
     cfg = load_config(config)
     try:
         block = controllers.block_for_loop(header.design_for_export(cfg), loop)

@@ -153,7 +153,7 @@ def check_name(path, option: str, *, example: str = "out.txt", file: str | None 
 
 
 def check_output_path(path, option: str, *, example: str = "out.txt", file: str | None = None,
-                      stdout: bool = False) -> Path:
+                      stdout: bool = False, inputs=()) -> Path:
     """``path`` (str or Path, as given) checked as a file to write, before anything is computed
     or written: not empty, not a directory (an existing one, or a path ending in '/'), in an
     existing writable folder, a name the file system allows (PC_NAME_MAX, else 255 bytes), and
@@ -161,10 +161,12 @@ def check_output_path(path, option: str, *, example: str = "out.txt", file: str 
     ConfigError naming ``option`` (``--output``, or a config key with ``file`` the config) and
     what would be valid; the path back as a Path.
 
-    Check a path as a string: ``Path("out/")`` and ``Path("")`` have already lost what is wrong."""
+    Check a path as a string: ``Path("out/")`` and ``Path("")`` have already lost what is wrong.
+    ``inputs``: the files the command reads; the output must not be one of them."""
     raw = check_name(path, option, example=example, file=file)
     if stdout and raw == STDOUT:
         return Path(raw)
+    _not_an_input(raw, option, inputs, file)
 
     def refuse(message: str) -> ConfigError:
         if file is not None:
@@ -200,16 +202,31 @@ def check_output_path(path, option: str, *, example: str = "out.txt", file: str 
     return Path(raw)
 
 
-def check_outputs(*targets) -> list[Path | None]:
+def _same_file(a, b) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.normcase(os.path.abspath(a)) == os.path.normcase(os.path.abspath(b))
+
+
+def _not_an_input(raw: str, option: str, inputs, file: str | None) -> None:
+    """ConfigError when the output ``raw`` is one of the files the command reads."""
+    for source in inputs:
+        if _same_file(raw, source):
+            raise ConfigError("is the input file this command reads; give the output another name, so that "
+                              "the input stays as it is", file=file or shown_path(raw), key=option)
+
+
+def check_outputs(*targets, inputs=()) -> list[Path | None]:
     """:func:`check_output_path` of each ``(path, option, example)`` (path None: not asked for),
-    all before any is written, and no two naming the same file."""
+    all before any is written, no two naming the same file and none an input."""
     checked: list[Path | None] = []
     seen: dict[str, str] = {}
     for path, option, example in targets:
         if path is None:
             checked.append(None)
             continue
-        out = check_output_path(path, option, example=example)
+        out = check_output_path(path, option, example=example, inputs=inputs)
         key = os.path.normcase(os.path.abspath(out))
         if key in seen:
             raise ConfigError(f"names the same file as {seen[key]}; give each output its own file",
