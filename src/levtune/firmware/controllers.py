@@ -67,11 +67,6 @@ def _current_reference_output(design) -> Output:
                   clamp=tuple(design.config.drive.current_limits))
 
 
-def gap_block(design) -> Block:
-    """The air-gap law of a cascade design (``cascade_blocks``)."""
-    return cascade_blocks(design)["gap"]
-
-
 def _pid_block(design, p, law) -> Block:
     """Air-gap PID (paper 000 Eq. 37 with the derivative filter and form of the config) at the
     gap-loop sample time: i_ref = I_0 + PID(gap_ref - gap_meas, gap_meas - x0), clamped to

@@ -23,7 +23,6 @@ from levtune.loop.frequency import (
 from levtune.loop.lti import (
     StateSpace,
     external_signals,
-    frequency_response,
     frequency_response_function,
     interconnect,
     is_stable,
@@ -317,11 +316,3 @@ def _pole_order(poles_s):
     """Slowest first (largest real part), the positive-imaginary member of a pair first."""
     poles_s = np.asarray(poles_s, dtype=complex)
     return np.lexsort((-poles_s.imag, -np.where(np.isfinite(poles_s.real), poles_s.real, -np.inf)))
-
-
-def controller_high_frequency_gain(block: StateSpace, input_index: int = 1) -> float:
-    """|controller| from its measurement input at the top frequency: Nyquist when sampled,
-    s -> infinity (the feedthrough D) when continuous [output unit per input unit]."""
-    if block.dt:
-        return float(np.abs(frequency_response(block, [np.pi / block.dt], input=input_index))[0])
-    return float(abs(block.D[0, input_index]))

@@ -73,7 +73,7 @@ class LoopParts:
     CMSIS arm_pid variant, the PID with quantised coefficients), same inputs and output."""
 
     def without(self, *parts: str) -> "LoopParts":
-        """The same loop with "observer", "dob" and/or "ke" (the override) taken out."""
+        """The same loop with "observer" and/or "dob" taken out."""
         changes: dict[str, Any] = {p: None for p in parts if p in ("observer", "dob")}
         return replace(self, **changes)
 

@@ -221,7 +221,7 @@ def assemble(config: Config) -> _Parts:
     elif kind == "cdm-cascade":
         cur = current_loop_design(config, op)
         gap = _pd_design(config, op)
-        gains = _cascade_gains(config, op, cur, gap)
+        gains = cascade_gains(config, op, cur, gap)
         dt = gap.sample_time
     elif kind == "state-feedback":
         gap, sf = _state_feedback_design(config, op)
@@ -266,21 +266,6 @@ def dob_result(config: Config, parts: _Parts) -> DOBDesign | None:
         section.tau, tuple(map(float, dob.q_num)), tuple(map(float, dob.q_den)),
         tuple(map(float, dob.qinv_num)), tuple(map(float, dob.qinv_den)), dob.poles,
         q_bandwidth(dob.q_den), parts.loop.dt, section.discretization, without,
-    )
-
-
-def _cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign,
-                   gap: GapLoopDesign) -> cascade.CascadeGains:
-    """The current loop and timing of a CDM cascade in the foundation's CascadeGains (the PID
-    fields, unused here, are NaN)."""
-    nan = float("nan")
-    return cascade.CascadeGains(
-        mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance, resistance=op.resistance,
-        current_kp=cur.applied_kp, current_tn=cur.applied_tn, small_time_constant=cur.small_time_constant,
-        k_pid=nan, tn=nan, tv=nan, filter_n=nan, derivative_on="measurement", zero_current_gain=0.0,
-        current_dt=cur.sample_time, gap_dt=gap.sample_time,
-        current_method=required(config.current_loop, "current_loop").discretization,
-        gap_method=required(config.gap_loop, "gap_loop").discretization,
     )
 
 
@@ -331,26 +316,21 @@ def gap_loop_design(config: Config, op: OperatingPoint) -> GapLoopDesign:
 
 def cascade_gains(config: Config, op: OperatingPoint, cur: CurrentLoopDesign,
                   gap: GapLoopDesign) -> cascade.CascadeGains:
-    """The numbers the cascade models need, with the applied current gains."""
-    pid = _pid_of(gap)
+    """The numbers the cascade models need, with the applied current gains. A CDM PD cascade
+    has no oscillator PID: its PID fields are NaN (the PD gains are a part of LoopParts)."""
+    nan = float("nan")
+    k_pid, tn, tv = (gap.pid.k_pid, gap.pid.tn, gap.pid.tv) if gap.pid is not None else (nan, nan, nan)
     zc = config.zero_current.gain if config.zero_current else 0.0
     return cascade.CascadeGains(
         mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance, resistance=op.resistance,
         current_kp=cur.applied_kp, current_tn=cur.applied_tn, small_time_constant=cur.small_time_constant,
-        k_pid=pid.k_pid, tn=pid.tn, tv=pid.tv, filter_n=gap.derivative_filter_n,
+        k_pid=k_pid, tn=tn, tv=tv, filter_n=gap.derivative_filter_n,
         derivative_on=gap.derivative_on, zero_current_gain=zc,
         current_dt=cur.sample_time, gap_dt=gap.sample_time,
         current_method=required(config.current_loop, "current_loop").discretization,
         gap_method=required(config.gap_loop, "gap_loop").discretization,
         zero_current_method=config.zero_current.discretization if config.zero_current else "tustin",
     )
-
-
-def _pid_of(gap: GapLoopDesign) -> OscillatorPID:
-    """The oscillator PID of an "oscillator-pid" gap loop (the CDM methods have none)."""
-    if gap.pid is None:
-        raise ValueError(f'gap loop method "{gap.method}" has no oscillator PID')
-    return gap.pid
 
 
 def _zero_current_design(config: Config, op: OperatingPoint) -> ZeroCurrentDesign | None:

@@ -77,7 +77,7 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
         warnings.append(f"UNSTABLE as run: {error.message}")
     as_run = analyse(assembly.as_run_model(loop))
     if not as_run.stable:
-        key, message = verdicts._unstable_reason(config, parts, as_run)
+        key, message = verdicts.unstable_reason(config, parts, as_run)
         if not allow_unstable:
             raise UnstableDesignError(message, key=key)
         warnings.append(f"UNSTABLE as run: {message}")
@@ -126,8 +126,7 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
         step_computed = cascade.current_step(gains, cur.kp, cur.tn)
     as_run = analyse(assembly.as_run_model(loop))
     if not as_run.stable:
-        key = verdicts._culprit(config, kind, loop)
-        message = verdicts.unstable_message(config, kind, loop, as_run, key)
+        key, message = verdicts.unstable_reason(config, parts, as_run)
         if not allow_unstable:
             raise UnstableDesignError(message, key=key)
         warnings.append(f"UNSTABLE as run: {message}")

@@ -11,19 +11,17 @@ from levtune.config import Config, required
 from levtune.errors import ConfigError
 from levtune.loop import cascade
 from levtune.loop.analysis import LoopAnalysis, stable_at, stable_intervals
-from levtune.loop.assembly import CASCADES, LoopParts, as_run_model
+from levtune.loop import assembly
+from levtune.loop.assembly import CASCADES, LoopParts
 from levtune.pipeline.parts import _gammas, _Parts, assemble
 from levtune.plant.operating_point import OperatingPoint
 from levtune.synthesis.cdm import check_stability_limits
-from levtune.synthesis.oscillator_pid import (
-    oscillator_pid,
-)
+from levtune.synthesis.oscillator_pid import oscillator_pid
 from levtune.synthesis.state_feedback import zero_power_feedback
 
 MARGINAL_PHASE_MARGIN = 30.0
-
-
 MARGINAL_PEAK_SENSITIVITY = 2.0
+"""As run, a phase margin below [deg] or a peak sensitivity above [-] these is called marginal."""
 
 
 def kc_interval(kc: float, gains: tuple[float, float]) -> tuple[float, float]:
@@ -48,8 +46,6 @@ def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
         return kc_interval(kc, analysis.gain_interval)
     if not analysis.stable:
         return (float("nan"), float("nan"))
-    from levtune.loop import assembly
-
     model = assembly.as_run_model if discrete else assembly.continuous_model
 
     def stable(k: float) -> bool:
@@ -63,14 +59,14 @@ def _kc_stability_interval(config: Config, parts, analysis: LoopAnalysis,
     return kc_interval(kc, found[0])
 
 
-def _unstable_reason(config: Config, parts, as_run: LoopAnalysis) -> tuple[str, str]:
-    """(key, message) of an as-run instability: the DOB or observer when the loop is stable
-    without it, else the retuned K_c ranges that would be stable."""
-    loop = parts.loop
-    for name, key in (("dob", "dob.tau"), ("observer", "observer.tau")):
-        if getattr(loop, name) is not None and stable_loop(loop.without(name)):
-            return key, unstable_message(config, "paper-cascade", loop, as_run, key)
-    return "gap_loop.kc", _unstable_message(config, parts.gains, parts.op, loop)
+def unstable_reason(config: Config, parts: _Parts, as_run: LoopAnalysis) -> tuple[str, str]:
+    """(key, message) of an as-run instability, for every design kind: the key to blame
+    (``_culprit``) and, for it, the values that would be stable (the retuned K_c ranges of the
+    oscillator PID, else the stable ranges of the blamed tau)."""
+    key = _culprit(config, parts.kind, parts.loop)
+    if key == "gap_loop.kc":
+        return key, _unstable_message(config, required(parts.gains, "gap_loop"), parts.op, parts.loop)
+    return key, unstable_message(config, parts.kind, parts.loop, as_run, key)
 
 
 def marginal_warning(as_run: LoopAnalysis, ideal: LoopAnalysis | None = None,
@@ -130,8 +126,6 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
     """K_c intervals whose full redesign (T_V, T_N retuned, Eqs. 28, 32) is stable as run,
     from a log scan refined by bisection to 3 significant digits (error-path only). ``loop``:
     the assembled assembly.LoopParts (with its observer and DOB); None: the PID alone."""
-    from levtune.loop import assembly
-
     if loop is None:
         loop = assembly.pid_cascade_loop(gains)
     tn_over_tv = required(config.gap_loop, "gap_loop").tn_over_tv
@@ -139,7 +133,7 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
     def stable(kc: float) -> bool:
         pid = oscillator_pid(op.mass, op.k_i, op.k_x, kc, tn_over_tv)
         trial = replace(gains, k_pid=float(pid.k_pid), tn=float(pid.tn), tv=float(pid.tv))
-        return bool(stable_at(assembly.as_run_model(replace(loop, cascade=trial)), [1.0])[0])
+        return stable_loop(replace(loop, cascade=trial))
 
     grid = kc_range[0] + np.geomspace(1e-3, kc_range[1] - kc_range[0], points)
     return stable_intervals(stable, grid, rel=1e-4)
@@ -148,18 +142,14 @@ def retuned_kc_intervals(config: Config, gains: cascade.CascadeGains, op: Operat
 CURRENT_LOOP_MIN_PHASE_MARGIN = 45.0
 """Phase margin [deg] below which a CDM current loop is called lightly damped as run."""
 
-
 TAU_C_RANGE = (0.1, 0.3)
 """Thesis Sec. 4.2.3: the current loop's tau_c is kept at 10-30 % of the gap loop's tau."""
-
 
 TAU_C_MIN_SAMPLES = 1.0 / (0.1 * 2.2)
 """Thesis Sec. 3.1.3: T = 0.1 T_rc with rise time T_rc = 2.2 tau_c, so tau_c >= 4.55 T."""
 
-
 OBSERVER_MAX_FRACTION = 0.4
 """Thesis Eq. (4.21): tau_O < 0.2 tau ~ 0.4 tau, and the same for tau_Q (Sec. 4.2.2)."""
-
 
 SETTLING_GAP_TOLERANCE = 1e-3
 """Relative difference above which the zero-power gap is reported as differing from the
@@ -251,16 +241,19 @@ def _current_damping_warning(config: Config, cur, analysis: LoopAnalysis):
 
 def stable_loop(loop: LoopParts) -> bool:
     """Whether the as-run loop is stable at nominal gain (eigenvalues only, no margins)."""
-    return bool(stable_at(as_run_model(loop), [1.0])[0])
+    return bool(stable_at(assembly.as_run_model(loop), [1.0])[0])
 
 
 def _culprit(config: Config, kind: str, loop: LoopParts) -> str:
     """The key most responsible for an as-run instability: the DOB or observer when the loop
-    is stable without it, the integral-gain override, else the loop's tau."""
+    is stable without it, the oscillator PID's K_c, the integral-gain override, else the loop's
+    tau."""
     if loop.dob is not None and stable_loop(loop.without("dob")):
         return "dob.tau"
     if loop.observer is not None and stable_loop(loop.without("observer")):
         return "observer.tau"
+    if kind == "paper-cascade":
+        return "gap_loop.kc"
     if kind == "cdm-cascade":
         cur = required(config.current_loop, "current_loop")
         if cur.method == "cdm" and cur.applied_kp is None:
@@ -309,8 +302,8 @@ def unstable_message(config: Config, kind: str, loop: LoopParts, as_run: LoopAna
         return (f"{message} at {key} = {value:g} s; designs with "
                 f"{' or '.join(shown(lo, hi) for lo, hi in intervals)} are stable as run "
                 f"(everything else held, {name} scanned from {low:.3g} to {high:.3g} s)")
-    return (f"{message} at {key} = {value:g} s, and for every {key} from {value / 5:.3g} to "
-            f"{value * 5:.3g} s (everything else held); shorten the sample time")
+    return (f"{message} at {key} = {value:g} s, and for every {key} from {value / span:.3g} to "
+            f"{value * span:.3g} s (everything else held); shorten the sample time")
 
 
 def _value(config: Config, key: str) -> float:
