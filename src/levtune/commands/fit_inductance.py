@@ -52,7 +52,7 @@ def _scale(unit: str, si: str, what: str, file: str) -> float:
 
 def _number(text: str) -> float | None:
     """A CSV cell or --gap-range part as a finite decimal number, else None."""
-    from levtune.config.units import plain_number
+    from levtune.config.number import plain_number
 
     return plain_number(text)
 

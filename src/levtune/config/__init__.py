@@ -29,7 +29,8 @@ from levtune.config.actuator import (
     Linearized,
     Magnet,
 )
-from levtune.config.fields import SI, KeyedValueError, Positive, Quantity, Section, _model_of, shown
+from levtune.config.echo import shown
+from levtune.config.fields import SI, KeyedValueError, Positive, Quantity, Section, _model_of
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
 from levtune.config.requirements import Requirements

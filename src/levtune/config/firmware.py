@@ -6,6 +6,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, field_validator, model_validator
 
+from levtune.config.echo import shown
 from levtune.config.fields import (
     SI,
     Integer,
@@ -13,7 +14,6 @@ from levtune.config.fields import (
     Number,
     Positive,
     Section,
-    shown,
 )
 
 

@@ -7,17 +7,16 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field
 
+from levtune.config.echo import shown
 from levtune.config.fields import (
-    MAX_QUANTITY_LENGTH,
     SI,
     Number,
     Positive,
     Section,
     refuse_bool,
-    shown,
 )
+from levtune.config.number import MAX_LENGTH, NUMBER
 
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 _ANGLE_UNITS = {"deg": 1.0, "degree": 1.0, "degrees": 1.0, "°": 1.0,
                 "rad": 180.0 / math.pi, "radian": 180.0 / math.pi, "radians": 180.0 / math.pi}
 
@@ -29,10 +28,10 @@ def _parse_angle(value: Any) -> Any:
         return value
     import re
 
-    if len(value) > MAX_QUANTITY_LENGTH:
+    if len(value) > MAX_LENGTH:
         raise ValueError(f"cannot read {shown(value)} as an angle; write degrees: 30 or \"30 deg\"")
 
-    match = re.fullmatch(rf"\s*({_NUMBER})\s*([a-z°]*)\s*", value)
+    match = re.fullmatch(rf"\s*({NUMBER})\s*([a-z°]*)\s*", value)
     if match is not None and (match.group(2) == "" or match.group(2) in _ANGLE_UNITS):
         return float(match.group(1)) * _ANGLE_UNITS.get(match.group(2), 1.0)
     raise ValueError(f"cannot read {shown(value)} as an angle; write degrees: 30 or \"30 deg\" (or \"0.5 rad\")")
@@ -44,10 +43,10 @@ def _parse_decibel(value: Any) -> Any:
         return value
     import re
 
-    if len(value) > MAX_QUANTITY_LENGTH:
+    if len(value) > MAX_LENGTH:
         raise ValueError(f"cannot read {shown(value)} as a gain margin; write decibels: 6 or \"6 dB\"")
 
-    match = re.fullmatch(rf"\s*({_NUMBER})\s*(dB)?\s*", value)
+    match = re.fullmatch(rf"\s*({NUMBER})\s*(dB)?\s*", value)
     if match is None:
         raise ValueError(f"cannot read {shown(value)} as a gain margin; write decibels: 6 or \"6 dB\"")
     return float(match.group(1))

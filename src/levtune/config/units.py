@@ -35,10 +35,12 @@ may not be allowed to). The shipped file is as fast on every run and writes noth
 from __future__ import annotations
 
 import math
-import re
 import unicodedata
 from functools import lru_cache
 from pathlib import Path
+
+from levtune.config.echo import shown as echo
+from levtune.config.number import MAX_LENGTH
 
 DEFINITIONS = Path(__file__).with_name("units.txt")
 
@@ -108,10 +110,10 @@ def to_si(text: str, unit: str) -> float:
     except ValueError:
         raise
     except Exception as exc:  # a safety net: the grammar should leave pint nothing to trip on
-        raise ValueError(f"cannot read {_shown(text)} as a quantity ({type(exc).__name__}); write a "
+        raise ValueError(f"cannot read {echo(text)} as a quantity ({type(exc).__name__}); write a "
                          f"number and a unit such as '1.5 mm'") from None
     if not math.isfinite(value):
-        raise ValueError(f"{_shown(text)} is out of range: it is not a finite number in "
+        raise ValueError(f"{echo(text)} is out of range: it is not a finite number in "
                          f"{unit or 'dimensionless units'}")
     return value
 
@@ -130,7 +132,6 @@ def to_si(text: str, unit: str) -> float:
 # most MAX_LENGTH characters. Names are left to pint (prefixes, plurals, "per", "squared"...).
 # The scan is one left-to-right pass: its cost is linear in the (capped) length.
 
-MAX_LENGTH = 64
 MAX_POWER = 4
 _SPACE = " \t"
 _QUOTES = "'\"`‘’“”"
@@ -139,17 +140,6 @@ _SUPERSCRIPT = {c: d for d, c in enumerate("⁰¹²³⁴⁵⁶⁷⁸⁹")}
 _END = "\x00"
 _POWER_WORDS = ("squared", "cubed")  # pint's "m squared": the name before is raised to 2 or 3
 _ARITHMETIC = "arithmetic is not allowed in a value, write the number itself"
-
-
-def _shown(text: str, limit: int = 80) -> str:
-    """``repr(text)``, cut to about ``limit`` characters."""
-    shown = repr(text)
-    if len(shown) <= limit:
-        return shown
-    cut = text[: limit - 10]
-    while len(repr(cut)) > limit - 3:
-        cut = cut[:-1]
-    return repr(cut) + "..."
 
 
 def _is_name_start(c: str) -> bool:
@@ -174,7 +164,7 @@ def checked(text: str) -> str:
 
 
 def _check(text: str) -> str:
-    shown = _shown(text)
+    shown = echo(text)
     if len(text) > MAX_LENGTH:
         raise _Refused(f"{shown} is too long ({len(text)} characters; a value has at most {MAX_LENGTH})")
     for c in text:
@@ -437,17 +427,3 @@ class _UnitExpression:
             self.refuse(f"write the minus sign {c!r} as '-'")
         self.refuse(f"{c!r} is not allowed in a value (a number, then units with '*', '/', '^' "
                     f"and parentheses)")
-
-
-_PLAIN_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
-
-
-def plain_number(text: str) -> float | None:
-    """``text`` (surrounding white space ignored) as a finite decimal number, or None: the
-    grammar's number alone, so that float()'s extras ('1_000', 'inf', 'nan', '0x10') are not
-    read as numbers."""
-    stripped = text.strip()
-    if len(stripped) > MAX_LENGTH or not _PLAIN_NUMBER.fullmatch(stripped):
-        return None
-    value = float(stripped)
-    return value if math.isfinite(value) else None

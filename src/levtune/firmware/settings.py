@@ -65,7 +65,8 @@ def settings_for(config, *, target: str | None = None, prefix: str | None = None
 
 
 def _frequency(value) -> float:
-    from levtune.config.units import plain_number, to_si
+    from levtune.config.number import plain_number
+    from levtune.config.units import to_si
 
     clock = value if isinstance(value, float) else plain_number(str(value))
     if clock is None:

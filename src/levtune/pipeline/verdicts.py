@@ -9,9 +9,8 @@ import numpy as np
 
 from levtune.config import Config, required
 from levtune.errors import ConfigError
-from levtune.loop import cascade
+from levtune.loop import assembly, cascade
 from levtune.loop.analysis import LoopAnalysis, stable_at, stable_intervals
-from levtune.loop import assembly
 from levtune.loop.assembly import CASCADES, LoopParts
 from levtune.pipeline.parts import _gammas, _Parts, assemble
 from levtune.plant.operating_point import OperatingPoint
