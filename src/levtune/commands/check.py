@@ -136,11 +136,11 @@ def check_paths(paths, headers: Path | None = None) -> list[ConfigReport]:
 def check_file(file: str, headers: Path | None = None) -> ConfigReport:
     """Load, validate, design and check one config file."""
     from levtune.config import parse_config
-    from levtune.files import read_text
+    from levtune.files import CONFIG_SIZE_LIMIT, read_text
 
     lines: dict[str, int] = {}
     try:
-        text = read_text(file)
+        text = read_text(file, limit=CONFIG_SIZE_LIMIT)
     except ConfigError as exc:
         return ConfigReport(file, None, (_error_result(exc, file, lines),))
     lines = key_lines(text)
