@@ -27,6 +27,8 @@ class GapSensor(Section):
     offset: Annotated[float, SI("V")] | None = Field(None, description="output at zero gap [V]")
     offset_counts: Annotated[float, Number()] | None = Field(
         None, description="output at zero gap in ADC counts [-]")
+    noise: Annotated[float, SI("m", ge=0)] | None = Field(
+        None, description="white measurement noise, standard deviation per sample [m] (simulation, noise budgets)")
 
     @model_validator(mode="after")
     def _one_each(self) -> "GapSensor":
@@ -54,6 +56,8 @@ class CurrentSensor(Section):
     offset: Annotated[float, SI("V")] | None = Field(None, description="output at 0 A [V], e.g. V_ref/2")
     offset_counts: Annotated[float, Number()] | None = Field(
         None, description="output at 0 A in ADC counts [-]")
+    noise: Annotated[float, SI("A", ge=0)] | None = Field(
+        None, description="white measurement noise, standard deviation per sample [A] (simulation, noise budgets)")
 
     @model_validator(mode="after")
     def _one_each(self) -> "CurrentSensor":
