@@ -104,17 +104,21 @@ def test_unit_strings_give_the_same_design(tmp_path, old, new, paper_design):
     assert d.closed_loop.phase_margin_deg == pytest.approx(paper_design.closed_loop.phase_margin_deg, rel=1e-9)
 
 
-def test_pint_is_imported_only_for_unit_strings(tmp_path):
+def test_pint_is_imported_only_for_units_outside_units_txt(tmp_path):
     import subprocess
     import sys
 
-    probe = ("import sys; from levtune.config import load_config; load_config(sys.argv[1]); "
-             "print('pint' in sys.modules)")
-    plain = subprocess.run([sys.executable, "-c", probe, str(PAPER_CONFIG)], capture_output=True, text=True)
+    probe = ("import sys; from levtune.config import load_config; c = load_config(sys.argv[1]); "
+             "print('pint' in sys.modules, c.actuator.coil.inductance)")
+
+    def run(path):
+        return subprocess.run([sys.executable, "-c", probe, str(path)], capture_output=True, text=True).stdout.split()
+
     units = variant_file(tmp_path, "inductance = 389e-6", 'inductance = "389 uH"')
-    with_units = subprocess.run([sys.executable, "-c", probe, str(units)], capture_output=True, text=True)
-    assert plain.stdout.strip() == "False"
-    assert with_units.stdout.strip() == "True"
+    inches = variant_file(tmp_path, "inductance = 389e-6", 'inductance = "389 uH*inch/inch"', "inches.toml")
+    assert run(PAPER_CONFIG) == ["False", "0.000389"]
+    assert run(units) == ["False", "0.000389"]  # read exactly, without pint (config.exact_units)
+    assert run(inches) == ["True", "0.00038899999999999997"]  # pint, with its float rounding
 
 
 def test_marginal_design_warns_and_exits_zero():

@@ -19,8 +19,9 @@ import pytest
 from conftest import PAPER_CONFIG, ROOT, run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pint_reference import bits, expected
 
-from levtune.config import parse_config, units
+from levtune.config import exact_units, parse_config, units
 from levtune.errors import ConfigError
 
 WATCHDOG = 300  # seconds: far beyond any test here (each takes well under a second)
@@ -284,13 +285,9 @@ def test_any_text_in_a_config_gives_a_config_or_a_config_error(text):
 
 # The accepted grammar: a table of valid strings parses to the value pint gives for it.
 
-def bits(value: float) -> str:
-    return float(value).hex()
-
-
 def reference(text: str, unit: str) -> float:
-    """pint's default registry on the string as written (levtune before the grammar check)."""
-    return units._convert(units._registry(), text, unit)
+    """The value levtune must give for the string as written (tests/pint_reference.py)."""
+    return expected(text, unit)
 
 
 VALID = [
@@ -321,7 +318,7 @@ def test_leading_zeros_are_read_as_the_number():
 def definitions():
     """The prefixes and unit names (with aliases) of units.txt."""
     prefixes, names = [""], []
-    for line in units.DEFINITIONS.read_text(encoding="utf-8").splitlines():
+    for line in exact_units.DEFINITIONS.read_text(encoding="utf-8").splitlines():
         line = line.split("#")[0].strip()
         if not line:
             continue
@@ -369,3 +366,20 @@ def test_the_check_needs_no_pint():
                "except ValueError:\n    print('pint' in sys.modules)")
     result = subprocess.run([sys.executable, "-c", refused], capture_output=True, text=True, check=True)
     assert result.stdout.strip() == "False"  # refused before pint is even imported
+
+
+def test_a_config_in_unit_strings_designs_exactly_as_in_si(tmp_path):
+    # The startup benchmark's copy of the paper config, with mass, gap, remanence, R, L, the PWM
+    # frequency, the sample time and a gain written as unit strings: the exact reader gives the
+    # SI numbers themselves, so the design is the same to the last byte (pint's float registry
+    # gave "389 uH" and "50 us" one ulp off).
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_startup", ROOT / "benchmarks" / "bench_startup.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    with_units = run_cli("design", bench.unit_string_config(tmp_path), "--json")
+    in_si = run_cli("design", PAPER_CONFIG, "--json")
+    assert with_units.returncode == in_si.returncode == 0
+    assert with_units.stdout == in_si.stdout

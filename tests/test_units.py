@@ -1,22 +1,23 @@
-"""levtune.config.units: the minimal pint registry (units.txt) reads unit strings exactly as pint's
-default registry does, to the float bit; whatever it cannot read is left to the default
-registry, so accepted strings, values and error messages are what they were."""
+"""levtune.config.units: the exact reader of units.txt (config.exact_units) reads unit strings as
+pint does: the same units, and the value of pint's exact (Fraction) registry to the float bit,
+which is within one unit in the last place of pint's float registry. Whatever it does not read
+is left to pint's default registry, so accepted strings and error messages are what they were."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import tomllib
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from conftest import ROOT
 
-from levtune.config import units
+from pint_reference import bits, pint_exact, pint_float
 
-
-@pytest.fixture(scope="module")
-def minimal():
-    return units._minimal_registry()
+from levtune.config import exact_units, units
 
 
 @pytest.fixture(scope="module")
@@ -24,13 +25,9 @@ def full():
     return units._registry()
 
 
-def bits(value: float) -> str:
-    return float(value).hex()
-
-
 def reference(text: str, unit: str) -> float:
     """The conversion as levtune did it before units.txt: pint's default registry only."""
-    return units._convert(units._registry(), text, unit)
+    return pint_float(text, unit)
 
 
 def schema_units() -> set[str]:
@@ -54,45 +51,52 @@ def schema_units() -> set[str]:
     return (found - {"deg", "dB"}) | {"m", "H", "Hz"}  # fit-inductance, export-header --timer-clock
 
 
-def test_every_schema_unit_is_a_target_with_the_same_definition(minimal, full):
+def _root(full, exact: exact_units.Exact) -> str:
+    """The exact reader's base units (metre, second, ampere, gram) as a pint unit string."""
+    return "*".join(f"{base}**{power}" for base, power in zip("m s A g".split(), exact.dimension))
+
+
+def test_every_schema_unit_is_a_target_with_the_same_definition(full):
     found = schema_units()
     assert {"H", "T", "m^2", "ohm", "m/(A*s)", "V/(A*s)", "H*m", "1/m", ""} <= found
     for unit in sorted(found):
         if not unit:
             continue
-        fast, slow = minimal.Quantity(1.0, unit), full.Quantity(1.0, unit)
-        assert str(fast.dimensionality) == str(slow.dimensionality), unit
-        fast_root, slow_root = minimal.get_root_units(unit), full.get_root_units(unit)
-        assert bits(fast_root[0]) == bits(slow_root[0]) and str(fast_root[1]) == str(slow_root[1]), unit
+        target = exact_units._target(unit)
+        assert full.Quantity(1.0, unit).dimensionality == full.Quantity(1.0, _root(full, target)).dimensionality, unit
+        assert bits(pint_exact(f"1 {_root(full, target)}", unit) * float(target.factor)) == bits(1.0), unit
 
 
-def test_every_name_the_minimal_registry_reads_means_the_same_unit(minimal, full):
-    # A unit string is tokenised by the same pint code in both registries; only the names
-    # differ. The minimal registry reads a name only as prefix + unit (+ plural "s"), so this
-    # walks all of its combinations: each must resolve to the same root units as in the default
-    # registry, with the same conversion factor, bit for bit. (It found "amps", which pint reads
-    # as attometer_per_second, and "mrads", millirads of absorbed dose: hence units.txt
-    # defines meter_per_second and leaves out radian.)
-    from pint.errors import PintError
-
-    names, prefixes, suffixes = list(minimal._units), list(minimal._prefixes), list(minimal._suffixes)
-    assert {"", "m", "u", "µ", "k", "M", "milli"} <= set(prefixes)
-    assert {"H", "henry", "T", "Wb", "ohm", "Ω", "V", "A", "m", "s", "g", "N", "Hz"} <= set(names)
+def test_every_name_the_exact_reader_reads_means_the_same_unit(full):
+    # The exact reader resolves a name as pint's get_name does (a unit, else prefix + unit,
+    # perhaps with a plural "s"), so this walks all of its combinations: each must mean the
+    # same unit as in pint's default registry, with the factor of pint's exact registry and
+    # within one ulp of its float one. (The walk found "amps", which pint reads as
+    # attometer_per_second, and "mrads", millirads of absorbed dose: hence units.txt defines
+    # meter_per_second and leaves out radian, and a name with two readings is left to pint.)
+    table = exact_units.table()
+    assert {"m", "u", "µ", "k", "M", "milli"} <= set(table.prefixes)
+    assert {"H", "henry", "T", "Wb", "ohm", "Ω", "V", "A", "m", "s", "g", "N", "Hz"} <= set(table.units)
     read = 0
-    for prefix in prefixes:
-        for name in names:
-            for suffix in suffixes:
+    for prefix in ("", *table.prefixes):
+        for name in table.units:
+            for suffix in ("", "s"):
                 text = prefix + name + suffix
+                if "%" in text and text != "%":
+                    continue  # the reader leaves a prefixed '%' to pint
                 try:
-                    minimal.get_name(text)
-                    fast_root = minimal.get_root_units(text)
-                except PintError:
-                    continue  # left to the default registry
+                    unit = table.unit(text)
+                except exact_units._Declined:
+                    continue  # left to pint's default registry
                 read += 1
-                slow_root = full.get_root_units(text)  # may be another alias: fm is fermi
-                assert bits(fast_root[0]) == bits(slow_root[0]), text
-                assert str(fast_root[1]) == str(slow_root[1]), text
-    assert read > 2000
+                root = _root(full, unit)
+                value = float(unit.factor)
+                assert bits(pint_exact(f"1 {text}", root)) == bits(value), text
+                assert abs(pint_float(f"1 {text}", root) - value) <= math.ulp(value), text
+    assert read > 4000
+    assert table.unit("ms") == table.unit("millisecond") and table.unit("volts") == table.unit("V")
+    with pytest.raises(exact_units._Declined):
+        table.unit("amps")  # amp + s, or atto + mps: pint decides (attometer_per_second)
 
 
 # (string, field unit): the README, the tests and every prefix a config plausibly uses.
@@ -128,10 +132,22 @@ DOCUMENTED = [
 
 
 @pytest.mark.parametrize("text, unit", DOCUMENTED, ids=[f"{t} [{u}]" for t, u in DOCUMENTED])
-def test_documented_strings_are_read_by_the_minimal_registry_to_the_same_bit(text, unit):
-    fast = units._minimal(text, unit)
-    assert fast is not None, f"{text!r} should not need pint's default registry"
-    assert bits(units.to_si(text, unit)) == bits(fast) == bits(reference(text, unit))
+def test_documented_strings_are_read_exactly_without_pint(text, unit):
+    fast = exact_units.to_si(units.checked(text), unit)
+    assert fast is not None, f"{text!r} should not need pint"
+    assert bits(units.to_si(text, unit)) == bits(fast) == bits(pint_exact(text, unit))
+    assert abs(fast - reference(text, unit)) <= math.ulp(fast)
+
+
+@pytest.mark.parametrize("text, unit, si", [
+    ("389 uH", "H", 389e-6), ("50 us", "s", 50e-6), ("1.1 mm", "m", 1.1e-3), ("24.1 mH", "H", 24.1e-3),
+    ("0.5 mm/(A*s)", "m/(A*s)", 0.5e-3), ("5300 g", "kg", 5.3), ("400 mm^2", "m^2", 400e-6),
+    ("10 kHz", "Hz", 10e3)])
+def test_a_unit_string_is_the_si_number_it_means(text, unit, si):
+    # pint's float registry gives 3.8899999999999997e-04 for "389 uH" and 4.9999999999999996e-05
+    # for "50 us": one ulp from the SI number, so a config written with units designed other
+    # loops than the same config in SI. The exact reader rounds once.
+    assert bits(units.to_si(text, unit)) == bits(si)
 
 
 PREFIXES = ["", "f", "p", "n", "u", "µ", "μ", "m", "c", "d", "k", "M", "G", "micro", "milli", "kilo"]
@@ -143,18 +159,18 @@ SYMBOLS = {"m": "m", "meter": "m", "metre": "m", "s": "s", "second": "s", "A": "
 
 
 @pytest.mark.parametrize("prefix", PREFIXES)
-def test_every_prefix_of_every_unit_converts_to_the_same_bit(prefix):
+def test_every_prefix_of_every_unit_converts_to_the_exact_bit(prefix):
     for symbol, si in SYMBOLS.items():
         for magnitude in ("1", "389", "0.87", "1.1", "-2.5", "6.02e3"):
             text = f"{magnitude} {prefix}{symbol}"
-            fast = units._minimal(text, si)
+            fast = exact_units.to_si(units.checked(text), si)
             assert fast is not None, text
-            assert bits(units.to_si(text, si)) == bits(fast) == bits(reference(text, si)), text
+            assert bits(units.to_si(text, si)) == bits(fast) == bits(pint_exact(text, si)), text
         squared = f"3 {prefix}{symbol}^2"
-        assert bits(units.to_si(squared, f"{si}^2")) == bits(reference(squared, f"{si}^2")), squared
+        assert bits(units.to_si(squared, f"{si}^2")) == bits(pint_exact(squared, f"{si}^2")), squared
 
 
-# Strings the minimal registry does not know: still accepted, through pint's default registry.
+# Strings the exact reader does not know: still accepted, through pint's default registry.
 ELSEWHERE = [("0.5 inch", "m"), ("0.04 ft", "m"), ("11.7 lb", "kg"), ("1 kgf/A", "N/A"),
              ("600 rpm", "Hz"), ("1 min", "s"), ("30 deg", ""), ("0.5 rad", ""), ("2 mrad", ""),
              ("1 gamma", "T"), ("1 mil", "")]
@@ -162,7 +178,7 @@ ELSEWHERE = [("0.5 inch", "m"), ("0.04 ft", "m"), ("11.7 lb", "kg"), ("1 kgf/A",
 
 @pytest.mark.parametrize("text, unit", ELSEWHERE, ids=[t for t, _ in ELSEWHERE])
 def test_other_pint_units_are_still_accepted_with_the_same_value(text, unit):
-    assert units._minimal(text, unit) is None
+    assert exact_units.to_si(units.checked(text), unit) is None
     assert bits(units.to_si(text, unit)) == bits(reference(text, unit))
 
 
@@ -222,8 +238,8 @@ def _probe(code: str) -> str:
 def test_pint_is_lazy_and_the_default_registry_is_built_only_when_needed():
     head = "import sys; from levtune.config import units; "
     assert _probe(head + "print('pint' in sys.modules)") == "False"
-    assert _probe(head + "units.to_si('389 uH', 'H'); units.to_si('1.1 mm', 'm'); "
-                  "print('pint' in sys.modules, units._registry.cache_info().currsize)") == "True 0"
+    assert _probe(head + "units.to_si('389 uH', 'H'); units.to_si('0.5 mm/(A*s)', 'm/(A*s)'); "
+                  "print('pint' in sys.modules, units._registry.cache_info().currsize)") == "False 0"
     assert _probe(head + "units.to_si('0.5 inch', 'm'); "
                   "print(units._registry.cache_info().currsize)") == "1"
 
@@ -234,3 +250,28 @@ def test_definitions_file_is_package_data():
     assert files("levtune.config").joinpath("units.txt").is_file()
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
     assert "config/units.txt" in pyproject["tool"]["setuptools"]["package-data"]["levtune"]
+
+
+_NAMES = ["mm", "A", "s", "uH", "kHz", "V", "ohm", "mN", "T", "g", "Wb", "um", "ms", "kA"]
+_term = st.builds(lambda name, power: name + power, st.sampled_from(_NAMES),
+                  st.sampled_from(["", "^2", "**2", "^-1", "^(-2)", "²", "⁻¹", "^3"]))
+_expression = st.recursive(_term, lambda inner: st.one_of(
+    st.builds(lambda a, op, b: f"{a}{op}{b}", inner, st.sampled_from(["*", "/", " ", " * ", " / ", "·", " per "]), inner),
+    st.builds(lambda a: f"({a})", inner)), max_leaves=5)
+
+
+@given(number=st.sampled_from(["1.5", "389", "-2.5e-3", "0.87", "6.02e3"]), expression=_expression)
+@settings(max_examples=300, deadline=None)
+def test_unit_expressions_are_read_as_pint_reads_them_exactly(number, expression):
+    # Precedence ('*', '/', a space and "per" left to right, a power on the unit or parenthesis
+    # before it), powers and prefixes against pint's exact registry: the same bit, or the
+    # expression is left to pint (None).
+    text = f"{number} {expression}"
+    try:
+        readable = units.checked(text)
+    except ValueError:
+        return  # refused by the grammar (a power above 4): not this test's business
+    root = str(units._registry().Quantity(text).to_root_units().units).replace("dimensionless", "")
+    fast = exact_units.to_si(readable, root)
+    assert fast is not None, text
+    assert bits(fast) == bits(pint_exact(text, root)), text
