@@ -70,8 +70,8 @@ class Config(Section):
     @model_validator(mode="after")
     def _one_gap_sample_time(self) -> Config:
         """From the config boundary on, the gap loop's sample time is exactly an integer number
-        of current-loop samples when the two agree to 1e-9 (e.g. "50 us" against 50e-6, one
-        rounding step apart), so every block of the sampled loop runs at one period."""
+        of current-loop samples when the two agree to 1e-9 (e.g. 150e-6 against 3 x 50e-6,
+        which is 1.5000000000000001e-04), so every block of the sampled loop runs at one period."""
         gap, cur = self.gap_loop, self.current_loop
         if gap is not None and cur is not None:
             ratio = gap.sample_time / cur.sample_time
