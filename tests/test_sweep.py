@@ -14,15 +14,12 @@ from hypothesis import strategies as st
 from levtune.plant.hybrid import HybridCircuit, hybrid_k_i, hybrid_k_x
 from levtune.synthesis.kc_sweep import (
     KcSweep,
-    bisect_boundary,
-    cubic_discriminant,
-    cubic_roots,
     eq40_discriminant,
     eq40_stability_limit_retuned,
     kc_real_pair,
-    quadratic_roots,
     sweep_eq40,
 )
+from levtune.synthesis.roots import bisect_boundary, cubic_discriminant, cubic_roots, quadratic_roots
 from levtune.synthesis.oscillator_pid import eq40_polynomials, eq40_stability_limit, oscillator_pid, pid_gain
 
 PAPER = HybridCircuit(remanence=0.87, relative_permeability=1.04, thickness=1e-3,

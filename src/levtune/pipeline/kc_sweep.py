@@ -15,7 +15,8 @@ import numpy as np
 from levtune.errors import ConfigError
 from levtune.loop import assembly
 from levtune.loop.lti import poles_to_s
-from levtune.synthesis.kc_sweep import KcSweep, bisect_boundary, kc_real_pair, sweep_eq40
+from levtune.synthesis.kc_sweep import KcSweep, kc_real_pair, sweep_eq40
+from levtune.synthesis.roots import bisect_boundary
 from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
 
 DEFAULT_FROM, DEFAULT_TO, DEFAULT_STEP = 2.5, 4.5, 0.5
