@@ -30,6 +30,7 @@ from levtune.config.actuator import (
     Magnet,
 )
 from levtune.config.echo import shown
+from levtune.config.envelope import Envelope, Tolerances, envelope_problems
 from levtune.config.fields import SI, KeyedValueError, Positive, Quantity, Section, _model_of
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
@@ -38,8 +39,8 @@ from levtune.errors import ConfigError
 
 __all__ = [
     "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
-    "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
-    "Observer", "Quantity", "Requirements", "Sensors", "ZeroCurrent", "ZeroPower",
+    "Envelope", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
+    "Observer", "Quantity", "Requirements", "Sensors", "Tolerances", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
     "required",
 ]
@@ -66,6 +67,7 @@ class Config(Section):
     requirements: Requirements | None = None
     sensors: Sensors | None = None
     export: Export | None = None
+    envelope: Envelope | None = None
 
     @model_validator(mode="after")
     def _one_gap_sample_time(self) -> Config:
@@ -209,6 +211,7 @@ def consistency_problems(config: Config):
     if r is not None and r.max_step_current is not None and r.step_gap is None:
         yield "requirements.max_step_current", (
             'needs requirements.step_gap, the gap step to simulate (e.g. step_gap = "0.1 mm")')
+    yield from envelope_problems(config)
 
 
 def _model_section_problems(a: Actuator):
