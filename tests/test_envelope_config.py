@@ -15,7 +15,16 @@ from levtune.pipeline.envelope import EnvelopePoint, InfeasiblePoint, draw, pert
 from levtune.plant import hybrid
 from levtune.plant.operating_point import operating_point
 
-PAPER_TEXT = PAPER_CONFIG.read_text(encoding="utf-8")
+
+
+def uncommented(text: str) -> str:
+    """The bundled paper config with its commented-out [envelope] block switched on."""
+    start = text.index("# [envelope]")
+    block = [line[2:] if line.startswith("# ") else line[1:] for line in text[start:].split("\n")]
+    return text[:start] + "\n".join(block)
+
+
+PAPER_TEXT = uncommented(PAPER_CONFIG.read_text(encoding="utf-8"))
 ENVELOPE_START = PAPER_TEXT.index("[envelope]")
 
 
@@ -26,7 +35,14 @@ def _with_envelope(text: str) -> str:
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_config(PAPER_CONFIG)
+    return parse_config(PAPER_TEXT)
+
+
+def test_the_bundled_envelope_is_commented_out_and_valid():
+    assert load_config(PAPER_CONFIG).envelope is None
+    e = parse_config(PAPER_TEXT).envelope
+    assert e.payload == (0.0, 2.0) and e.gap == (0.8e-3, 1.3e-3) and e.temperature == (20.0, 60.0)
+    assert e.tolerances.given() == {"resistance": 0.05, "inductance": 0.05}
 
 
 BAD = [

@@ -255,6 +255,32 @@ def sweep_kc(
 
 
 @app.command()
+def envelope(
+    config: Path = CONFIG_ARG,
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units, NaN as null)"),
+    csv: Optional[str] = typer.Option(None, "--csv", metavar=PATH, help="write one row per grid point and "
+                                      "Monte Carlo sample to FILE", show_default=False),
+    plot: Optional[str] = typer.Option(None, "--plot", metavar=PATH, help="draw the phase-margin and Ms maps "
+                                       "over payload x gap and the yield histogram to FILE.png or FILE.svg",
+                                       show_default=False),
+) -> None:
+    """Judge the loop as run over the config's [envelope]: payload, gap set-point, temperature
+    and part tolerances (issue 10).
+
+    The controller designed at the nominal point is held fixed; at every grid point and Monte
+    Carlo sample the operating point is found again from the physics and the loop as run
+    (model (c), as in design) is analysed, all points in one batch. Prints the worst phase
+    margin, gain margins, delay margin, Ms and zone and least damping, where each occurs and the
+    nominal value beside it, and the share of points that hold the load, are stable and meet
+    [requirements] (for the samples: the yield). A gap set-point axis is analysed with the
+    zero-current loop switched off (it moves the gap to where the magnets carry the load).
+    """
+    from levtune.commands import envelope as command
+
+    command.run(config, json=json, csv=csv, plot=plot, console=_console())
+
+
+@app.command()
 def schema(
     markdown: bool = typer.Option(False, "--markdown", help="print the config reference as Markdown tables"),
 ) -> None:

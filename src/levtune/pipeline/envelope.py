@@ -69,7 +69,7 @@ class EnvelopePoint:
         return ", ".join(parts)
 
 
-def temperature_factors(envelope: Envelope | None, temperature: float | None):
+def temperature_factors(envelope: Envelope | None, temperature):
     """(B_R or i_m factor, R factor) at ``temperature`` [degC]: 1 + tempco (T - T_ref); (1, 1)
     at the reference temperature. Works elementwise on arrays."""
     if envelope is None or temperature is None:
@@ -136,6 +136,8 @@ def _settled(config: Config, point: EnvelopePoint) -> Config:
     weight = a.mass * config.environment.gravity
     low, high = a.gap_range
     if point.gap is None and config.zero_current is None:
+        if a.bias_current is None and a.model != "hybrid-circuit":  # the force balance holds it
+            _check_holding(config, float(_holding_current(config, weight, a.gap)), a.gap, point)
         return config
     if point.gap is None:  # the zero-current loop settles where the magnets carry the load
         gap = float(_magnet_gap(config, weight))
@@ -147,13 +149,17 @@ def _settled(config: Config, point: EnvelopePoint) -> Config:
                 key="envelope")
         return config.model_copy(update={"actuator": a.model_copy(update={"gap": gap, "bias_current": 0.0})})
     current = float(_holding_current(config, weight, point.gap))
+    _check_holding(config, current, point.gap, point)
+    return config.model_copy(update={
+        "actuator": a.model_copy(update={"gap": point.gap, "bias_current": current}), "zero_current": None})
+
+
+def _check_holding(config: Config, current: float, gap: float, point: EnvelopePoint) -> None:
     i_min, i_max = config.drive.current_limits
     if not (np.isfinite(current) and i_min <= current <= i_max):
         raise InfeasiblePoint(
-            f"holding the load at {point.gap * 1e3:.4g} mm takes {current:.4g} A, beyond current_limits "
+            f"holding the load at {gap * 1e3:.4g} mm takes {current:.4g} A, beyond current_limits "
             f"[{i_min:g}, {i_max:g}] A ({point.label()})", key="envelope")
-    return config.model_copy(update={
-        "actuator": a.model_copy(update={"gap": point.gap, "bias_current": current}), "zero_current": None})
 
 
 def _magnet_gap(config: Config, weight):

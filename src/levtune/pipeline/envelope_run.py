@@ -1,0 +1,296 @@
+"""The operating envelope as run (issue 10): the controller designed at the nominal point held
+fixed, the operating point found again from the physics at every grid point and Monte Carlo
+sample, the loop as run (model (c)) analysed at all of them in one batch, the worst case of
+each figure and the share of points that are stable and that meet [requirements] (the yield).
+
+A zero-current loop drives the gap to where the magnets carry the load, so a gap set-point
+axis exists only with that loop switched off (as in the ramps of paper 000 Fig. 13): with
+[zero_current] the payload x temperature grid is analysed with it running, and the payload x
+gap x temperature grid without it. Pure: no file access, no printing.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from levtune.config import Config, Requirements, required
+from levtune.loop.analysis import LoopAnalysis
+from levtune.loop.assembly import LoopParts
+from levtune.pipeline.envelope import draw
+from levtune.pipeline.envelope_analysis import BatchAnalysis, analyse_batch, verdicts
+from levtune.pipeline.envelope_lti import batch_loop
+from levtune.pipeline.envelope_points import OperatingPoints, Points, operating_points
+
+ZONES = "ABCD"
+
+FIGURES = (
+    # name, label, unit, worst is the "min" or the "max", requirement key
+    ("phase_margin_deg", "phase margin", "deg", "min", "min_phase_margin"),
+    ("gain_margin_lower_db", "lower gain margin", "dB", "min", "min_gain_margin_lower"),
+    ("gain_margin_upper_db", "upper gain margin", "dB", "min", "min_gain_margin_upper"),
+    ("delay_margin_s", "delay margin", "s", "min", "min_delay_margin"),
+    ("peak_sensitivity", "peak sensitivity Ms", "", "max", "max_peak_sensitivity"),
+    ("zeta", "least damping", "", "min", "min_damping"),
+)
+"""The figures judged over the envelope (BatchAnalysis fields), as ``levtune check`` names them."""
+
+_NOMINAL = {"phase_margin_deg": "phase_margin_deg", "gain_margin_lower_db": "gain_margin_lower_db",
+            "gain_margin_upper_db": "gain_margin_upper_db", "delay_margin_s": "delay_margin_s",
+            "peak_sensitivity": "peak_sensitivity"}
+
+
+@dataclass(frozen=True)
+class PointSet:
+    """One analysed set of points: name ("grid", "gap grid" or "samples"), a title for reports,
+    the axes it spans and the grid's shape over them (None for samples), the points, their
+    operating points and figures (NaN where infeasible or unstable), and per point whether it
+    meets the requirements and, if not, the first it fails ("cannot hold the load", "unstable",
+    or a requirement key)."""
+
+    name: str
+    title: str
+    axes: tuple[str, ...]
+    shape: tuple[int, ...] | None
+    points: Points
+    ops: OperatingPoints
+    figures: BatchAnalysis | None
+    stable: np.ndarray
+    failure: np.ndarray
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return self.ops.feasible
+
+    @property
+    def meets(self) -> np.ndarray:
+        return self.failure == ""
+
+    def share(self, mask: np.ndarray) -> float:
+        return float(np.mean(mask)) if mask.size else float("nan")
+
+    def label(self, i: int) -> str:
+        label = self.points.point(int(i)).label()
+        return label if self.points.zero_current or "gap" in self.axes else label
+
+
+@dataclass(frozen=True)
+class Worst:
+    """The worst value of one figure over the grids: where (set name, index, label), and the
+    nominal design's value beside it. value is NaN when no grid point is stable."""
+
+    figure: str
+    label: str
+    unit: str
+    value: float
+    nominal: float
+    set_name: str
+    index: int
+    where: str
+    requirement: str
+
+
+@dataclass(frozen=True)
+class EnvelopeResult:
+    """Everything ``levtune envelope`` reports: the nominal analysis as run, the grids and the
+    Monte Carlo samples, the worst case of each figure over the grids, and notes."""
+
+    config: Config
+    nominal: LoopAnalysis
+    grids: tuple[PointSet, ...]
+    samples: PointSet | None
+    worst: tuple[Worst, ...]
+    notes: tuple[str, ...]
+    requirements: Requirements
+
+    @property
+    def sets(self) -> tuple[PointSet, ...]:
+        return self.grids + ((self.samples,) if self.samples is not None else ())
+
+    @property
+    def grid_points(self) -> int:
+        return sum(len(s.points) for s in self.grids)
+
+
+def _axis(bounds, count: int) -> np.ndarray:
+    if bounds is None:
+        return np.array([np.nan])
+    return np.linspace(bounds[0], bounds[1], count) if bounds[0] < bounds[1] else np.array([bounds[0]])
+
+
+def grid_sets(config: Config) -> list[tuple[str, str, tuple[str, ...], Points, tuple[int, ...]]]:
+    """The grids of the envelope (module docstring): (name, title, axes, Points, shape)."""
+    e = required(config.envelope, "envelope")
+    n_payload, n_gap, n_temp = e.axis_points
+    payload = _axis(e.payload, n_payload)
+    payload = np.where(np.isnan(payload), 0.0, payload)
+    temperature = _axis(e.temperature, n_temp)
+    gap = _axis(e.gap, n_gap)
+    out: list[tuple[str, str, tuple[str, ...], Points, tuple[int, ...]]] = []
+    zero_current = config.zero_current is not None
+    if zero_current or e.gap is None:
+        p, t = np.meshgrid(payload, temperature, indexing="ij")
+        title = "payload x temperature" + (", zero-current loop on" if zero_current else "")
+        axes = tuple(a for a, r in (("payload", e.payload), ("temperature", e.temperature)) if r is not None)
+        out.append(("grid", title, axes, Points(p.ravel(), np.full(p.size, np.nan), t.ravel(),
+                                                zero_current=True), (payload.size, temperature.size)))
+    if e.gap is not None:
+        p, g, t = np.meshgrid(payload, gap, temperature, indexing="ij")
+        title = "payload x gap set-point x temperature" + (", zero-current loop off" if zero_current else "")
+        axes = tuple(a for a, r in (("payload", e.payload), ("gap", e.gap), ("temperature", e.temperature))
+                     if r is not None)
+        out.append(("gap grid", title, axes, Points(p.ravel(), g.ravel(), t.ravel(), zero_current=False),
+                    (payload.size, gap.size, temperature.size)))
+    return out
+
+
+def sample_set(config: Config) -> Points | None:
+    """The Monte Carlo samples as Points (None without samples): units with their tolerances at
+    conditions drawn uniformly in the envelope; the gap set-point only without a zero-current loop."""
+    e = required(config.envelope, "envelope")
+    if e.samples == 0:
+        return None
+    d = draw(e, e.samples, e.seed)
+    gap = d["gap"] if "gap" in d and config.zero_current is None else np.full(e.samples, np.nan)
+    temperature = d["temperature"] if e.temperature is not None else np.full(e.samples, np.nan)
+    factors = {k: v for k, v in d.items() if k not in ("payload", "gap", "temperature")}
+    return Points(d["payload"], gap, temperature, factors, zero_current=True)
+
+
+def controller_for(loop: LoopParts, points: Points, config: Config) -> LoopParts:
+    """The nominal controller for ``points``: without the zero-current loop on a gap axis."""
+    if points.zero_current or config.zero_current is None:
+        return loop
+    cascade = loop.cascade
+    return replace(loop, zero_current_gain=0.0,
+                   cascade=replace(cascade, zero_current_gain=0.0) if cascade is not None else None)
+
+
+def failures(figures: BatchAnalysis | None, stable: np.ndarray, ops: OperatingPoints,
+             req: Requirements) -> np.ndarray:
+    """Per point the first requirement it fails ("" where it meets all): "cannot hold the load",
+    "unstable", or the [requirements] key (the figures of ``levtune check`` that the envelope
+    judges; the bandwidth separation and the step current are judged at the nominal point)."""
+    n = stable.size
+    out = np.full(n, "", dtype=object)
+    out[~ops.feasible] = "cannot hold the load"
+    out[(out == "") & ~stable] = "unstable"
+    if figures is None:
+        return out
+    checks = [("min_phase_margin", figures.phase_margin_deg >= req.min_phase_margin),
+              ("min_gain_margin_lower", figures.gain_margin_lower_db >= req.min_gain_margin_lower),
+              ("min_gain_margin_upper", figures.gain_margin_upper_db >= req.min_gain_margin_upper)]
+    if req.min_delay_margin is not None:
+        checks.append(("min_delay_margin", figures.delay_margin_s >= req.min_delay_margin))
+    if req.max_peak_sensitivity is not None:
+        checks.append(("max_peak_sensitivity", figures.peak_sensitivity <= req.max_peak_sensitivity))
+    zone_index = np.array([ZONES.index(z) if z else 3 for z in figures.zone])
+    checks.append(("max_iso14839_zone", zone_index <= ZONES.index(req.max_iso14839_zone)))
+    if req.min_damping is not None:
+        checks.append(("min_damping", figures.zeta >= req.min_damping))
+    for key, ok in checks:
+        out[(out == "") & ~ok] = key
+    return out
+
+
+def analyse_set(config: Config, loop: LoopParts, name: str, title: str, axes, points: Points,
+                shape, req: Requirements, full: bool = True) -> PointSet:
+    """Operating points, the batched as-run loop and its figures (or only the verdicts)."""
+    ops = operating_points(config, points)
+    feasible = np.flatnonzero(ops.feasible)
+    n = len(points)
+    stable = np.zeros(n, dtype=bool)
+    figures = None
+    if feasible.size:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            batch = batch_loop(controller_for(loop, points, config), ops.plant.take(feasible))
+            if full:
+                part = analyse_batch(batch)
+                stable[feasible] = part.stable
+                figures = _scatter(part, feasible, n)
+            else:
+                stable[feasible] = verdicts(batch)
+    if full and figures is None:
+        figures = _scatter(None, feasible, n)
+    return PointSet(name, title, tuple(axes), shape, points, ops, figures, stable,
+                    failures(figures, stable, ops, req))
+
+
+def _scatter(part: BatchAnalysis | None, index: np.ndarray, n: int) -> BatchAnalysis:
+    """The figures of the analysed points ``index`` placed among n (NaN elsewhere)."""
+    values = {}
+    for name in BatchAnalysis.__dataclass_fields__:
+        if name == "zone":
+            column = np.full(n, "", dtype=object)
+        elif name == "stable":
+            column = np.zeros(n, dtype=bool)
+        else:
+            column = np.full(n, np.nan)
+        if part is not None:
+            column[index] = getattr(part, name)
+        values[name] = column
+    return BatchAnalysis(**values)
+
+
+def run_envelope(config: Config, nominal=None, progress: Callable[[int, int], None] | None = None) -> EnvelopeResult:
+    """Analyse the envelope of ``config`` (module docstring). ``nominal``: its Design when
+    already made (``pipeline.run.design``); progress(done, total) is called after each set."""
+    from levtune.pipeline.run import design
+
+    d = nominal if nominal is not None else design(config, reference_models=False)
+    loop = required(d.loop_parts, "loop_parts")
+    req = config.requirements or Requirements()
+    grids = grid_sets(config)
+    samples = sample_set(config)
+    total = sum(len(g[3]) for g in grids) + (len(samples) if samples is not None else 0)
+    done = 0
+    sets = []
+    for name, title, axes, points, shape in grids:
+        sets.append(analyse_set(config, loop, name, title, axes, points, shape, req))
+        done += len(points)
+        if progress is not None:
+            progress(done, total)
+    sample_result = None
+    if samples is not None:
+        sample_result = analyse_set(config, loop, "samples", "Monte Carlo samples", (), samples, None, req)
+        if progress is not None:
+            progress(total, total)
+    notes = _notes(config, sets)
+    worst = tuple(_worst(sets, d.closed_loop, req))
+    return EnvelopeResult(config, d.closed_loop, tuple(sets), sample_result, worst, tuple(notes), req)
+
+
+def _worst(sets: list[PointSet], nominal: LoopAnalysis, req: Requirements):
+    for figure, label, unit, kind, key in FIGURES:
+        best = (np.nan, "", -1)
+        for s in sets:
+            if s.figures is None:
+                continue
+            values = np.asarray(getattr(s.figures, figure), dtype=float)
+            ok = s.stable & np.isfinite(values) | (s.stable & np.isinf(values))
+            if not ok.any():
+                continue
+            candidates = np.where(ok, values, np.inf if kind == "min" else -np.inf)
+            i = int(np.argmin(candidates) if kind == "min" else np.argmax(candidates))
+            value = float(candidates[i])
+            if np.isnan(best[0]) or (value < best[0] if kind == "min" else value > best[0]):
+                best = (value, s.name, i)
+        value, set_name, i = best
+        nominal_value = nominal.dominant.zeta if figure == "zeta" else float(getattr(nominal, _NOMINAL[figure]))
+        where = next((s.label(i) for s in sets if s.name == set_name), "") if i >= 0 else ""
+        yield Worst(figure, label, unit, value, nominal_value, set_name, i, where, key)
+
+
+def _notes(config: Config, sets: list[PointSet]) -> list[str]:
+    notes = ["the controller designed at the nominal point is held fixed; at every point the operating "
+             "point is found again from the physics and the loop as run (model (c)) analysed there"]
+    if config.zero_current is not None and config.envelope is not None and config.envelope.gap is not None:
+        notes.append("the zero-current loop moves the gap to where the magnets carry the load, so the gap "
+                     "set-point axis is analysed with it switched off (paper 000 Fig. 13 ramps), the payload "
+                     "and temperature axes with it on")
+    if config.actuator.model == "linearized":
+        notes.append('model "linearized": k_i and k_x are given, so the payload and the gap move only the mass')
+    notes.append("the bandwidth separation and the step current are judged at the nominal point only")
+    return notes
