@@ -250,6 +250,15 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
     if req.step_gap is not None:
         place = where("max_step_current" if req.max_step_current is not None else "step_gap")
         out.append(step_current_result(d, req, place, file))
+    if config.envelope is not None:  # every requirement at the envelope's worst point (issue 10)
+        from levtune.commands.envelope import check_findings
+
+        for name, label, ok, measured, required, unit, relation, message in check_findings(config, d, req):
+            key, line, default = where(name) if name != "envelope" else ("envelope", lookup_line(lines, "envelope"), False)
+            out.append(Result(key, label, "pass" if ok else "fail", measured, required, unit, relation,
+                              default, message, file, line))
+    elif req.min_yield is not None:
+        out.append(_not_applicable(where("min_yield"), file, "yield", "the config has no [envelope]"))
     return out, d
 
 

@@ -7,6 +7,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from levtune.errors import ConfigError
 
 PROGRESS_AFTER = 1.0
@@ -82,3 +84,59 @@ def _run(config, show: bool):
     with Progress(transient=True) as bar:
         task = bar.add_task("envelope", total=expected_points(config))
         return run_envelope(config, progress=lambda done, total: bar.update(task, completed=done, total=total))
+
+
+# ---------------------------------------------------------------------------------------------
+# levtune check over the envelope
+
+
+def check_findings(config, design, req) -> list[tuple[str, str, bool, object, object, str, str, str]]:
+    """What ``levtune check`` reports of a config with [envelope] (issue 10), as (requirement
+    name or "envelope", label, passed, measured, required, unit, relation, message): that every
+    grid point holds the load and is stable as run; each requirement at the worst grid point
+    (the message names the point, e.g. "payload 2 kg, 60 °C"); min_yield against the share of
+    Monte Carlo samples that meet every requirement."""
+    from levtune.loop.analysis import iso14839_zone
+    from levtune.pipeline.envelope_run import ZONES, run_envelope
+
+    result = run_envelope(config, nominal=design)
+    out = []
+    total = result.grid_points
+    bad = [(s, i) for s in result.grids for i in np.flatnonzero(~s.feasible | ~s.stable)]
+    if bad:
+        s, i = bad[0]
+        why = s.ops.reason[i] if not s.ops.feasible[i] else "not stable as run"
+        message = (f"{len(bad)} of {total} envelope points fail: at {s.label(int(i))}: {why}")
+    else:
+        message = f"all {total} envelope points hold the load and are stable as run"
+    out.append(("envelope", "envelope", not bad, len(bad), 0, "", "equal", message))
+    texts = {"deg": lambda v: "n/a" if np.isnan(v) else f"{v:.1f}°", "dB": lambda v: "n/a" if np.isnan(v) else f"{v:.2f} dB",
+             "s": lambda v: "n/a" if np.isnan(v) else f"{v * 1e3:.4g} ms", "": lambda v: "n/a" if np.isnan(v) else f"{v:.3g}"}
+    for w in result.worst:
+        required = getattr(req, w.requirement)
+        if w.requirement == "max_peak_sensitivity":
+            zone = iso14839_zone(w.value) if np.isfinite(w.value) else "D"
+            allowed = ZONES.index(zone) <= ZONES.index(req.max_iso14839_zone)
+            out.append(("max_iso14839_zone", "ISO 14839-3 zone over the envelope", allowed, zone,
+                        req.max_iso14839_zone, "", "<=",
+                        f"ISO 14839-3 zone {zone} (Ms {texts[''](w.value)}) at {w.where} (worst of {total} "
+                        f"envelope points; nominal {result.nominal.iso14839_zone}), required ≤ zone {req.max_iso14839_zone}"))
+        if required is None:
+            continue
+        relation = "<=" if w.requirement.startswith("max_") else ">="
+        ok = bool(w.value <= required if relation == "<=" else w.value >= required) and not np.isnan(w.value)
+        text = texts.get(w.unit, texts[""])
+        out.append((w.requirement, f"{w.label} over the envelope", ok, w.value, required, w.unit, relation,
+                    f"{w.label} {text(w.value)} at {w.where} (worst of {total} envelope points; nominal "
+                    f"{text(w.nominal)}), required {'≤' if relation == '<=' else '≥'} {text(required)}"))
+    if req.min_yield is not None:
+        samples = result.samples
+        if samples is None:
+            out.append(("min_yield", "yield", False, None, req.min_yield, "", ">=",
+                        "cannot be checked: envelope.samples = 0 draws no Monte Carlo samples"))
+        else:
+            share = samples.share(samples.meets)
+            out.append(("min_yield", "yield", share >= req.min_yield, share, req.min_yield, "", ">=",
+                        f"yield {100 * share:.1f} % of {len(samples.points)} Monte Carlo samples meet every "
+                        f"requirement, required ≥ {100 * req.min_yield:g} %"))
+    return out

@@ -83,3 +83,5 @@ class Requirements(Section):
         "gap step simulated for the current check [m], signed (+ opens the gap)"))
     max_step_current: Annotated[float, SI("A", **Positive)] | None = Field(None, description=(
         "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
+    min_yield: Annotated[float, Number(ge=0, le=1)] | None = Field(None, description=(
+        "share of the [envelope] Monte Carlo samples that meet every requirement [-] (0.95 = 95 %)"))

@@ -252,4 +252,8 @@ def _figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w) ->
     lo = omega[np.maximum(peak - 1, 0)]
     hi = omega[np.minimum(peak + 1, omega.size - 1)]
     w_peak, value_peak = _golden_peak(lambda i, x: 1.0 / np.abs(gains.one_plus_l(i, x)), block, lo, hi)
-    ms[block], ms_w[block] = value_peak, w_peak
+    # without an integrator |S| may rise towards w = 0, where the grid ends: the supremum is there
+    with np.errstate(divide="ignore", invalid="ignore"):
+        at_dc = np.where(integrator, 0.0, 1.0 / np.abs(gains.one_plus_l(block, np.zeros(block.size))))
+    dc = at_dc > value_peak
+    ms[block], ms_w[block] = np.where(dc, at_dc, value_peak), np.where(dc, 0.0, w_peak)

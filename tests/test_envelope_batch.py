@@ -1,0 +1,257 @@
+"""The envelope's batch path (issue 10) against the scalar path of ``levtune design``: operating
+points, the as-run loop, every figure; infeasible points; the Monte Carlo yield."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import tomli_w
+
+from conftest import CONFIGS, run_cli
+from levtune.config import parse_config
+from levtune.loop import lti
+from levtune.loop.analysis import analyse, dominant_mode, open_loop
+from levtune.loop.assembly import as_run_blocks, as_run_model
+from levtune.pipeline import envelope_lti as bl
+from levtune.pipeline.envelope import perturbed_config
+from levtune.pipeline.envelope_analysis import analyse_batch, dominant_modes, verdicts
+from levtune.pipeline.envelope_points import Points, operating_points, scalar_operating_points
+from levtune.pipeline.envelope_run import controller_for, run_envelope
+from levtune.pipeline.run import design
+from levtune.plant.operating_point import operating_point
+from test_envelope_config import PAPER_TEXT
+
+THESIS_ENVELOPE = {
+    "ahmed2016-pd": "[envelope]\npayload = [-0.1, 0.3]\ngap = [7.5e-3, 8.5e-3]\ntemperature = [20, 60]\ngrid = 3\n",
+    "ahmed2016-state-feedback": "[envelope]\npayload = [-0.1, 0.3]\ngap = [7.5e-3, 8.5e-3]\ngrid = 3\n",
+    "ahmed2016-zero-power": "[envelope]\npayload = [-0.1, 0.2]\ntemperature = [20, 60]\ngrid = 3\n"
+                            "[envelope.tolerances]\nmagnet_current = 0.05\nresistance = 0.05\n",
+    "ahmed2016-observer-dob": "[envelope]\npayload = [-0.1, 0.3]\ntemperature = [0, 80]\ngrid = 3\n"
+                              "[envelope.tolerances]\ninductance = 0.05\nmass = 0.02\n",
+}
+
+
+def thesis_config(name: str):
+    return parse_config((CONFIGS / f"{name}.toml").read_text(encoding="utf-8") + "\n" + THESIS_ENVELOPE[name])
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return parse_config(PAPER_TEXT)
+
+
+@pytest.fixture(scope="module")
+def paper_nominal(paper):
+    return design(paper, reference_models=False)
+
+
+def _scalar_loop(nominal_loop, op, points):
+    """The LoopParts of the nominal controller on the point's plant (the scalar reference)."""
+    plant = dict(mass=op.mass, k_i=op.k_i, k_x=op.k_x, inductance=op.inductance, resistance=op.resistance)
+    loop = nominal_loop
+    if not points.zero_current and loop.zero_current_gain:
+        loop = replace(loop, zero_current_gain=0.0, cascade=replace(loop.cascade, zero_current_gain=0.0))
+    cascade = replace(loop.cascade, **plant) if loop.cascade is not None else None
+    return replace(loop, **plant, cascade=cascade)
+
+
+POINTS = [  # payload, gap set-point (NaN: zero-current loop on), temperature
+    (0.0, np.nan, 20.0), (2.0, np.nan, 60.0), (1.0, np.nan, 40.0),
+    (0.0, 0.8e-3, 60.0), (2.0, 1.3e-3, 20.0), (0.7, 1.05e-3, 33.0),
+]
+
+
+@pytest.mark.parametrize("zero_current", [True, False])
+def test_batch_figures_equal_the_design_analysis(paper, paper_nominal, zero_current):
+    """At a handful of envelope points the batch gives the figures that design's own as-run
+    analysis (assembly.as_run_model + analysis.analyse) gives for the config with that payload,
+    gap and temperature written into it and the nominal controller, to 1e-9."""
+    rows = [p for p in POINTS if np.isnan(p[1]) == zero_current]
+    payload, gap, temperature = (np.array(c) for c in zip(*rows))
+    points = Points(payload, gap, temperature, zero_current=zero_current)
+    ops = operating_points(paper, points)
+    loop = controller_for(paper_nominal.loop_parts, points, paper)
+    batch = analyse_batch(bl.batch_loop(loop, ops.plant))
+    for i in range(len(points)):
+        base = paper if zero_current else paper.model_copy(update={"zero_current": None})
+        op = operating_point(perturbed_config(base, points.point(i)))
+        model = as_run_model(_scalar_loop(paper_nominal.loop_parts, op, points))
+        a = analyse(model)
+        for name in ("phase_margin_deg", "crossover", "gain_margin_lower_db", "gain_margin_upper_db",
+                     "delay_margin_s"):
+            assert getattr(batch, name)[i] == pytest.approx(getattr(a, name), rel=1e-9), name
+        assert batch.zeta[i] == pytest.approx(a.dominant.zeta, rel=1e-9)
+        assert batch.gain_lower[i] == pytest.approx(a.gain_interval[0], rel=1e-9)
+        assert batch.stable[i] == a.stable and batch.zone[i] == a.iso14839_zone
+        # Ms: design's is the maximum of a 201-point grid around its peak (an underestimate by
+        # up to ~1e-9); the batch refines to the peak of the same |1/(1 + L)|
+        assert batch.peak_sensitivity[i] == pytest.approx(a.peak_sensitivity, rel=1e-9)
+        assert batch.peak_sensitivity[i] >= a.peak_sensitivity * (1 - 1e-12)
+        w = batch.peak_sensitivity_freq[i]
+        dense = np.abs(1 / (1 + model.loop_gain(np.geomspace(w * 0.999, w * 1.001, 2001)))).max()
+        assert batch.peak_sensitivity[i] == pytest.approx(dense, rel=1e-11)
+
+
+def test_the_operating_point_is_the_one_design_finds_in_the_written_config(paper, tmp_path):
+    """`levtune design --json` on the config with the point written into it (perturbed_config,
+    as TOML) linearises where the batch does."""
+    payload, gap, temperature = (np.array(c) for c in zip(*POINTS))
+    for zero_current in (True, False):
+        keep = np.isnan(gap) == zero_current
+        points = Points(payload[keep], gap[keep], temperature[keep], zero_current=zero_current)
+        ops = operating_points(paper, points)
+        for i in range(len(points)):
+            moved = perturbed_config(paper, points.point(i)).model_dump(exclude_none=True, exclude={"envelope"})
+            path = tmp_path / f"point{zero_current}{i}.toml"
+            path.write_text(tomli_w.dumps(moved), encoding="utf-8")
+            result = run_cli("design", path, "--json")
+            assert result.returncode == 0, result.stderr
+            op = json.loads(result.stdout)["operating_point"]
+            assert op["gap"] == pytest.approx(ops.gap[i], rel=1e-12)
+            assert op["k_i"] == pytest.approx(ops.plant.k_i[i], rel=1e-12)
+            assert op["k_x"] == pytest.approx(ops.plant.k_x[i], rel=1e-12)
+            assert op["resistance"] == pytest.approx(ops.plant.resistance[i], rel=1e-12)
+            assert op["bias_current"] == pytest.approx(ops.gap[i] * 0 + ops.bias_current[i], abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["rickwaertz2021", *THESIS_ENVELOPE])
+def test_batch_operating_points_equal_the_scalar_path(name, paper):
+    config = paper if name == "rickwaertz2021" else thesis_config(name)
+    from levtune.pipeline.envelope_run import grid_sets, sample_set
+
+    sets = [g[3] for g in grid_sets(config)]
+    samples = sample_set(config)
+    if samples is not None:
+        sets.append(Points(samples.payload[:50], samples.gap[:50], samples.temperature[:50],
+                           {k: v[:50] for k, v in samples.factors.items()}))
+    for points in sets:
+        batch, scalar = operating_points(config, points), scalar_operating_points(config, points)
+        np.testing.assert_array_equal(batch.feasible, scalar.feasible)
+        ok = batch.feasible
+        for field in ("mass", "k_i", "k_x", "inductance", "resistance"):
+            np.testing.assert_allclose(getattr(batch.plant, field)[ok], getattr(scalar.plant, field)[ok], rtol=1e-9)
+        np.testing.assert_allclose(batch.gap[ok], scalar.gap[ok], rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["rickwaertz2021", *THESIS_ENVELOPE])
+def test_batch_loop_is_the_as_run_open_loop(name, paper):
+    """Poles and frequency response of the batched loop gain equal assembly's open loop of the
+    point's own LoopParts, for every design kind."""
+    config = paper if name == "rickwaertz2021" else thesis_config(name)
+    loop = design(config, reference_models=False).loop_parts
+    f = np.array([0.9, 1.0, 1.12])
+    n = f.size
+    plant = bl.BatchPlant(loop.mass * f, loop.k_i * f, loop.k_x * f**2, loop.inductance / f, loop.resistance * f,
+                          np.ones(n), np.ones(n))
+    batch = bl.batch_loop(loop, plant)
+    omega = np.geomspace(1.0, 0.9 * np.pi / loop.dt, 9)
+    for i in range(n):
+        values = dict(mass=plant.mass[i], k_i=plant.k_i[i], k_x=plant.k_x[i], inductance=plant.inductance[i],
+                      resistance=plant.resistance[i])
+        parts = replace(loop, **values, cascade=replace(loop.cascade, **values) if loop.cascade else None)
+        reference = open_loop(*as_run_blocks(parts), "apply.in")
+        mine = lti.StateSpace(batch.A[i], batch.B[i][:, None], batch.C[i][None, :], np.array([[batch.D[i]]]), batch.dt)
+        np.testing.assert_allclose(lti.frequency_response(mine, omega), lti.frequency_response(reference, omega), rtol=1e-8)
+        np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(mine.A))),
+                                   np.sort(np.abs(np.linalg.eigvals(reference.A))), atol=1e-7)
+
+
+def test_gap_sensor_gain_scales_the_loop_gain(paper, paper_nominal):
+    """Without the zero-current loop (which reads the current) the gap sensor's gain error g is
+    a loop gain factor: the closed loop is the nominal one at gain g (analysis.closed_poles)."""
+    g = np.array([0.8, 1.0, 1.25])
+    points = Points(np.zeros(3), np.full(3, 1.1e-3), np.full(3, 20.0), {"gap_sensor_gain": g}, zero_current=False)
+    ops = operating_points(paper, points)
+    loop = controller_for(paper_nominal.loop_parts, points, paper)
+    batch = bl.batch_loop(loop, ops.plant)
+    model = as_run_model(_scalar_loop(paper_nominal.loop_parts, operating_point(
+        perturbed_config(paper.model_copy(update={"zero_current": None}), points.point(1))), points))
+    expected = model.closed_poles(g)
+    from levtune.pipeline.envelope_analysis import closed_loop_matrices
+
+    got = np.linalg.eigvals(closed_loop_matrices(batch))
+    for i in range(3):
+        np.testing.assert_allclose(np.sort(np.abs(got[i])), np.sort(np.abs(expected[i])), atol=1e-7)
+
+
+def test_batched_linear_algebra_equals_lti():
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(5, 4, 4)) * 3
+    B = rng.normal(size=(5, 4, 1))
+    for i in range(5):
+        np.testing.assert_allclose(bl.expm(A)[i], lti.expm(A[i]), rtol=1e-12, atol=1e-12)
+    phi, gamma = bl.zoh(A, B, 0.01)
+    lifted = bl.lift(phi, gamma, 13)
+    for i in range(5):
+        ref = lti.lift(lti.c2d(lti.ss(A[i], B[i], np.eye(4), np.zeros((4, 1))), 0.01), 13)
+        np.testing.assert_allclose(lifted[0][i], ref.A, rtol=1e-11, atol=1e-13)
+        np.testing.assert_allclose(lifted[1][i], ref.B, rtol=1e-11, atol=1e-13)
+
+
+def test_dominant_modes_equal_analysis(paper, paper_nominal):
+    rng = np.random.default_rng(2)
+    poles = rng.normal(size=(50, 6)) + 1j * rng.normal(size=(50, 6)) * (rng.random((50, 6)) > 0.5)
+    poles[:5] = poles[:5].real  # all real
+    zeta, fn = dominant_modes(poles)
+    for i in range(50):
+        dom = dominant_mode(poles[i])
+        assert zeta[i] == pytest.approx(dom.zeta, rel=1e-12) and fn[i] == pytest.approx(dom.fn, rel=1e-12)
+
+
+def test_verdicts_equal_the_full_analysis(paper):
+    result = run_envelope(paper.model_copy(update={"envelope": paper.envelope.model_copy(update={"samples": 300})}))
+    s = result.samples
+    ops = s.ops
+    loop = design(paper, reference_models=False).loop_parts
+    quick = verdicts(bl.batch_loop(loop, ops.plant))
+    np.testing.assert_array_equal(quick, s.stable)
+
+
+def test_a_payload_beyond_the_actuator_is_reported(paper, tmp_path):
+    """20 kg: the magnets carry it at no gap (zero-current loop on) and the holding current lies
+    beyond current_limits (gap set-points): every such point is reported, none dropped."""
+    text = PAPER_TEXT.replace("payload = [0.0, 2.0]", "payload = [0.0, 20.0]").replace("grid = [21, 21, 3]", "grid = 5")
+    config = parse_config(text)
+    result = run_envelope(config)
+    for s in result.grids:
+        assert len(s.points) == int(np.prod(s.shape))  # nothing dropped
+        heavy = s.points.payload == 20.0
+        assert not s.feasible[heavy].any() and s.feasible[s.points.payload == 0.0].all()
+        assert set(s.failure[heavy]) == {"cannot hold the load"}
+    grid = result.grids[0]
+    assert "nowhere to settle" in grid.ops.reason[np.flatnonzero(~grid.feasible)[0]]
+    gap_grid = result.grids[1]
+    assert "beyond current_limits" in gap_grid.ops.reason[np.flatnonzero(~gap_grid.feasible)[0]]
+    path = tmp_path / "heavy.toml"
+    path.write_text(text, encoding="utf-8")
+    out = run_cli("envelope", path)
+    assert out.returncode == 0 and "18 cannot hold the load, e.g. payload 5 kg, 40 °C" in out.stdout
+    checked = run_cli("check", path)
+    assert checked.returncode == 1 and "envelope points fail: at payload 5 kg" in checked.stdout
+
+
+def test_monte_carlo_is_deterministic_in_the_seed(paper):
+    small = paper.model_copy(update={"envelope": paper.envelope.model_copy(update={"samples": 400, "grid": [3, 3, 2]})})
+    first, again = run_envelope(small).samples, run_envelope(small).samples
+    np.testing.assert_array_equal(first.figures.phase_margin_deg, again.figures.phase_margin_deg)
+    np.testing.assert_array_equal(first.failure, again.failure)
+    other = paper.model_copy(update={"envelope": small.envelope.model_copy(update={"seed": 99})})
+    assert not np.array_equal(run_envelope(other).samples.figures.phase_margin_deg, first.figures.phase_margin_deg)
+
+
+def test_yield_converges_as_the_samples_grow(paper):
+    """Yields of independent runs of n samples lie within 4.5 binomial standard deviations of the
+    yield of 16 000 samples (the bound shrinks as 1/sqrt(n); a false failure: < 1e-5 per run)."""
+    def yield_of(n, seed):
+        e = paper.envelope.model_copy(update={"samples": n, "seed": seed, "grid": [2, 2, 2]})
+        s = run_envelope(paper.model_copy(update={"envelope": e})).samples
+        return s.share(s.meets)
+
+    reference = yield_of(16000, 1000)
+    assert 0.0 < reference < 1.0
+    for n, seed in ((250, 1), (1000, 2), (4000, 3)):
+        sd = np.sqrt(reference * (1 - reference) * (1 / n + 1 / 16000))
+        assert abs(yield_of(n, seed) - reference) <= 4.5 * sd, n
