@@ -79,9 +79,10 @@ def _run(config, show: bool):
 
     if not show:
         return run_envelope(config)
+    from rich.console import Console
     from rich.progress import Progress
 
-    with Progress(transient=True) as bar:
+    with Progress(console=Console(stderr=True), transient=True) as bar:
         task = bar.add_task("envelope", total=expected_points(config))
         return run_envelope(config, progress=lambda done, total: bar.update(task, completed=done, total=total))
 
@@ -90,7 +91,10 @@ def _run(config, show: bool):
 # levtune check over the envelope
 
 
-def check_findings(config, design, req) -> list[tuple[str, str, bool, object, object, str, str, str]]:
+Finding = tuple[str, str, bool, object, object, str, str, str]
+
+
+def check_findings(config, design, req) -> list[Finding]:
     """What ``levtune check`` reports of a config with [envelope] (issue 10), as (requirement
     name or "envelope", label, passed, measured, required, unit, relation, message): that every
     grid point holds the load and is stable as run; each requirement at the worst grid point
@@ -100,7 +104,7 @@ def check_findings(config, design, req) -> list[tuple[str, str, bool, object, ob
     from levtune.pipeline.envelope_run import ZONES, run_envelope
 
     result = run_envelope(config, nominal=design)
-    out = []
+    out: list[Finding] = []
     total = result.grid_points
     bad = [(s, i) for s in result.grids for i in np.flatnonzero(~s.feasible | ~s.stable)]
     if bad:

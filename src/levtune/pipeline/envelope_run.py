@@ -195,42 +195,53 @@ def failures(figures: BatchAnalysis | None, stable: np.ndarray, ops: OperatingPo
     return out
 
 
+CHUNK = 5000
+"""Points analysed in one batch (memory: a few MB of matrices per thousand points)."""
+
+
 def analyse_set(config: Config, loop: LoopParts, name: str, title: str, axes, points: Points,
-                shape, req: Requirements, full: bool = True) -> PointSet:
-    """Operating points, the batched as-run loop and its figures (or only the verdicts)."""
+                shape, req: Requirements, full: bool = True,
+                progress: Callable[[int], None] | None = None) -> PointSet:
+    """Operating points, the batched as-run loop and its figures (or only the verdicts), CHUNK
+    points at a time; progress(points done) after each chunk."""
     ops = operating_points(config, points)
-    feasible = np.flatnonzero(ops.feasible)
     n = len(points)
     stable = np.zeros(n, dtype=bool)
-    figures = None
-    if feasible.size:
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            batch = batch_loop(controller_for(loop, points, config), ops.plant.take(feasible))
-            if full:
-                part = analyse_batch(batch)
-                stable[feasible] = part.stable
-                figures = _scatter(part, feasible, n)
-            else:
-                stable[feasible] = verdicts(batch)
-    if full and figures is None:
-        figures = _scatter(None, feasible, n)
+    figures = _empty_figures(n) if full else None
+    controller = controller_for(loop, points, config)
+    for start in range(0, n, CHUNK):
+        index = np.arange(start, min(start + CHUNK, n))
+        feasible = index[ops.feasible[index]]
+        if feasible.size:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                batch = batch_loop(controller, ops.plant.take(feasible))
+                if figures is not None:
+                    part = analyse_batch(batch)
+                    stable[feasible] = part.stable
+                    _place(figures, part, feasible)
+                else:
+                    stable[feasible] = verdicts(batch)
+        if progress is not None:
+            progress(int(index[-1]) + 1)
     return PointSet(name, title, tuple(axes), shape, points, ops, figures, stable,
                     failures(figures, stable, ops, req))
 
 
-def _scatter(part: BatchAnalysis | None, index: np.ndarray, n: int) -> BatchAnalysis:
-    """The figures of the analysed points ``index`` placed among n (NaN elsewhere)."""
+def _place(figures: BatchAnalysis, part: BatchAnalysis, index: np.ndarray) -> None:
+    for name in BatchAnalysis.__dataclass_fields__:
+        getattr(figures, name)[index] = getattr(part, name)
+
+
+def _empty_figures(n: int) -> BatchAnalysis:
+    """Figures of n points before any is analysed: NaN, unstable, no zone."""
     values = {}
     for name in BatchAnalysis.__dataclass_fields__:
         if name == "zone":
-            column = np.full(n, "", dtype=object)
+            values[name] = np.full(n, "", dtype=object)
         elif name == "stable":
-            column = np.zeros(n, dtype=bool)
+            values[name] = np.zeros(n, dtype=bool)
         else:
-            column = np.full(n, np.nan)
-        if part is not None:
-            column[index] = getattr(part, name)
-        values[name] = column
+            values[name] = np.full(n, np.nan)
     return BatchAnalysis(**values)
 
 
@@ -247,16 +258,18 @@ def run_envelope(config: Config, nominal=None, progress: Callable[[int, int], No
     total = sum(len(g[3]) for g in grids) + (len(samples) if samples is not None else 0)
     done = 0
     sets = []
-    for name, title, axes, points, shape in grids:
-        sets.append(analyse_set(config, loop, name, title, axes, points, shape, req))
-        done += len(points)
+
+    def report(count: int) -> None:
         if progress is not None:
-            progress(done, total)
+            progress(done + count, total)
+
+    for name, title, axes, points, shape in grids:
+        sets.append(analyse_set(config, loop, name, title, axes, points, shape, req, progress=report))
+        done += len(points)
     sample_result = None
     if samples is not None:
-        sample_result = analyse_set(config, loop, "samples", "Monte Carlo samples", (), samples, None, req)
-        if progress is not None:
-            progress(total, total)
+        sample_result = analyse_set(config, loop, "samples", "Monte Carlo samples", (), samples, None, req,
+                                    progress=report)
     notes = _notes(config, sets)
     worst = tuple(_worst(sets, d.closed_loop, req))
     return EnvelopeResult(config, d.closed_loop, tuple(sets), sample_result, worst, tuple(notes), req)
