@@ -114,19 +114,18 @@ def operating_points(config: Config, points: Points) -> OperatingPoints:
             held = gap_set | solved
             bias = np.where(held, holding, a.bias_current or 0.0)
         beyond = held & ~(np.isfinite(bias) & (bias >= i_min) & (bias <= i_max))
-        _mark(reason, beyond, [
-            f"holding the load at {g * 1e3:.4g} mm takes {i:.4g} A, beyond current_limits [{i_min:g}, {i_max:g}] A"
-            for g, i in zip(gap, bias)])
+        _mark(reason, beyond, lambda i: f"holding the load at {gap[i] * 1e3:.4g} mm takes {bias[i]:.4g} A, "
+              f"beyond current_limits [{i_min:g}, {i_max:g}] A")
         if a.model != "hybrid-circuit":
-            _mark(reason, ~(bias + magnet_current > 0) & (reason == ""),
-                  ["i0 + i_m is not positive (the magnets' field direction)"] * n)
+            _mark(reason, ~(bias + magnet_current > 0),
+                  lambda i: "i0 + i_m is not positive (the magnets' field direction)")
         safe_gap = np.where(reason == "", gap, a.gap)
         safe_bias = np.where(reason == "", bias, 0.0 if a.model == "hybrid-circuit" else 1.0)
         k_i, k_x, inductance = _coefficients(config, model, safe_gap, safe_bias, inductance_f)
     factors = [points.factor(name) for name in SENSOR_GAINS]
     batch = BatchPlant(np.asarray(mass, float), _arr(k_i, n), _arr(k_x, n), _arr(inductance, n),
                        _arr(resistance, n), factors[0], factors[1])
-    _mark(reason, ~(mass > 0) & (reason == ""), [f"mass {m:.4g} kg" for m in mass])
+    _mark(reason, ~(mass > 0), lambda i: f"mass {mass[i]:.4g} kg")
     return OperatingPoints(_arr(gap, n), _arr(bias, n), batch, reason == "", reason)
 
 
@@ -162,15 +161,19 @@ def _arr(value, n: int) -> np.ndarray:
 
 
 def _mark(reason: np.ndarray, where: np.ndarray, text) -> None:
+    """reason[i] = text(i) where ``where`` holds and no reason is given yet."""
     for i in np.flatnonzero(where):
         if not reason[i]:
-            reason[i] = text[i] if not isinstance(text, str) else text
+            reason[i] = text(i)
 
 
-def _no_gap(gap, low, high, loop: str) -> list[str]:
-    return [f"the magnets carry the load {'at ' + format(g * 1e3, '.4g') + ' mm' if np.isfinite(g) else 'at no gap'}, "
-            f"outside gap_range [{low * 1e3:g}, {high * 1e3:g}] mm: the {loop} loop has nowhere to settle"
-            for g in gap]
+def _no_gap(gap, low, high, loop: str):
+    def text(i: int) -> str:
+        at = f"at {gap[i] * 1e3:.4g} mm" if np.isfinite(gap[i]) else "at no gap"
+        return (f"the magnets carry the load {at}, outside gap_range [{low * 1e3:g}, {high * 1e3:g}] mm: "
+                f"the {loop} loop has nowhere to settle")
+
+    return text
 
 
 def _hybrid(config: Config, magnet_factor) -> plant.HybridCircuit:
