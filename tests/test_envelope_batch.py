@@ -86,10 +86,9 @@ def test_batch_figures_equal_the_design_analysis(paper, paper_nominal, zero_curr
         assert batch.zeta[i] == pytest.approx(a.dominant.zeta, rel=1e-9)
         assert batch.gain_lower[i] == pytest.approx(a.gain_interval[0], rel=1e-9)
         assert batch.stable[i] == a.stable and batch.zone[i] == a.iso14839_zone
-        # Ms: design's is the maximum of a 201-point grid around its peak (an underestimate by
-        # up to ~1e-9); the batch refines to the peak of the same |1/(1 + L)|
-        assert batch.peak_sensitivity[i] == pytest.approx(a.peak_sensitivity, rel=1e-9)
-        assert batch.peak_sensitivity[i] >= a.peak_sensitivity * (1 - 1e-12)
+        # Ms: design's is the maximum of a 201-point grid around its peak (below the peak by up
+        # to a few 1e-9); the batch refines to the peak of the same |1/(1 + L)|
+        assert a.peak_sensitivity * (1 - 1e-12) <= batch.peak_sensitivity[i] <= a.peak_sensitivity * (1 + 3e-9)
         w = batch.peak_sensitivity_freq[i]
         dense = np.abs(1 / (1 + model.loop_gain(np.geomspace(w * 0.999, w * 1.001, 2001)))).max()
         assert batch.peak_sensitivity[i] == pytest.approx(dense, rel=1e-11)
@@ -255,3 +254,37 @@ def test_yield_converges_as_the_samples_grow(paper):
     for n, seed in ((250, 1), (1000, 2), (4000, 3)):
         sd = np.sqrt(reference * (1 - reference) * (1 / n + 1 / 16000))
         assert abs(yield_of(n, seed) - reference) <= 4.5 * sd, n
+
+
+@pytest.mark.parametrize("point", POINTS, ids=lambda p: f"{p[0]}kg-{p[1] * 1e3:.3g}mm-{p[2]}C")
+def test_envelope_equals_levtune_design_of_the_written_config(paper, tmp_path, point):
+    """End to end: the config with the point written into it (perturbed_config, as TOML) is its
+    own nominal point, so `levtune envelope` of it (a one-point envelope there) and `levtune
+    design --json` of it must give the same as-run figures, to 1e-9."""
+    from levtune.pipeline.envelope import EnvelopePoint
+
+    payload, gap, temperature = point
+    base = paper if np.isnan(gap) else paper.model_copy(update={"zero_current": None})
+    moved = perturbed_config(base, EnvelopePoint(payload, None if np.isnan(gap) else gap, temperature))
+    data = moved.model_dump(exclude_none=True, exclude={"envelope"})
+    data["envelope"] = {"samples": 0, "grid": 1, "payload": [0.0, 0.0]}
+    if not np.isnan(gap):
+        data["envelope"]["gap"] = [gap, gap]
+    path = tmp_path / "point.toml"
+    path.write_text(tomli_w.dumps(data), encoding="utf-8")
+    designed = run_cli("design", path, "--json")
+    enveloped = run_cli("envelope", path, "--json")
+    assert designed.returncode == 0 and enveloped.returncode == 0, designed.stderr + enveloped.stderr
+    loop = json.loads(designed.stdout)["closed_loop"]
+    result = json.loads(enveloped.stdout)
+    assert [s["points"] for s in result["sets"]] == [1]
+    for figure in ("phase_margin_deg", "gain_margin_lower_db", "gain_margin_upper_db", "delay_margin_s"):
+        assert result["worst"][figure]["value"] == pytest.approx(loop[figure], rel=1e-9), figure
+    for figure in result["worst"]:
+        assert result["worst"][figure]["nominal"] == (loop[figure] if figure != "zeta" else loop["dominant"]["zeta"])
+    # Ms: design's is the maximum of its 201-point grid around the peak, below the peak by up to
+    # a few 1e-9 (1.1e-9 at these points); the envelope's is the peak itself
+    ms = result["worst"]["peak_sensitivity"]["value"]
+    assert loop["peak_sensitivity"] * (1 - 1e-13) <= ms <= loop["peak_sensitivity"] * (1 + 3e-9)
+    assert result["worst"]["zeta"]["value"] == pytest.approx(loop["dominant"]["zeta"], rel=1e-9)
+    assert result["worst_iso14839_zone"] == loop["iso14839_zone"]

@@ -72,8 +72,8 @@ class PointSet:
         return float(np.mean(mask)) if mask.size else float("nan")
 
     def label(self, i: int) -> str:
-        label = self.points.point(int(i)).label()
-        return label if self.points.zero_current or "gap" in self.axes else label
+        """How reports name point ``i`` (a gap in it means: zero-current loop off)."""
+        return self.points.point(int(i)).label()
 
 
 @dataclass(frozen=True)
