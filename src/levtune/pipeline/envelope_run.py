@@ -211,20 +211,33 @@ def analyse_set(config: Config, loop: LoopParts, name: str, title: str, axes, po
     controller = controller_for(loop, points, config)
     for start in range(0, n, CHUNK):
         index = np.arange(start, min(start + CHUNK, n))
-        feasible = index[ops.feasible[index]]
-        if feasible.size:
-            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-                batch = batch_loop(controller, ops.plant.take(feasible))
-                if figures is not None:
-                    part = analyse_batch(batch)
-                    stable[feasible] = part.stable
-                    _place(figures, part, feasible)
-                else:
-                    stable[feasible] = verdicts(batch)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            _analyse_chunk(controller, ops, index[ops.feasible[index]], stable, figures)
         if progress is not None:
             progress(int(index[-1]) + 1)
     return PointSet(name, title, tuple(axes), shape, points, ops, figures, stable,
                     failures(figures, stable, ops, req))
+
+
+def _analyse_chunk(controller: LoopParts, ops: OperatingPoints, feasible: np.ndarray, stable: np.ndarray,
+                   figures: BatchAnalysis | None) -> None:
+    """The points ``feasible``: their verdicts into ``stable``, their figures into ``figures``."""
+    if not feasible.size:
+        return
+    batch = batch_loop(controller, ops.plant.take(feasible))
+    # a plant beyond what float64 carries (a sampled pole e^(pT) overflowing) is no stable loop
+    finite = (np.isfinite(batch.A).all(axis=(1, 2)) & np.isfinite(batch.B).all(axis=1)
+              & np.isfinite(batch.C).all(axis=1) & np.isfinite(batch.D))
+    feasible = feasible[finite]
+    if not feasible.size:
+        return
+    batch = replace(batch, A=batch.A[finite], B=batch.B[finite], C=batch.C[finite], D=batch.D[finite])
+    if figures is None:
+        stable[feasible] = verdicts(batch)
+        return
+    part = analyse_batch(batch)
+    stable[feasible] = part.stable
+    _place(figures, part, feasible)
 
 
 def _place(figures: BatchAnalysis, part: BatchAnalysis, index: np.ndarray) -> None:
