@@ -132,18 +132,23 @@ def grid_sets(config: Config) -> list[tuple[str, str, tuple[str, ...], Points, t
     zero_current = config.zero_current is not None
     if zero_current or e.gap is None:
         p, t = np.meshgrid(payload, temperature, indexing="ij")
-        title = "payload x temperature" + (", zero-current loop on" if zero_current else "")
         axes = tuple(a for a, r in (("payload", e.payload), ("temperature", e.temperature)) if r is not None)
+        title = _title(axes) + (", zero-current loop on" if zero_current else "")
         out.append(("grid", title, axes, Points(p.ravel(), np.full(p.size, np.nan), t.ravel(),
                                                 zero_current=True), (payload.size, temperature.size)))
     if e.gap is not None:
         p, g, t = np.meshgrid(payload, gap, temperature, indexing="ij")
-        title = "payload x gap set-point x temperature" + (", zero-current loop off" if zero_current else "")
         axes = tuple(a for a, r in (("payload", e.payload), ("gap", e.gap), ("temperature", e.temperature))
                      if r is not None)
+        title = _title(axes) + (", zero-current loop off" if zero_current else "")
         out.append(("gap grid", title, axes, Points(p.ravel(), g.ravel(), t.ravel(), zero_current=False),
                     (payload.size, gap.size, temperature.size)))
     return out
+
+
+def _title(axes: tuple[str, ...]) -> str:
+    names = {"payload": "payload", "gap": "gap set-point", "temperature": "temperature"}
+    return " x ".join(names[a] for a in axes) if axes else "the nominal conditions"
 
 
 def sample_set(config: Config) -> Points | None:
