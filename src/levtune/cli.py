@@ -264,15 +264,15 @@ def envelope(
                                        "over payload x gap and the yield histogram to FILE.png or FILE.svg",
                                        show_default=False),
 ) -> None:
-    """Judge the loop as run over the config's [envelope]: payload, gap set-point, temperature
-    and part tolerances (issue 10).
+    """Judge the loop as run over the config's envelope section: payload, gap set-point,
+    temperature and part tolerances (issue 10).
 
     The controller designed at the nominal point is held fixed; at every grid point and Monte
     Carlo sample the operating point is found again from the physics and the loop as run
     (model (c), as in design) is analysed, all points in one batch. Prints the worst phase
     margin, gain margins, delay margin, Ms and zone and least damping, where each occurs and the
     nominal value beside it, and the share of points that hold the load, are stable and meet
-    [requirements] (for the samples: the yield). A gap set-point axis is analysed with the
+    the requirements section (for the samples: the yield). A gap set-point axis is analysed with the
     zero-current loop switched off (it moves the gap to where the magnets carry the load).
     """
     from levtune.commands import envelope as command
