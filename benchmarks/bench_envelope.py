@@ -4,7 +4,8 @@ against one `levtune design` measured in the same run.
 Goals: >= 2000 fully analysed points/s (operating point, as-run loop, margins, Ms, delay
 margin, damping); >= 50 000 stability verdicts/s; `levtune envelope` of a 21 x 21 x 3 grid plus
 10 000 Monte Carlo samples (the paper config's [envelope], uncommented) <= 5 s whole-process.
-Prints medians of interleaved repetitions (the machines are shared and noisy).
+Prints medians of interleaved repetitions (the machines are shared and noisy: the ratios
+against levtune design are the steadier figures).
 
     python benchmarks/bench_envelope.py [--repeat 5] [--points 10000]
 """
@@ -12,12 +13,18 @@ Prints medians of interleaved repetitions (the machines are shared and noisy).
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+# As levtune's console script runs (cli.main): one BLAS thread for its small matrices, set
+# before numpy loads; the user's value wins.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_CONFIG = ROOT / "configs" / "rickwaertz2021.toml"
