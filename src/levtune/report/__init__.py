@@ -18,13 +18,24 @@ def _renderer(d):
 
 
 def design_json(d) -> dict:
-    """``levtune design --json``: one object, SI units, NaN and infinities as null."""
-    return _renderer(d).design_json(d)
+    """``levtune design --json``: one object, SI units, NaN and infinities as null (with
+    [sensorless], its "sensorless" object: levtune.report.sensorless)."""
+    out = _renderer(d).design_json(d)
+    if d.config.sensorless is not None:
+        from levtune.report.sensorless import sensorless_json
+
+        out["sensorless"] = sensorless_json(d)
+    return out
 
 
 def design_tables(d) -> list:
-    """The rich tables of ``levtune design``."""
-    return _renderer(d).design_tables(d)
+    """The rich tables of ``levtune design`` (with [sensorless], its tables last)."""
+    tables = _renderer(d).design_tables(d)
+    if d.config.sensorless is not None:
+        from levtune.report.sensorless import sensorless_tables
+
+        tables += sensorless_tables(d)
+    return tables
 
 
 def design_verdict(d) -> str:
