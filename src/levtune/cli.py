@@ -384,14 +384,15 @@ def export_header(
 @app.command()
 def trace(
     config: Path = CONFIG_ARG,
-    loop: str = typer.Option(..., "--loop", help="current, gap, zero-current, state-feedback, observer "
-                             "or dob", show_default=False),
+    loop: str = typer.Option(..., "--loop", help="current, gap, zero-current, state-feedback, observer, "
+                             "dob or sensorless", show_default=False),
     input: Path = typer.Option(..., "--input", "-i", help="CSV with a header row naming the step "
                                "function's arguments, absolute SI values (current: i_ref, i_meas; gap: "
                                "gap_ref, gap_meas, or gap_ref, gap_est, vel_est behind an observer; "
                                "zero-current: i_meas; observer: i_meas, gap_meas; dob: i_ref, i_applied, "
                                "gap_meas; state-feedback: gap_ref, gap_meas, i_meas, zero power without "
-                               "gap_ref)", show_default=False),
+                               "gap_ref; sensorless: duty, i_meas, one row per ADC sample, the duty read at "
+                               "each PWM period's first sample)", show_default=False),
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="write the CSV to "
                                          "FILE instead of stdout ('-' = stdout)", show_default=False),
 ) -> None:
@@ -404,12 +405,25 @@ def trace(
     output_path = None if output is None else check_output_path(output, "--output", example="trace.csv",
                                                                  stdout=True, inputs=(config, input))
     cfg = load_config(config)
-    try:
-        block = controllers.block_for_loop(header.design_for_export(cfg), loop)
-    except Exception as exc:
-        _reraise_with_file(exc, config)
-    columns = reference.parse_trace_csv(read_text(input), block, str(input))
-    result = reference.trace(block, columns, cfg.drive.dc_link)
+    if loop == "sensorless":
+        from levtune.firmware import sensorless
+
+        try:
+            plan = sensorless.plan(cfg)
+        except Exception as exc:
+            _reraise_with_file(exc, config)
+        columns = sensorless.parse_trace_csv(read_text(input), str(input))
+        try:
+            result = sensorless.trace(plan, columns)
+        except Exception as exc:
+            _reraise_with_file(exc, input)
+    else:
+        try:
+            block = controllers.block_for_loop(header.design_for_export(cfg), loop)
+        except Exception as exc:
+            _reraise_with_file(exc, config)
+        columns = reference.parse_trace_csv(read_text(input), block, str(input))
+        result = reference.trace(block, columns, cfg.drive.dc_link)
     csv_text = reference.format_trace_csv(columns, result)
     if output_path is None or output == STDOUT:
         typer.echo(csv_text, nl=False)

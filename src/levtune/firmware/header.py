@@ -221,6 +221,10 @@ def render(design, *, config_name: str, config_bytes: bytes, settings: Settings,
         fixed = fixedpoint.quantise(design, s.fixed)
         fixedpoint_c.emit(w, fixed)
         warnings.extend(fixed.warnings)
+    if cfg.sensorless is not None:
+        from levtune.firmware import sensorless, sensorless_c
+
+        warnings.extend(sensorless_c.emit(w, sensorless.plan(cfg), s.fixed))
     if cfg.sensors is not None:
         sensor_section(w, cfg.sensors, s.fixed, design)
     if s.target == "stm32":

@@ -278,6 +278,10 @@ static inline int16_t levtune_duty_from_voltage(int16_t v)
 }
 
 /*
+ * Sensorless air-gap estimator: NOT EMITTED in q15; levtune emits it in float32 only (export without --fixed).
+ */
+
+/*
  * TI C2000 Digital Control Library: designated initialisers for TI C2000Ware DCL v3.4 (DCL_VERSION 3040000, DCLF32.h).
  * They are the same difference equations as the step functions above (exact rewriting of
  * the analysed matrices), but DCL rounds in its own order and its anti-windup stops

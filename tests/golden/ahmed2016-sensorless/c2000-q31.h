@@ -274,6 +274,10 @@ static inline int32_t levtune_duty_from_voltage(int32_t v)
 }
 
 /*
+ * Sensorless air-gap estimator: NOT EMITTED in q31; levtune emits it in float32 only (export without --fixed).
+ */
+
+/*
  * TI C2000 Digital Control Library: designated initialisers for TI C2000Ware DCL v3.4 (DCL_VERSION 3040000, DCLF32.h).
  * They are the same difference equations as the step functions above (exact rewriting of
  * the analysed matrices), but DCL rounds in its own order and its anti-windup stops

@@ -277,4 +277,8 @@ static inline int16_t levtune_duty_from_voltage(int16_t v)
     return (int16_t)(d > 32767 ? 32767 : (d < 0 ? 0 : d));
 }
 
+/*
+ * Sensorless air-gap estimator: NOT EMITTED in q15; levtune emits it in float32 only (export without --fixed).
+ */
+
 #endif /* LEVTUNE_AHMED2016_SENSORLESS_H */

@@ -273,4 +273,8 @@ static inline int32_t levtune_duty_from_voltage(int32_t v)
     return (int32_t)(d > 2147483647 ? 2147483647 : (d < 0 ? 0 : d));
 }
 
+/*
+ * Sensorless air-gap estimator: NOT EMITTED in q31; levtune emits it in float32 only (export without --fixed).
+ */
+
 #endif /* LEVTUNE_AHMED2016_SENSORLESS_H */

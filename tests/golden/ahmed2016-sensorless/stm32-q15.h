@@ -278,6 +278,10 @@ static inline int16_t levtune_duty_from_voltage(int16_t v)
 }
 
 /*
+ * Sensorless air-gap estimator: NOT EMITTED in q15; levtune emits it in float32 only (export without --fixed).
+ */
+
+/*
  * STM32 timer, centre-aligned PWM (counts up to ARR and back): ARR = f_clk / (2 f_PWM).
  * Timer clock 216000000 Hz (--timer-clock), PWM 500 Hz
  * Compare value for a duty d: CCR = d * ARR.
