@@ -147,3 +147,121 @@ def test_resistance_cycles_converge_to_the_drifted_coil():
         gap, ind, r = e.end_period()
     assert float(r) == pytest.approx(2.0, rel=1e-3)
     assert float(gap) == pytest.approx(8e-3, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# The integer headers: q samples summed exactly, the period finished in float32
+
+
+def int_array(name, values) -> str:
+    body = ",\n".join(", ".join(str(int(v)) for v in values[k:k + 8]) for k in range(0, len(values), 8))
+    return f"static const int32_t {name}[{len(values)}] = {{\n{body}\n}};\n"
+
+
+def fixed_inputs(f, duties, samples):
+    bits = f.duty_bits + 1
+    top = (1 << (bits - 1)) - 1
+    duty_q = np.clip(np.round(duties.astype(float) * 2.0 ** f.duty_bits), -top - 1, top).astype(np.int64)
+    current_q = np.clip(np.round(samples.astype(float) / 2.0 ** f.current_exp), -top - 1, top).astype(np.int64)
+    return duty_q, current_q
+
+
+def fixed_expected(f, duty_q, current_q):
+    from levtune.firmware.sensorless_q31 import IntEstimator
+
+    e = IntEstimator(f)
+    rows = []
+    for k, d in enumerate(duty_q):
+        applied = e.begin_period_q(int(d))
+        e.samples_q(current_q[k * f.plan.samples:(k + 1) * f.plan.samples])
+        gap, ind, r = e.end_period()
+        rows.append([np.uint32(np.int32(applied).view(np.uint32)), np.float32(gap).view(np.uint32),
+                     np.float32(ind).view(np.uint32), np.float32(r).view(np.uint32),
+                     np.uint32(np.int32(e.gap_q()).view(np.uint32))])
+    return np.array(rows, dtype=np.uint32)
+
+
+def fixed_driver(f, duty_q, current_q, prefix="levtune_") -> str:
+    m = f.plan.samples
+    return (f'#include "pil_io.h"\n#include "controller.h"\n'
+            f"{int_array('in_duty', duty_q)}{int_array('in_i', current_q)}"
+            f"int main(void)\n{{\n    {prefix}sensorless_state s;\n    size_t p, k;\n"
+            f"    {prefix}sensorless_init(&s);\n    for (p = 0; p < {len(duty_q)}u; ++p) {{\n"
+            f"        float out[5];\n        int32_t applied, gap_q;\n"
+            f"        applied = {prefix}sensorless_begin_period(&s, in_duty[p]);\n"
+            f"        for (k = 0; k < {m}u; ++k) {{\n"
+            f"            {prefix}sensorless_sample(&s, in_i[p * {m}u + k]);\n        }}\n"
+            f"        {prefix}sensorless_end_period(&s, out + 1);\n"
+            f"        gap_q = {prefix}sensorless_gap_q(&s);\n"
+            "        memcpy(&out[0], &applied, sizeof applied);\n        memcpy(&out[4], &gap_q, sizeof gap_q);\n"
+            "        pil_emit(out, 5);\n    }\n    return 0;\n}\n")
+
+
+@pytest.mark.parametrize("fmt", ["q31", "q15"])
+@pytest.mark.parametrize("target", ["cortex-m7", "host"])
+@pytest.mark.parametrize("name", ["weighted", "no-resistance-estimate"])
+def test_integer_estimator_is_bit_exact_with_the_reference(name, fmt, target, tmp_path):
+    from levtune.firmware.sensorless_q31 import fixed_plan
+
+    reason = target_missing(target)
+    if reason is not None:
+        pytest.skip(reason)
+    cfg = parse_config(VARIANTS[name])
+    text = header.render(design(cfg, reference_models=False), config_name="sensorless.toml",
+                         config_bytes=VARIANTS[name].encode(), settings=header.Settings(fixed=fmt)).text
+    f = fixed_plan(cfg, fmt)
+    duties, samples = inputs(cfg)
+    duty_q, current_q = fixed_inputs(f, duties, samples)
+    out = build_and_run(target, {"controller.h": text}, fixed_driver(f, duty_q, current_q), tmp_path)
+    actual = parse_float32_lines(out).view(np.uint32)
+    np.testing.assert_array_equal(actual, fixed_expected(f, duty_q, current_q))
+
+
+@pytest.mark.parametrize("fmt", ["q31", "q15"])
+def test_integer_estimator_tracks_the_float_one(fmt):
+    """On the same currents (rounded to the header's q), the integer header's gap against the
+    float header's: within the q rounding, far below the noise (46 um)."""
+    from levtune.firmware.sensorless_q31 import IntEstimator, fixed_plan
+
+    cfg = parse_config(VARIANTS["weighted"])
+    f = fixed_plan(cfg, fmt)
+    duties, samples = inputs(cfg)
+    duty_q, current_q = fixed_inputs(f, duties, samples)
+    ei, ef = IntEstimator(f), fw.Estimator(f.plan)
+    m = f.plan.samples
+    for k in range(len(duties)):
+        ei.begin_period_q(int(duty_q[k]))
+        ef.begin_period(np.float32(duty_q[k] * 2.0 ** -f.duty_bits))
+        ei.samples_q(current_q[k * m:(k + 1) * m])
+        ef.samples((current_q[k * m:(k + 1) * m] * 2.0 ** f.current_exp).astype(np.float32))
+        gi, gf = ei.end_period()[0], ef.end_period()[0]
+        assert abs(float(gi) - float(gf)) < (2e-8 if fmt == "q31" else 2e-6), k
+    assert f.sum_shift == 0
+
+
+@pytest.mark.parametrize("target", ["cortex-m7", "host"])
+def test_integer_sums_shift_where_int64_could_overflow(target, tmp_path):
+    """100 000 samples a period (T_s = 20 ns): sum |v d| could pass 2^62 for q31, so each
+    difference drops bits first (sum_shift), rounded like the header's q_rshift."""
+    from levtune.firmware.sensorless_q31 import fixed_plan
+
+    reason = target_missing(target)
+    if reason is not None:
+        pytest.skip(reason)
+    text_config = variant(adc_sample_time="2e-8")
+    cfg = parse_config(text_config)
+    f = fixed_plan(cfg, "q31")
+    assert f.plan.samples == 100_000 and f.sum_shift == 2
+    text = header.render(design(cfg, reference_models=False), config_name="sensorless.toml",
+                         config_bytes=text_config.encode(), settings=header.Settings(fixed="q31")).text
+    s = est.setup(cfg)
+    rng = np.random.default_rng(5)
+    L = s.plant_profile.inductance(8e-3)
+    duties = np.array([0.6, 0.3], dtype=np.float32)
+    samples = np.concatenate([est.ripple(s, float(d), L, start=np.array(4.0)) + rng.normal(0, 0.03, s.samples)
+                              for d in duties]).astype(np.float32)
+    duty_q, current_q = fixed_inputs(f, duties, samples)
+    out = build_and_run(target, {"controller.h": text}, fixed_driver(f, duty_q, current_q), tmp_path)
+    wanted = fixed_expected(f, duty_q, current_q)
+    np.testing.assert_array_equal(parse_float32_lines(out).view(np.uint32), wanted)
+    assert abs(float(wanted[0, 1].view(np.float32)) - 8e-3) < 1e-4

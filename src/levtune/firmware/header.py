@@ -224,7 +224,13 @@ def render(design, *, config_name: str, config_bytes: bytes, settings: Settings,
     if cfg.sensorless is not None:
         from levtune.firmware import sensorless, sensorless_c
 
-        warnings.extend(sensorless_c.emit(w, sensorless.plan(cfg), s.fixed))
+        if s.fixed is None:
+            warnings.extend(sensorless_c.emit(w, sensorless.plan(cfg)))
+        else:
+            from levtune.firmware import sensorless_q31
+
+            fixed_plan = sensorless_q31.fixed_plan(cfg, s.fixed)
+            warnings.extend(sensorless_c.emit(w, fixed_plan.plan, fixed_plan))
     if cfg.sensors is not None:
         sensor_section(w, cfg.sensors, s.fixed, design)
     if s.target == "stm32":

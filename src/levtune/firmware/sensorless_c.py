@@ -10,12 +10,9 @@ _METHODS = ("single slope (w1 = 1 for duty >= 0.5, Sec. 4.1.1)", "double slope (
             "weighted slopes (w1 of Eq. 4.13)")
 
 
-def emit(w: Writer, p: Plan, fixed: str | None = None) -> list[str]:
-    """Write the estimator's section; returns warnings for the header."""
-    if fixed is not None:
-        from levtune.firmware import sensorless_q31
-
-        return sensorless_q31.emit(w, p, fixed)
+def emit(w: Writer, p: Plan, fixed=None) -> list[str]:
+    """Write the estimator's section (``fixed``: a levtune.firmware.sensorless_q31.FixedPlan for
+    the integer header); returns warnings for the header."""
     warnings = []
     x, u = w.prefix, w.up
     w.comment(
@@ -27,7 +24,8 @@ def emit(w: Writer, p: Plan, fixed: str | None = None) -> list[str]:
         f"Method: {_METHODS[p.method]}. No sample buffers: per window its first sample and two sums.",
         "Every RESISTANCE_PERIODS periods begin_period forces duty 0.5 (a double-slope cycle) and\n"
         "end_period updates the resistance by Eq. 4.10 through the low pass (0 = no R estimate).",
-        "Same float32 operations as `levtune trace --loop sensorless` (bit for bit with -ffp-contract=off).")
+        *(["Same float32 operations as `levtune trace --loop sensorless` (bit for bit with -ffp-contract=off)."]
+          if fixed is None else _fixed_notes(fixed, x)))
     w.define("SL_SAMPLES", f"{p.samples}u", "ADC samples per PWM period")
     w.define("SL_BLANKING", f"{p.blanking}u", "samples dropped after each edge (eddy currents)")
     w.define("SL_METHOD", f"{p.method}", "0 single, 1 double, 2 weighted")
@@ -47,7 +45,71 @@ def emit(w: Writer, p: Plan, fixed: str | None = None) -> list[str]:
     if p.curvature and p.curvature_reach > CURVATURE_VALID:
         warnings.append(f"sensorless: the longest window is {p.curvature_reach:.3g} L/R long; the firmware's "
                         f"first-order curvature correction is exact to float32 below {CURVATURE_VALID}")
-    w.line(f"""typedef struct {{
+    if fixed is not None:
+        _fixed_defines(w, fixed)
+    w.line(float_functions(x, u, fixed is not None, fixed is not None and fixed.sum_shift > 0))
+    if fixed is not None:
+        w.line(_fixed_wrappers(x, u, fixed))
+    w.line()
+    return warnings
+
+
+def _fixed_notes(f, x: str) -> list[str]:
+    return [f"{f.fmt} header: {x}sensorless_sample takes the current as the integer q of this header's\n"
+            f"current scaling (value = q * 2^{f.current_exp} A) and sums it exactly in int64 (no FPU work per\n"
+            f"sample); begin_period takes and returns the Q{f.duty_bits} duty. The end of the period (once per\n"
+            "PWM period) converts the exact sums to float32 and runs the float32 estimator: software\n"
+            "float on parts without an FPU. est is float; sensorless_gap_q gives the gap as q of the header's\n"
+            "gap scaling. The Python reference is levtune.firmware.sensorless_q31.IntEstimator."]
+
+
+def _fixed_defines(w: Writer, f) -> None:
+    w.define("SL_LSB", c_float(2.0 ** f.current_exp), "A per current q")
+    w.define("SL_SUM_SHIFT", f"{f.sum_shift}u", "bits dropped from each difference before the sums")
+    w.define("SL_LSB_SUM", c_float(2.0 ** (f.current_exp + f.sum_shift)), "A per summed q")
+    w.define("SL_DUTY_LSB", c_float(2.0 ** -f.duty_bits), f"duty per Q{f.duty_bits} step")
+    w.define("SL_GAP_SCALE", c_float(2.0 ** -f.gap_exp), "gap q per metre")
+    w.define("SL_GAP_Q_MAX", c_float(f.gap_q_max), "largest gap q (saturation)")
+
+
+def _fixed_wrappers(x: str, u: str, f) -> str:
+    half = 1 << (f.duty_bits - 1)
+    return f"""static inline int32_t {x}sensorless_begin_period({x}sensorless_state *s, int32_t duty)
+{{
+    (void){x}sensorless_plan_period(s, (float)duty * {u}SL_DUTY_LSB);
+    if (s->r_cycle) {{
+        return {half};
+    }}
+    return duty < 0 ? 0 : duty;
+}}
+
+static inline int32_t {x}sensorless_gap_q(const {x}sensorless_state *s)
+{{
+    float v = s->gap * {u}SL_GAP_SCALE;
+    if (!(v < {u}SL_GAP_Q_MAX)) {{
+        v = {u}SL_GAP_Q_MAX;
+    }} else if (v < -{u}SL_GAP_Q_MAX) {{
+        v = -{u}SL_GAP_Q_MAX;
+    }}
+    return (int32_t)(v >= 0.0f ? v + 0.5f : v - 0.5f);
+}}"""
+
+
+def float_functions(x: str, u: str, fixed: bool = False, shift: bool = False) -> str:
+    """The state struct and functions (x: prefix, u: its upper case): float32 samples, or with
+    ``fixed`` integer samples summed exactly in int64 and converted at the period's end (the
+    float fields then hold the converted sums), see levtune.firmware.sensorless_q31."""
+    begin = "plan_period" if fixed else "begin_period"
+    ints = "    int32_t ref_q[2];   /* integer samples: first sample and exact sums */\n    int64_t sum_dq[2], sum_vdq[2];\n" \
+        if fixed else ""
+    reset = "        s->ref_q[i] = 0;\n        s->sum_dq[i] = 0;\n        s->sum_vdq[i] = 0;\n" if fixed else ""
+    convert = ("    for (w = 0; w < 2; ++w) {{\n"
+               f"        s->ref[w] = (float)s->ref_q[w] * {u}SL_LSB;\n"
+               f"        s->sum_d[w] = (float)s->sum_dq[w] * {u}SL_LSB_SUM;\n"
+               f"        s->sum_vd[w] = (float)s->sum_vdq[w] * {u}SL_LSB_SUM;\n"
+               "    }}\n").replace("{{", "{").replace("}}", "}") if fixed else ""
+    sample = _fixed_sample(x, u, shift) if fixed else _float_sample(x, u)
+    return f"""typedef struct {{
     uint32_t k;         /* sample index in the period */
     uint32_t edge;      /* sample index of the falling edge */
     uint32_t n[2];      /* usable samples: rising, falling */
@@ -56,9 +118,9 @@ def emit(w: Writer, p: Plan, fixed: str | None = None) -> list[str]:
     float duty, w1;     /* the period's duty and the weight of L+ */
     float ref[2], sum_d[2], sum_vd[2];
     float r, gap, inductance;
-}} {x}sensorless_state;
+{ints}}} {x}sensorless_state;
 
-static inline float {x}sensorless_begin_period({x}sensorless_state *s, float duty)
+static inline float {x}sensorless_{begin}({x}sensorless_state *s, float duty)
 {{
     float d = duty, w;
     int i;
@@ -101,7 +163,7 @@ static inline float {x}sensorless_begin_period({x}sensorless_state *s, float dut
         s->ref[i] = 0.0f;
         s->sum_d[i] = 0.0f;
         s->sum_vd[i] = 0.0f;
-    }}
+{reset}    }}
     s->k = 0u;
     return d;
 }}
@@ -112,38 +174,16 @@ static inline void {x}sensorless_init({x}sensorless_state *s)
     s->gap = {u}SL_GAP0;
     s->inductance = {u}SL_L0;
     s->periods = 0u;
-    (void){x}sensorless_begin_period(s, 0.5f);
+    (void){x}sensorless_{begin}(s, 0.5f);
     s->periods = 0u;
 }}
 
-static inline void {x}sensorless_sample({x}sensorless_state *s, float i)
-{{
-    uint32_t k = s->k++, j;
-    int w;
-    float d;
-    if (k >= {u}SL_BLANKING && k < s->edge) {{
-        w = 0;
-        j = k - {u}SL_BLANKING;
-    }} else if (k >= s->edge + {u}SL_BLANKING && k < {u}SL_SAMPLES) {{
-        w = 1;
-        j = k - s->edge - {u}SL_BLANKING;
-    }} else {{
-        return;
-    }}
-    if (j == 0u) {{
-        s->ref[w] = i;
-    }}
-    d = i - s->ref[w];
-    s->sum_d[w] += d;
-    s->sum_vd[w] += (float)((int32_t)(2u * j) - (int32_t)(s->n[w] - 1u)) * d;
-}}
-
-static inline void {x}sensorless_end_period({x}sensorless_state *s, float est[3])
+{sample}static inline void {x}sensorless_end_period({x}sensorless_state *s, float est[3])
 {{
     float ind[2] = {{0.0f, 0.0f}}, slope[2] = {{0.0f, 0.0f}}, mean[2] = {{0.0f, 0.0f}};
     float kappa[2] = {{1.0f, 1.0f}}, L;
     int w;
-    for (w = 0; w < 2; ++w) {{
+{convert}    for (w = 0; w < 2; ++w) {{
         float nf;
         if (s->n[w] < 2u) {{
             continue;
@@ -186,6 +226,57 @@ static inline void {x}sensorless_end_period({x}sensorless_state *s, float est[3]
     est[0] = s->gap;
     est[1] = s->inductance;
     est[2] = s->r;
-}}""")
-    w.line()
-    return warnings
+}}"""
+
+
+def _float_sample(x: str, u: str) -> str:
+    return f"""static inline void {x}sensorless_sample({x}sensorless_state *s, float i)
+{{
+    uint32_t k = s->k++, j;
+    int w;
+    float d;
+    if (k >= {u}SL_BLANKING && k < s->edge) {{
+        w = 0;
+        j = k - {u}SL_BLANKING;
+    }} else if (k >= s->edge + {u}SL_BLANKING && k < {u}SL_SAMPLES) {{
+        w = 1;
+        j = k - s->edge - {u}SL_BLANKING;
+    }} else {{
+        return;
+    }}
+    if (j == 0u) {{
+        s->ref[w] = i;
+    }}
+    d = i - s->ref[w];
+    s->sum_d[w] += d;
+    s->sum_vd[w] += (float)((int32_t)(2u * j) - (int32_t)(s->n[w] - 1u)) * d;
+}}
+
+"""
+
+
+def _fixed_sample(x: str, u: str, shift: bool = False) -> str:
+    rounding = f"    d = {x}q_rshift(d, {u}SL_SUM_SHIFT);\n" if shift else ""
+    return f"""static inline void {x}sensorless_sample({x}sensorless_state *s, int32_t i)
+{{
+    uint32_t k = s->k++, j;
+    int w;
+    int64_t d;
+    if (k >= {u}SL_BLANKING && k < s->edge) {{
+        w = 0;
+        j = k - {u}SL_BLANKING;
+    }} else if (k >= s->edge + {u}SL_BLANKING && k < {u}SL_SAMPLES) {{
+        w = 1;
+        j = k - s->edge - {u}SL_BLANKING;
+    }} else {{
+        return;
+    }}
+    if (j == 0u) {{
+        s->ref_q[w] = i;
+    }}
+    d = (int64_t)i - (int64_t)s->ref_q[w];
+{rounding}    s->sum_dq[w] += d;
+    s->sum_vdq[w] += (int64_t)((int32_t)(2u * j) - (int32_t)(s->n[w] - 1u)) * d;
+}}
+
+"""

@@ -274,8 +274,214 @@ static inline int32_t levtune_duty_from_voltage(int32_t v)
 }
 
 /*
- * Sensorless air-gap estimator: NOT EMITTED in q31; levtune emits it in float32 only (export without --fixed).
+ * Sensorless air-gap estimator (thesis 001 Ch. 4): the gap from the current-ripple slopes.
+ * Per PWM period: duty = levtune_sensorless_begin_period(&es, duty_cmd); apply that duty; call
+ * levtune_sensorless_sample(&es, i) for each of the 1600 ADC samples from the rising edge; then
+ * levtune_sensorless_end_period(&es, est), est = {gap [m], inductance [H], resistance [Ohm]}.
+ * The estimate of period k feeds the gap loop at period k + 1 (one period of delay).
+ * Method: weighted slopes (w1 of Eq. 4.13). No sample buffers: per window its first sample and two sums.
+ * Every RESISTANCE_PERIODS periods begin_period forces duty 0.5 (a double-slope cycle) and
+ * end_period updates the resistance by Eq. 4.10 through the low pass (0 = no R estimate).
+ * q31 header: levtune_sensorless_sample takes the current as the integer q of this header's
+ * current scaling (value = q * 2^-26 A) and sums it exactly in int64 (no FPU work per
+ * sample); begin_period takes and returns the Q31 duty. The end of the period (once per
+ * PWM period) converts the exact sums to float32 and runs the float32 estimator: software
+ * float on parts without an FPU. est is float; sensorless_gap_q gives the gap as q of the header's
+ * gap scaling. The Python reference is levtune.firmware.sensorless_q31.IntEstimator.
  */
+#define LEVTUNE_SL_SAMPLES 1600u                 /* ADC samples per PWM period */
+#define LEVTUNE_SL_BLANKING 120u                 /* samples dropped after each edge (eddy currents) */
+#define LEVTUNE_SL_METHOD 2                      /* 0 single, 1 double, 2 weighted */
+#define LEVTUNE_SL_INV_DELTA_D 2.5f              /* 1/delta D of Eq. 4.13 */
+#define LEVTUNE_SL_VDC 45.0f                     /* V */
+#define LEVTUNE_SL_R_NOMINAL 1.7f                /* Ohm */
+#define LEVTUNE_SL_SLOPE_SCALE 4.8e+06f          /* 1/s, 6/T_s */
+#define LEVTUNE_SL_TS 1.25e-06f                  /* s, ADC sample time */
+#define LEVTUNE_SL_CURVATURE 1                   /* curvature correction (levtune) */
+#define LEVTUNE_SL_INV_A (-0.0008391f)           /* x = (A L + B)/(C L + D): m */
+#define LEVTUNE_SL_INV_B 9.267e-05f              /* x = (A L + B)/(C L + D): m H */
+#define LEVTUNE_SL_INV_C 1.0f                    /* x = (A L + B)/(C L + D): - */
+#define LEVTUNE_SL_INV_D (-0.0151f)              /* x = (A L + B)/(C L + D): H */
+#define LEVTUNE_SL_RESISTANCE_PERIODS 200u       /* PWM periods per R update (T_R) */
+#define LEVTUNE_SL_R_BETA 0.07688365f            /* 1 - exp(-T_R/tau_R) */
+#define LEVTUNE_SL_R_MIN_CURRENT 0.1f            /* A, below: the update takes the nominal R */
+#define LEVTUNE_SL_GAP0 0.008f                   /* m, estimate before the first period */
+#define LEVTUNE_SL_L0 0.02415065f                /* H */
+#define LEVTUNE_SL_LSB 1.4901161e-08f            /* A per current q */
+#define LEVTUNE_SL_SUM_SHIFT 0u                  /* bits dropped from each difference before the sums */
+#define LEVTUNE_SL_LSB_SUM 1.4901161e-08f        /* A per summed q */
+#define LEVTUNE_SL_DUTY_LSB 4.656613e-10f        /* duty per Q31 step */
+#define LEVTUNE_SL_GAP_SCALE 6.871948e+10f       /* gap q per metre */
+#define LEVTUNE_SL_GAP_Q_MAX 2.1474835e+09f      /* largest gap q (saturation) */
+typedef struct {
+    uint32_t k;         /* sample index in the period */
+    uint32_t edge;      /* sample index of the falling edge */
+    uint32_t n[2];      /* usable samples: rising, falling */
+    uint32_t periods;   /* periods since the last resistance cycle */
+    int r_cycle;        /* this period is a resistance cycle */
+    float duty, w1;     /* the period's duty and the weight of L+ */
+    float ref[2], sum_d[2], sum_vd[2];
+    float r, gap, inductance;
+    int32_t ref_q[2];   /* integer samples: first sample and exact sums */
+    int64_t sum_dq[2], sum_vdq[2];
+} levtune_sensorless_state;
+
+static inline float levtune_sensorless_plan_period(levtune_sensorless_state *s, float duty)
+{
+    float d = duty, w;
+    int i;
+    if (!(d >= 0.0f)) {
+        d = 0.0f;
+    } else if (d > 1.0f) {
+        d = 1.0f;
+    }
+    s->r_cycle = 0;
+#if LEVTUNE_SL_RESISTANCE_PERIODS > 0u
+    s->periods += 1u;
+    if (s->periods >= LEVTUNE_SL_RESISTANCE_PERIODS) {
+        s->periods = 0u;
+        s->r_cycle = 1;
+        d = 0.5f;
+    }
+#endif
+    s->duty = d;
+    s->edge = (uint32_t)(d * (float)LEVTUNE_SL_SAMPLES + 0.5f);
+    if (s->edge > LEVTUNE_SL_SAMPLES) {
+        s->edge = LEVTUNE_SL_SAMPLES;
+    }
+    s->n[0] = s->edge > LEVTUNE_SL_BLANKING ? s->edge - LEVTUNE_SL_BLANKING : 0u;
+    s->n[1] = LEVTUNE_SL_SAMPLES - s->edge > LEVTUNE_SL_BLANKING ? LEVTUNE_SL_SAMPLES - s->edge - LEVTUNE_SL_BLANKING : 0u;
+#if LEVTUNE_SL_METHOD == 0
+    w = d >= 0.5f ? 1.0f : 0.0f;
+#elif LEVTUNE_SL_METHOD == 1
+    w = 0.5f;
+#else
+    w = (d - 0.5f) * LEVTUNE_SL_INV_DELTA_D + 0.5f;
+    w = w > 1.0f ? 1.0f : (w < 0.0f ? 0.0f : w);
+#endif
+    if (s->n[0] < 2u) {
+        w = 0.0f;
+    } else if (s->n[1] < 2u) {
+        w = 1.0f;
+    }
+    s->w1 = w;
+    for (i = 0; i < 2; ++i) {
+        s->ref[i] = 0.0f;
+        s->sum_d[i] = 0.0f;
+        s->sum_vd[i] = 0.0f;
+        s->ref_q[i] = 0;
+        s->sum_dq[i] = 0;
+        s->sum_vdq[i] = 0;
+    }
+    s->k = 0u;
+    return d;
+}
+
+static inline void levtune_sensorless_init(levtune_sensorless_state *s)
+{
+    s->r = LEVTUNE_SL_R_NOMINAL;
+    s->gap = LEVTUNE_SL_GAP0;
+    s->inductance = LEVTUNE_SL_L0;
+    s->periods = 0u;
+    (void)levtune_sensorless_plan_period(s, 0.5f);
+    s->periods = 0u;
+}
+
+static inline void levtune_sensorless_sample(levtune_sensorless_state *s, int32_t i)
+{
+    uint32_t k = s->k++, j;
+    int w;
+    int64_t d;
+    if (k >= LEVTUNE_SL_BLANKING && k < s->edge) {
+        w = 0;
+        j = k - LEVTUNE_SL_BLANKING;
+    } else if (k >= s->edge + LEVTUNE_SL_BLANKING && k < LEVTUNE_SL_SAMPLES) {
+        w = 1;
+        j = k - s->edge - LEVTUNE_SL_BLANKING;
+    } else {
+        return;
+    }
+    if (j == 0u) {
+        s->ref_q[w] = i;
+    }
+    d = (int64_t)i - (int64_t)s->ref_q[w];
+    s->sum_dq[w] += d;
+    s->sum_vdq[w] += (int64_t)((int32_t)(2u * j) - (int32_t)(s->n[w] - 1u)) * d;
+}
+
+static inline void levtune_sensorless_end_period(levtune_sensorless_state *s, float est[3])
+{
+    float ind[2] = {0.0f, 0.0f}, slope[2] = {0.0f, 0.0f}, mean[2] = {0.0f, 0.0f};
+    float kappa[2] = {1.0f, 1.0f}, L;
+    int w;
+    for (w = 0; w < 2; ++w) {
+        s->ref[w] = (float)s->ref_q[w] * LEVTUNE_SL_LSB;
+        s->sum_d[w] = (float)s->sum_dq[w] * LEVTUNE_SL_LSB_SUM;
+        s->sum_vd[w] = (float)s->sum_vdq[w] * LEVTUNE_SL_LSB_SUM;
+    }
+    for (w = 0; w < 2; ++w) {
+        float nf;
+        if (s->n[w] < 2u) {
+            continue;
+        }
+        nf = (float)s->n[w];
+        slope[w] = s->sum_vd[w] * (LEVTUNE_SL_SLOPE_SCALE / (nf * (nf * nf - 1.0f)));
+        mean[w] = s->ref[w] + s->sum_d[w] / nf;
+        ind[w] = ((w == 0 ? LEVTUNE_SL_VDC : -LEVTUNE_SL_VDC) - s->r * mean[w]) / slope[w];
+#if LEVTUNE_SL_CURVATURE
+        {
+            float c = (nf * nf + 1.0f) * 0.016666668f;
+            float line = ind[w];
+            int it;
+            for (it = 0; it < 2; ++it) {
+                float b = s->r * LEVTUNE_SL_TS / ind[w];
+                kappa[w] = 1.0f + b * b * c;
+                ind[w] = line / kappa[w];
+            }
+        }
+#endif
+    }
+    if (s->w1 >= 1.0f) {
+        L = ind[0];
+    } else if (s->w1 <= 0.0f) {
+        L = ind[1];
+    } else {
+        L = s->w1 * ind[0] + (1.0f - s->w1) * ind[1];
+    }
+    s->gap = (LEVTUNE_SL_INV_A * L + LEVTUNE_SL_INV_B) / (LEVTUNE_SL_INV_C * L + LEVTUNE_SL_INV_D);
+    s->inductance = L;
+    if (s->r_cycle && s->n[0] >= 2u && s->n[1] >= 2u) {
+        float up = slope[0] * kappa[0], down = slope[1] * kappa[1];
+        float den = mean[0] * down - mean[1] * up;
+        float spread = down - up;
+        float limit = LEVTUNE_SL_R_MIN_CURRENT * (spread < 0.0f ? -spread : spread);
+        float target = ((den >= 0.0f ? den : -den) >= limit && den != 0.0f)
+            ? LEVTUNE_SL_VDC * (up + down) / den : LEVTUNE_SL_R_NOMINAL;
+        s->r = s->r + LEVTUNE_SL_R_BETA * (target - s->r);
+    }
+    est[0] = s->gap;
+    est[1] = s->inductance;
+    est[2] = s->r;
+}
+static inline int32_t levtune_sensorless_begin_period(levtune_sensorless_state *s, int32_t duty)
+{
+    (void)levtune_sensorless_plan_period(s, (float)duty * LEVTUNE_SL_DUTY_LSB);
+    if (s->r_cycle) {
+        return 1073741824;
+    }
+    return duty < 0 ? 0 : duty;
+}
+
+static inline int32_t levtune_sensorless_gap_q(const levtune_sensorless_state *s)
+{
+    float v = s->gap * LEVTUNE_SL_GAP_SCALE;
+    if (!(v < LEVTUNE_SL_GAP_Q_MAX)) {
+        v = LEVTUNE_SL_GAP_Q_MAX;
+    } else if (v < -LEVTUNE_SL_GAP_Q_MAX) {
+        v = -LEVTUNE_SL_GAP_Q_MAX;
+    }
+    return (int32_t)(v >= 0.0f ? v + 0.5f : v - 0.5f);
+}
 
 /*
  * STM32 timer, centre-aligned PWM (counts up to ARR and back): ARR = f_clk / (2 f_PWM).
