@@ -14,6 +14,38 @@ from levtune.synthesis import sensorless as est
 from levtune.synthesis import sensorless_budget as nb
 
 CONFIG = CONFIGS / "ahmed2016-sensorless.toml"
+C_CORE = """
+[actuator]
+name = "c-core"
+model = "c-core"
+mass = 2.0
+gap = 2e-3
+gap_range = [0.5e-3, 4e-3]
+[actuator.c_core]
+pole_area = 6e-4
+core_length = 0.25
+core_permeability = 3000
+[actuator.coil]
+turns = 300
+resistance = 0.8
+[drive]
+dc_link = 60.0
+pwm_frequency = "5 kHz"
+current_limits = [-10.0, 10.0]
+[current_loop]
+method = "cdm"
+sample_time = 2e-4
+tau = 2e-3
+[gap_loop]
+method = "cdm-pd"
+sample_time = 2e-4
+tau = 0.02
+[sensorless]
+adc_sample_time = "0.5 us"
+blanking = "20 us"
+current_noise = "10 mA"
+"""
+"""The ideal C-core of thesis Eq. 2.6 at 5 kHz PWM: a second, different actuator."""
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +124,19 @@ def test_exact_ripple_recovers_l_and_x_with_curvature_correction(setup, method, 
 
 
 def test_exact_ripple_off_steady_state_and_c_core():
-    # a period starting away from the periodic steady state, on a C-core (Eq. 2.6) actuator
-    cfg = load_config(CONFIGS / "ahmed2016-sensorless.toml")
-    s = est.setup(cfg)
+    # periods starting away from the periodic steady state; then the C-core (Eq. 2.6) actuator
+    from levtune.config import parse_config
+
+    s = est.setup(load_config(CONFIGS / "ahmed2016-sensorless.toml"))
     for start in (-3.0, 0.0, 7.5):
         e = est.estimate_period(s, est.ripple(s, 0.63, 0.03, start=np.array(start)), 0.63)
         assert e.inductance == pytest.approx(0.03, rel=1e-6)
+    core = est.setup(parse_config(C_CORE))
+    for gap in (0.6e-3, 2e-3, 3.9e-3):
+        L = core.plant_profile.inductance(gap)
+        for alpha in (0.2, 0.5, 0.9):
+            e = est.estimate_period(core, est.ripple(core, alpha, L, start=np.array(1.0)), alpha)
+            assert e.gap == pytest.approx(gap, rel=1e-6), (gap, alpha)
 
 
 def test_straight_line_bias_grows_with_the_period(setup):
@@ -246,3 +285,42 @@ def test_suggestions_meet_their_target(config, setup):
     assert float(nb.budget(nb.with_blanking(setup, blank), alpha, op.bias_current, op.gap).sigma_x) <= target
     assert float(nb.budget(nb.with_blanking(setup, blank + 2 * setup.sample_time), alpha, op.bias_current,
                            op.gap).sigma_x) > target
+
+
+def test_given_inverse_is_what_the_estimator_reads(config):
+    """[sensorless.inverse] (a calibration that differs from the force profile, Sec. 4.1.4's
+    offset): the estimator maps L through it, the budget's dL/dx is its slope."""
+    from levtune.config import parse_config
+
+    text = CONFIG.read_text(encoding="utf-8").replace(
+        "resistance_filter = 5.0 ", "resistance_filter = 5.0\n[sensorless.inverse]\np1 = 0.0150\np2 = 9.3e-5\nq1 = 0.00084\n#", 1)
+    s = est.setup(parse_config(text))
+    L = s.plant_profile.inductance(8e-3)
+    e = est.estimate_period(s, est.ripple(s, 0.6, L), 0.6)
+    expected_gap = (9.3e-5 - 0.00084 * L) / (L - 0.0150)
+    assert float(e.gap) == pytest.approx(expected_gap, rel=1e-6) and abs(expected_gap - 8e-3) > 1e-5
+    b = nb.budget(s, 0.6, 4.0, 8e-3)
+    assert float(b.dl_dx) == pytest.approx(-(9.3e-5 - 0.0150 * 0.00084) / (expected_gap + 0.00084) ** 2)
+
+
+def test_budget_matches_monte_carlo_on_a_c_core():
+    """A second, different actuator (the ideal C-core of Eq. 2.6, 5 kHz PWM, 0.5 us ADC, 20 us
+    blanking, single and double slope): 4000 periods, within 5 %."""
+    from dataclasses import replace
+
+    from levtune.config import parse_config
+
+    text = C_CORE
+    s = est.setup(parse_config(text))
+    assert (s.samples, s.blanking) == (400, 40)
+    L = s.plant_profile.inductance(2e-3)
+    rng = np.random.default_rng(7)
+    for alpha in (0.35, 0.55, 0.75):
+        clean = est.ripple(s, alpha, L)
+        noisy = clean + rng.normal(0, s.current_noise, (4000, s.samples))
+        for method in ("single-slope", "double-slope"):
+            sm = replace(s, method=method)
+            e = est.estimate_period(sm, noisy, alpha)
+            b = nb.budget(sm, alpha, clean.mean(), 2e-3)
+            assert np.std(e.gap) == pytest.approx(float(b.sigma_x), rel=0.05), (alpha, method)
+            assert np.std(e.inductance) == pytest.approx(float(b.sigma_l), rel=0.05), (alpha, method)
