@@ -163,3 +163,21 @@ def test_resistance_noise_against_monte_carlo(setup):
     assert np.std(r) == pytest.approx(float(predicted.single), rel=0.05)
     beta = est.resistance_filter_gain(0.4, 5.0)
     assert float(predicted.filtered) == pytest.approx(float(predicted.single) * np.sqrt(beta / (2 - beta)))
+
+
+def test_zero_power_with_sensorless(tmp_path):
+    """Thesis Sec. 5.4: zero power with the estimator. The loop settles at i = 0, so the duty is
+    0.5 (double and weighted slopes alike, better than the single slope) and Eq. 4.10 has no
+    current to work with: the R update takes the nominal R, and the report says so."""
+    zero_power = (CONFIGS / "ahmed2016-zero-power.toml").read_text(encoding="utf-8")
+    section = CONFIG.read_text(encoding="utf-8")
+    section = section[section.index("[sensorless]"):section.index("[requirements]")]
+    path = tmp_path / "zp.toml"
+    path.write_text(zero_power[:zero_power.index("[requirements]")] + section, encoding="utf-8")
+    result = run_cli("design", path, "--json")
+    assert result.returncode == 0, result.stderr
+    o = json.loads(result.stdout)["sensorless"]["operating_point"]
+    assert o["duty"] == 0.5 and o["current"] == 0.0
+    by = o["sigma_gap_by_method"]
+    assert by["double-slope"] == by["weighted"] < by["single-slope"]
+    assert "nominal R" in run_cli("design", path).stdout

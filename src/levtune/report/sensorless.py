@@ -120,8 +120,11 @@ def sensorless_tables(d, data: dict | None = None) -> list:
     if r is not None:
         t.add_row("R estimate (Eq. 4.10)", f"every {eng(r['period'], 's')}, τ_R {eng(r['filter'], 's')}",
                   f"nominal R below |ī| = {eng(r['min_current'], 'A')}")
-        t.add_row("  σ_R one cycle / filtered", f"{eng(r['sigma_single'], 'Ω')} / {eng(r['sigma_filtered'], 'Ω')}",
-                  "duty 0.5 cycle at I0; low pass sqrt(β/(2−β))")
+        if abs(o["current"]) < r["min_current"]:
+            t.add_row("  at I0", "nominal R", "|I0| below resistance_min_current: Eq. 4.10 is not used here")
+        else:
+            t.add_row("  σ_R one cycle / filtered", f"{eng(r['sigma_single'], 'Ω')} / {eng(r['sigma_filtered'], 'Ω')}",
+                      "duty 0.5 cycle at I0; low pass sqrt(β/(2−β))")
     tables = [t]
 
     t = _table(f"Sensorless σ_x against the duty (I0 {eng(o['current'], 'A')} held, x0 {eng(o['gap'], 'm')})")
