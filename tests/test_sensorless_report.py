@@ -181,3 +181,22 @@ def test_zero_power_with_sensorless(tmp_path):
     by = o["sigma_gap_by_method"]
     assert by["double-slope"] == by["weighted"] < by["single-slope"]
     assert "nominal R" in run_cli("design", path).stdout
+
+
+def test_resistance_cycle_disturbs_the_current(config, setup):
+    """Sec. 4.1.2 says the control proceeds unaffected by the duty-0.5 cycles; levtune states the
+    current they take away: against the exact ripple of a normal period from the same start."""
+    op = operating_point(config)
+    alpha = float(nb.operating_duty(setup, op.bias_current))
+    ind = setup.plant_profile.inductance(op.gap)
+    normal = est.ripple(setup, alpha, ind)
+    cycle = est.ripple(setup, 0.5, ind, start=np.array(normal[0]))
+    period_end = setup.period  # one more step of the exponential past the last sample
+    tau = ind / setup.resistance
+    last = setup.samples - 1
+    def end(i):
+        return -setup.dc_link / setup.resistance + (i[last] + setup.dc_link / setup.resistance) * np.exp(
+            -(period_end - last * setup.sample_time) / tau)
+    dip = float(lim.resistance_cycle_dip(setup, op.bias_current, op.gap))
+    assert end(cycle) - end(normal) == pytest.approx(dip, rel=0.03)
+    assert dip == pytest.approx(-0.578, abs=0.002)  # 13 % of I0 = 4.4 A, a 2.6 N (23 % of m g) force dip

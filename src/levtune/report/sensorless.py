@@ -72,6 +72,8 @@ def summary(d) -> dict:
         "resistance_estimate": None if not np.isfinite(s.resistance_period) else {
             "period": s.resistance_period, "filter": s.resistance_filter, "min_current": s.resistance_min_current,
             "sigma_single": float(r_noise.single), "sigma_filtered": float(r_noise.filtered),
+            "cycle_current_dip": float(lim.resistance_cycle_dip(s, i0, x0)),
+            "cycle_force_dip": float(lim.resistance_cycle_dip(s, i0, x0)) * float(op.k_i),
         },
         "suggestions": {
             "delta_d": nb.suggested_delta_d(crossing), "target_gap_noise": target, "period": period,
@@ -120,6 +122,9 @@ def sensorless_tables(d, data: dict | None = None) -> list:
     if r is not None:
         t.add_row("R estimate (Eq. 4.10)", f"every {eng(r['period'], 's')}, τ_R {eng(r['filter'], 's')}",
                   f"nominal R below |ī| = {eng(r['min_current'], 'A')}")
+        t.add_row("  each cycle: current / force drop", f"{eng(r['cycle_current_dip'], 'A')} / "
+                  f"{eng(r['cycle_force_dip'], 'N')}", f"by the end of its period at duty 0.5 (before the current loop acts); "
+                  f"{abs(r['cycle_force_dip']) / d.operating_point.weight:.0%} of m g")
         if abs(o["current"]) < r["min_current"]:
             t.add_row("  at I0", "nominal R", "|I0| below resistance_min_current: Eq. 4.10 is not used here")
         else:

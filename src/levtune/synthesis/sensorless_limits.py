@@ -144,3 +144,11 @@ def resistance_noise(s: Setup, current, gap) -> ResistanceNoise:
     single = np.sqrt(sum((g * q) ** 2 for g, q in zip(grads, sig)))
     beta = -np.expm1(-s.resistance_period / s.resistance_filter)
     return ResistanceNoise(single=single, filtered=single * np.sqrt(beta / (2.0 - beta)))
+
+
+def resistance_cycle_dip(s: Setup, current, gap):
+    """The current change [A] by the end of one resistance cycle (Sec. 4.1.2 says the control
+    "proceeds unaffected"): its duty 0.5 applies no mean voltage for a period where R i was
+    needed, so the current decays by i (1 - exp(-R T_pwm / L)) before the current loop can act."""
+    ind = np.asarray(s.plant_profile.inductance(gap), dtype=float)
+    return -np.asarray(current, dtype=float) * -np.expm1(-s.resistance * s.period / ind)
