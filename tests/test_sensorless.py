@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import CONFIGS
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from levtune.config import load_config
 from levtune.synthesis import sensorless as est
@@ -324,3 +326,21 @@ def test_budget_matches_monte_carlo_on_a_c_core():
             b = nb.budget(sm, alpha, clean.mean(), 2e-3)
             assert np.std(e.gap) == pytest.approx(float(b.sigma_x), rel=0.05), (alpha, method)
             assert np.std(e.inductance) == pytest.approx(float(b.sigma_l), rel=0.05), (alpha, method)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(alpha=st.floats(0.0, 1.0), gap=st.floats(1e-3, 12e-3), method=st.sampled_from(est.METHODS),
+       blanking=st.floats(0.0, 0.4e-3), sample_time=st.sampled_from([0.5e-6, 1.25e-6, 4e-6, 20e-6]),
+       delta_d=st.floats(0.05, 1.0), start=st.floats(-2.0, 9.0))
+def test_any_duty_gap_and_grid_recover_the_truth(setup, alpha, gap, method, blanking, sample_time, delta_d, start):
+    """Over the valid space: the estimate on the exact ripple is the truth (1e-6), the budget is
+    finite and positive wherever the method has a usable window."""
+    from dataclasses import replace
+
+    s = nb.with_blanking(replace(nb.with_period(replace(setup, sample_time=sample_time), setup.period),
+                                 method=method, delta_d=delta_d), blanking)
+    L = s.plant_profile.inductance(gap)
+    e = est.estimate_period(s, est.ripple(s, alpha, L, start=np.array(start)), alpha)
+    assert float(e.gap) == pytest.approx(gap, rel=1e-6)
+    b = nb.budget(s, alpha, start, gap)
+    assert np.isfinite(b.sigma_x) and b.sigma_x > 0
