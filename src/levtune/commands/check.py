@@ -4,8 +4,9 @@ Each config is loaded, validated and designed, then its ``[requirements]`` (conf
 a key left out keeps its default) are evaluated on the as-run loop, model (c): discrete
 stability at the configured sample times (always), phase margin, lower and upper gain margins,
 delay margin, peak sensitivity, ISO 14839-3 zone, damping of the least-damped closed-loop pair,
-current-loop/gap-loop bandwidth separation, and the peak current of a simulated gap step against
-the current limits. With ``headers`` the committed C header of each config must equal the one
+current-loop/gap-loop bandwidth separation, the peak current of a simulated gap step against
+the current limits, and the standard deviations of gap and current that the measurement noise
+causes (levtune.loop.noise). With ``headers`` the committed C header of each config must equal the one
 ``levtune export-header`` would write.
 
 Pure apart from reading the configs and headers it is given: it returns reports, the formatters
@@ -250,6 +251,20 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
     if req.step_gap is not None:
         place = where("max_step_current" if req.max_step_current is not None else "step_gap")
         out.append(step_current_result(d, req, place, file))
+    for name, label, unit in (("max_gap_noise", "gap", "m"), ("max_current_noise", "current", "A")):
+        limit = getattr(req, name)
+        if limit is None:
+            continue
+        from levtune.pipeline.noise import requirement_noise_std
+
+        try:
+            std = requirement_noise_std(config, d.loop_parts, name)
+        except ConfigError as exc:
+            out.append(_error_result(exc.with_file(file), file, lines))
+            continue
+        measured = getattr(std, label)
+        add(name, f"{label} noise", measured, limit, unit, "<=",
+            f"{label} noise std {_eng(measured, unit)} as run", _eng(limit, unit))
     return out, d
 
 

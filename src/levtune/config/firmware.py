@@ -17,6 +17,10 @@ from levtune.config.fields import (
 )
 
 
+MAX_DELAY_SAMPLES = 100
+"""Most gap-loop samples of extra gap-measurement delay levtune analyses (one state each)."""
+
+
 class GapSensor(Section):
     """[sensors.gap]: the air-gap sensor, output = gain * gap + offset."""
 
@@ -29,10 +33,17 @@ class GapSensor(Section):
         None, description="output at zero gap in ADC counts [-]")
     noise: Annotated[float, SI("m", ge=0)] | None = Field(
         None, description="white measurement noise, standard deviation per sample [m] (simulation, noise budgets)")
+    delay: Annotated[float, SI("s", ge=0)] | None = Field(
+        None, description="extra delay of the measurement [s], a whole number of gap-loop sample times "
+        "(conversion or filter latency); the as-run analysis includes it; alternative to delay_samples")
+    delay_samples: Annotated[int, Integer(ge=0, le=MAX_DELAY_SAMPLES)] | None = Field(
+        None, description="the same extra delay in gap-loop samples [-]; alternative to delay")
 
     @model_validator(mode="after")
     def _one_each(self) -> "GapSensor":
         _sensor_check(self, "gain", "counts_per_metre")
+        if self.delay is not None and self.delay_samples is not None:
+            raise KeyedValueError("delay_samples", "give at most one of delay (seconds) or delay_samples")
         return self
 
     def counts_per_unit(self, lsb: float | None) -> float:

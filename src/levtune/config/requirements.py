@@ -83,3 +83,9 @@ class Requirements(Section):
         "gap step simulated for the current check [m], signed (+ opens the gap)"))
     max_step_current: Annotated[float, SI("A", **Positive)] | None = Field(None, description=(
         "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
+    max_gap_noise: Annotated[float, SI("m", **Positive)] | None = Field(None, description=(
+        "standard deviation of the air gap caused by the measurement noise [m] (needs "
+        "sensors.gap.noise and sensors.current.noise)"))
+    max_current_noise: Annotated[float, SI("A", **Positive)] | None = Field(None, description=(
+        "standard deviation of the coil current caused by the measurement noise [A] (needs "
+        "sensors.gap.noise and sensors.current.noise)"))

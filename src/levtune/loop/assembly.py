@@ -71,6 +71,10 @@ class LoopParts:
     law: StateSpace | None = None
     """law: a discrete block at ``dt`` run in place of the designed gap law of a cascade (the
     CMSIS arm_pid variant, the PID with quantised coefficients), same inputs and output."""
+    gap_delay: int = 0
+    """gap_delay: extra delay of the gap measurement in samples of ``dt`` (a sensor block, model
+    (c) only): the controllers read the gap measured that many gap-loop samples earlier, e.g. the
+    sensorless estimate of PWM period k, available at period k + 1 (thesis 001 Sec. 4.1)."""
 
     def without(self, *parts: str) -> "LoopParts":
         """The same loop with "observer" and/or "dob" taken out."""
@@ -225,8 +229,38 @@ CASCADES = ("paper-cascade", "cdm-cascade")
 
 def _blocks(p: LoopParts, discrete: bool, with_observer: bool = True):
     if p.kind in CASCADES:
-        return _cascade_blocks(p, discrete)
-    return _state_feedback_blocks(p, discrete, with_observer)
+        blocks, wiring, command = _cascade_blocks(p, discrete)
+    else:
+        blocks, wiring, command = _state_feedback_blocks(p, discrete, with_observer)
+    if discrete and p.gap_delay:
+        blocks, wiring = with_gap_sensor(blocks, wiring, p.gap_delay)
+    return blocks, wiring, command
+
+
+GAP_SENSOR_INPUT = "gap_sensor.in"
+"""The input of the gap-sensor block (``with_gap_sensor``): where the gap is measured (and where
+its measurement noise enters, before the delay)."""
+
+
+def sample_delay(dt: float, samples: int, inputs, outputs) -> StateSpace:
+    """``samples`` samples of pure delay y[k] = u[k - samples] (a shift register, z^-samples;
+    samples = 0: y = u, no state)."""
+    n = int(samples)
+    A = np.eye(n, k=-1)
+    B, C = np.eye(n, 1), np.eye(1, n, n - 1)
+    return StateSpace(A, B, C, np.full((1, 1), 0.0 if n else 1.0), dt, tuple(inputs), tuple(outputs))
+
+
+def with_gap_sensor(blocks, wiring, samples: int):
+    """The loop with its gap measurement ``samples`` gap-loop samples late: a delay block (the
+    last block, input GAP_SENSOR_INPUT) reads the plant's gap, every controller reads its output
+    gap_meas instead (samples = 0: the same loop with the measurement made explicit)."""
+    wiring = {name: [(gain, "gap_meas" if signal == "gap" else signal) for gain, signal in feeds]
+              for name, feeds in wiring.items()}
+    wiring[GAP_SENSOR_INPUT] = [(1.0, "gap")]
+    # at the plant's dt: the lifted inner loop's is M current samples, equal to the gap loop's
+    delay = sample_delay(blocks[0].dt, samples, (GAP_SENSOR_INPUT,), ("gap_meas",))
+    return [*blocks, delay], wiring
 
 
 def as_run_blocks(p: LoopParts):

@@ -10,6 +10,7 @@ import numpy as np
 from levtune.config import Config
 from levtune.loop import cascade
 from levtune.loop.analysis import LoopAnalysis
+from levtune.loop.noise import NoiseStd
 from levtune.plant.operating_point import OperatingPoint
 from levtune.synthesis.oscillator_pid import OscillatorPID
 
@@ -96,13 +97,15 @@ class Design:
     cdm: dict[str, CDMInfo] = field(default_factory=dict)
     notes: tuple[str, ...] = field(default=())
     loop_parts: LoopParts | None = None
+    noise: NoiseAnalysis | None = None
     """kind: "paper-cascade" (paper 000), or thesis 001's "cdm-cascade", "state-feedback",
     "zero-power" (levtune.pipeline.parts): for those, gains is None, the kc fields NaN, closed_loop_paper
     the idealised CDM design model, current_loop* None where there is no current loop, and
     state_feedback, zero_power, observer, dob, cdm ({loop: CDMInfo}) hold the thesis designs.
     notes: facts worth printing that are not warnings (a solved bias current, a settling gap).
     loop_parts: the assembly.LoopParts the models were built from (the thesis kinds'
-    counterpart of gains: assembly.as_run_model(d.loop_parts) is the analysed loop)."""
+    counterpart of gains: assembly.as_run_model(d.loop_parts) is the analysed loop).
+    noise: the closed-loop noise analysis when a measurement noise is configured, else None."""
 
 
 @dataclass(frozen=True)
@@ -197,3 +200,23 @@ class DOBDesign:
     sample_time: float
     discretization: str
     without_dob: LoopAnalysis
+
+
+@dataclass(frozen=True)
+class NoiseAnalysis:
+    """The closed-loop measurement noise of the as-run loop (levtune.pipeline.noise).
+
+    sigma_gap [m] per gap sample, sigma_current [A] per current sample: the noise analysed;
+    missing: the config keys of a sigma not given (taken as 0); gap_delay: the gap
+    measurement's extra delay [gap-loop samples], gap_delay_s [s]; configured: the stationary
+    standard deviations of the loop as configured; without_estimators: the same loop without
+    observer and DOB (None when it has neither).
+    """
+
+    sigma_gap: float
+    sigma_current: float
+    missing: tuple[str, ...]
+    gap_delay: int
+    gap_delay_s: float
+    configured: NoiseStd
+    without_estimators: NoiseStd | None

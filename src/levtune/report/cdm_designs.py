@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from levtune.report.estimators import estimator_json, estimator_tables
+from levtune.report.noise import noise_json, noise_tables
 from levtune.report.format import (
     _cdm_rows,
     _table,
@@ -116,6 +117,7 @@ def design_json(d) -> dict:
             "cdm": cdm_json(d.cdm.get("zero_power")),
         }
     out.update(estimator_json(d))
+    out.update(noise_json(d))
     return jsonable(out)
 
 
@@ -245,6 +247,7 @@ def design_tables(d):
             t.add_row(*left, *right)
         tables.append(t)
 
+    tables += noise_tables(d)
     tables.append(as_run_pole_table(d.closed_loop, eng(d.closed_loop.dt, "s")))
     return tables
 

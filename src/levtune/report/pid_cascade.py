@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from levtune.report.estimators import estimator_json, estimator_tables
+from levtune.report.noise import noise_json, noise_tables
 from levtune.report.format import (
     as_run_pole_table,
     eng,
@@ -59,6 +60,7 @@ def design_json(d) -> dict:
         "warnings": list(d.warnings),
     }
     out.update(estimator_json(d))
+    out.update(noise_json(d))
     if d.notes:
         out["notes"] = list(d.notes)
     return jsonable(out)
@@ -146,6 +148,7 @@ def design_tables(d):
     t.add_row("K_c stable interval (T_N, T_V held)", *(f"[{lo:.4g}, {eng(hi, '', 4)}]" for lo, hi in intervals))
     tables.append(t)
 
+    tables += noise_tables(d)
     tables.append(as_run_pole_table(d.closed_loop, "the gap-loop sample time"))
     return tables
 
