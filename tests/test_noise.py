@@ -326,3 +326,19 @@ def test_unstable_loop_has_no_stationary_noise():
     assert not _pm(p).stable
     s = noise_std(p, SIGMA_X, SIGMA_I)
     assert not s.stable and np.isnan(s.gap) and np.isnan(s.current)
+
+
+def test_readme_figures():
+    """The figures README's "Measurement noise" section prints (sigma_x 50 um, sigma_i 30 mA,
+    the Table 4.3 design), to their printed digits."""
+    p = _loop(OBSERVER_DOB)
+    both = noise_std(p, SIGMA_X, SIGMA_I)
+    neither = noise_std(p.without("observer", "dob"), SIGMA_X, SIGMA_I)
+    assert round(both.gap * 1e6, 1) == 43.3 and round(neither.gap * 1e6, 1) == 55.7
+    assert round(both.gap_estimate * 1e6, 1) == 51.1 and round(both.gap_measured * 1e6, 1) == 66.2
+    assert round(neither.current * 1e3) == 87 and round(both.current * 1e3) == 190
+    assert round(neither.voltage, 2) == 0.53 and round(both.voltage, 2) == 1.54
+    assert round(noise_std(p.without("dob"), SIGMA_X, SIGMA_I).gap * 1e6) == 93
+    assert round(noise_std(p.without("observer"), SIGMA_X, SIGMA_I).gap * 1e6) == 72
+    assert round(_pm(p).phase_margin_deg, 1) == 13.1
+    assert round(_pm(replace(p, gap_delay=1)).phase_margin_deg, 1) == 9.9

@@ -40,7 +40,7 @@ def noise_tables(d) -> list:
         return []
     from rich.table import Table
 
-    t = Table(title="Measurement noise as run: stationary std (discrete Lyapunov, thesis Sec. 4.2)",
+    t = Table(title="Measurement noise as run (stationary std, discrete Lyapunov)",
               title_justify="left")
     columns = [("as configured", n.configured)]
     if n.without_estimators is not None:

@@ -1,0 +1,131 @@
+"""The measurement noise and the gap sensor's delay through the CLI: ``levtune design`` reports
+the noise table (and JSON) only when a noise sigma is configured, ``levtune check`` gains
+max_gap_noise / max_current_noise, and bad input is one line naming the key, exit 2."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import CONFIGS, run_cli
+
+from levtune.config import load_config
+from levtune.loop.noise import noise_std
+from levtune.pipeline.run import design
+
+OBSERVER_DOB = CONFIGS / "ahmed2016-observer-dob.toml"
+
+SENSORS = """
+[sensors]
+adc_bits = 12
+
+[sensors.gap]
+counts_per_metre = 1e6
+{gap}
+
+[sensors.current]
+counts_per_ampere = 372
+{current}
+"""
+
+LENIENT = """
+[requirements]
+min_phase_margin = "5 deg"
+min_gain_margin_lower = "0 dB"
+min_gain_margin_upper = "0 dB"
+max_iso14839_zone = "D"
+"""
+
+
+def _config(tmp_path, gap='noise = "50 um"', current='noise = "30 mA"', requirements="", name="noisy.toml"):
+    """The Table 4.3 config (observer and DOB) with [sensors] and its own [requirements]."""
+    text = OBSERVER_DOB.read_text(encoding="utf-8").split("[requirements]")[0]
+    path = tmp_path / name
+    path.write_text(text + SENSORS.format(gap=gap, current=current) + requirements, encoding="utf-8")
+    return path
+
+
+def test_design_reports_noise_only_when_configured(tmp_path):
+    bundled = run_cli("design", OBSERVER_DOB, "--json")
+    assert bundled.returncode == 0 and "noise" not in json.loads(bundled.stdout)
+    assert "Measurement noise" not in run_cli("design", OBSERVER_DOB).stdout
+    path = _config(tmp_path)
+    table = run_cli("design", path)
+    assert table.returncode == 0, table.stderr
+    assert "Measurement noise as run" in table.stdout and "without observer" in table.stdout
+    out = json.loads(run_cli("design", path, "--json").stdout)["noise"]
+    d = design(load_config(path))
+    ours = noise_std(d.loop_parts, 50e-6, 30e-3)
+    assert out["sigma_gap"] == pytest.approx(50e-6) and out["sigma_current"] == pytest.approx(30e-3)
+    assert out["as_run"]["gap"] == pytest.approx(ours.gap, rel=1e-12)
+    assert out["as_run"]["current"] == pytest.approx(ours.current, rel=1e-12)
+    assert out["without_observer_dob"]["gap"] > out["as_run"]["gap"]
+    assert out["without_observer_dob"]["gap_estimate"] is None
+    assert out["missing"] == [] and out["gap_delay_samples"] == 0
+
+
+def test_design_names_a_noise_not_given(tmp_path):
+    path = _config(tmp_path, current="")
+    out = json.loads(run_cli("design", path, "--json").stdout)["noise"]
+    assert out["missing"] == ["sensors.current.noise"] and out["sigma_current"] == 0
+    assert "not given: 0" in run_cli("design", path).stdout
+
+
+@pytest.mark.parametrize("delay", ['delay = "2 ms"', "delay_samples = 1"])
+def test_gap_delay_enters_the_as_run_margins(tmp_path, delay):
+    plain = json.loads(run_cli("design", _config(tmp_path, name="plain.toml"), "--json").stdout)
+    path = _config(tmp_path, gap=f'noise = "50 um"\n{delay}')
+    result = run_cli("design", path, "--json")
+    assert result.returncode == 0, result.stderr
+    delayed = json.loads(result.stdout)
+    assert delayed["noise"]["gap_delay_samples"] == 1 and delayed["noise"]["gap_delay_s"] == pytest.approx(2e-3)
+    assert delayed["closed_loop"]["phase_margin_deg"] < plain["closed_loop"]["phase_margin_deg"] - 2
+    assert len(delayed["closed_loop"]["poles"]) == len(plain["closed_loop"]["poles"]) + 1
+    assert any("1 gap-loop sample(s)" in note for note in delayed["notes"])
+
+
+def test_check_noise_requirements(tmp_path):
+    d = design(load_config(_config(tmp_path, name="probe.toml")))
+    std = noise_std(d.loop_parts, 50e-6, 30e-3)
+    passing = LENIENT + f"max_gap_noise = {std.gap * 1.01!r}\nmax_current_noise = {std.current * 1.01!r}\n"
+    result = run_cli("check", _config(tmp_path, requirements=passing, name="pass.toml"), "--format", "json")
+    assert result.returncode == 0, result.stdout
+    found = {r["key"]: r for r in json.loads(result.stdout)[0]["results"]}
+    assert found["requirements.max_gap_noise"]["measured"] == pytest.approx(std.gap, rel=1e-12)
+    assert found["requirements.max_current_noise"]["status"] == "pass"
+    failing = LENIENT + f"max_gap_noise = {std.gap * 0.99!r}\n"
+    result = run_cli("check", _config(tmp_path, requirements=failing, name="fail.toml"))
+    assert result.returncode == 1
+    assert "requirements.max_gap_noise: gap noise std" in result.stdout
+
+
+@pytest.mark.parametrize("requirement", ["max_gap_noise", "max_current_noise"])
+@pytest.mark.parametrize("missing", ["gap", "current"])
+def test_noise_requirement_without_its_noise_is_a_config_error(tmp_path, requirement, missing):
+    sensors = {"gap": 'noise = "50 um"', "current": 'noise = "30 mA"', missing: ""}
+    path = _config(tmp_path, **sensors, requirements=LENIENT + f'{requirement} = "1 m"\n'
+                   if requirement == "max_gap_noise" else LENIENT + f'{requirement} = "1 A"\n')
+    result = run_cli("check", path)
+    assert result.returncode == 2
+    assert f"sensors.{missing}.noise" in result.stdout and f"requirements.{requirement} needs" in result.stdout
+    assert "Traceback" not in result.stdout + result.stderr
+
+
+@pytest.mark.parametrize("gap, key", [
+    ('noise = "-5 um"', "sensors.gap.noise"),
+    ('noise = "5 um"\ndelay = "3 ms"', "sensors.gap.delay"),
+    ('noise = "5 um"\ndelay = "1 s"', "sensors.gap.delay"),
+    ('noise = "5 um"\ndelay = "2 ms"\ndelay_samples = 1', "sensors.gap.delay_samples"),
+    ('noise = "5 um"\ndelay_samples = -1', "sensors.gap.delay_samples"),
+    ('noise = "5 um"\ndelay = "-2 ms"', "sensors.gap.delay"),
+])
+def test_bad_noise_or_delay_is_one_line_naming_the_key(tmp_path, gap, key):
+    result = run_cli("design", _config(tmp_path, gap=gap))
+    assert result.returncode == 2
+    assert key in result.stderr and "Traceback" not in result.stderr
+    assert result.stdout == ""
+
+
+def test_negative_current_noise_is_refused(tmp_path):
+    result = run_cli("design", _config(tmp_path, current='noise = "-1 mA"'))
+    assert result.returncode == 2 and "sensors.current.noise" in result.stderr
