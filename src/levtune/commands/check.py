@@ -258,7 +258,7 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
         from levtune.pipeline.noise import requirement_noise_std
 
         try:
-            std = requirement_noise_std(config, d.loop_parts, name)
+            std = requirement_noise_std(config, d.loop_parts, name, d.operating_point)
         except ConfigError as exc:
             out.append(_error_result(exc.with_file(file), file, lines))
             continue

@@ -210,7 +210,8 @@ class NoiseAnalysis:
     missing: the config keys of a sigma not given (taken as 0); gap_delay: the gap
     measurement's extra delay [gap-loop samples], gap_delay_s [s]; configured: the stationary
     standard deviations of the loop as configured; without_estimators: the same loop without
-    observer and DOB (None when it has neither).
+    observer and DOB (None when it has neither); sources: where sigma_gap and sigma_current
+    come from (config keys, or the sensorless estimate).
     """
 
     sigma_gap: float
@@ -220,3 +221,4 @@ class NoiseAnalysis:
     gap_delay_s: float
     configured: NoiseStd
     without_estimators: NoiseStd | None
+    sources: tuple[str, str] = ("sensors.gap.noise", "sensors.current.noise")

@@ -85,7 +85,7 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
     marginal = verdicts.marginal_warning(as_run, paper, "idealised paper model")
     if marginal:
         warnings.append(marginal)
-    notes = list(verdicts._observer_notes(config)) + sensor_notes(loop)
+    notes = list(verdicts._observer_notes(config)) + sensor_notes(config, loop)
     return Design(
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=zc,
         closed_loop=as_run, closed_loop_paper=paper, closed_loop_continuous=continuous,
@@ -97,7 +97,7 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
         kc_stability_interval_continuous=(verdicts._kc_stability_interval(config, parts, continuous, discrete=False)
                                           if continuous else (float("nan"), float("nan"))),
         gains=gains, warnings=tuple(warnings), observer=parts.obs, dob=dob_result(config, parts),
-        cdm=parts.cdm, notes=tuple(notes), loop_parts=loop, noise=noise_result(config, loop),
+        cdm=parts.cdm, notes=tuple(notes), loop_parts=loop, noise=noise_result(config, loop, op),
     )
 
 
@@ -137,7 +137,7 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
     if marginal:
         warnings.append(marginal)
     dob_design = dob_result(config, parts)
-    notes += sensor_notes(loop)
+    notes += sensor_notes(config, loop)
     if zp is not None and zp.ke_override:
         notes.append(f"zero_power.ke = {zp.ke:g} V/(A s) applied (override); the Sec. 5.3 formula "
                      f"gives {zp.ke_formula:.4g} (ERRATA 001-4); k1, k2, k3 stay the CDM design")
@@ -150,5 +150,5 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
         kc_stability_limit=float("nan"), kc_stability_interval=nan2,
         kc_stability_interval_continuous=nan2, gains=None, warnings=tuple(warnings),
         kind=kind, state_feedback=sf, zero_power=zp, observer=obs, dob=dob_design, cdm=cdm,
-        notes=tuple(notes), loop_parts=loop, noise=noise_result(config, loop),
+        notes=tuple(notes), loop_parts=loop, noise=noise_result(config, loop, op),
     )

@@ -27,6 +27,7 @@ def noise_json(d) -> dict:
         return {}
     return jsonable({"noise": {
         "sigma_gap": n.sigma_gap, "sigma_current": n.sigma_current, "missing": list(n.missing),
+        "sources": {"gap": n.sources[0], "current": n.sources[1]},
         "gap_delay_samples": n.gap_delay, "gap_delay_s": n.gap_delay_s,
         "as_run": _std_json(n.configured),
         "without_observer_dob": None if n.without_estimators is None else _std_json(n.without_estimators),
@@ -50,10 +51,9 @@ def noise_tables(d) -> list:
         t.add_column(title, justify="right")
     t.add_column("note")
     blank = ["" for _ in columns[1:]]
-    given = {key: " (not given: 0)" for key in n.missing}
-    t.add_row("noise σ_x", eng(n.sigma_gap, "m"), *blank, "per gap sample" + given.get("sensors.gap.noise", ""))
-    t.add_row("noise σ_i", eng(n.sigma_current, "A"), *blank,
-              "per current sample" + given.get("sensors.current.noise", ""))
+    for label, sigma, unit, source in (("σ_x per gap sample", n.sigma_gap, "m", n.sources[0]),
+                                        ("σ_i per current sample", n.sigma_current, "A", n.sources[1])):
+        t.add_row(label, eng(sigma, unit), *blank, f"{source} not given: 0" if source in n.missing else source)
     if n.gap_delay:
         t.add_row("gap measurement delay", eng(n.gap_delay_s, "s"), *blank, f"{n.gap_delay} gap-loop sample(s)")
     for name, label, unit, note in _SIGNALS:

@@ -1,0 +1,113 @@
+"""The loop as it runs on the sensorless estimate (issue 12 part 4, thesis 001 Secs. 4.1-4.2):
+the gap measurement is the estimate, with the estimator's sigma_x (its noise budget) and one
+PWM period of delay (the estimate of period k is available at period k + 1)."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, run_cli
+from test_noise import simulate
+
+from levtune.config import load_config
+from levtune.loop import assembly
+from levtune.loop.analysis import analyse
+from levtune.loop.noise import noise_std
+from levtune.pipeline.run import design
+from levtune.synthesis.sensorless_budget import gap_noise
+
+SENSORLESS = CONFIGS / "ahmed2016-sensorless.toml"
+OBSERVER_DOB = CONFIGS / "ahmed2016-observer-dob.toml"
+
+
+@pytest.fixture(scope="module")
+def sensorless():
+    config = load_config(SENSORLESS)
+    return config, design(config)
+
+
+def test_the_estimate_is_one_pwm_period_late(sensorless):
+    """The same loop as Table 4.3's on the gap sensor, with one 2 ms sample of delay on the
+    gap: the same as-run poles and margins as that loop with gap_delay = 1."""
+    config, d = sensorless
+    assert 1.0 / config.drive.pwm_frequency == pytest.approx(d.loop_parts.dt)
+    assert d.loop_parts.gap_delay == 1
+    on_sensor = design(load_config(OBSERVER_DOB)).loop_parts
+    expected = analyse(assembly.as_run_model(replace(on_sensor, gap_delay=1)))
+    np.testing.assert_allclose(np.sort_complex(d.closed_loop.poles_z), np.sort_complex(expected.poles_z), atol=1e-12)
+    assert d.closed_loop.phase_margin_deg == pytest.approx(expected.phase_margin_deg, abs=1e-9)
+    plain = analyse(assembly.as_run_model(on_sensor))
+    assert d.closed_loop.phase_margin_deg < plain.phase_margin_deg - 3  # 13.1 -> 9.9 deg
+    assert any("available at k + 1" in note for note in d.notes)
+
+
+def test_noise_is_the_budget_of_the_estimate(sensorless):
+    config, d = sensorless
+    n = d.noise
+    assert n is not None
+    assert n.sigma_gap == gap_noise(config, d.operating_point).sigma_x
+    assert n.sigma_current == config.sensorless.current_noise
+    assert n.sources == ("sensorless budget", "sensorless.current_noise") and n.missing == ()
+    assert n.configured == noise_std(d.loop_parts, n.sigma_gap, n.sigma_current)
+    # thesis Sec. 4.2: observer and DOB make the loop on the noisy estimate quieter
+    assert n.configured.gap < 0.7 * n.without_estimators.gap
+    assert n.configured.gap_estimate < n.configured.gap_measured
+
+
+def test_the_loop_on_the_estimate_matches_simulation(sensorless):
+    """Issue 12, "the noise analysis matches simulation", on the estimate (delay included)."""
+    _, d = sensorless
+    n = d.noise
+    sim = simulate(d.loop_parts, n.sigma_gap, n.sigma_current, 6000)
+    assert n.configured.gap == pytest.approx(sim["gap"], rel=0.05)
+    assert n.configured.gap_estimate == pytest.approx(sim["x_hat"], rel=0.05)
+    assert n.configured.current == pytest.approx(sim["current"], rel=0.05)
+    assert n.configured.voltage == pytest.approx(sim["voltage"], rel=0.05)
+
+
+def _variant(tmp_path, extra="", replace_text=None):
+    text = SENSORLESS.read_text(encoding="utf-8").split("[requirements]")[0]
+    if replace_text:
+        text = text.replace(*replace_text)
+    path = tmp_path / "variant.toml"
+    path.write_text(text + extra, encoding="utf-8")
+    return path
+
+
+def test_current_sensor_noise_is_the_loops_when_given(tmp_path):
+    extra = '\n[sensors]\nadc_bits = 12\n[sensors.current]\ncounts_per_ampere = 372\nnoise = "10 mA"\n'
+    out = json.loads(run_cli("design", _variant(tmp_path, extra), "--json").stdout)["noise"]
+    assert out["sigma_current"] == pytest.approx(0.01)
+    assert out["sources"] == {"gap": "sensorless budget", "current": "sensors.current.noise"}
+
+
+@pytest.mark.parametrize("gap, key", [('noise = "5 um"', "sensors.gap.noise"),
+                                      ('delay = "2 ms"', "sensors.gap.delay"),
+                                      ("delay_samples = 1", "sensors.gap.delay_samples")])
+def test_a_gap_sensor_beside_the_estimate_is_refused(tmp_path, gap, key):
+    extra = f"\n[sensors]\nadc_bits = 12\n[sensors.gap]\ncounts_per_metre = 1e6\n{gap}\n"
+    result = run_cli("design", _variant(tmp_path, extra))
+    assert result.returncode == 2 and key in result.stderr and "[sensorless]" in result.stderr
+    assert result.stdout == ""
+
+
+def test_a_gap_loop_slower_than_the_pwm_period_is_refused(tmp_path):
+    """One PWM period (2 ms) is half a 4 ms gap sample: no whole number of samples."""
+    path = _variant(tmp_path, replace_text=("[gap_loop]\nmethod = \"cdm-pd\"\nsample_time = 2e-3",
+                                            "[gap_loop]\nmethod = \"cdm-pd\"\nsample_time = 4e-3"))
+    assert "sample_time = 4e-3" in path.read_text()
+    result = run_cli("design", path)
+    assert result.returncode == 2 and "gap_loop.sample_time" in result.stderr
+    assert "one PWM period" in result.stderr
+
+
+def test_readme_figures(sensorless):
+    """README's figures of configs/ahmed2016-sensorless.toml, to their printed digits."""
+    _, d = sensorless
+    n = d.noise
+    assert round(n.sigma_gap * 1e6, 1) == 46.3 and round(n.sigma_current * 1e3, 1) == 31.6
+    assert round(d.closed_loop.phase_margin_deg, 1) == 9.9
+    assert round(n.configured.gap * 1e6, 1) == 51.5 and round(n.without_estimators.gap * 1e6, 1) == 80.4
