@@ -122,13 +122,17 @@ def simulate(p, sigma_x, sigma_i, periods, runs=64, seed=12):
     return std
 
 
-CASES = {
-    "observer-dob": (OBSERVER_DOB, 0, (), 6000),
-    "observer-dob-delay-1": (OBSERVER_DOB, 1, (), 6000),
-    "observer-dob-without": (OBSERVER_DOB, 0, ("observer", "dob"), 6000),
-    "state-feedback": (STATE_FEEDBACK, 0, (), 4000),
-    "zero-power-delay-1": (ZERO_POWER, 1, (), 4000),
-    "paper-M20": (PAPER_CONFIG, 0, (), 1500),
+CASES = {  # path, gap delay, parts left out, gap samples, runs, sigma_x, sigma_i
+    "observer-dob": (OBSERVER_DOB, 0, (), 6000, 64, SIGMA_X, SIGMA_I),
+    "observer-dob-delay-1": (OBSERVER_DOB, 1, (), 6000, 64, SIGMA_X, SIGMA_I),
+    "observer-dob-without": (OBSERVER_DOB, 0, ("observer", "dob"), 6000, 64, SIGMA_X, SIGMA_I),
+    "state-feedback": (STATE_FEEDBACK, 0, (), 4000, 64, SIGMA_X, SIGMA_I),
+    "zero-power-delay-1": (ZERO_POWER, 1, (), 4000, 64, SIGMA_X, SIGMA_I),
+    # 20 current samples per gap sample; the paper's 1.1 mm gap: a 2 um sensor. The zero-current
+    # loop's slow pole (0.48 s) sets the length. Current noise alone: 23 % of the current's
+    # variance enters between the gap samples (the finite Gramian), which this case would miss.
+    "paper-M20": (PAPER_CONFIG, 0, (), 4000, 128, 2e-6, SIGMA_I),
+    "paper-M20-current-noise": (PAPER_CONFIG, 0, (), 4000, 128, 0.0, SIGMA_I),
 }
 
 
@@ -136,12 +140,11 @@ CASES = {
 def test_lyapunov_matches_long_simulation(case):
     """Issue 12, "the noise analysis matches simulation": within 5 % (statistical error of the
     simulation about 1 %)."""
-    path, delay, without, periods = CASES[case]
+    path, delay, without, periods, runs, sigma_x, sigma_i = CASES[case]
     p = _loop(path, delay, without)
-    sigma_x = SIGMA_X if path != PAPER_CONFIG else 2e-6  # the paper's 1.1 mm gap: a 2 um sensor
-    ours = noise_std(p, sigma_x, SIGMA_I)
+    ours = noise_std(p, sigma_x, sigma_i)
     assert ours.stable
-    sim = simulate(p, sigma_x, SIGMA_I, periods)
+    sim = simulate(p, sigma_x, sigma_i, periods, runs)
     pairs = {"gap": ours.gap, "current": ours.current, "voltage": ours.voltage}
     if "x_hat" in sim:
         pairs["x_hat"] = ours.gap_estimate
