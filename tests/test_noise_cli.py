@@ -129,3 +129,14 @@ def test_bad_noise_or_delay_is_one_line_naming_the_key(tmp_path, gap, key):
 def test_negative_current_noise_is_refused(tmp_path):
     result = run_cli("design", _config(tmp_path, current='noise = "-1 mA"'))
     assert result.returncode == 2 and "sensors.current.noise" in result.stderr
+
+
+def test_a_delay_that_destabilises_is_refused_with_the_delay_named(tmp_path):
+    """Two 2 ms samples of gap delay destabilise the Table 3.1 PD: refused as run, exit 2, the
+    message names the delay among the causes."""
+    text = (CONFIGS / "ahmed2016-pd.toml").read_text(encoding="utf-8").split("[requirements]")[0]
+    path = tmp_path / "late.toml"
+    path.write_text(text + SENSORS.format(gap="delay_samples = 2", current=""), encoding="utf-8")
+    result = run_cli("design", path)
+    assert result.returncode == 2 and "unstable as run" in result.stderr
+    assert "2 gap-loop sample(s) late, sensors.gap.delay" in result.stderr

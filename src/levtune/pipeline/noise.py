@@ -157,3 +157,12 @@ def sensor_notes(config: Config, loop: LoopParts) -> list[str]:
            else "sensors.gap.delay")
     return [f"the gap measurement arrives {loop.gap_delay} gap-loop sample(s) ({loop.gap_delay * loop.dt:g} s) "
             f"late ({why}): model (c), its margins and poles include that delay"]
+
+
+def delay_clause(config: Config, loop: LoopParts) -> str:
+    """What an as-run refusal adds when the gap measurement is late (it is part of the cause)."""
+    if not loop.gap_delay:
+        return ""
+    source = "the sensorless estimate" if config.sensorless is not None else "sensors.gap.delay"
+    return (f" (with the gap measurement {loop.gap_delay} gap-loop sample(s) late, {source}; "
+            "a shorter delay helps too)")

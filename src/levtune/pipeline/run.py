@@ -17,7 +17,7 @@ from levtune.errors import ConfigError, UnstableDesignError
 from levtune.loop import assembly, cascade
 from levtune.loop.analysis import analyse
 from levtune.pipeline import verdicts
-from levtune.pipeline.noise import noise_result, sensor_notes
+from levtune.pipeline.noise import delay_clause, noise_result, sensor_notes
 from levtune.pipeline.parts import assemble, dob_result
 from levtune.pipeline.results import Design
 from levtune.synthesis.oscillator_pid import eq40_stability_limit
@@ -79,6 +79,7 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
     as_run = analyse(assembly.as_run_model(loop))
     if not as_run.stable:
         key, message = verdicts.unstable_reason(config, parts, as_run)
+        message += delay_clause(config, loop)
         if not allow_unstable:
             raise UnstableDesignError(message, key=key)
         warnings.append(f"UNSTABLE as run: {message}")
@@ -128,6 +129,7 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
     as_run = analyse(assembly.as_run_model(loop))
     if not as_run.stable:
         key, message = verdicts.unstable_reason(config, parts, as_run)
+        message += delay_clause(config, loop)
         if not allow_unstable:
             raise UnstableDesignError(message, key=key)
         warnings.append(f"UNSTABLE as run: {message}")
