@@ -140,3 +140,15 @@ def test_a_delay_that_destabilises_is_refused_with_the_delay_named(tmp_path):
     result = run_cli("design", path)
     assert result.returncode == 2 and "unstable as run" in result.stderr
     assert "2 gap-loop sample(s) late, sensors.gap.delay" in result.stderr
+
+
+def test_step_current_check_says_its_simulation_has_no_sensor_delay(tmp_path):
+    """The reference simulation of check's step current runs the exported controllers on the
+    plant without a sensor delay; with a delayed gap measurement the finding says so."""
+    path = _config(tmp_path, gap="delay_samples = 1", requirements=LENIENT + 'step_gap = "0.1 mm"\n')
+    result = run_cli("check", path, "--format", "json")
+    found = {r["key"]: r for r in json.loads(result.stdout)[0]["results"]}
+    assert "without the gap measurement's delay" in found["requirements.step_gap"]["message"]
+    plain = _config(tmp_path, requirements=LENIENT + 'step_gap = "0.1 mm"\n', name="plain.toml")
+    found = {r["key"]: r for r in json.loads(run_cli("check", plain, "--format", "json").stdout)[0]["results"]}
+    assert "delay" not in found["requirements.step_gap"]["message"]
