@@ -142,13 +142,18 @@ def test_a_delay_that_destabilises_is_refused_with_the_delay_named(tmp_path):
     assert "2 gap-loop sample(s) late, sensors.gap.delay" in result.stderr
 
 
-def test_step_current_check_says_its_simulation_has_no_sensor_delay(tmp_path):
-    """The reference simulation of check's step current runs the exported controllers on the
-    plant without a sensor delay; with a delayed gap measurement the finding says so."""
-    path = _config(tmp_path, gap="delay_samples = 1", requirements=LENIENT + 'step_gap = "0.1 mm"\n')
-    result = run_cli("check", path, "--format", "json")
-    found = {r["key"]: r for r in json.loads(result.stdout)[0]["results"]}
-    assert "without the gap measurement's delay" in found["requirements.step_gap"]["message"]
-    plain = _config(tmp_path, requirements=LENIENT + 'step_gap = "0.1 mm"\n', name="plain.toml")
-    found = {r["key"]: r for r in json.loads(run_cli("check", plain, "--format", "json").stdout)[0]["results"]}
-    assert "delay" not in found["requirements.step_gap"]["message"]
+def test_step_current_check_simulates_the_late_gap_measurement(tmp_path):
+    """check's step current runs the reference simulation with the gap measurement as late as
+    the as-run analysis has it (its linear model locates the peak: they must agree)."""
+    def peak(gap, name):
+        path = _config(tmp_path, gap=gap, requirements=LENIENT + 'step_gap = "0.1 mm"\n', name=name)
+        found = {r["key"]: r for r in json.loads(run_cli("check", path, "--format", "json").stdout)[0]["results"]}
+        return found["requirements.step_gap"]["measured"]
+
+    late, plain = peak("delay_samples = 1", "late.toml"), peak("", "plain.toml")
+    d = design(load_config(tmp_path / "late.toml"))
+    from levtune.simulation.linear import linear_gap_step
+
+    linear = linear_gap_step(d, 1e-4)
+    assert late == pytest.approx([linear.current.min(), linear.current.max()], rel=1e-4)
+    assert late[1] - late[0] > 1.01 * (plain[1] - plain[0])  # the late loop swings more

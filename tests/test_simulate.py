@@ -74,6 +74,7 @@ def closed_loop_from_blocks(d):
             parts.append(block_system(blocks["dob"], "dob"))
             wiring.update({"dob.i_ref": [(1.0, "gap.i_ref")], "dob.i_applied": [(1.0, "i_cmd")],
                            "dob.gap_meas": [(1.0, "gap")]})
+        parts, wiring = _gap_sensor(d, parts, wiring)
         return interconnect(parts, wiring, ["gap_ref"], ["gap", "current", command])
     sf = blocks["state_feedback"]
     parts = [plant, unit_delay(fast, ("dv.in",), ("v_applied",)), block_system(sf, "sf")]
@@ -86,7 +87,17 @@ def closed_loop_from_blocks(d):
                        "sf.gap_est": [(1.0, "obs.gap_est")], "sf.vel_est": [(1.0, "obs.vel_est")]})
     else:
         wiring["sf.gap_meas"] = [(1.0, "gap")]
+    parts, wiring = _gap_sensor(d, parts, wiring)
     return interconnect(parts, wiring, ["gap_ref"], ["gap", "current", "sf.v"])
+
+
+def _gap_sensor(d, parts, wiring):
+    """The late gap measurement of the design (a sensor, not an exported block; the sensorless
+    estimate of period k is read at k + 1): the blocks then read the delayed gap."""
+    from levtune.loop.assembly import with_gap_sensor
+
+    delay = d.loop_parts.gap_delay
+    return with_gap_sensor(parts, wiring, delay) if delay else (parts, wiring)
 
 
 def test_exported_blocks_close_the_analysed_loop(bundled):

@@ -333,8 +333,6 @@ def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Resu
     if not command.size:
         message += (f"; the {d.kind} loop commands the coil voltage, so there is no current command "
                     "whose saturation could be checked")
-    if d.loop_parts is not None and d.loop_parts.gap_delay:
-        message += "; simulated without the gap measurement's delay (the reference simulation has no sensor delay)"
     return Result(key, "step current", "pass" if ok else "fail", [i_min, i_max], [low, high], "A", "within",
                   False, message, file, line)
 

@@ -14,8 +14,9 @@ thesis CDM PD, with observer, DOB and zero-current loop where configured):
                                   i_cmd     = i_ref[k - 1]   (held for the next M samples)
 
 (the observer, then the gap controller, then the DOB at each gap sample; a state-feedback
-loop computes v[n] from the sample n and applies it at n + 1), i.e. one sample of computation
-delay on each loop, exactly the timing of ``loop.assembly.as_run_model``
+loop computes v[n] from the sample n and applies it at n + 1; a late gap measurement,
+``LoopParts.gap_delay``, reaches them that many gap samples later), i.e. one sample of
+computation delay on each loop, exactly the timing of ``loop.assembly.as_run_model``
 (model (c)); without saturation the simulation is that model's step response to float32
 rounding. The plant update is written out term by term (no BLAS), so a C port with the same
 order reproduces it bit for bit (tests/test_simulate.py).
@@ -182,11 +183,16 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     v_prev = f32(p.v0)
     corr = f32(0.0)
     cascade_loop = "current" in ctrl
+    delay = design.loop_parts.gap_delay if design.loop_parts is not None else 0
+    gap_line = [f32(p.x0)] * delay  # a late gap measurement (assembly.with_gap_sensor), at rest
     for n in range(n_samples):
         gap_abs = p.x0 + x[0]
         cur_abs = p.i0 + x[2]
         signals = {"gap_meas": f32(gap_abs), "i_meas": f32(cur_abs)}
         if n % m == 0:
+            if delay:  # the gap-rate controllers read the gap measured `delay` gap samples ago
+                gap_line.append(signals["gap_meas"])
+                signals["gap_meas"] = gap_line.pop(0)
             if "observer" in ctrl:
                 signals["gap_est"], signals["vel_est"] = _call(ctrl["observer"], signals)
             if cascade_loop:
