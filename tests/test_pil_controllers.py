@@ -195,7 +195,8 @@ def _hex(v: float) -> str:
 
 def closed_loop_driver(d, step: float, samples: int, prefix="levtune_") -> str:
     """The loop of simulate.run in C: the header's controllers, the ZOH plant in double with the
-    same operation order, one sample of delay per loop. Emits gap, current[, command], v."""
+    same operation order, one sample of delay per loop, and the gap-rate controllers reading the
+    gap measured LoopParts.gap_delay gap samples ago (gap_read). Emits gap, current[, command], v."""
     p = simulate.plant(d)
     blocks = controllers.blocks(d)
     m = simulate.oversampling(d)
@@ -206,23 +207,32 @@ def closed_loop_driver(d, step: float, samples: int, prefix="levtune_") -> str:
     ref = c_float_literal(np.float32(d.operating_point.gap + (step if with_ref else 0.0)))
     x_start = _hex(0.0 if with_ref else -step)
     decl, init, outer = [], [], []
+    delay = d.loop_parts.gap_delay
+    if delay:  # the sensor's delay line, at rest at the operating point, as simulate.run's
+        decl.append(f"    float gap_line[{delay}];")
+        init.append(f"    for (n = 0; n < {delay}; ++n) gap_line[n] = (float)x0;")
+        outer += ["            gap_read = gap_line[0];",
+                  f"            for (i = 1; i < {delay}; ++i) gap_line[i - 1] = gap_line[i];",
+                  f"            gap_line[{delay - 1}] = gap_meas;"]
+    else:
+        outer.append("            gap_read = gap_meas;")
     for name in blocks:
         decl.append(f"    {prefix}{name}_state st_{name};")
         init.append(f"    {prefix}{name}_init(&st_{name});")
     if "observer" in blocks:
-        outer.append(f"            {prefix}observer_step(&st_observer, i_meas, gap_meas, est);")
-    meas = "est[0], est[1]" if "observer" in blocks else "gap_meas"
+        outer.append(f"            {prefix}observer_step(&st_observer, i_meas, gap_read, est);")
+    meas = "est[0], est[1]" if "observer" in blocks else "gap_read"
     if cascade_loop:
         outer.append("            i_cmd = command;")
         if "zero_current" in blocks:
             outer.append(f"            corr = {prefix}zero_current_step(&st_zero_current, i_meas);")
         outer.append(f"            i_ref = {prefix}gap_step(&st_gap, {ref} + corr, {meas});")
-        outer.append(f"            command = {prefix}dob_step(&st_dob, i_ref, i_cmd, gap_meas);" if "dob" in blocks
+        outer.append(f"            command = {prefix}dob_step(&st_dob, i_ref, i_cmd, gap_read);" if "dob" in blocks
                      else "            command = i_ref;")
         fast = f"        v = {prefix}current_step(&st_current, i_cmd, i_meas);"
         emit = "out[2] = command;\n        out[3] = v;\n        pil_emit(out, 4);"
     else:
-        names = {"gap_ref": ref, "gap_meas": "gap_meas", "i_meas": "i_meas", "gap_est": "est[0]", "vel_est": "est[1]"}
+        names = {"gap_ref": ref, "gap_meas": "gap_read", "i_meas": "i_meas", "gap_est": "est[0]", "vel_est": "est[1]"}
         args = ", ".join(names[a] for a in blocks["state_feedback"].arg_names)
         outer.append(f"            v = {prefix}state_feedback_step(&st_state_feedback, {args});")
         fast = ""
@@ -238,8 +248,9 @@ int main(void)
     double x[3] = {{{x_start}, 0.0, 0.0}};
     const double x0 = {_hex(p.x0)}, i0 = {_hex(p.i0)}, v0 = {_hex(p.v0)};
     float i_ref = (float)i0, i_cmd = (float)i0, command = (float)i0, v_prev = (float)v0, corr = 0.0f;
-    float v = (float)v0, est[2] = {{0.0f, 0.0f}};
+    float v = (float)v0, est[2] = {{0.0f, 0.0f}}, gap_read = 0.0f;
     long n;
+    int i;
 {inits}
     (void)i_ref;
     (void)i_cmd;
@@ -251,7 +262,6 @@ int main(void)
         const float gap_meas = (float)gap_abs, i_meas = (float)cur_abs;
         float out[4];
         double dv, xn[3];
-        int i;
         if (n % {m} == 0) {{
 {outers}
         }}
