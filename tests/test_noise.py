@@ -345,3 +345,22 @@ def test_readme_figures():
     assert round(noise_std(p.without("observer"), SIGMA_X, SIGMA_I).gap * 1e6) == 72
     assert round(_pm(p).phase_margin_deg, 1) == 13.1
     assert round(_pm(replace(p, gap_delay=1)).phase_margin_deg, 1) == 9.9
+
+
+@pytest.mark.parametrize("path", [OBSERVER_DOB, STATE_FEEDBACK], ids=lambda p: p.stem)
+def test_float32_reference_simulation_has_the_lyapunov_noise(path):
+    """The exported float32 controllers (simulation.linear.run, the reference of the header) on
+    the linearised actuator with white measurement noise: the gap, current and voltage spread
+    as the Lyapunov equation says, within 5 % (one long record: statistical error about 2 %)."""
+    from levtune.simulation import linear as simulate
+
+    d = design(load_config(path))
+    samples, skip = 50_000, 1000
+    rng = np.random.default_rng(2016)
+    gap = SIGMA_X * rng.standard_normal(samples)
+    current = SIGMA_I * rng.standard_normal(samples)
+    sim = simulate.run(d, np.full(samples, d.operating_point.gap), gap_noise=gap, current_noise=current)
+    ours = noise_std(d.loop_parts, SIGMA_X, SIGMA_I)
+    assert not simulate.reaches_clamp(d, sim, 0.0)
+    for name in ("gap", "current", "voltage"):
+        assert np.std(getattr(sim, name)[skip:]) == pytest.approx(getattr(ours, name), rel=0.05), name

@@ -163,10 +163,13 @@ def has_gap_reference(design) -> bool:
     return "gap_ref" in {a for b in controllers.blocks(design).values() for a in b.arg_names}
 
 
-def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) -> StepResponse:
+def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0,
+        gap_noise=None, current_noise=None) -> StepResponse:
     """Simulate with the absolute gap set point ``gap_ref`` [m] given per fast sample (read at
     the outer-loop samples), from rest at the operating point shifted by ``initial_offset`` [m]
-    in gap (the controllers' states at rest)."""
+    in gap (the controllers' states at rest). gap_noise [m], current_noise [A]: measurement
+    noise per fast sample added to what the controllers read (the gap's read at the outer-loop
+    samples only), or None."""
     p = plant(design)
     ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
     m = oversampling(design)
@@ -188,7 +191,8 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     for n in range(n_samples):
         gap_abs = p.x0 + x[0]
         cur_abs = p.i0 + x[2]
-        signals = {"gap_meas": f32(gap_abs), "i_meas": f32(cur_abs)}
+        signals = {"gap_meas": f32(gap_abs if gap_noise is None else gap_abs + gap_noise[n]),
+                   "i_meas": f32(cur_abs if current_noise is None else cur_abs + current_noise[n])}
         if n % m == 0:
             if delay:  # the gap-rate controllers read the gap measured `delay` gap samples ago
                 gap_line.append(signals["gap_meas"])
