@@ -85,3 +85,9 @@ class Requirements(Section):
         "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
     min_yield: Annotated[float, Number(ge=0, le=1)] | None = Field(None, description=(
         "share of the [envelope] Monte Carlo samples that meet every requirement [-] (0.95 = 95 %)"))
+    max_gap_noise: Annotated[float, SI("m", **Positive)] | None = Field(None, description=(
+        "standard deviation of the air gap caused by the measurement noise [m] (needs "
+        "sensors.gap.noise and sensors.current.noise)"))
+    max_current_noise: Annotated[float, SI("A", **Positive)] | None = Field(None, description=(
+        "standard deviation of the coil current caused by the measurement noise [A] (needs "
+        "sensors.gap.noise and sensors.current.noise)"))

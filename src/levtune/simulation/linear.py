@@ -14,8 +14,9 @@ thesis CDM PD, with observer, DOB and zero-current loop where configured):
                                   i_cmd     = i_ref[k - 1]   (held for the next M samples)
 
 (the observer, then the gap controller, then the DOB at each gap sample; a state-feedback
-loop computes v[n] from the sample n and applies it at n + 1), i.e. one sample of computation
-delay on each loop, exactly the timing of ``loop.assembly.as_run_model``
+loop computes v[n] from the sample n and applies it at n + 1; a late gap measurement,
+``LoopParts.gap_delay``, reaches them that many gap samples later), i.e. one sample of
+computation delay on each loop, exactly the timing of ``loop.assembly.as_run_model``
 (model (c)); without saturation the simulation is that model's step response to float32
 rounding. The plant update is written out term by term (no BLAS), so a C port with the same
 order reproduces it bit for bit (tests/test_simulate.py).
@@ -162,10 +163,13 @@ def has_gap_reference(design) -> bool:
     return "gap_ref" in {a for b in controllers.blocks(design).values() for a in b.arg_names}
 
 
-def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) -> StepResponse:
+def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0,
+        gap_noise=None, current_noise=None) -> StepResponse:
     """Simulate with the absolute gap set point ``gap_ref`` [m] given per fast sample (read at
     the outer-loop samples), from rest at the operating point shifted by ``initial_offset`` [m]
-    in gap (the controllers' states at rest)."""
+    in gap (the controllers' states at rest). gap_noise [m], current_noise [A]: measurement
+    noise per fast sample added to what the controllers read (the gap's read at the outer-loop
+    samples only), or None."""
     p = plant(design)
     ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
     m = oversampling(design)
@@ -182,11 +186,17 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0) 
     v_prev = f32(p.v0)
     corr = f32(0.0)
     cascade_loop = "current" in ctrl
+    delay = design.loop_parts.gap_delay if design.loop_parts is not None else 0
+    gap_line = [f32(p.x0)] * delay  # a late gap measurement (assembly.with_gap_sensor), at rest
     for n in range(n_samples):
         gap_abs = p.x0 + x[0]
         cur_abs = p.i0 + x[2]
-        signals = {"gap_meas": f32(gap_abs), "i_meas": f32(cur_abs)}
+        signals = {"gap_meas": f32(gap_abs if gap_noise is None else gap_abs + gap_noise[n]),
+                   "i_meas": f32(cur_abs if current_noise is None else cur_abs + current_noise[n])}
         if n % m == 0:
+            if delay:  # the gap-rate controllers read the gap measured `delay` gap samples ago
+                gap_line.append(signals["gap_meas"])
+                signals["gap_meas"] = gap_line.pop(0)
             if "observer" in ctrl:
                 signals["gap_est"], signals["vel_est"] = _call(ctrl["observer"], signals)
             if cascade_loop:
