@@ -29,23 +29,9 @@ PATH = "<path>"
 
 
 def _console(stderr: bool = False):
-    from rich.console import Console
+    from levtune.commands.console import console
 
-    return Console(stderr=stderr, highlight=False)
-
-
-def warn(message: str) -> None:
-    """Print a warning on stderr (the command still exits 0)."""
-    from rich.markup import escape
-
-    _console(stderr=True).print(f"[yellow]warning:[/yellow] {escape(message)}", soft_wrap=True)
-
-
-def note(message: str) -> None:
-    """Print a note on stderr: a fact worth knowing that is not a warning."""
-    from rich.markup import escape
-
-    _console(stderr=True).print(f"[cyan]note:[/cyan] {escape(message)}", soft_wrap=True)
+    return console(stderr)
 
 
 @app.command()
@@ -62,48 +48,9 @@ def design(
 ) -> None:
     """Design the current loop, the air-gap PID and the zero-current loop; analyse the closed
     loop as it will run."""
-    from levtune import report
-    from levtune.config import load_config
-    from levtune.files import all_or_none, check_outputs
-    from levtune.pipeline.run import design as run_design
+    from levtune.commands import design as command
 
-    output_path, plot_path = check_outputs((output, "--output", "design.toml"), (plot, "--plot", "design.png"),
-                                           inputs=(config,))
-    if plot_path is not None:
-        from levtune.report.plots import plot_format
-
-        plot_format(plot_path)
-    cfg = load_config(config)
-    try:
-        result = run_design(cfg)
-    except Exception as exc:  # attribute design-time user errors to the file
-        _reraise_with_file(exc, config)
-    with all_or_none():  # the TOML file and the plot: both or neither
-        if json or output_path is not None:
-            data = report.design_json(result)
-            if output_path is not None:
-                from levtune.files import write_toml
-
-                write_toml(output_path, data, header=f"levtune design of {config.name}")
-            if json:
-                import json as json_module
-
-                typer.echo(json_module.dumps(data, indent=2, allow_nan=False))
-        if not json:
-            console = _console()
-            for table in report.design_tables(result):
-                console.print(table)
-            console.print(report.design_verdict(result))
-        if plot_path is not None:
-            from levtune.report.plots import design_plots
-
-            design_plots(result, plot_path, step)
-    if plot_path is not None:
-        typer.echo(f"wrote {plot_path}", err=True)
-    for message in result.notes:
-        note(message)
-    for message in result.warnings:
-        warn(message)
+    command.run(config, json=json, output=output, plot=plot, step=step)
 
 
 @app.command("fit-inductance")
@@ -126,30 +73,10 @@ def fit_inductance(
 ) -> None:
     """Fit L(x) = (p1 x + p2)/(x + q1) (thesis Eq. 2.23) to measured points: coefficients,
     residuals, the inverse x = f(L) for sensorless gap estimation, and the config section."""
-    from levtune.commands import fit_inductance as fi
-    from levtune.errors import ConfigError
-    from levtune.files import check_output_path, read_text
+    from levtune.commands import fit_inductance as command
 
-    output_path = None if output is None else check_output_path(output, "--output", example="inductance.toml",
-                                                                 inputs=(data,))
-    text = read_text(data)
-    points = fi.read_points(text, file=str(data), gap_unit=gap_unit, inductance_unit=inductance_unit)
-    limits = fi.parse_range(gap_range, points.gap_unit, str(data))
-    result = fi.fit(points, file=str(data), gap_range=limits, refine_steps=refine_steps)
-    limits = limits or (float(points.gap.min()), float(points.gap.max()))
-    if output_path is not None:
-        from levtune.files import write_toml
-
-        if output_path.exists() and fi.MARKER not in fi.file_start(output_path):
-            raise ConfigError("file exists and was not written by fit-inductance; refusing to "
-                              "overwrite it (paste the section into your config instead)",
-                              file=str(output_path), key="--output")
-        write_toml(output_path, fi.section(result), header=fi.header_text(data.name, result, limits))
-    console = _console()
-    for table in fi.tables(points, result, limits):
-        console.print(table)
-    if output_path is not None:
-        typer.echo(f"wrote {output_path}", err=True)
+    command.run(data, output=output, gap_unit=gap_unit, inductance_unit=inductance_unit, gap_range=gap_range,
+                refine_steps=refine_steps)
 
 
 @app.command("sweep-kc")
@@ -193,65 +120,10 @@ def sweep_kc(
     refused (a row is about 200 B in memory and 1 kB as JSON/CSV text: tens of GB). The
     terminal table shows at most 200 evenly spaced rows (--json/--csv hold all).
     """
-    from levtune.pipeline import kc_sweep
-    from levtune.report import sweep as sr
+    from levtune.commands import sweep_kc as command
 
-    grid = kc_sweep.kc_grid(kc_from, kc_to, step, points, kc)
-    if json and csv is not None:
-        from levtune.errors import ConfigError
-
-        raise ConfigError("choose one of --json and --csv", key="--csv")
-    if summary and csv is not None:
-        from levtune.errors import ConfigError
-
-        raise ConfigError("--summary prints only the boundaries; leave out --csv", key="--summary")
-    from levtune.files import all_or_none, check_outputs
-
-    csv_path, plot_path = check_outputs((csv, "--csv", "sweep.csv"), (plot, "--plot", "sweep.png"),
-                                        inputs=(config,))
-    if plot_path is not None:
-        from levtune.report.plots import plot_format
-
-        plot_format(plot_path)
-    from levtune.config import load_config
-    from levtune.pipeline.run import design as run_design
-
-    cfg = load_config(config)
-    try:
-        result = run_design(cfg)
-        sweeper = kc_sweep.Sweeper(result, retune=retune)
-    except Exception as exc:
-        _reraise_with_file(exc, config)
-    bounds = sweeper.boundaries()
-    counts = sr.summary_counts(sweeper, grid) if summary else None
-    written = len(grid)
-    with all_or_none():  # the CSV file and the plot: both or neither
-        if plot_path is not None:  # drawn first: the CSV's "wrote" line comes when both are done
-            sr.plot_pole_zero(sweeper, grid, bounds, plot_path)
-        if json:
-            sr.write_json(sys.stdout, sweeper, grid, bounds, summary=counts)
-        elif csv_path is not None:
-            from levtune.files import open_atomic
-
-            with open_atomic(csv_path) as handle:
-                as_run = sr.write_csv(handle, sweeper, grid)
-            typer.echo(f"wrote {csv_path}: {len(grid)} rows" + ("" if as_run else " (as-run columns empty: see note)"))
-        elif not summary:
-            console = _console()
-            idx = sr.shown_indices(len(grid))
-            written = idx.size
-            for table in sr.sweep_tables(sweeper.rows(grid.at(idx)), len(grid), sweeper):
-                console.print(table)
-    if not json:
-        if counts is not None:  # --summary
-            typer.echo(f"{grid.describe()}: Eq. 40 stable in {counts['stable_rows']}, all poles real in "
-                       f"{counts['all_real_rows']} rows ({sweeper.timing_name} timing)")
-        for line in sr.boundary_lines(bounds):
-            typer.echo(line)
-        for note in sr.notes(sweeper, written, sweeper.as_run_available(written), summary)[:-1]:
-            typer.echo(f"note: {note}")
-    if plot_path is not None:
-        typer.echo(f"wrote {plot_path}", err=True)
+    command.run(config, kc_from=kc_from, kc_to=kc_to, step=step, points=points, kc=kc, retune=retune,
+                json=json, csv=csv, plot=plot, summary=summary)
 
 
 @app.command()
@@ -265,7 +137,7 @@ def envelope(
                                        show_default=False),
 ) -> None:
     """Judge the loop as run over the config's envelope section: payload, gap set-point,
-    temperature and part tolerances (issue 10).
+    temperature and part tolerances.
 
     The controller designed at the nominal point is held fixed; at every grid point and Monte
     Carlo sample the operating point is found again from the physics and the loop as run
@@ -277,7 +149,7 @@ def envelope(
     """
     from levtune.commands import envelope as command
 
-    command.run(config, json=json, csv=csv, plot=plot, console=_console())
+    command.run(config, json=json, csv=csv, plot=plot)
 
 
 @app.command()
@@ -378,33 +250,10 @@ def export_header(
                                "(the header then carries a warning)"),
 ) -> None:
     """Write the C99 header the firmware ships: the discrete controllers exactly as analysed."""
-    from levtune.config import load_config
-    from levtune.files import STDOUT, check_output_path
-    from levtune.firmware import header
-    cfg = load_config(config)
-    example = f"{config.stem}.h"
-    if output is not None:
-        path = check_output_path(output, "--output", example=example, stdout=True, inputs=(config,))
-    elif cfg.export is not None and cfg.export.file:  # relative to the config's folder, as written
-        path = check_output_path(os.path.join(config.parent, cfg.export.file), "export.file",
-                                 example=example, file=str(config), inputs=(config,))
-    else:
-        path = check_output_path(config.parent / header.header_filename(cfg, config), "--output",
-                                 example=example)
-    try:
-        settings = header.settings_for(cfg, target=target, prefix=prefix, fixed=fixed,
-                                       timer_clock=timer_clock, force=force)
-        result = header.render(header.design_for_export(cfg, force), config_name=config.name,
-                               config_bytes=config.read_bytes(), settings=settings)
-    except Exception as exc:
-        _reraise_with_file(exc, config)
-    if output == STDOUT:
-        typer.echo(result.text, nl=False)
-    else:
-        changed = header.write_header(path, result.text)
-        typer.echo(f"{'wrote' if changed else 'unchanged'} {path}", err=True)
-    for message in result.warnings:
-        warn(message)
+    from levtune.commands import export_header as command
+
+    command.run(config, target=target, output=output, prefix=prefix, fixed=fixed, timer_clock=timer_clock,
+                force=force)
 
 
 @app.command()
@@ -424,48 +273,25 @@ def trace(
 ) -> None:
     """Run levtune's reference difference equations (float32, exactly as the header computes)
     on an input sequence; prints the inputs and the step function's outputs as CSV."""
-    from levtune.config import load_config
-    from levtune.files import STDOUT, check_output_path, read_text
-    from levtune.firmware import controllers, header, reference
+    from levtune.commands import trace as command
 
-    output_path = None if output is None else check_output_path(output, "--output", example="trace.csv",
-                                                                 stdout=True, inputs=(config, input))
-    cfg = load_config(config)
-    if loop == "sensorless":
-        from levtune.firmware import sensorless
-
-        try:
-            plan = sensorless.plan(cfg)
-        except Exception as exc:
-            _reraise_with_file(exc, config)
-        columns = sensorless.parse_trace_csv(read_text(input), str(input))
-        try:
-            result = sensorless.trace(plan, columns)
-        except Exception as exc:
-            _reraise_with_file(exc, input)
-    else:
-        try:
-            block = controllers.block_for_loop(header.design_for_export(cfg), loop)
-        except Exception as exc:
-            _reraise_with_file(exc, config)
-        columns = reference.parse_trace_csv(read_text(input), block, str(input))
-        result = reference.trace(block, columns, cfg.drive.dc_link)
-    csv_text = reference.format_trace_csv(columns, result)
-    if output_path is None or output == STDOUT:
-        typer.echo(csv_text, nl=False)
-    else:
-        from levtune.files import write_atomic
-
-        write_atomic(output_path, csv_text)
-        typer.echo(f"wrote {output_path}", err=True)
+    command.run(config, loop=loop, input=input, output=output)
 
 
-def _reraise_with_file(exc: Exception, config: Path):
-    from levtune.errors import ConfigError
+def _reflowed(doc: str | None) -> str | None:
+    """A docstring with each paragraph on one line: typer's rich help keeps the single line
+    breaks of every paragraph after the first, which wraps them mid-sentence on any terminal."""
+    if not doc:
+        return doc
+    import inspect
 
-    if isinstance(exc, ConfigError):
-        raise exc.with_file(str(config)) from None
-    raise exc
+    return "\n\n".join(p if p.startswith("\b") else " ".join(p.split("\n"))
+                       for p in inspect.cleandoc(doc).split("\n\n"))
+
+
+for _info in app.registered_commands:
+    if _info.callback is not None:
+        _info.callback.__doc__ = _reflowed(_info.callback.__doc__)
 
 
 def report_error(exc) -> int:

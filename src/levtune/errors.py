@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 
 class ConfigError(Exception):
     """A user mistake: bad file, key or value. The CLI prints it in one or two lines, exit 2.
@@ -32,3 +35,14 @@ class UnstableDesignError(ConfigError):
 
     def with_file(self, file: str) -> "UnstableDesignError":
         return self if self.file else UnstableDesignError(self.message, file=file, key=self.key)
+
+
+@contextmanager
+def in_file(path) -> Iterator[None]:
+    """Attribute a ConfigError raised inside the block to the file ``path`` (unless it names a
+    file already): the design of a valid config can still find a user mistake, e.g. a loop
+    that float64 cannot carry, and the message must say which file it is about."""
+    try:
+        yield
+    except ConfigError as exc:
+        raise exc.with_file(str(path)) from None

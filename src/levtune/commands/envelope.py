@@ -66,9 +66,9 @@ def run(config_path: Path, *, json: bool = False, csv: str | None = None, plot: 
                 rows = report.write_csv(handle, result)
             print(f"wrote {csv_path}: {rows} rows")
         else:
-            from rich.console import Console
+            from levtune.commands.console import console as terminal
 
-            report.print_tables(console or Console(highlight=False), result)
+            report.print_tables(console or terminal(), result)
     if plot_path is not None:
         print(f"wrote {plot_path}", file=sys.stderr)
     return 0
@@ -79,10 +79,11 @@ def _run(config, show: bool):
 
     if not show:
         return run_envelope(config)
-    from rich.console import Console
     from rich.progress import Progress
 
-    with Progress(console=Console(stderr=True), transient=True) as bar:
+    from levtune.commands.console import console
+
+    with Progress(console=console(stderr=True), transient=True) as bar:
         task = bar.add_task("envelope", total=expected_points(config))
         return run_envelope(config, progress=lambda done, total: bar.update(task, completed=done, total=total))
 

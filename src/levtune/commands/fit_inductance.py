@@ -242,3 +242,31 @@ def tables(points: Points, result: RationalFit, gap_range):
             p.add_row(eng(points.gap[i], "m"), eng(points.inductance[i], "H"), eng(fitted[k], "H"),
                       eng(fitted[k] - points.inductance[i], "H"), eng(back[k], "m"))
     return [t, p]
+
+
+def run(data, *, output: str | None, gap_unit: str | None, inductance_unit: str | None,
+        gap_range: str | None, refine_steps: int) -> None:
+    """``levtune fit-inductance DATA``: read, fit, print the tables, write the section if asked."""
+    from levtune.commands.console import console, echo
+    from levtune.files import check_output_path, read_text
+
+    output_path = None if output is None else check_output_path(output, "--output", example="inductance.toml",
+                                                                 inputs=(data,))
+    text = read_text(data)
+    points = read_points(text, file=str(data), gap_unit=gap_unit, inductance_unit=inductance_unit)
+    limits = parse_range(gap_range, points.gap_unit, str(data))
+    result = fit(points, file=str(data), gap_range=limits, refine_steps=refine_steps)
+    limits = limits or (float(points.gap.min()), float(points.gap.max()))
+    if output_path is not None:
+        from levtune.files import write_toml
+
+        if output_path.exists() and MARKER not in file_start(output_path):
+            raise ConfigError("file exists and was not written by fit-inductance; refusing to "
+                              "overwrite it (paste the section into your config instead)",
+                              file=str(output_path), key="--output")
+        write_toml(output_path, section(result), header=header_text(data.name, result, limits))
+    out = console()
+    for table in tables(points, result, limits):
+        out.print(table)
+    if output_path is not None:
+        echo(f"wrote {output_path}", err=True)

@@ -1,0 +1,52 @@
+"""``levtune design``: design every part, analyse the loop as run, print tables or JSON, write
+the resolved design as TOML and the plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from levtune.commands.console import console, echo, note, warn
+from levtune.errors import in_file
+
+
+def run(config: Path, *, json: bool, output: str | None, plot: str | None, step: float) -> None:
+    from levtune import report
+    from levtune.config import load_config
+    from levtune.files import all_or_none, check_outputs
+    from levtune.pipeline.run import design
+
+    output_path, plot_path = check_outputs((output, "--output", "design.toml"), (plot, "--plot", "design.png"),
+                                           inputs=(config,))
+    if plot_path is not None:
+        from levtune.report.plots import plot_format
+
+        plot_format(plot_path)
+    cfg = load_config(config)
+    with in_file(config):
+        result = design(cfg)
+    with all_or_none():  # the TOML file and the plot: both or neither
+        if json or output_path is not None:
+            data = report.design_json(result)
+            if output_path is not None:
+                from levtune.files import write_toml
+
+                write_toml(output_path, data, header=f"levtune design of {config.name}")
+            if json:
+                import json as json_module
+
+                echo(json_module.dumps(data, indent=2, allow_nan=False))
+        if not json:
+            out = console()
+            for table in report.design_tables(result):
+                out.print(table)
+            out.print(report.design_verdict(result))
+        if plot_path is not None:
+            from levtune.report.plots import design_plots
+
+            design_plots(result, plot_path, step)
+    if plot_path is not None:
+        echo(f"wrote {plot_path}", err=True)
+    for message in result.notes:
+        note(message)
+    for message in result.warnings:
+        warn(message)
