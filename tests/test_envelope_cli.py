@@ -176,7 +176,7 @@ def test_envelope_without_plot_does_not_import_matplotlib(paper_path):
 
 # --- the fuzz contract (tests/fuzz.py) for the [envelope] keys ------------------------------
 
-ENVELOPE_LEAVES = [path for path, _ in fuzz.leaves(tomllib.loads(SMALL)) if path[0] == "envelope"]
+ENVELOPE_LEAVES = [(path, value) for path, value in fuzz.leaves(tomllib.loads(SMALL)) if path[0] == "envelope"]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -186,8 +186,11 @@ def test_mutated_envelopes_keep_the_fuzz_contract(seed, tmp_path_factory):
     folder = tmp_path_factory.mktemp("fuzz")
     config = folder / "paper.toml"
     config.write_text(SMALL, encoding="utf-8")
-    path = rng.choice(ENVELOPE_LEAVES)
-    kind = rng.choice(["delete", "extreme", "unit", "unknown-key", "never-a-number"])
+    path, original = rng.choice(ENVELOPE_LEAVES)
+    numeric = isinstance(original, (int, float)) and not isinstance(original, bool)
+    # As fuzz.make_case: a value that is never a number only where a number belongs ([1, 2] is
+    # a valid temperature range)
+    kind = rng.choice(["delete", "extreme", "unit", "unknown-key"] + (["never-a-number"] if numeric else []))
     value = {"delete": None, "extreme": rng.choice(fuzz.EXTREME), "unit": rng.choice(fuzz.UNIT_STRINGS),
              "never-a-number": rng.choice(fuzz.NEVER_A_NUMBER), "unknown-key": 1}[kind]
     command = rng.choice([("envelope", "--csv", "{out}/e.csv"), ("check",), ("envelope", "--json")])
