@@ -34,12 +34,13 @@ from levtune.config.fields import SI, KeyedValueError, Positive, Quantity, Secti
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
 from levtune.config.requirements import Requirements
+from levtune.config.simulate import Scenario, Simulate, scenario_problems
 from levtune.errors import ConfigError
 
 __all__ = [
     "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
     "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
-    "Observer", "Quantity", "Requirements", "Sensors", "ZeroCurrent", "ZeroPower",
+    "Observer", "Quantity", "Requirements", "Scenario", "Sensors", "Simulate", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
     "required",
 ]
@@ -66,6 +67,7 @@ class Config(Section):
     requirements: Requirements | None = None
     sensors: Sensors | None = None
     export: Export | None = None
+    simulate: Simulate | None = None
 
     @model_validator(mode="after")
     def _one_gap_sample_time(self) -> Config:
@@ -203,6 +205,8 @@ def consistency_problems(config: Config):
         for name in ("turns", "inductance"):
             if getattr(a.coil, name) is None:
                 yield f"actuator.coil.{name}", f'model "hybrid-circuit" needs actuator.coil.{name}'
+    if config.simulate is not None:
+        yield from scenario_problems(config.simulate.scenario, a)
     r = config.requirements
     if r is not None and r.step_gap is not None and r.step_gap == 0:
         yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""

@@ -83,3 +83,13 @@ class Requirements(Section):
         "gap step simulated for the current check [m], signed (+ opens the gap)"))
     max_step_current: Annotated[float, SI("A", **Positive)] | None = Field(None, description=(
         "peak |current| allowed in that step response [A]; drive.current_limits always apply"))
+    max_overshoot: Annotated[float, Number(ge=0)] | None = Field(None, description=(
+        "overshoot of the gap in every [[simulate.scenario]] with a set-point change, simulated on "
+        "the nonlinear plant, relative to the change [-] (0.2 = 20 %)"))
+    max_settling_time: Annotated[float, SI("s", **Positive)] | None = Field(None, description=(
+        "2 % settling time after the event of every [[simulate.scenario]] [s]"))
+    lift_off: bool | None = Field(None, description=(
+        "true: the carrier must lift off its far end stop and reach the set point within "
+        "max_settling_time (default: the run) with no end-stop contact afterwards"))
+    max_energy: Annotated[float, SI("J", **Positive)] | None = Field(None, description=(
+        "electrical energy drawn, integral of v i dt, in every [[simulate.scenario]] [J]"))

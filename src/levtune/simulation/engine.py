@@ -1,0 +1,170 @@
+"""The sampled-data simulation of the loop as it runs: the exported float32 controllers at their
+own rates with one sample of computation delay, the sensors sampled at the loop rate, the
+H-bridge, and the nonlinear plant integrated between the samples (issue 11, parts 1-2).
+
+Timing (exactly that of ``simulation.linear``, model (c) of ``loop.assembly.as_run_model``):
+
+    every fast sample n (t_n = n dt):  gap_meas, i_meas = sensors(x(t_n), i(t_n))
+        every M-th sample: observer, zero-current loop, gap controller, DOB -> command (held;
+                           the current loop follows it one gap sample later)
+        current loop (or the state feedback): v[n], applied on [t_{n+1}, t_{n+2}]
+
+Sensors: value + white noise (sigma per sample, [sensors.gap] / [sensors.current] noise), then,
+where [sensors] gives the sensor, the ADC: counts = round(per_unit value + offset) clamped to
+0..2^bits - 1, read back as counts * scale + offset in float32 (the header's conversion);
+without it the float32 of the value.
+
+H-bridge (bipolar, centre-aligned PWM of period 1/f_PWM with its troughs at the sample
+instants): "averaged" applies the commanded voltage (clamped to +-V_dc by the controllers) over
+the interval; "switched" applies +V_dc while the triangular carrier lies below the float32 duty
+0.5 + v / (2 V_dc) and -V_dc otherwise, each RK4 substep receiving the exact mean of that
+waveform over the substep (at least 32 substeps per PWM period), which shows the current ripple.
+
+Plant: ``plant_table`` (its equations of motion), classical RK4 with ``substeps`` steps per
+fast sample, the end stops inelastic after each step (the gap clamped to gap_range, a velocity
+into the stop set to 0). The energy drawn, integral of v i dt, is a fourth RK4 state.
+
+Each run of a batch is an entry along the first axis of every array; the compiled kernel
+(``simulation.kernel``) runs the same algorithm, operation for operation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from levtune.firmware import controllers, reference
+from levtune.simulation import linear
+from levtune.simulation.as_run import BatchController
+from levtune.simulation.plant_table import derivatives
+from levtune.simulation.traces import Options, Traces, noise_arrays, sensors, substeps
+
+f32 = np.float32
+
+
+def high_time(t, duty, period):
+    """Time in [0, t] that the centre-aligned PWM output is high (+V_dc): within each carrier
+    period [kT, (k+1)T] it is high for |t - kT| < d T / 2 and |t - (k+1)T| < d T / 2."""
+    k = np.floor(t / period)
+    r = t - k * period
+    half = duty * period * 0.5
+    return k * duty * period + np.minimum(r, half) + np.clip(r - (period - half), 0.0, None)
+
+
+def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
+    """Run the scenario ``inp`` (scenarios.Inputs) on every plant of ``table`` (plant_table.
+    PlantTable; its runs along the batch axis, or one plant) with ``design``'s controllers."""
+    if options.engine in ("auto", "kernel"):
+        from levtune.simulation import kernel
+
+        if kernel.available() or options.engine == "kernel":
+            return kernel.simulate(design, table, inp, options, first_run=first_run)
+    return simulate_numpy(design, table, inp, options, first_run=first_run)
+
+
+def simulate_numpy(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
+    """:func:`simulate` in numpy along the batch axis (the fallback without a C compiler)."""
+    runs, n_samples, dt = table.runs, inp.samples, inp.dt
+    cfg = design.config
+    blocks = controllers.blocks(design)
+    ctrl = {name: BatchController(b, runs) for name, b in blocks.items()}
+    m = linear.oversampling(design)
+    cascade = "current" in ctrl
+    gap_sensor, current_sensor = sensors(cfg, options.noise)
+    noise_g, noise_i = noise_arrays(runs, n_samples, (gap_sensor.sigma, current_sensor.sigma), options.seed,
+                                    first_run)
+    n_sub = substeps(design, table, options)
+    h = dt / n_sub
+    vdc, period = cfg.drive.dc_link, 1.0 / cfg.drive.pwm_frequency
+    low, high = table.gap_range
+    op = design.operating_point
+    out = {k: np.empty((runs, n_samples)) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command",
+                                                    "voltage", "energy")}
+    saturated = np.zeros((runs, n_samples), dtype=bool)
+    contact = np.zeros((runs, n_samples), dtype=bool)
+    gap = np.full(runs, inp.start_gap)
+    vel = np.zeros(runs)
+    cur = np.full(runs, inp.start_current)
+    energy = np.zeros(runs)
+    command = np.full(runs, f32(op.bias_current), dtype=np.float32)
+    i_cmd = command.copy()
+    v_prev = np.full(runs, f32(op.resistance * op.bias_current), dtype=np.float32)
+    corr = np.zeros(runs, dtype=np.float32)
+    cmd_sat = np.zeros(runs, dtype=bool)
+    base_mass = table.mass
+    for n in range(n_samples):
+        out["gap"][:, n], out["velocity"][:, n], out["current"][:, n], out["energy"][:, n] = gap, vel, cur, energy
+        contact[:, n] = (gap <= low) | (gap >= high)
+        sig = {"gap_meas": gap_sensor.read(gap if noise_g is None else gap + noise_g[:, n]),
+               "i_meas": current_sensor.read(cur if noise_i is None else cur + noise_i[:, n])}
+        sat = np.zeros(runs, dtype=bool)
+        if n % m == 0:
+            ref = np.full(runs, f32(inp.gap_ref[n]), dtype=np.float32)
+            if "observer" in ctrl:
+                (sig["gap_est"], sig["vel_est"]), _ = _call(ctrl["observer"], sig)
+            if cascade:
+                i_cmd = command
+                if "zero_current" in ctrl:
+                    (corr,), _ = _call(ctrl["zero_current"], sig)
+                sig["gap_ref"] = ref + corr
+                (gap_output,), (s_gap,) = _call(ctrl["gap"], sig)
+                sig["i_ref"], sig["i_applied"] = gap_output, i_cmd
+                cmd_sat = s_gap != 0
+                if "dob" in ctrl:
+                    (command,), (s_dob,) = _call(ctrl["dob"], sig)
+                    cmd_sat = cmd_sat | (s_dob != 0)
+                else:
+                    command = gap_output
+            else:
+                sig["gap_ref"] = ref
+                (v,), (s_v,) = _call(ctrl["state_feedback"], sig)
+                sat = s_v != 0
+        if cascade:
+            sig["i_ref"] = i_cmd
+            (v,), (s_v,) = _call(ctrl["current"], sig)
+            sat = cmd_sat | (s_v != 0)
+            out["command"][:, n] = command
+        else:
+            out["command"][:, n] = np.nan
+        out["voltage"][:, n], out["gap_meas"][:, n], out["i_meas"][:, n] = v, sig["gap_meas"], sig["i_meas"]
+        saturated[:, n] = sat
+        mass = base_mass + inp.payload[n]
+        force = inp.force[n]
+        duty = reference.duty_from_voltage(v_prev, vdc).astype(float) if options.pwm == "switched" else None
+        applied = v_prev.astype(float)
+        for k in range(n_sub):
+            if duty is not None:
+                a = (n + 1) * dt + k * h  # v_prev is applied on [t_{n+1}, t_{n+2}]: shifted carrier time
+                on = high_time(a + h, duty, period) - high_time(a, duty, period)
+                applied = vdc * (2.0 * on / h - 1.0)
+            gap, vel, cur, energy = rk4(table, gap, vel, cur, energy, applied, mass, force, h)
+            gap, vel = end_stops(gap, vel, low, high)
+        v_prev = v
+    return Traces(dt=dt, gap=out["gap"], velocity=out["velocity"], current=out["current"],
+                  gap_meas=out["gap_meas"], i_meas=out["i_meas"], command=out["command"], voltage=out["voltage"],
+                  energy=out["energy"], saturated=saturated, contact=contact, gap_ref=inp.gap_ref,
+                  payload=inp.payload, force=inp.force, engine="numpy")
+
+
+def _call(controller, sig):
+    return controller.update(*[sig[a] for a in controller.arg_names])
+
+
+def rk4(table, gap, vel, cur, energy, voltage, mass, force, h):
+    """One classical Runge-Kutta step of (x, x', i, E) with E' = v i, inputs held."""
+    k1 = derivatives(table, gap, vel, cur, voltage, mass, force)
+    k2 = derivatives(table, gap + 0.5 * h * k1[0], vel + 0.5 * h * k1[1], cur + 0.5 * h * k1[2], voltage, mass, force)
+    k3 = derivatives(table, gap + 0.5 * h * k2[0], vel + 0.5 * h * k2[1], cur + 0.5 * h * k2[2], voltage, mass, force)
+    k4 = derivatives(table, gap + h * k3[0], vel + h * k3[1], cur + h * k3[2], voltage, mass, force)
+    c1, c2, c3 = cur + 0.5 * h * k1[2], cur + 0.5 * h * k2[2], cur + h * k3[2]
+    sixth = h / 6.0
+    return (gap + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            vel + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            cur + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            energy + sixth * voltage * (cur + 2.0 * c1 + 2.0 * c2 + c3))
+
+
+def end_stops(gap, vel, low, high):
+    """Inelastic end stops: the gap clamped to [low, high], a velocity into the stop set to 0."""
+    at_low, at_high = gap <= low, gap >= high
+    vel = np.where(at_low & (vel < 0), 0.0, np.where(at_high & (vel > 0), 0.0, vel))
+    return np.clip(gap, low, high), vel

@@ -1,0 +1,192 @@
+"""The compiled kernel of ``simulation.engine``: kernel.c built once with the system's C compiler
+and loaded through ctypes (the standard library: nothing to install, no import cost beyond
+ctypes itself, ~5 ms). The library is cached under $LEVTUNE_CACHE (default
+~/.cache/levtune), keyed by a hash of the source and the flags, so a later process only loads
+it. Without a compiler (or with LEVTUNE_NO_KERNEL=1) :func:`available` is False and the engine
+runs its numpy path, which computes the same numbers.
+
+Why C through ctypes rather than numba: numba is not a dependency (its import alone costs
+~0.5 s and it pulls in llvmlite); one compile of this file takes ~0.3 s once per machine.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from levtune.firmware import controllers, reference
+from levtune.simulation import linear
+
+FLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c99")
+SLOTS = {"gap_meas": 0, "i_meas": 1, "gap_ref": 2, "gap_est": 3, "vel_est": 4, "i_ref": 5, "i_applied": 6,
+         "gap_corr": 7, "i_cmd": 8, "v": 9}
+"""The kernel's signal slots (kernel.c: S_*), by step-function argument or output name."""
+ROLES = ("observer", "zero_current", "gap", "dob", "current", "state_feedback")
+OUTPUT_SLOT = {"gap": "i_ref"}
+"""The gap controller's output goes to the i_ref slot (the DOB reads it there)."""
+
+
+class _Params(ctypes.Structure):
+    _fields_ = [
+        ("n_blocks", ctypes.c_int), ("roles", ctypes.c_int * 6), ("n_states_total", ctypes.c_int),
+        ("oversampling", ctypes.c_int), ("cascade", ctypes.c_int), ("switched", ctypes.c_int),
+        ("n_sub", ctypes.c_int), ("n_gap", ctypes.c_int), ("n_cur", ctypes.c_int), ("table_runs", ctypes.c_int),
+        *[(name, ctypes.c_double) for name in ("dt", "gap0", "dgap", "cur0", "dcur", "gravity", "low", "high",
+                                               "vdc", "period", "i0", "v0", "start_gap", "start_current")],
+        ("duty_scale", ctypes.c_float), ("gap_adc", ctypes.c_int), ("cur_adc", ctypes.c_int),
+        ("gap_adc_p", ctypes.c_double * 3), ("cur_adc_p", ctypes.c_double * 3),
+        ("gap_adc_f", ctypes.c_float * 2), ("cur_adc_f", ctypes.c_float * 2),
+    ]
+
+
+def _source() -> str:
+    return (Path(__file__).with_name("kernel.c")).read_text(encoding="utf-8")
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("LEVTUNE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "levtune")
+    return Path(root)
+
+
+@functools.cache
+def _library():
+    """The loaded kernel, building it first when the cache lacks it; None when it cannot be built."""
+    if os.environ.get("LEVTUNE_NO_KERNEL"):
+        return None
+    source = _source()
+    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if compiler is None:
+        return None
+    digest = hashlib.sha256((source + " ".join(FLAGS) + compiler).encode()).hexdigest()[:16]
+    path = _cache_dir() / f"levtune-simulate-{digest}.so"
+    if not path.exists():
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=path.parent) as work:
+                c_file, so_file = Path(work) / "kernel.c", Path(work) / "kernel.so"
+                c_file.write_text(source, encoding="utf-8")
+                subprocess.run([compiler, *FLAGS, "-o", str(so_file), str(c_file), "-lm"], check=True,
+                               capture_output=True, timeout=120)
+                os.replace(so_file, path)
+        except (OSError, subprocess.SubprocessError):
+            return None
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError:
+        return None
+    lib.levtune_simulate.restype = ctypes.c_int
+    return lib
+
+
+def available() -> bool:
+    """Whether the compiled kernel can run here."""
+    return _library() is not None
+
+
+def program(design) -> tuple[list[int], list[float], list[int]]:
+    """(integers, floats, roles): every controller's plan flattened for kernel.c's parse()."""
+    ints: list[int] = []
+    floats: list[float] = []
+    roles = [-1] * len(ROLES)
+    for b, (name, block) in enumerate(controllers.blocks(design).items()):
+        roles[ROLES.index(name)] = b
+        plan = reference.plan(block)
+        args = block.arg_names
+        ints += [len(args), len(block.signals), len(block.outputs), block.n_states, len(plan.freeze)]
+        ints += [SLOTS[a] for a in args]
+        ints += [SLOTS[OUTPUT_SLOT.get(name, o.name)] for o in block.outputs]
+        for s in block.signals:
+            ints += [args.index(s.plus), -1 if s.minus is None else args.index(s.minus)]
+            floats.append(float(np.float32(s.offset)))
+        for o in block.outputs:
+            ints.append(0 if o.clamp is None else 1)
+            low, high = o.clamp if o.clamp is not None else (0.0, 0.0)
+            floats += [float(np.float32(o.offset)), float(np.float32(low)), float(np.float32(high))]
+        for row in (*plan.outputs, *plan.states):
+            ints.append(len(row))
+            for term in row:
+                ints += [1 if term.variable[0] == "x" else 0, term.variable[1], 0 if term.coefficient == 1 else 1]
+                floats.append(float(term.coefficient))
+        for triple in plan.freeze:
+            ints += list(triple)
+    return ints, floats, roles
+
+
+def _adc(sensor):
+    if sensor.adc is None:
+        return 0, (0.0, 0.0, 0.0), (0.0, 0.0)
+    per_unit, offset_counts, max_count, scale, offset = sensor.adc
+    return 1, (per_unit, offset_counts, max_count), (float(scale), float(offset))
+
+
+def simulate(design, table, inp, options, *, first_run: int = 0):
+    """engine.simulate on the compiled kernel (the same Traces)."""
+    from levtune.errors import ConfigError
+    from levtune.simulation import traces as engine
+
+    lib = _library()
+    if lib is None:
+        raise ConfigError("the compiled simulation kernel is not available (no C compiler); use --engine numpy",
+                          key="--engine")
+    cfg, op = design.config, design.operating_point
+    runs, samples = table.runs, inp.samples
+    ints, floats, roles = program(design)
+    gap_sensor, current_sensor = engine.sensors(cfg, options.noise)
+    noise_g, noise_i = engine.noise_arrays(runs, samples, (gap_sensor.sigma, current_sensor.sigma), options.seed,
+                                           first_run)
+    p = _Params()
+    p.n_blocks = len(controllers.blocks(design))
+    p.roles[:] = roles
+    p.oversampling = linear.oversampling(design)
+    p.cascade = int("current" in controllers.blocks(design))
+    p.switched = int(options.pwm == "switched")
+    p.n_sub = engine.substeps(design, table, options)
+    p.n_gap, p.n_cur = table.shape
+    p.table_runs = table.runs
+    p.dt, p.gap0, p.dgap, p.cur0, p.dcur = inp.dt, table.gap0, table.dgap, table.cur0, table.dcur
+    p.gravity, (p.low, p.high) = table.gravity, table.gap_range
+    p.vdc, p.period = cfg.drive.dc_link, 1.0 / cfg.drive.pwm_frequency
+    p.i0, p.v0 = float(np.float32(op.bias_current)), float(np.float32(op.resistance * op.bias_current))
+    p.start_gap, p.start_current = inp.start_gap, inp.start_current
+    p.duty_scale = float(reference.duty_scale(cfg.drive.dc_link))
+    p.gap_adc, gp, gf = _adc(gap_sensor)
+    p.gap_adc_p[:], p.gap_adc_f[:] = gp, gf
+    p.cur_adc, cp, cf = _adc(current_sensor)
+    p.cur_adc_p[:], p.cur_adc_f[:] = cp, cf
+    tables = np.ascontiguousarray(np.stack([table.force, table.inductance, table.motional], axis=-1))
+    out = {k: np.empty((runs, samples)) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command",
+                                                  "voltage", "energy")}
+    saturated = np.zeros((runs, samples), dtype=np.uint8)
+    contact = np.zeros((runs, samples), dtype=np.uint8)
+    keep = []
+
+    def ptr(array, ctype=ctypes.c_double):
+        if array is None:
+            return None
+        array = np.ascontiguousarray(array)
+        keep.append(array)
+        return array.ctypes.data_as(ctypes.POINTER(ctype))
+
+    code = lib.levtune_simulate(
+        ctypes.byref(p), ptr(np.array(ints, dtype=np.intc), ctypes.c_int),
+        ptr(np.array(floats, dtype=np.float32), ctypes.c_float), runs, samples, ptr(tables),
+        ptr(np.asarray(table.mass, dtype=float)), ptr(np.asarray(table.resistance, dtype=float)),
+        ptr(np.asarray(inp.gap_ref, dtype=float)), ptr(np.asarray(inp.payload, dtype=float)),
+        ptr(np.asarray(inp.force, dtype=float)), ptr(noise_g), ptr(noise_i),
+        *[ptr(out[k]) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy")],
+        ptr(saturated, ctypes.c_uint8), ptr(contact, ctypes.c_uint8))
+    if code != 0:
+        raise ConfigError("the controllers exceed the simulation kernel's sizes; use --engine numpy", key="--engine")
+    return engine.Traces(dt=inp.dt, gap=out["gap"], velocity=out["velocity"], current=out["current"],
+                         gap_meas=out["gap_meas"], i_meas=out["i_meas"], command=out["command"],
+                         voltage=out["voltage"], energy=out["energy"], saturated=saturated.astype(bool),
+                         contact=contact.astype(bool), gap_ref=inp.gap_ref, payload=inp.payload,
+                         force=inp.force, engine="kernel")

@@ -1,0 +1,190 @@
+"""Scenarios as sampled inputs: the set point, the payload and the external force at every fast
+sample, the initial state, and what the metrics measure against (issue 11, part 3).
+
+Every run starts at rest: at the operating point (x0, I_0) with the controllers' states zero
+(their operating point), or, for ``lift-off``, on the far end stop (gap_range max, where the
+weight holds the carrier) with the coil at 0 A.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from levtune.errors import ConfigError
+from levtune.simulation import linear
+
+LIFT_OFF_SAMPLES = 20
+"""Gap-loop samples of the default lift-off ramp from the end stop to x0."""
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """One scenario sampled at the fast rate (absolute SI units, one entry per sample).
+
+    gap_ref [m] (the set point, read at the outer samples); payload [kg]; force [N];
+    start_gap [m], start_current [A]: the initial state (at rest); event [s]: when the event
+    starts; settle_from [s]: where settling time is counted from (the end of a ramp); target [m]:
+    the gap the loop should settle at (the final set point, or with a zero-current or zero-power
+    loop the gap where the magnets alone carry the load; NaN when unknown); travel [m]: the gap
+    change the event asks for (0 for a disturbance: payload, force); key: where it came from.
+    """
+
+    name: str
+    kind: str
+    dt: float
+    gap_ref: np.ndarray
+    payload: np.ndarray
+    force: np.ndarray
+    start_gap: float
+    start_current: float
+    event: float
+    settle_from: float
+    target: float
+    travel: float
+    key: str = ""
+
+    @property
+    def samples(self) -> int:
+        return self.gap_ref.size
+
+    @property
+    def duration(self) -> float:
+        return self.samples * self.dt
+
+
+def magnets_hold(design) -> bool:
+    """True where the loop drives the coil current to zero (zero-current loop, zero power): the
+    carrier then settles where the magnets alone carry the load."""
+    return design.zero_current is not None or design.loop_parts.kind == "zero-power"
+
+
+def inputs(design, table, scenario, key: str = "") -> Inputs:
+    """Sample ``scenario`` (config.Scenario) for ``design`` on the plant ``table``."""
+    dt = linear.fast_dt(design)
+    op = design.operating_point
+    x0 = op.gap
+    settle = linear.default_duration(design)
+    low, high = design.config.actuator.gap_range
+    has_ref = linear.has_gap_reference(design)
+    start_gap, start_current = x0, op.bias_current
+    kind = scenario.kind
+    if not has_ref and kind == "ramp":
+        raise ConfigError(f"the {design.kind} loop has no gap set point to ramp (it settles where the magnets "
+                          "hold the load); use step, payload, force or lift-off", key=f"{key}.kind")
+    at = scenario.at or 0.0
+    payload_mass, force = 0.0, 0.0
+    event = settle_from = at
+    if kind == "step":
+        if has_ref:
+            ref_after, ref_before = x0 + scenario.step, x0
+        else:  # zero power: released step from its equilibrium, as linear.gap_step does
+            ref_after = ref_before = x0
+            start_gap = x0 - scenario.step
+        travel = scenario.step
+    elif kind == "ramp":
+        ref_before, ref_after = scenario.start, scenario.end
+        if scenario.at is None and scenario.start != x0:
+            at = settle  # first settle at the ramp's start
+        event = at
+        settle_from = at + abs(scenario.end - scenario.start) / scenario.rate
+        travel = scenario.end - scenario.start
+    elif kind == "lift-off":
+        start_gap, start_current = high, 0.0
+        ref_before, ref_after = (high, x0) if has_ref else (x0, x0)
+        rate = scenario.rate or (high - x0) / (LIFT_OFF_SAMPLES * dt * linear.oversampling(design))
+        settle_from = abs(high - x0) / rate if has_ref else 0.0
+        travel = x0 - high
+    else:
+        ref_before = ref_after = x0
+        travel = 0.0
+        if kind == "payload":
+            payload_mass = scenario.mass
+        else:
+            force = scenario.force
+    duration = scenario.duration if scenario.duration is not None else settle_from + settle
+    samples = max(int(math.ceil(duration / dt - 1e-9)), 1)
+    t = np.arange(samples) * dt
+    if kind in ("ramp", "lift-off") and ref_before != ref_after:
+        rate = scenario.rate if kind == "ramp" else (
+            scenario.rate or (high - x0) / (LIFT_OFF_SAMPLES * dt * linear.oversampling(design)))
+        step = np.clip((t - at) * rate, 0.0, abs(ref_after - ref_before))
+        gap_ref = ref_before + math.copysign(1.0, ref_after - ref_before) * step
+    else:
+        gap_ref = np.where(t >= at, ref_after, ref_before)
+    on = (t >= at).astype(float)
+    target = ref_after if has_ref else x0
+    if magnets_hold(design) or kind in ("payload", "force"):
+        balance = balance_gap(design, table, payload_mass, force)
+        if kind == "payload":
+            check_held(design, table, scenario, payload_mass, balance, ref_after, key)
+        if magnets_hold(design):
+            target = balance
+    return Inputs(name=scenario.label, kind=kind, dt=dt, gap_ref=gap_ref, payload=payload_mass * on,
+                  force=force * on, start_gap=start_gap, start_current=start_current, event=event,
+                  settle_from=settle_from, target=target, travel=travel, key=key)
+
+
+def _force_at(table, gap, current):
+    from levtune.simulation.plant_table import interpolate
+
+    g, i = np.broadcast_arrays(np.asarray(gap, dtype=float), np.asarray(current, dtype=float))
+    return interpolate(_first(table), g.ravel(), i.ravel())[0].reshape(g.shape)
+
+
+def _first(table):
+    from dataclasses import replace
+
+    return table if table.runs == 1 else replace(table, force=table.force[:1], inductance=table.inductance[:1],
+                                                 motional=table.motional[:1], mass=table.mass[:1],
+                                                 resistance=table.resistance[:1])
+
+
+def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> float:
+    """The gap in gap_range where the magnets alone (coil at 0 A) carry the weight with ``payload``
+    [kg] and the external ``force`` [N]: F(x, 0) = (m + payload) g + force, by bisection on the
+    table (the force falls with the gap); NaN when there is none."""
+    low, high = design.config.actuator.gap_range
+    load = (float(table.mass[0]) + payload) * table.gravity + force
+    gaps = np.linspace(low, high, 2001)
+    excess = _force_at(table, gaps, 0.0) - load
+    sign_change = np.flatnonzero(np.diff(np.sign(excess)) != 0)
+    if not sign_change.size:
+        return math.nan
+    a, b = gaps[sign_change[0]], gaps[sign_change[0] + 1]
+    fa = float(_force_at(table, a, 0.0)) - load
+    for _ in range(60):
+        mid = 0.5 * (a + b)
+        fm = float(_force_at(table, mid, 0.0)) - load
+        if (fm > 0) == (fa > 0):
+            a, fa = mid, fm
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+def check_held(design, table, scenario, payload: float, balance: float, set_point: float, key: str) -> None:
+    """ConfigError naming ``key``.mass when the loop cannot carry the payload: with a zero-current
+    or zero-power loop no gap in gap_range where the magnets alone carry it; with a gap set point
+    no current within drive.current_limits that carries it at the set point."""
+    low, high = design.config.actuator.gap_range
+    total = float(table.mass[0]) + payload
+    if total <= 0:
+        raise ConfigError(f"the payload {payload:g} kg leaves no mass ({total:g} kg); the mass taken off "
+                          f"must be less than {float(table.mass[0]):g} kg", key=f"{key}.mass")
+    if magnets_hold(design):
+        if math.isnan(balance):
+            raise ConfigError(f"a payload of {payload:g} kg cannot be held: no gap in actuator.gap_range "
+                              f"[{low:g}, {high:g}] m where the magnets alone carry {total:g} kg", key=f"{key}.mass")
+        return
+    i_low, i_high = design.config.drive.current_limits
+    currents = np.linspace(i_low, i_high, 401)
+    capacity = _force_at(table, np.full_like(currents, set_point), currents)
+    weight = total * table.gravity
+    if not (capacity.min() <= weight <= capacity.max()):
+        raise ConfigError(f"a payload of {payload:g} kg cannot be held: at the set point {set_point:g} m the "
+                          f"force within drive.current_limits [{i_low:g}, {i_high:g}] A spans "
+                          f"{capacity.min():.4g} to {capacity.max():.4g} N, the load is {weight:.4g} N",
+                          key=f"{key}.mass")
