@@ -63,7 +63,7 @@ def open_loop_pole(mass, k_x):
     return np.sqrt(-np.asarray(k_x, dtype=float) / mass)
 
 
-def _reluctance_length(circuit: HybridCircuit, gap):
+def reluctance_length(circuit: HybridCircuit, gap):
     """h_PM + delta_L * mu_r,PM [m], the common denominator of paper 000 Eqs. 6, 8, 20, 21."""
     return circuit.thickness + np.asarray(gap, dtype=float) * circuit.relative_permeability
 
@@ -78,7 +78,7 @@ def _mmf_term(circuit: HybridCircuit, current):
 
 def air_gap_flux_density(circuit: HybridCircuit, current, gap):
     """Air-gap flux density B_air(I, delta_L) [T], paper 000 Eq. (6)."""
-    return _mmf_term(circuit, current) / (2.0 * _reluctance_length(circuit, gap))
+    return _mmf_term(circuit, current) / (2.0 * reluctance_length(circuit, gap))
 
 
 def hybrid_force(circuit: HybridCircuit, current, gap):
@@ -91,7 +91,7 @@ def hybrid_k_i(circuit: HybridCircuit, current, gap):
     c = circuit
     return (
         c.pole_area * c.turns * c.relative_permeability * _mmf_term(c, current)
-        / (2.0 * _reluctance_length(c, gap) ** 2)
+        / (2.0 * reluctance_length(c, gap) ** 2)
     )
 
 
@@ -100,7 +100,7 @@ def hybrid_k_x(circuit: HybridCircuit, current, gap):
     c = circuit
     return -(
         c.pole_area * c.relative_permeability * _mmf_term(c, current) ** 2
-        / (2.0 * MU0 * _reluctance_length(c, gap) ** 3)
+        / (2.0 * MU0 * reluctance_length(c, gap) ** 3)
     )
 
 
@@ -120,6 +120,18 @@ def hybrid_zero_current_gap(circuit: HybridCircuit, weight):
     return (c.remanence * c.thickness / b_hold - c.thickness) / c.relative_permeability
 
 
+def hybrid_balance_gap(circuit: HybridCircuit, weight, current=0.0):
+    """Gap [m] at which F_Mag(I, delta_L) = m g at coil current ``current`` [A].
+
+    Closed form of paper 000 Eqs. (6)-(8): B_air(I, delta) = sqrt(m g mu_0 / A_PM) solved for
+    delta (where a zero-power loop settles; at I = 0 the zero-current gap). May lie outside the
+    gap range; check it.
+    """
+    c = circuit
+    b_hold = _holding_flux_density(c, weight)
+    return (_mmf_term(c, current) / (2.0 * b_hold) - c.thickness) / c.relative_permeability
+
+
 def hybrid_holding_current(circuit: HybridCircuit, weight, gap):
     """Coil current [A] for which F_Mag(I, delta_L) = m g at the given gap.
 
@@ -129,7 +141,7 @@ def hybrid_holding_current(circuit: HybridCircuit, weight, gap):
     c = circuit
     b_hold = _holding_flux_density(c, weight)
     return (
-        2.0 * (b_hold * _reluctance_length(c, gap) - c.remanence * c.thickness)
+        2.0 * (b_hold * reluctance_length(c, gap) - c.remanence * c.thickness)
         / (c.turns * MU0 * c.relative_permeability)
     )
 
@@ -142,5 +154,5 @@ def hybrid_coil_inductance(circuit: HybridCircuit, gap):
     """
     c = circuit
     return c.turns**2 * c.pole_area * MU0 * c.relative_permeability / (
-        2.0 * _reluctance_length(c, gap)
+        2.0 * reluctance_length(c, gap)
     )

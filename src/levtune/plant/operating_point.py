@@ -186,10 +186,7 @@ def _hybrid_operating_point(config: Config, zero_power: bool) -> OperatingPoint:
     circuit = hybrid_circuit(config)
     weight = a.mass * config.environment.gravity
     bias = a.bias_current or 0.0
-    # Paper 000 Eqs. (6)-(8): B_air(I, delta) = sqrt(m g mu_0 / A_PM), solved for delta.
-    b_hold = np.sqrt(weight * plant.MU0 / circuit.pole_area)
-    mmf = circuit.turns * bias * plant.MU0 * circuit.relative_permeability + 2 * circuit.remanence * circuit.thickness
-    gap = float((mmf / (2.0 * b_hold) - circuit.thickness) / circuit.relative_permeability)
+    gap = float(plant.hybrid_balance_gap(circuit, weight, bias))
     _check_settling_gap(config, gap, bias)
     moved = config.model_copy(update={"actuator": a.model_copy(update={"gap": gap, "bias_current": bias}),
                                       "zero_power": None})
