@@ -420,6 +420,96 @@ def trace(
         typer.echo(f"wrote {output_path}", err=True)
 
 
+class PwmMode(str, Enum):
+    averaged = "averaged"
+    switched = "switched"
+
+
+class SimEngine(str, Enum):
+    auto = "auto"
+    kernel = "kernel"
+    numpy = "numpy"
+
+
+@app.command()
+def simulate(
+    config: Path = CONFIG_ARG,
+    step: Optional[str] = typer.Option(None, "--step", metavar="GAP", help="set-point step, e.g. '0.1 mm' "
+                                       "(+ opens the gap; zero power: released that far from equilibrium)"),
+    ramp: Optional[tuple[str, str, str]] = typer.Option(
+        None, "--ramp", metavar="FROM TO RATE", help="set-point ramp, e.g. '0.8 mm' '1.3 mm' '1 mm/s' (paper Fig. 13)"),
+    payload: Optional[tuple[str, str]] = typer.Option(
+        None, "--payload", metavar="MASS AT", help="payload put on at time AT, e.g. '0.88 kg' '0.5 s' (thesis Fig. 5.6)"),
+    force: Optional[tuple[str, str]] = typer.Option(
+        None, "--force", metavar="N AT", help="external force from time AT, + away from the stator"),
+    lift_off: bool = typer.Option(False, "--lift-off", help="start at rest on the far end stop, ramp the set point "
+                                  "to the operating gap"),
+    duration: Optional[str] = typer.Option(None, "--duration", metavar="T", help="simulated time of the scenarios "
+                                           "given as options (default: the design's settling time after the event)"),
+    pwm: PwmMode = typer.Option(PwmMode.averaged, "--pwm", help="H-bridge: averaged over the PWM period, or switched "
+                                "centre-aligned PWM (shows the current ripple)"),
+    no_noise: bool = typer.Option(False, "--no-noise", help="leave out the \\[sensors.*] noise"),
+    seed: int = typer.Option(0, "--seed", help="seed of the sensor noise and of the Monte Carlo draw"),
+    monte_carlo: Optional[int] = typer.Option(None, "--monte-carlo", metavar="N", help="also run N Monte Carlo "
+                                              "variants from \\[envelope] of the first scenario, as one batch"),
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units) instead of tables"),
+    csv: Optional[str] = typer.Option(None, "--csv", metavar=PATH, help="write every sample of every scenario as CSV"),
+    plot: Optional[str] = typer.Option(None, "--plot", metavar=PATH, help="draw gap, current and command, voltage "
+                                       "against time to FILE.png or FILE.svg"),
+    engine: SimEngine = typer.Option(SimEngine.auto, "--engine", help="auto: the compiled kernel where a C compiler "
+                                     "is found, else numpy (the same numbers)"),
+) -> None:
+    """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
+    nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
+    Monte Carlo batches over \\[envelope]."""
+    from levtune.commands import simulate as sim
+    from levtune.config import load_config
+    from levtune.files import all_or_none, check_outputs
+    from levtune.simulation.traces import Options
+
+    csv_path, plot_path = check_outputs((csv, "--csv", "traces.csv"), (plot, "--plot", "simulate.png"),
+                                        inputs=(config,))
+    if plot_path is not None:
+        from levtune.report.plots import plot_format
+
+        plot_format(plot_path)
+    if monte_carlo is not None and not 1 <= monte_carlo <= 100_000:
+        from levtune.errors import ConfigError
+
+        raise ConfigError(f"{monte_carlo} runs: give 1 to 100000", key="--monte-carlo")
+    given = sim.cli_scenarios(step, ramp, payload, force, lift_off, duration)
+    cfg = load_config(config)
+    options = Options(pwm=pwm.value, noise=not no_noise, seed=seed, engine=engine.value)
+    try:
+        result = sim.simulate(cfg, given, options)
+        if monte_carlo is not None:
+            result = sim.with_monte_carlo(result, monte_carlo, seed, progress=not json)
+    except Exception as exc:
+        _reraise_with_file(exc, config)
+    from levtune.report import simulate as out
+
+    with all_or_none():
+        if csv_path is not None:
+            from levtune.files import write_atomic
+
+            write_atomic(csv_path, out.traces_csv(result))
+        if plot_path is not None:
+            out.plot(result, plot_path)
+        if json:
+            import json as json_module
+
+            typer.echo(json_module.dumps(out.result_json(result, config.name), indent=2, allow_nan=False))
+        else:
+            console = _console()
+            for table in out.summary_tables(result):
+                console.print(table)
+    for path in (csv_path, plot_path):
+        if path is not None:
+            typer.echo(f"wrote {path}", err=True)
+    for message in result.notes:
+        note(message)
+
+
 def _reraise_with_file(exc: Exception, config: Path):
     from levtune.errors import ConfigError
 

@@ -42,7 +42,8 @@ class Scenario(Section):
     step: Annotated[float, SI("m")] | None = Field(
         None, description='step: set-point change [m], signed (+ opens the gap), e.g. "0.1 mm"')
     start: Annotated[float, SI("m", **Positive)] | None = Field(
-        None, description="ramp: set point at the start [m], inside actuator.gap_range")
+        None, description="ramp: set point at the start [m], inside actuator.gap_range (reached from x0 at "
+        "rate, then held until at, default the design's settling time)")
     end: Annotated[float, SI("m", **Positive)] | None = Field(
         None, description="ramp: set point at the end [m], inside actuator.gap_range")
     rate: Annotated[float, SI("m/s", **Positive)] | None = Field(

@@ -133,7 +133,7 @@ def simulate_numpy(design, table, inp, options: Options = Options(), *, first_ru
         applied = v_prev.astype(float)
         for k in range(n_sub):
             if duty is not None:
-                a = (n + 1) * dt + k * h  # v_prev is applied on [t_{n+1}, t_{n+2}]: shifted carrier time
+                a = n * dt + k * h  # v[n - 1] acts on [t_n, t_{n+1}]: the carrier at this substep
                 on = high_time(a + h, duty, period) - high_time(a, duty, period)
                 applied = vdc * (2.0 * on / h - 1.0)
             gap, vel, cur, energy = rk4(table, gap, vel, cur, energy, applied, mass, force, h)

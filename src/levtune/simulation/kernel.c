@@ -160,9 +160,14 @@ static void derivs(const Params *P, const double *table, double R, double gap, d
                    double volt, double mass, double force, double *d)
 {
     double f[3];
-    interpolate(P, table, gap, cur, f);
+    double held = gap < P->low ? P->low : (gap > P->high ? P->high : gap);
+    interpolate(P, table, held, cur, f);
+    int at_low = gap <= P->low, at_high = gap >= P->high;
+    if ((at_low && vel < 0.0) || (at_high && vel > 0.0)) vel = 0.0;
+    double net = mass * P->gravity - f[0] + force;
+    if (vel == 0.0 && ((at_low && net < 0.0) || (at_high && net > 0.0))) net = 0.0;
     d[0] = vel;
-    d[1] = P->gravity + (force - f[0]) / mass;
+    d[1] = net / mass;
     d[2] = (volt - R * cur + f[2] * vel) / f[1];
 }
 
@@ -253,7 +258,7 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
             }
             for (int k = 0; k < P->n_sub; k++) {
                 if (P->switched) {
-                    double a = (n + 1) * P->dt + k * h;
+                    double a = n * P->dt + k * h;
                     double on = high_time(a + h, duty, P->period) - high_time(a, duty, P->period);
                     applied = P->vdc * (2.0 * on / h - 1.0);
                 }

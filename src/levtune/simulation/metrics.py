@@ -68,7 +68,9 @@ def measure(traces, inp) -> Metrics:
     runs = gap.shape[0]
     tail = slice(max(int(n * (1 - TAIL)), 0), n)
     final = gap[:, tail].mean(axis=1)
-    target = np.full(runs, inp.target) if np.isfinite(inp.target) else final
+    given = np.broadcast_to(np.asarray(inp.target, dtype=float), (runs,))
+    known = np.isfinite(given)
+    target = np.where(known, given, final)
     after = t >= inp.event
     deviation = np.abs(gap - target[:, None])
     peak_dev = np.where(after.any(), np.max(np.where(after, deviation, 0.0), axis=1), np.nan)
@@ -91,8 +93,8 @@ def measure(traces, inp) -> Metrics:
     energy = traces.energy[:, -1]
     settled_tail = slice(max(int(n * (1 - SETTLED_TAIL)), 0), n)
     return Metrics(
-        overshoot=overshoot, settling_time=settling, steady_state_error=final - target if np.isfinite(inp.target)
-        else np.full(runs, np.nan), final_gap=final, peak_deviation=peak_dev,
+        overshoot=overshoot, settling_time=settling, steady_state_error=np.where(known, final - target, np.nan),
+        final_gap=final, peak_deviation=peak_dev,
         peak_current=np.max(np.abs(cur), axis=1), rms_current=np.sqrt(np.mean(cur * cur, axis=1)),
         peak_voltage=np.max(np.abs(traces.voltage), axis=1), energy=energy,
         saturation_time=traces.saturated.sum(axis=1) * traces.dt, contacts=onsets.astype(float),

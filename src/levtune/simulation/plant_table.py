@@ -55,6 +55,7 @@ class PlantTable:
     gap_range: tuple[float, float]
     linear_only: bool = False
     model: str = ""
+    notes: tuple[str, ...] = ()
 
     @property
     def runs(self) -> int:
@@ -80,7 +81,7 @@ def axes(config, shape=GRID):
 
 
 def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravity=None,
-             linear_only=False, model="") -> PlantTable:
+             linear_only=False, model="", notes=()) -> PlantTable:
     """Tables of ``functions`` = (force, inductance, motional), each f(gap, current) vectorised
     [N], [H], [V s/m], on :func:`axes` of ``config``; mass, resistance and gravity default to the
     config's."""
@@ -94,7 +95,29 @@ def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravi
         mass=np.array([config.actuator.mass if mass is None else mass], dtype=float),
         resistance=np.array([config.actuator.coil.resistance if resistance is None else resistance], dtype=float),
         gravity=float(config.environment.gravity if gravity is None else gravity),
-        gap_range=tuple(config.actuator.gap_range), linear_only=linear_only, model=model)
+        gap_range=tuple(config.actuator.gap_range), linear_only=linear_only, model=model, notes=tuple(notes))
+
+
+def from_plant(plant, config, shape=GRID) -> PlantTable:
+    """The table of a ``plant.nonlinear.NonlinearPlant`` (its force, inductance and motional
+    coefficient c = -M = -dpsi/dx) on the grid of ``config``."""
+
+    def motional(g, i):
+        return -plant.motional(g, i)
+
+    return tabulate((plant.force, plant.inductance, motional), config, shape=shape, mass=plant.mass,
+                    resistance=plant.resistance, gravity=plant.gravity, linear_only=plant.linear_only,
+                    model=plant.model, notes=plant.notes)
+
+
+def design_table(design, config=None, shape=GRID) -> PlantTable:
+    """The table of the nonlinear plant of ``config`` (default: the design's own, linearised at
+    the design's operating point)."""
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    if config is None:
+        return from_plant(nonlinear_plant(design.config, design.operating_point), design.config, shape)
+    return from_plant(nonlinear_plant(config), config, shape)
 
 
 def linear_functions(op, gravity: float):
@@ -159,8 +182,16 @@ def interpolate(table: PlantTable, gap, current):
 
 
 def derivatives(table: PlantTable, gap, velocity, current, voltage, mass, external_force):
-    """(dx/dt, dx'/dt, di/dt) of the module docstring's equations, one value per run."""
-    force, inductance, motional = interpolate(table, gap, current)
-    dvelocity = table.gravity + (external_force - force) / mass
+    """(dx/dt, dx'/dt, di/dt) of the module docstring's equations, one value per run, with the
+    end-stop rule of ``plant.nonlinear.end_stop``: on a stop a velocity into it is lost, and a
+    resting carrier pressed on it feels no net force; the model is read at the gap held at the stop."""
+    low, high = table.gap_range
+    held = np.clip(gap, low, high)
+    force, inductance, motional = interpolate(table, held, current)
+    at_low, at_high = gap <= low, gap >= high
+    velocity = np.where((at_low & (velocity < 0)) | (at_high & (velocity > 0)), 0.0, velocity)
+    net = mass * table.gravity - force + external_force
+    pressed = (velocity == 0) & ((at_low & (net < 0)) | (at_high & (net > 0)))
+    net = np.where(pressed, 0.0, net)
     dcurrent = (voltage - table.resistance * current + motional * velocity) / inductance
-    return velocity, dvelocity, dcurrent
+    return velocity, net / mass, dcurrent

@@ -27,8 +27,9 @@ class Inputs:
     gap_ref [m] (the set point, read at the outer samples); payload [kg]; force [N];
     start_gap [m], start_current [A]: the initial state (at rest); event [s]: when the event
     starts; settle_from [s]: where settling time is counted from (the end of a ramp); target [m]:
-    the gap the loop should settle at (the final set point, or with a zero-current or zero-power
-    loop the gap where the magnets alone carry the load; NaN when unknown); travel [m]: the gap
+    the gap the loop should settle at: the final set point of a set-point change (as paper 000
+    Figs. 9, 12 show it, before the slow zero-current loop moves it), else with a zero-current
+    or zero-power loop the gap where the magnets alone carry the load; NaN when unknown; travel [m]: the gap
     change the event asks for (0 for a disturbance: payload, force); key: where it came from.
     """
 
@@ -84,12 +85,12 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
             ref_after = ref_before = x0
             start_gap = x0 - scenario.step
         travel = scenario.step
-    elif kind == "ramp":
-        ref_before, ref_after = scenario.start, scenario.end
-        if scenario.at is None and scenario.start != x0:
-            at = settle  # first settle at the ramp's start
+    elif kind == "ramp":  # x0 -> start at rate, settle (or wait until at), start -> end at rate
+        ref_before, ref_after, rate = scenario.start, scenario.end, scenario.rate
+        approach = abs(scenario.start - x0) / rate
+        at = max(scenario.at if scenario.at is not None else (approach + settle if approach else 0.0), approach)
         event = at
-        settle_from = at + abs(scenario.end - scenario.start) / scenario.rate
+        settle_from = at + abs(scenario.end - scenario.start) / rate
         travel = scenario.end - scenario.start
     elif kind == "lift-off":
         start_gap, start_current = high, 0.0
@@ -107,19 +108,20 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
     duration = scenario.duration if scenario.duration is not None else settle_from + settle
     samples = max(int(math.ceil(duration / dt - 1e-9)), 1)
     t = np.arange(samples) * dt
-    if kind in ("ramp", "lift-off") and ref_before != ref_after:
-        rate = scenario.rate if kind == "ramp" else (
-            scenario.rate or (high - x0) / (LIFT_OFF_SAMPLES * dt * linear.oversampling(design)))
+    if kind == "ramp":
+        gap_ref = np.interp(t, [0.0, approach, at, settle_from], [x0, ref_before, ref_before, ref_after])
+    elif kind == "lift-off" and ref_before != ref_after:
         step = np.clip((t - at) * rate, 0.0, abs(ref_after - ref_before))
         gap_ref = ref_before + math.copysign(1.0, ref_after - ref_before) * step
     else:
         gap_ref = np.where(t >= at, ref_after, ref_before)
     on = (t >= at).astype(float)
     target = ref_after if has_ref else x0
-    if magnets_hold(design) or kind in ("payload", "force"):
+    disturbance = kind in ("payload", "force")
+    if disturbance or not has_ref:
         balance = balance_gap(design, table, payload_mass, force)
         if kind == "payload":
-            check_held(design, table, scenario, payload_mass, balance, ref_after, key)
+            check_held(design, table, payload_mass, balance, ref_after, key)
         if magnets_hold(design):
             target = balance
     return Inputs(name=scenario.label, kind=kind, dt=dt, gap_ref=gap_ref, payload=payload_mass * on,
@@ -165,7 +167,7 @@ def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> floa
     return 0.5 * (a + b)
 
 
-def check_held(design, table, scenario, payload: float, balance: float, set_point: float, key: str) -> None:
+def check_held(design, table, payload: float, balance: float, set_point: float, key: str) -> None:
     """ConfigError naming ``key``.mass when the loop cannot carry the payload: with a zero-current
     or zero-power loop no gap in gap_range where the magnets alone carry it; with a gap set point
     no current within drive.current_limits that carries it at the set point."""

@@ -1,0 +1,141 @@
+"""``levtune simulate``: the loop as it runs, on the nonlinear plant, for the config's scenarios
+or those given on the command line (issue 11). Pure apart from nothing: it returns results; the
+CLI renders them with ``report.simulate``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from levtune.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Run:
+    """One simulated scenario: its sampled inputs (scenarios.Inputs), the traces and metrics."""
+
+    inputs: Any
+    traces: Any
+    metrics: Any
+    scenario: Any = None
+
+
+@dataclass(frozen=True)
+class Result:
+    """``levtune simulate`` of one config: the design, its plant table, the runs, notes for the
+    user, and (with --monte-carlo) the batch."""
+
+    design: Any
+    table: Any
+    runs: tuple[Run, ...]
+    options: Any
+    notes: tuple[str, ...] = ()
+    batch: Any = None
+    extra: dict = field(default_factory=dict)
+
+
+def cli_scenarios(step=None, ramp=None, payload=None, force=None, lift_off=False, duration=None) -> list:
+    """The scenarios given as options (each a config.Scenario; ConfigError naming the option)."""
+    from pydantic import ValidationError
+
+    from levtune.config import Scenario
+
+    given = []
+    if step is not None:
+        given.append(("--step", {"kind": "step", "step": step}))
+    if ramp is not None:
+        given.append(("--ramp", {"kind": "ramp", "start": ramp[0], "end": ramp[1], "rate": ramp[2]}))
+    if payload is not None:
+        given.append(("--payload", {"kind": "payload", "mass": payload[0], "at": payload[1]}))
+    if force is not None:
+        given.append(("--force", {"kind": "force", "force": force[0], "at": force[1]}))
+    if lift_off:
+        given.append(("--lift-off", {"kind": "lift-off"}))
+    out = []
+    for option, data in given:
+        if duration is not None:
+            data["duration"] = duration
+        data = {k: _number(v) for k, v in data.items()}
+        try:
+            out.append((option, Scenario.model_validate(data)))
+        except ValidationError as exc:
+            first = exc.errors(include_url=False)[0]
+            message = first["msg"].removeprefix("Value error, ")
+            error = first.get("ctx", {}).get("error")
+            key = getattr(error, "key", None) or ".".join(str(p) for p in first["loc"])
+            where = "--duration" if key == "duration" else option
+            raise ConfigError(f"{key}: {message}" if key else message, key=where) from None
+    if duration is not None and not given:
+        raise ConfigError("--duration needs a scenario option (--step, --ramp, --payload, --force or --lift-off)",
+                          key="--duration")
+    return out
+
+
+def _number(value):
+    """A command-line value: a plain number as float, else the text (a unit string for the config's parser)."""
+    if not isinstance(value, str):
+        return value
+    from levtune.config.number import plain_number
+
+    number = plain_number(value)
+    return value if number is None else number
+
+
+def scenarios_of(config, given) -> list:
+    """(key, Scenario) pairs to run: those given on the command line, else [[simulate.scenario]],
+    else a 0.1 mm step (a release from equilibrium for the zero-power loop)."""
+    from levtune.config import Scenario
+    from levtune.config.simulate import scenario_problems
+
+    if given:
+        for option, s in given:
+            for _, message in scenario_problems([s], config.actuator):
+                raise ConfigError(message, key=option)
+        return given
+    if config.simulate is not None and config.simulate.scenario:
+        return [(f"simulate.scenario.{n}", s) for n, s in enumerate(config.simulate.scenario)]
+    return [("--step", Scenario(kind="step", step=1e-4))]
+
+
+def simulate(config, given=(), options=None, design=None) -> Result:
+    """Design ``config`` and run each scenario (see scenarios_of) on its nonlinear plant."""
+    from levtune.pipeline.run import design as run_design
+    from levtune.simulation import engine, metrics, plant_table, scenarios
+
+    options = options or engine.Options()
+    d = design if design is not None else run_design(config, reference_models=False)
+    table = plant_table.design_table(d)
+    runs = []
+    for key, scenario in scenarios_of(config, list(given)):
+        inp = scenarios.inputs(d, table, scenario, key)
+        traces = engine.simulate(d, table, inp, options)
+        runs.append(Run(inp, traces, metrics.measure(traces, inp), scenario))
+    notes = tuple(table.notes)
+    op = d.operating_point
+    if not op.is_equilibrium or abs(op.force - op.weight) > 1e-9 * op.weight:
+        notes += (f"the operating point is not an exact force balance (F - m g = {op.force - op.weight:.3g} N at "
+                  f"x0 = {op.gap * 1e3:.4g} mm, I_0 = {op.bias_current:.4g} A): the runs start there with the "
+                  "controllers at rest, and the integrators take the difference up",)
+    return Result(d, table, tuple(runs), options, notes)
+
+
+def with_monte_carlo(result: Result, n: int, seed: int, progress: bool = False) -> Result:
+    """``result`` with a Monte Carlo batch of its first scenario over n variants of [envelope]
+    (simulation.batch), a progress bar on stderr when ``progress`` and the batch is long."""
+    from dataclasses import replace
+
+    from levtune.simulation import batch
+
+    d = result.design
+    first, scenario = result.runs[0].inputs, result.runs[0].scenario
+    if not progress or n < 50:
+        found = batch.run(d, scenario, n, seed, result.options, key=first.key, requirements=d.config.requirements)
+        return replace(result, batch=found)
+    from rich.console import Console
+    from rich.progress import Progress
+
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(f"Monte Carlo, {n} runs", total=n)
+        found = batch.run(d, scenario, n, seed, result.options, key=first.key, requirements=d.config.requirements,
+                          progress=lambda done, total: bar.update(task, completed=done, total=total))
+    return replace(result, batch=found)

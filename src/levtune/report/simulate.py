@@ -1,0 +1,134 @@
+"""The output of ``levtune simulate``: the rich summary, the JSON object, the CSV of the traces
+and the plot (gap, current and its command, voltage against time; matplotlib imported only there)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from levtune.report.format import eng, jsonable
+
+ROWS = (
+    ("overshoot", "overshoot", "%"), ("settling_time", "settling time (2 %)", "s"),
+    ("steady_state_error", "steady-state error", "m"), ("final_gap", "final gap", "m"),
+    ("peak_deviation", "peak deviation", "m"), ("peak_current", "peak |current|", "A"),
+    ("rms_current", "RMS current", "A"), ("peak_voltage", "peak |voltage|", "V"), ("energy", "energy drawn", "J"),
+    ("saturation_time", "time in saturation", "s"), ("contacts", "end-stop contacts", ""),
+    ("last_contact", "last on an end stop", "s"), ("mean_current_settled", "mean current, settled", "A"),
+)
+
+
+def _value(name, unit, value) -> str:
+    if unit == "%":
+        return "n/a" if not np.isfinite(value) else f"{100 * value:.3g} %"
+    if name == "contacts":
+        return f"{int(value)}"
+    return eng(value, unit)
+
+
+def summary_tables(result) -> list:
+    """One rich table: a row per metric, a column per scenario."""
+    from rich.table import Table
+
+    d = result.design
+    op = d.operating_point
+    title = (f"levtune simulate: {d.config.actuator.name} ({d.kind}, {d.config.actuator.model} plant, "
+             f"{result.options.pwm} PWM; x0 {eng(op.gap, 'm')}, I_0 {eng(op.bias_current, 'A')})")
+    table = Table(title=title, title_justify="left")
+    table.add_column("metric")
+    for run in result.runs:
+        table.add_column(f"{run.inputs.name} ({eng(run.inputs.duration, 's')})", justify="right")
+    for name, label, unit in ROWS:
+        table.add_row(label, *[_value(name, unit, float(getattr(run.metrics, name)[0])) for run in result.runs])
+    tables = [table]
+    if result.batch is not None:
+        tables.append(batch_table(result.batch))
+    return tables
+
+
+def batch_table(batch):
+    """The Monte Carlo distribution of every metric: mean, standard deviation, 5 %, 50 %, 95 %."""
+    from rich.table import Table
+
+    table = Table(title=f"Monte Carlo: {batch.runs} runs of {batch.inputs.name} (seed {batch.seed})",
+                  title_justify="left")
+    for column in ("metric", "mean", "std", "p5", "median", "p95", "worst"):
+        table.add_column(column, justify="left" if column == "metric" else "right")
+    for name, label, unit in ROWS:
+        stats = batch.statistics[name]
+        table.add_row(label, *[_value(name, unit, stats[k]) for k in ("mean", "std", "p5", "p50", "p95", "worst")])
+    if batch.passed is not None:
+        table.caption = f"{batch.passed:.1%} of the runs meet the requirements ({batch.requirement_text})"
+    return table
+
+
+def result_json(result, config_name: str = "") -> dict:
+    """``levtune simulate --json``: one object, SI units (overshoot as a fraction), NaN as null."""
+    d = result.design
+    data = {
+        "config": config_name, "actuator": d.config.actuator.name, "kind": d.kind,
+        "model": d.config.actuator.model, "linear_only": bool(result.table.linear_only),
+        "engine": result.runs[0].traces.engine if result.runs else None,
+        "pwm": result.options.pwm, "noise": result.options.noise, "seed": result.options.seed,
+        "operating_point": {"gap": d.operating_point.gap, "bias_current": d.operating_point.bias_current},
+        "scenarios": [{"name": r.inputs.name, "kind": r.inputs.kind, "key": r.inputs.key,
+                       "duration": r.inputs.duration, "dt": r.inputs.dt, "samples": r.inputs.samples,
+                       "target_gap": r.inputs.target, "metrics": r.metrics.run(0)} for r in result.runs],
+        "notes": list(result.notes),
+    }
+    if result.batch is not None:
+        b = result.batch
+        data["monte_carlo"] = {"runs": b.runs, "seed": b.seed, "scenario": b.inputs.name,
+                               "statistics": b.statistics, "passed": b.passed,
+                               "requirements": b.requirement_text, "infeasible": b.infeasible}
+    return jsonable(data)
+
+
+CSV_COLUMNS = ("t", "gap", "gap_ref", "gap_meas", "velocity", "current", "i_meas", "command", "voltage", "energy",
+               "saturated", "contact", "payload", "force")
+
+
+def traces_csv(result) -> str:
+    """Every fast sample of every scenario: a header row, then one row per sample (SI units)."""
+    lines = ["scenario," + ",".join(CSV_COLUMNS)]
+    for run in result.runs:
+        tr = run.traces
+        columns = [tr.t, tr.gap[0], tr.gap_ref, tr.gap_meas[0], tr.velocity[0], tr.current[0], tr.i_meas[0],
+                   tr.command[0], tr.voltage[0], tr.energy[0], tr.saturated[0].astype(int),
+                   tr.contact[0].astype(int), tr.payload, tr.force]
+        name = run.inputs.name.replace(",", " ")
+        for row in zip(*columns):
+            lines.append(name + "," + ",".join(_cell(v) for v in row))
+    return "\n".join(lines) + "\n"
+
+
+def _cell(value) -> str:
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    return "" if not np.isfinite(value) else f"{float(value):.9g}"
+
+
+def plot(result, path) -> None:
+    """Gap with its set point, coil current with the current command, and voltage against time,
+    one line per scenario, to ``path`` (.png or .svg)."""
+    from levtune.report.plots import DESIGN_SIZE, _pyplot, _save
+
+    plt = _pyplot()
+    fig, axes = plt.subplots(3, 1, figsize=DESIGN_SIZE, sharex=True)
+    for run in result.runs:
+        tr, name = run.traces, run.inputs.name
+        line = axes[0].plot(tr.t, tr.gap[0] * 1e3, label=name)[0]
+        if np.any(np.isfinite(run.inputs.gap_ref)) and run.inputs.kind in ("step", "ramp", "lift-off"):
+            axes[0].plot(tr.t, tr.gap_ref * 1e3, "--", color=line.get_color(), linewidth=0.8)
+        axes[1].plot(tr.t, tr.current[0], color=line.get_color(), label=f"{name}: current")
+        if np.any(np.isfinite(tr.command[0])):
+            axes[1].plot(tr.t, tr.command[0], ":", color=line.get_color(), label=f"{name}: command")
+        axes[2].plot(tr.t, tr.voltage[0], color=line.get_color(), label=name)
+    axes[0].set_ylabel("gap [mm]")
+    axes[1].set_ylabel("current [A]")
+    axes[2].set_ylabel("voltage [V]")
+    axes[2].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize="small")
+    axes[0].set_title(f"{result.design.config.actuator.name}: simulated as run ({result.options.pwm} PWM)")
+    _save(fig, path)

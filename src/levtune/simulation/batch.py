@@ -1,0 +1,151 @@
+"""Monte Carlo batches (issue 11, part 5): one scenario on N variants of the actuator drawn from
+``[envelope]`` (``pipeline.envelope.draw``: payload, temperature, part tolerances), every variant
+with the nominal design's controllers (the firmware is fixed), all run along the batch axis of
+``simulation.engine`` in chunks that bound the memory of the traces.
+
+Each variant's plant is the nonlinear plant of ``pipeline.envelope.perturbed_config`` tabulated on
+the nominal grid; a variant where the actuator cannot hold the load (InfeasiblePoint) is not
+simulated, counted as infeasible and as failing the requirements.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+
+from levtune.errors import ConfigError
+from levtune.simulation import engine, metrics, plant_table, scenarios
+
+TRACE_BUDGET = 2e7
+"""Samples times runs held in memory at once (about 1.5 GB of float64 traces at most)."""
+
+
+@dataclass(frozen=True)
+class Batch:
+    """The Monte Carlo result: runs drawn, seed, the nominal inputs, the metrics of the feasible
+    runs (metrics.Metrics), statistics {metric: {mean, std, p5, p50, p95, worst}}, infeasible:
+    runs not simulated, passed: share of all runs meeting requirement_text (None: no simulation
+    requirement set), wall: seconds spent simulating, simulated: simulated seconds."""
+
+    runs: int
+    seed: int
+    inputs: Any
+    metrics: Any
+    statistics: dict
+    infeasible: int
+    passed: float | None
+    requirement_text: str
+    wall: float
+    simulated: float
+
+
+def variants(config, n: int, seed: int):
+    """(tables, infeasible count): the plant tables of n variants drawn from config.envelope."""
+    from levtune.pipeline.envelope import InfeasiblePoint, draw, perturbed_config, sample_point
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    if config.envelope is None:
+        raise ConfigError("--monte-carlo needs an [envelope] section (payload, temperature, tolerances)",
+                          key="--monte-carlo")
+    samples = draw(config.envelope, n, seed)
+    tables, infeasible = [], 0
+    for i in range(n):
+        try:
+            cfg = perturbed_config(config, sample_point(samples, i, with_gap=False))
+            tables.append(plant_table.from_plant(nonlinear_plant(cfg), config, plant_table.BATCH_GRID))
+        except InfeasiblePoint:
+            infeasible += 1
+    return tables, infeasible
+
+
+def run(design, scenario, n: int, seed: int, options=engine.Options(), *, key: str = "", progress=None,
+        requirements=None) -> Batch:
+    """Run ``scenario`` (config.Scenario) on n variants (see module docstring); ``progress(done,
+    total)`` is called after each chunk; ``requirements``: config.Requirements to count the
+    share of runs that meet."""
+    import time
+
+    config = design.config
+    tables, infeasible = variants(config, n, seed)
+    nominal = plant_table.design_table(design, shape=plant_table.BATCH_GRID)
+    inp = scenarios.inputs(design, nominal, scenario, key)
+    chunk = max(1, int(TRACE_BUDGET // max(inp.samples * 10, 1)))
+    found: metrics.Metrics | None = None
+    start = time.perf_counter()
+    for first in range(0, len(tables), chunk):
+        table = plant_table.stack(tables[first:first + chunk])
+        chunk_inputs = replace(inp, target=_targets(design, table, inp, scenario))
+        traces = engine.simulate(design, table, chunk_inputs, options, first_run=first)
+        part = metrics.measure(traces, chunk_inputs)
+        found = part if found is None else found.chunks(part)
+        if progress is not None:
+            progress(min(first + chunk, len(tables)), len(tables))
+    wall = time.perf_counter() - start
+    if found is None:
+        raise ConfigError(f"none of the {n} Monte Carlo variants can hold the load", key="envelope")
+    passed, text = _passed(found, inp, requirements, n)
+    return Batch(n, seed, inp, found, statistics(found), infeasible, passed, text, wall,
+                 inp.duration * len(tables))
+
+
+def _targets(design, table, inp, scenario):
+    """Each run's target gap: its own magnets' balance gap where the nominal target is one
+    (scenarios.inputs: a disturbance, or no gap set point, with a zero-current or zero-power loop)."""
+    from levtune.simulation.linear import has_gap_reference
+
+    disturbance = scenario.kind in ("payload", "force")
+    if not scenarios.magnets_hold(design) or not (disturbance or not has_gap_reference(design)):
+        return inp.target
+    payload, force = float(inp.payload[-1]), float(inp.force[-1])
+    out = np.empty(table.runs)
+    for r in range(table.runs):
+        single = replace(table, force=table.force[r:r + 1], inductance=table.inductance[r:r + 1],
+                         motional=table.motional[r:r + 1], mass=table.mass[r:r + 1],
+                         resistance=table.resistance[r:r + 1])
+        out[r] = scenarios.balance_gap(design, single, payload, force)
+    return out
+
+
+def statistics(m) -> dict:
+    """{metric: {mean, std, p5, p50, p95, worst}} over the runs (NaN ignored; worst: the largest,
+    of |value| for the steady-state error)."""
+    out = {}
+    for f in fields(m):
+        values = np.asarray(getattr(m, f.name), dtype=float)
+        finite = values[np.isfinite(values)]
+        if not finite.size:
+            out[f.name] = dict.fromkeys(("mean", "std", "p5", "p50", "p95", "worst"), math.nan)
+            continue
+        worst = np.max(np.abs(finite)) if f.name == "steady_state_error" else np.max(finite)
+        p5, p50, p95 = np.percentile(finite, [5, 50, 95])
+        out[f.name] = {"mean": float(finite.mean()), "std": float(finite.std()), "p5": float(p5),
+                       "p50": float(p50), "p95": float(p95), "worst": float(worst)}
+    return out
+
+
+def meets(m, inp, requirements) -> tuple[np.ndarray | None, str]:
+    """(per-run bool of meeting every simulation requirement set, their text), (None, "") when none is set."""
+    if requirements is None:
+        return None, ""
+    ok = np.ones(m.energy.shape, dtype=bool)
+    text = []
+    if requirements.max_overshoot is not None and inp.travel:
+        ok &= np.nan_to_num(m.overshoot, nan=np.inf) <= requirements.max_overshoot
+        text.append(f"overshoot <= {requirements.max_overshoot:g}")
+    if requirements.max_settling_time is not None:
+        ok &= np.nan_to_num(m.settling_time, nan=np.inf) <= requirements.max_settling_time
+        text.append(f"settling time <= {requirements.max_settling_time:g} s")
+    if requirements.max_energy is not None:
+        ok &= m.energy <= requirements.max_energy
+        text.append(f"energy <= {requirements.max_energy:g} J")
+    if not text:
+        return None, ""
+    return ok, ", ".join(text)
+
+
+def _passed(m, inp, requirements, n: int):
+    ok, text = meets(m, inp, requirements)
+    return (None, "") if ok is None else (float(ok.sum()) / n, text)

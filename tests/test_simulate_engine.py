@@ -1,0 +1,180 @@
+"""levtune.simulation.engine: the loop as it runs on the nonlinear plant (issue 11).
+
+Small signal: a 1 um step matches the closed form of the linear as-run model (linear_gap_step)
+to 1e-3 relative; the controllers are the reference's, bit for bit (levtune trace); the
+compiled kernel and the numpy path compute the same numbers; the tabulated plant is the
+nonlinear plant of levtune.plant.nonlinear; the energy drawn balances.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, config_variant_of
+
+from levtune.config import Scenario, load_config
+from levtune.firmware import controllers, reference
+from levtune.pipeline.run import design
+from levtune.simulation import engine, kernel, linear, plant_table, scenarios
+
+# Configs whose operating point is an exact force balance, so that a small step is small signal:
+# the paper's actuator at its holding current without the zero-current loop (which would move it
+# to the magnets' gap), the thesis CDM designs with the bias current solved from the balance.
+EQUILIBRIUM = {
+    "paper-pid": ("rickwaertz2021.toml", {"zero_current": None}),
+    "thesis-state-feedback": ("ahmed2016-state-feedback.toml", {"actuator.bias_current": None}),
+    "thesis-pd": ("ahmed2016-pd.toml", {"actuator.bias_current": None}),
+    "thesis-observer-dob": ("ahmed2016-observer-dob.toml", {"actuator.bias_current": None}),
+    "zero-power": ("ahmed2016-zero-power.toml", {}),
+}
+
+
+def equilibrium_design(name):
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    file, changes = EQUILIBRIUM[name]
+    if name == "paper-pid":  # the bias current that holds the weight at x0
+        cfg = config_variant_of(CONFIGS / file, **changes)
+        plant = nonlinear_plant(cfg)
+        changes = {**changes, "actuator.bias_current": float(plant.holding_current(cfg.actuator.gap))}
+    return design(config_variant_of(CONFIGS / file, **changes))
+
+
+@pytest.mark.parametrize("name", sorted(EQUILIBRIUM))
+def test_small_step_on_the_nonlinear_plant_is_the_linear_as_run_step(name):
+    d = equilibrium_design(name)
+    op = d.operating_point
+    assert abs(op.force - op.weight) <= 1e-9 * op.weight
+    table = plant_table.design_table(d)
+    # 1 um; on the thesis cascades' 8 mm gap one float32 ulp of gap_meas is 0.93 nm, ~1e-3 of a
+    # 1 um step, so there the float32 rounding alone is that large: 3 um keeps it below 4e-4
+    step = 3e-6 if name in ("thesis-pd", "thesis-observer-dob") else 1e-6
+    inp = scenarios.inputs(d, table, Scenario(kind="step", step=step))
+    simulated = engine.simulate(d, table, inp).gap[0] - op.gap
+    closed_form = linear.linear_gap_step(d, step, duration=inp.duration).gap - op.gap
+    assert inp.samples > 100
+    assert np.max(np.abs(simulated - closed_form)) <= 1e-3 * step
+
+
+def test_the_table_is_the_nonlinear_plant_and_its_tangent_the_analysed_plant():
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    for file in sorted(CONFIGS.glob("*.toml")):
+        d = design(load_config(file))
+        plant = nonlinear_plant(d.config, d.operating_point)
+        table = plant_table.design_table(d)
+        rng = np.random.default_rng(1)
+        low, high = d.config.actuator.gap_range
+        gaps = rng.uniform(low, high, 200)
+        currents = rng.uniform(*d.config.drive.current_limits, 200)
+        f, inductance, c = plant_table.interpolate(table, gaps, currents)
+        np.testing.assert_allclose(f, plant.force(gaps, currents), rtol=2e-5, atol=1e-6 * plant.weight(), err_msg=file.name)
+        np.testing.assert_allclose(inductance, plant.inductance(gaps, currents), rtol=2e-5, err_msg=file.name)
+        np.testing.assert_allclose(c, -plant.motional(gaps, currents), rtol=2e-5, atol=1e-6, err_msg=file.name)
+        # at the operating point: k_x, k_i, L0 of the analysis
+        op, h = d.operating_point, 1e-7
+        x = np.array([op.gap - h, op.gap + h, op.gap, op.gap])
+        i = np.array([op.bias_current, op.bias_current, op.bias_current - 1e-4, op.bias_current + 1e-4])
+        f = plant_table.interpolate(table, x, i)[0]
+        assert (f[1] - f[0]) / (2 * h) == pytest.approx(op.k_x, rel=1e-4), file.name
+        assert (f[3] - f[2]) / 2e-4 == pytest.approx(op.k_i, rel=1e-4), file.name
+
+
+SCENARIOS = [Scenario(kind="step", step=1e-4, duration=0.02), Scenario(kind="lift-off", duration=0.02),
+             Scenario(kind="payload", mass=0.3, at=0.004, duration=0.02),
+             Scenario(kind="force", force=-2.0, at=0.004, duration=0.02)]
+
+
+@pytest.mark.skipif(not kernel.available(), reason="no C compiler: the numpy path runs alone")
+@pytest.mark.parametrize("file", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
+def test_the_kernel_computes_what_the_numpy_path_computes(file):
+    d = design(load_config(file))
+    table = plant_table.design_table(d, shape=(33, 17))
+    for scenario in SCENARIOS:
+        for pwm in ("averaged", "switched"):
+            inp = scenarios.inputs(d, table, scenario)
+            inp = type(inp)(**{**inp.__dict__, "gap_ref": inp.gap_ref[:12], "payload": inp.payload[:12],
+                               "force": inp.force[:12]})
+            options = engine.Options(pwm=pwm)
+            a = engine.simulate_numpy(d, table, inp, options)
+            b = kernel.simulate(d, table, inp, options)
+            for name in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy",
+                         "saturated", "contact"):
+                assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), (scenario.kind, pwm, name)
+
+
+def test_controllers_run_bit_for_bit_as_levtune_trace():
+    # the paper cascade without the zero-current loop: gap PID at 1 ms, current PI at 50 us
+    d = design(config_variant_of(CONFIGS / "rickwaertz2021.toml", zero_current=None))
+    table = plant_table.design_table(d)
+    inp = scenarios.inputs(d, table, Scenario(kind="lift-off", duration=0.05))
+    tr = engine.simulate(d, table, inp)
+    blocks = controllers.blocks(d)
+    m = linear.oversampling(d)
+    outer = np.arange(0, inp.samples, m)
+    gap = reference.trace(blocks["gap"], {"gap_ref": inp.gap_ref[outer].astype(np.float32),
+                                          "gap_meas": tr.gap_meas[0, outer].astype(np.float32)})
+    assert np.array_equal(gap["i_ref"], tr.command[0, outer].astype(np.float32))
+    # the current loop follows the command one gap sample later
+    held = np.repeat(np.concatenate([[np.float32(d.operating_point.bias_current)], gap["i_ref"][:-1]]), m)
+    current = reference.trace(blocks["current"], {"i_ref": held[:inp.samples], "i_meas": tr.i_meas[0].astype(np.float32)})
+    assert np.array_equal(current["v"], tr.voltage[0].astype(np.float32))
+    assert tr.saturated[0].any()  # lift-off saturates: the clamps and anti-windup are exercised too
+
+
+def test_zero_power_state_feedback_runs_bit_for_bit_as_levtune_trace():
+    d = design(load_config(CONFIGS / "ahmed2016-zero-power.toml"))
+    table = plant_table.design_table(d)
+    inp = scenarios.inputs(d, table, Scenario(kind="payload", mass=0.88, at=0.1, duration=1.0))
+    tr = engine.simulate(d, table, inp)
+    block = controllers.blocks(d)["state_feedback"]
+    out = reference.trace(block, {"gap_meas": tr.gap_meas[0].astype(np.float32), "i_meas": tr.i_meas[0].astype(np.float32)})
+    assert np.array_equal(out["v"], tr.voltage[0].astype(np.float32))
+
+
+def test_switched_pwm_shows_the_ripple_the_average_hides():
+    # current loop at 25 us, PWM at 10 kHz: the samples fall on the carrier's troughs and peaks
+    # (the pulse centres, where the ripple passes its mean) and half-way between (its extremes)
+    d = design(config_variant_of(CONFIGS / "rickwaertz2021.toml", **{"current_loop.sample_time": 25e-6}))
+    table = plant_table.design_table(d)
+    inp = scenarios.inputs(d, table, Scenario(kind="step", step=1e-4, duration=0.02))
+    averaged = engine.simulate(d, table, inp)
+    switched = engine.simulate(d, table, inp, engine.Options(pwm="switched"))
+    # near 50 % duty the triangle's half swing is V_dc T / (4 L): 1.93 A
+    ripple = d.config.drive.dc_link / (4 * d.config.drive.pwm_frequency * d.operating_point.inductance)
+    difference = switched.current[0] - averaged.current[0]
+    assert np.mean(np.abs(difference[1::2])) == pytest.approx(ripple, rel=0.1)
+    assert np.mean(np.abs(difference[0::2])) < 0.2 * ripple
+    from levtune.simulation.engine import high_time
+
+    period = 1 / d.config.drive.pwm_frequency
+    t = np.linspace(0, 3 * period, 7)
+    assert np.allclose(high_time(t, 0.5, period), t / 2)  # 50 % duty: high half the time
+    assert high_time(np.array([period]), 0.2, period)[0] == pytest.approx(0.2 * period)
+
+
+def test_energy_drawn_balances_losses_and_stored_energy():
+    # prescribed voltage, no controller: v i = R i^2 + dW/dt + d(KE + PE)/dt (inductance profile:
+    # an energy-consistent model), integrated by the engine's RK4 on the tabulated plant
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    d = design(load_config(CONFIGS / "ahmed2016-zero-power.toml"))
+    plant = nonlinear_plant(d.config, d.operating_point)
+    assert plant.energy_consistent
+    table = plant_table.design_table(d)
+    h, n = 2e-5, 2000
+    gap, vel, cur, energy = (np.array([v]) for v in (d.operating_point.gap, 0.0, 0.0, 0.0))
+    mass = np.array([plant.mass])
+    loss, i_prev = 0.0, cur.copy()
+    start = (gap.copy(), vel.copy(), cur.copy())
+    for k in range(n):
+        v = np.array([5.0 * np.sin(2 * np.pi * 50 * k * h)])
+        gap, vel, cur, energy = engine.rk4(table, gap, vel, cur, energy, v, mass, 0.0, h)
+        loss += 0.5 * h * plant.resistance * float(i_prev[0] ** 2 + cur[0] ** 2)
+        i_prev = cur.copy()
+    low, high = d.config.actuator.gap_range
+    assert low < gap[0] < high  # no end-stop impact (which dissipates)
+    stored = (plant.magnetic_energy(gap, cur) - plant.magnetic_energy(start[0], start[2])
+              + plant.kinetic_energy(vel) - plant.kinetic_energy(start[1])
+              + plant.potential_energy(gap) - plant.potential_energy(start[0]))
+    assert float(energy[0]) == pytest.approx(loss + float(stored[0]), rel=1e-4)
