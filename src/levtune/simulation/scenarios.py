@@ -74,7 +74,7 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
     kind = scenario.kind
     if not has_ref and kind == "ramp":
         raise ConfigError(f"the {design.kind} loop has no gap set point to ramp (it settles where the magnets "
-                          "hold the load); use step, payload, force or lift-off", key=f"{key}.kind")
+                          "hold the load); use step, payload, force or lift-off", key=_key(key, "kind"))
     at = scenario.at or 0.0
     payload_mass, force = 0.0, 0.0
     event = settle_from = at
@@ -175,11 +175,11 @@ def check_held(design, table, payload: float, balance: float, set_point: float, 
     total = float(table.mass[0]) + payload
     if total <= 0:
         raise ConfigError(f"the payload {payload:g} kg leaves no mass ({total:g} kg); the mass taken off "
-                          f"must be less than {float(table.mass[0]):g} kg", key=f"{key}.mass")
+                          f"must be less than {float(table.mass[0]):g} kg", key=_key(key, "mass"))
     if magnets_hold(design):
         if math.isnan(balance):
             raise ConfigError(f"a payload of {payload:g} kg cannot be held: no gap in actuator.gap_range "
-                              f"[{low:g}, {high:g}] m where the magnets alone carry {total:g} kg", key=f"{key}.mass")
+                              f"[{low:g}, {high:g}] m where the magnets alone carry {total:g} kg", key=_key(key, "mass"))
         return
     i_low, i_high = design.config.drive.current_limits
     currents = np.linspace(i_low, i_high, 401)
@@ -189,4 +189,9 @@ def check_held(design, table, payload: float, balance: float, set_point: float, 
         raise ConfigError(f"a payload of {payload:g} kg cannot be held: at the set point {set_point:g} m the "
                           f"force within drive.current_limits [{i_low:g}, {i_high:g}] A spans "
                           f"{capacity.min():.4g} to {capacity.max():.4g} N, the load is {weight:.4g} N",
-                          key=f"{key}.mass")
+                          key=_key(key, "mass"))
+
+
+def _key(key: str, name: str) -> str:
+    """The key of a scenario's ``name``: the option itself for one given on the command line."""
+    return key if key.startswith("--") or not key else f"{key}.{name}"

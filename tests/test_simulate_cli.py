@@ -1,0 +1,141 @@
+"""``levtune simulate``: zero power under a payload (thesis Fig. 5.6), lift-off, the outputs, and
+bad scenarios refused with the key named and nothing written (issue 11)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, PAPER_CONFIG, run_cli
+
+from levtune.commands import simulate as sim
+from levtune.config import Scenario, load_config
+
+ZERO_POWER = CONFIGS / "ahmed2016-zero-power.toml"
+
+
+def test_zero_power_payload_current_returns_to_zero_at_the_new_balance_gap():
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    config = load_config(ZERO_POWER)
+    result = sim.simulate(config, [("--payload", Scenario(kind="payload", mass=0.88, at=0.5, duration=6.0))])
+    run = result.runs[0]
+    tr, m = run.traces, run.metrics
+    plant = nonlinear_plant(config, result.design.operating_point)
+    before = float(plant.balance_gap(0.0))
+    after = float(plant.balance_gap(0.0, mass=plant.mass + 0.88))  # closed form, not the table
+    t = tr.t
+    assert abs(np.mean(tr.gap[0][(t > 0.3) & (t < 0.5)]) - before) < 1e-7  # at rest before
+    assert after < before - 1e-3  # the magnets carry 0.88 kg more at a smaller gap
+    settled = t > 4.0
+    assert abs(np.mean(tr.current[0][settled])) < 1e-4  # A: zero power again
+    assert np.max(np.abs(tr.gap[0][settled] - after)) < 1e-6
+    assert float(m.final_gap[0]) == pytest.approx(after, abs=1e-6)
+    assert abs(float(m.mean_current_settled[0])) < 1e-4
+    assert np.max(np.abs(tr.current[0])) > 1.0  # it did work to pull the load up
+    assert float(m.energy[0]) > 0
+
+
+def test_lift_off_reaches_the_set_point_and_leaves_the_end_stop():
+    result = sim.simulate(load_config(PAPER_CONFIG), [("--lift-off", Scenario(kind="lift-off", duration=0.3))])
+    run = result.runs[0]
+    high = result.design.config.actuator.gap_range[1]
+    assert run.traces.gap[0, 0] == high and run.traces.contact[0, 0]
+    assert not run.traces.contact[0, -1]
+    assert float(run.metrics.final_gap[0]) == pytest.approx(result.design.operating_point.gap, abs=2e-6)
+    assert np.isfinite(run.metrics.settling_time[0])
+
+
+def test_json_csv_and_plot(tmp_path):
+    csv_file, plot_file = tmp_path / "traces.csv", tmp_path / "run.svg"
+    result = run_cli("simulate", PAPER_CONFIG, "--step", "0.1 mm", "--duration", "0.05", "--json", "--csv",
+                     csv_file, "--plot", plot_file)
+    assert result.returncode == 0, result.stderr
+    data = json.loads(result.stdout)
+    assert data["model"] == "hybrid-circuit" and data["scenarios"][0]["kind"] == "step"
+    metrics = data["scenarios"][0]["metrics"]
+    assert metrics["peak_current"] > 0 and metrics["energy"] > 0
+    rows = csv_file.read_text().splitlines()
+    assert rows[0].startswith("scenario,t,gap,gap_ref")
+    assert len(rows) == 1 + 1000  # 50 ms at 50 us
+    assert plot_file.read_text().lstrip().startswith("<?xml")
+    assert "ERRATA 000-9" in result.stderr  # the hybrid coil model is said
+
+
+def test_summary_table_and_config_scenarios(tmp_path):
+    text = PAPER_CONFIG.read_text() + """
+[[simulate.scenario]]
+kind = "step"
+step = "0.1 mm"
+duration = "50 ms"
+
+[[simulate.scenario]]
+kind = "payload"
+name = "add 1 kg"
+mass = "1 kg"
+at = "10 ms"
+duration = "50 ms"
+"""
+    config = tmp_path / "paper.toml"
+    config.write_text(text)
+    result = run_cli("simulate", config)
+    assert result.returncode == 0, result.stderr
+    assert "overshoot" in result.stdout and "add 1 kg" in result.stdout
+
+
+def test_monte_carlo_reports_the_distribution():
+    result = run_cli("simulate", PAPER_CONFIG, "--step", "0.1 mm", "--duration", "0.03", "--monte-carlo", "20",
+                     "--seed", "3", "--json")
+    assert result.returncode == 0, result.stderr
+    mc = json.loads(result.stdout)["monte_carlo"]
+    assert mc["runs"] == 20 and mc["seed"] == 3
+    stats = mc["statistics"]["peak_current"]
+    assert stats["p5"] <= stats["p50"] <= stats["p95"] <= stats["worst"]
+    assert stats["std"] > 0  # the variants differ
+
+
+BAD_OPTIONS = [
+    (("--ramp", "0.1 mm", "1.3 mm", "1 mm/s"), "--ramp", "gap_range"),
+    (("--step", "0.1 mm", "--duration", "-1 s"), "--duration", "duration"),
+    (("--step", "5 mm"), "--step", "gap_range"),
+    (("--payload", "100 kg", "0.1 s"), "--payload", "cannot be held"),
+    (("--monte-carlo", "0"), "--monte-carlo", "1 to 100000"),
+    (("--plot", "x.pdf"), "--plot", ".png or .svg"),
+]
+
+
+@pytest.mark.parametrize("args, key, text", BAD_OPTIONS, ids=lambda v: v if isinstance(v, str) else None)
+def test_bad_options_exit_2_name_the_key_and_write_nothing(tmp_path, args, key, text):
+    out = tmp_path / "traces.csv"
+    result = run_cli("simulate", PAPER_CONFIG, *args, "--csv", out)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert key in result.stderr and text in result.stderr
+    assert "Traceback" not in result.stderr and len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+BAD_SCENARIOS = [
+    ('kind = "ramp"\nstart = "0.1 mm"\nend = "1.3 mm"\nrate = "1 mm/s"', "simulate.scenario.0.start", "gap_range"),
+    ('kind = "step"\nstep = "0.1 mm"\nduration = "-2 s"', "simulate.scenario.0.duration", ""),
+    ('kind = "payload"\nmass = "60 kg"\nat = "0.1 s"', "simulate.scenario.0.mass", "cannot be held"),
+    ('kind = "payload"\nmass = "1 kg"', "simulate.scenario.0.at", "needs at"),
+    ('kind = "step"\nstep = "0.1 mm"\nrate = "1 mm/s"', "simulate.scenario.0.rate", "does not read"),
+    ('kind = "jump"', "simulate.scenario.0.kind", ""),
+]
+
+
+@pytest.mark.parametrize("body, key, text", BAD_SCENARIOS, ids=lambda v: v if "." in v and " " not in v else None)
+def test_bad_config_scenarios_exit_2_name_the_key_and_write_nothing(tmp_path, body, key, text):
+    config = tmp_path / "paper.toml"
+    config.write_text(PAPER_CONFIG.read_text() + f"\n[[simulate.scenario]]\n{body}\n")
+    out = tmp_path / "run.png"
+    result = run_cli("simulate", config, "--plot", out)
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    assert key in result.stderr and text in result.stderr, result.stderr
+    assert not out.exists()
+
+
+def test_zero_power_has_no_set_point_to_ramp():
+    result = run_cli("simulate", ZERO_POWER, "--ramp", "6 mm", "7 mm", "1 mm/s")
+    assert result.returncode == 2 and "no gap set point" in result.stderr
