@@ -169,22 +169,25 @@ def test_stability_reports_the_largest_pole_magnitude(paper_defaults, paper_desi
 
 
 def test_step_current_uses_the_simulated_gap_step_against_the_limits(tmp_path, paper_design):
+    from levtune.commands.simulate import step_current
     from levtune.simulation.linear import gap_step
 
-    full = gap_step(paper_design, 0.1e-3)  # the whole default duration
+    full = step_current(paper_design, 0.1e-3)  # the nonlinear plant as run, the whole default duration
     path = write(tmp_path, "c.toml", with_requirements(
         'min_phase_margin = 20\nmax_iso14839_zone = "B"\nstep_gap = "0.1 mm"\n'))
     r = results_by_key(check.check_file(str(path)))["requirements.step_gap"]
     assert r.passed and r.unit == "A" and r.required == [-2.5, 5.0]  # drive.current_limits
-    assert r.measured == [pytest.approx(full.current.min()), pytest.approx(full.current.max())]
-    assert r.measured[1] == pytest.approx(1.379, abs=1e-3)
+    assert r.measured == [full.current.min(), full.current.max()]
+    # the linearised plant peaks at 1.379 A; the actuator's force law, about 7 % lower
+    assert gap_step(paper_design, 0.1e-3).current.max() == pytest.approx(1.379, abs=1e-3)
+    assert r.measured[1] == pytest.approx(1.283, abs=1e-3)
 
     path = write(tmp_path, "d.toml", with_requirements(
         'min_phase_margin = 20\nmax_iso14839_zone = "B"\nstep_gap = 0.1e-3\nmax_step_current = "1.2 A"\n'))
     report = check.check_file(str(path))
     (failure,) = report.failures
     assert failure.key == "requirements.max_step_current" and failure.required == [-1.2, 1.2]
-    assert "peak |i| 1.38 A" in failure.message and "within [-1.2 A, 1.2 A]" in failure.message
+    assert "peak |i| 1.28 A" in failure.message and "within [-1.2 A, 1.2 A]" in failure.message
     assert failure.line == line_of(path.read_text(), "max_step_current")
 
 
@@ -198,16 +201,18 @@ def test_step_current_fails_when_the_current_command_saturates(tmp_path):
 
 @pytest.mark.parametrize("name", ["rickwaertz2021", "ahmed2016-pd", "ahmed2016-state-feedback",
                                   "ahmed2016-zero-power", "ahmed2016-observer-dob"])
-@pytest.mark.parametrize("step", [0.1e-3, -0.2e-3, 0.5e-3])
-def test_the_peak_window_finds_the_peak_of_the_whole_default_duration(name, step):
-    from levtune.config import load_config
+def test_the_step_current_is_levtune_simulates_step_over_the_whole_default_duration(name):
+    from levtune.config import Scenario, load_config
     from levtune.pipeline.run import design
-    from levtune.simulation.linear import gap_step
+    from levtune.simulation import engine, linear, plant_table, scenarios
 
     d = design(load_config(CONFIGS / f"{name}.toml"), reference_models=False)
-    full, fast = gap_step(d, step), check.step_response(d, step)
-    assert np.abs(fast.current).max() == np.abs(full.current).max()
-    assert np.array_equal(fast.current, full.current[:fast.current.size])
+    table = plant_table.design_table(d)
+    inp = scenarios.inputs(d, table, Scenario(kind="step", step=0.1e-3))
+    traces = engine.simulate(d, table, inp, engine.Options(noise=False))
+    fast = check.step_response(d, 0.1e-3)
+    assert fast.current.size == linear.gap_step(d, 0.1e-3).current.size  # the default duration
+    assert np.array_equal(fast.current, traces.current[0])
 
 
 def thesis_with_requirements(name: str, body: str, *edits) -> str:
@@ -223,11 +228,11 @@ def thesis_with_requirements(name: str, body: str, *edits) -> str:
 def test_step_current_of_voltage_output_loops_checks_the_coil_current(tmp_path, name):
     # No current command: the peak |coil current| of the simulated step is checked against
     # drive.current_limits and max_step_current, and the finding says the saturation part is skipped.
+    from levtune.commands.simulate import step_current
     from levtune.config import load_config
     from levtune.pipeline.run import design
-    from levtune.simulation.linear import gap_step
 
-    full = gap_step(design(load_config(CONFIGS / f"{name}.toml"), reference_models=False), 0.1e-3)
+    full = step_current(design(load_config(CONFIGS / f"{name}.toml"), reference_models=False), 0.1e-3)
     path = write(tmp_path, "c.toml", thesis_with_requirements(name, 'step_gap = "0.1 mm"\n'))
     r = results_by_key(check.check_file(str(path)))["requirements.step_gap"]
     assert r.passed and r.required == [-2.0, 9.0]  # drive.current_limits

@@ -4,8 +4,9 @@ Each config is loaded, validated and designed, then its ``[requirements]`` (conf
 a key left out keeps its default) are evaluated on the as-run loop, model (c): discrete
 stability at the configured sample times (always), phase margin, lower and upper gain margins,
 delay margin, peak sensitivity, ISO 14839-3 zone, damping of the least-damped closed-loop pair,
-current-loop/gap-loop bandwidth separation, and the peak current of a simulated gap step against
-the current limits. With ``headers`` the committed C header of each config must equal the one
+current-loop/gap-loop bandwidth separation, the peak current of a simulated gap step against
+the current limits, and overshoot, settling time, lift-off and energy on the config's
+[[simulate.scenario]] (the nonlinear plant as run, ``levtune simulate``). With ``headers`` the committed C header of each config must equal the one
 ``levtune export-header`` would write.
 
 Pure apart from reading the configs and headers it is given: it returns reports, the formatters
@@ -250,7 +251,24 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
     if req.step_gap is not None:
         place = where("max_step_current" if req.max_step_current is not None else "step_gap")
         out.append(step_current_result(d, req, place, file))
+    out.extend(simulation_results(d, req, where, add, file))
     return out, d
+
+
+def simulation_results(d, req, where, add, file: str) -> list[Result]:
+    """max_overshoot, max_settling_time, lift_off, max_energy on the config's scenarios
+    (commands.simulate.requirement_findings); ``add`` appends the comparisons, the errors come back."""
+    from levtune.commands.simulate import requirement_findings
+
+    try:
+        findings = requirement_findings(d, req)
+    except ConfigError as exc:
+        key = exc.key or "requirements"
+        return [Result(key, "simulation", "error", None, None, "", "", False, exc.message, file,
+                       where(key.removeprefix("requirements."))[1] if key.startswith("requirements.") else 0)]
+    for name, label, measured, required, unit, relation, text_measured, text_required in findings:
+        add(name, label, measured, required, unit, relation, text_measured, text_required)
+    return []
 
 
 def _not_applicable(where: tuple[str, int, bool], file: str, name: str, reason: str) -> Result:
@@ -259,36 +277,17 @@ def _not_applicable(where: tuple[str, int, bool], file: str, name: str, reason: 
                   f"cannot be checked: {reason}; remove {key}", file, line)
 
 
-PEAK_BAND = 1e-2
-"""Fraction of the linear response's swing that bounds its difference from the simulation (the
-float32 rounding of gap_step: below 1e-4 of the swing, tests/test_simulate.py) with a wide margin."""
-
-
 def step_response(d, step_gap: float):
-    """simulate.gap_step over the part of its default duration that holds the extremes of the
-    coil current, exactly those of the whole duration. The linear as-run response
-    (simulate.linear_gap_step, closed form) locates them: while no clamp acts, gap_step equals it
-    to float32 rounding, so the simulation runs to the last sample where the linear current comes
-    within PEAK_BAND of its swing of its maximum or minimum; a simulation is deterministic, so
-    that part is exactly the beginning of the whole. When the linear response comes that close to
-    a clamp of the controllers (saturation: no longer linear), the whole duration is simulated."""
-    import numpy as np
+    """The gap step of the step-current check on the nonlinear plant as run, over the default
+    duration (commands.simulate.step_current: the compiled kernel, a few ms)."""
+    from levtune.commands.simulate import step_current
 
-    from levtune.simulation.linear import fast_dt, gap_step, linear_gap_step, reaches_clamp
-
-    linear = linear_gap_step(d, step_gap)
-    if reaches_clamp(d, linear, PEAK_BAND):
-        return gap_step(d, step_gap)
-    current = linear.current
-    band = PEAK_BAND * float(np.ptp(current)) + 1e-6 * float(np.max(np.abs(current)))
-    near = (current >= current.max() - band) | (current <= current.min() + band)
-    last = int(np.flatnonzero(near)[-1])
-    return gap_step(d, step_gap, duration=(last + 2) * fast_dt(d))
+    return step_current(d, step_gap)
 
 
 def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Result:
-    """Peak current of the simulated gap step (simulate.gap_step: the reference controllers with
-    the configured derivative form, clamps included; see step_response) against the drive's
+    """Peak current of the simulated gap step (the reference controllers with the configured
+    derivative form, clamps included, on the nonlinear plant; see step_response) against the drive's
     current limits and max_step_current, for every design kind (the zero-power loop, without a
     gap set point, is released step_gap from its equilibrium). A current command that reaches
     its clamp fails too: the loop saturated. The voltage-output loops (state feedback, zero power)
@@ -370,6 +369,8 @@ def _compare(measured, required, relation: str) -> bool:
         return measured >= required
     if relation == "<=":
         return measured <= required
+    if relation == "equal":
+        return measured == required
     raise ValueError(relation)
 
 

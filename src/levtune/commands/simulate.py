@@ -139,3 +139,106 @@ def with_monte_carlo(result: Result, n: int, seed: int, progress: bool = False) 
         found = batch.run(d, scenario, n, seed, result.options, key=first.key, requirements=d.config.requirements,
                           progress=lambda done, total: bar.update(task, completed=done, total=total))
     return replace(result, batch=found)
+
+
+@dataclass(frozen=True)
+class StepCurrent:
+    """The coil current [A] and current command [A] (NaN for the voltage-output loops) of a
+    simulated gap step, one entry per fast sample (``levtune check``'s step-current check)."""
+
+    current: Any
+    i_ref: Any
+
+
+def step_current(design, step_gap: float) -> StepCurrent:
+    """The gap step of ``requirements.step_gap`` on the nonlinear plant as run (simulation.engine,
+    the default duration of simulation.linear, a release from equilibrium for zero power)."""
+    from levtune.config import Scenario
+    from levtune.simulation import engine, plant_table, scenarios
+
+    table = plant_table.design_table(design)
+    inp = scenarios.inputs(design, table, Scenario(kind="step", step=step_gap), "requirements.step_gap")
+    traces = engine.simulate(design, table, inp, engine.Options(noise=False))
+    return StepCurrent(traces.current[0], traces.command[0])
+
+
+REQUIREMENTS = ("max_overshoot", "max_settling_time", "lift_off", "max_energy")
+"""The simulation requirements of [requirements]."""
+
+
+def requirement_findings(design, req) -> list[tuple]:
+    """Each simulation requirement ``req`` (config.Requirements) sets, evaluated on the config's
+    [[simulate.scenario]] (lift_off on a lift-off scenario, the config's or the default one), as
+    (name, label, measured, required, unit, relation, measured text, required text); the worst
+    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate."""
+    from levtune.config import Scenario
+    from levtune.report.format import eng
+    from levtune.simulation import engine, metrics, plant_table, scenarios
+
+    wanted = [name for name in REQUIREMENTS if getattr(req, name) not in (None, False)]
+    if not wanted:
+        return []
+    config = design.config
+    given = list(config.simulate.scenario) if config.simulate is not None else []
+    table = plant_table.design_table(design)
+    keyed = [(f"simulate.scenario.{n}", s) for n, s in enumerate(given)]
+    if req.lift_off and not any(s.kind == "lift-off" for s in given):
+        keyed.append(("requirements.lift_off", Scenario(kind="lift-off")))
+    measured = []
+    for key, scenario in keyed:
+        inp = scenarios.inputs(design, table, scenario, key)
+        traces = engine.simulate(design, table, inp, engine.Options(noise=False))
+        measured.append((key, scenario, inp, metrics.measure(traces, inp)))
+    out = []
+    for name in wanted:
+        pool = [(k, s, i, m) for k, s, i, m in measured if name != "lift_off" or s.kind == "lift-off"]
+        if name == "max_overshoot":
+            pool = [p for p in pool if p[2].travel]
+        if not pool:
+            raise ConfigError(f"needs a [[simulate.scenario]] to evaluate it on (a set-point change for "
+                              f"{name})" if name == "max_overshoot" else "needs a [[simulate.scenario]] to "
+                              "evaluate it on", key=f"requirements.{name}")
+        out.append(_finding(name, req, pool, eng))
+    return out
+
+
+def _finding(name, req, pool, eng):
+    import math
+
+    def worst(field, default=math.inf):
+        values = [(float(getattr(m, field)[0]), s.label, k) for k, s, _, m in pool]
+        return max(values, key=lambda v: default if math.isnan(v[0]) else v[0])
+
+    if name == "max_overshoot":
+        value, label, _ = worst("overshoot")
+        return (name, "overshoot", value, req.max_overshoot, "", "<=",
+                f"overshoot {_percent(value)} ({label}, nonlinear plant as run)", _percent(req.max_overshoot))
+    if name == "max_settling_time":
+        value, label, _ = worst("settling_time")
+        value = math.inf if math.isnan(value) else value
+        return (name, "settling time", value, req.max_settling_time, "s", "<=",
+                f"2 % settling time {eng(value, 's')} ({label})", eng(req.max_settling_time, "s"))
+    if name == "max_energy":
+        value, label, _ = worst("energy")
+        return (name, "energy", value, req.max_energy, "J", "<=", f"energy drawn {eng(value, 'J')} ({label})",
+                eng(req.max_energy, "J"))
+    # lift_off: every lift-off reaches the set point within max_settling_time (default: its run)
+    # and touches no end stop once it has settled
+    failures = []
+    for _, s, inp, m in pool:
+        settle = float(m.settling_time[0])
+        limit = req.max_settling_time if req.max_settling_time is not None else inp.duration - inp.settle_from
+        last = float(m.last_contact[0])
+        if math.isnan(settle) or settle > limit:
+            failures.append(f"{s.label}: not settled within {eng(limit, 's')}")
+        elif not math.isnan(last) and last > inp.settle_from + settle:
+            failures.append(f"{s.label}: on an end stop at {eng(last, 's')}, after settling")
+    ok = not failures
+    text = "lifts off and settles at the set point" if ok else "; ".join(failures)
+    return (name, "lift-off", ok, True, "", "equal", text, "true")
+
+
+def _percent(value) -> str:
+    import math
+
+    return "n/a" if math.isnan(value) else f"{100 * value:.3g} %"
