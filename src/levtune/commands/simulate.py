@@ -66,7 +66,7 @@ def cli_scenarios(step=None, ramp=None, payload=None, force=None, lift_off=False
             where = "--duration" if key == "duration" else option
             raise ConfigError(f"{key}: {message}" if key else message, key=where) from None
     if duration is not None and not given:
-        raise ConfigError("--duration needs a scenario option (--step, --ramp, --payload, --force or --lift-off)",
+        raise ConfigError("needs a scenario option (--step, --ramp, --payload, --force or --lift-off)",
                           key="--duration")
     return out
 

@@ -16,6 +16,8 @@ import numpy as np
 from levtune.errors import ConfigError
 from levtune.simulation import linear
 
+MAX_SAMPLES = 4_000_000
+"""Most fast samples of one run (200 s of a 50 us current loop; the traces take ~300 MB)."""
 LIFT_OFF_SAMPLES = 20
 """Gap-loop samples of the default lift-off ramp from the end stop to x0."""
 
@@ -107,6 +109,10 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
             force = scenario.force
     duration = scenario.duration if scenario.duration is not None else settle_from + settle
     samples = max(int(math.ceil(duration / dt - 1e-9)), 1)
+    if samples > MAX_SAMPLES:
+        raise ConfigError(f"{duration:.4g} s at the {dt:.3g} s sample time are {samples:.3g} samples; levtune "
+                          f"simulates at most {MAX_SAMPLES:.0e} per run: give a shorter duration",
+                          key=_key(key, "duration"))
     t = np.arange(samples) * dt
     if kind == "ramp":
         gap_ref = np.interp(t, [0.0, approach, at, settle_from], [x0, ref_before, ref_before, ref_after])
