@@ -89,7 +89,7 @@ SCENARIOS = [Scenario(kind="step", step=1e-4, duration=0.02), Scenario(kind="lif
 @pytest.mark.parametrize("file", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
 def test_the_kernel_computes_what_the_numpy_path_computes(file):
     d = design(load_config(file))
-    table = plant_table.design_table(d, shape=(33, 17))
+    table = plant_table.design_table(d, shape=33)
     for scenario in SCENARIOS:
         for pwm in ("averaged", "switched"):
             inp = scenarios.inputs(d, table, scenario)

@@ -74,11 +74,12 @@ def run(design, scenario, n: int, seed: int, options=engine.Options(), *, key: s
     inp = scenarios.inputs(design, nominal, scenario, key)
     chunk = max(1, int(TRACE_BUDGET // max(inp.samples * 10, 1)))
     found: metrics.Metrics | None = None
+    buffers: dict = {}
     start = time.perf_counter()
     for first in range(0, len(tables), chunk):
         table = plant_table.stack(tables[first:first + chunk])
         chunk_inputs = replace(inp, target=_targets(design, table, inp, scenario))
-        traces = engine.simulate(design, table, chunk_inputs, options, first_run=first)
+        traces = engine.simulate(design, table, chunk_inputs, options, first_run=first, light=True, buffers=buffers)
         part = metrics.measure(traces, chunk_inputs)
         found = part if found is None else found.chunks(part)
         if progress is not None:
@@ -102,10 +103,7 @@ def _targets(design, table, inp, scenario):
     payload, force = float(inp.payload[-1]), float(inp.force[-1])
     out = np.empty(table.runs)
     for r in range(table.runs):
-        single = replace(table, force=table.force[r:r + 1], inductance=table.inductance[r:r + 1],
-                         motional=table.motional[r:r + 1], mass=table.mass[r:r + 1],
-                         resistance=table.resistance[r:r + 1])
-        out[r] = scenarios.balance_gap(design, single, payload, force)
+        out[r] = scenarios.balance_gap(design, table.run(r), payload, force)
     return out
 
 

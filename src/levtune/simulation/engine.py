@@ -50,14 +50,16 @@ def high_time(t, duty, period):
     return k * duty * period + np.minimum(r, half) + np.clip(r - (period - half), 0.0, None)
 
 
-def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
+def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0, light: bool = False,
+             buffers=None) -> Traces:
     """Run the scenario ``inp`` (scenarios.Inputs) on every plant of ``table`` (plant_table.
-    PlantTable; its runs along the batch axis, or one plant) with ``design``'s controllers."""
+    PlantTable; its runs along the batch axis, or one plant) with ``design``'s controllers.
+    light, buffers: see kernel.simulate (the numpy path records everything)."""
     if options.engine in ("auto", "kernel"):
         from levtune.simulation import kernel
 
         if kernel.available() or options.engine == "kernel":
-            return kernel.simulate(design, table, inp, options, first_run=first_run)
+            return kernel.simulate(design, table, inp, options, first_run=first_run, light=light, buffers=buffers)
     return simulate_numpy(design, table, inp, options, first_run=first_run)
 
 

@@ -1,7 +1,8 @@
 /* levtune simulate: the compiled kernel of levtune.simulation.engine (same algorithm, operation
  * for operation; built with -ffp-contract=off so that no multiply-add is fused: the float32
  * controllers then reproduce the reference bit for bit and the float64 plant the numpy path).
- * Runs are independent: each is simulated to the end before the next. */
+ * Runs are independent: each is simulated to the end before the next. The outputs o_vel,
+ * o_gap_meas, o_i_meas and o_command may be NULL (not recorded). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
@@ -29,8 +30,8 @@ typedef struct {
 
 typedef struct {
     int n_blocks, roles[MAX_BLOCKS], n_states_total, oversampling, cascade, switched, n_sub;
-    int n_gap, n_cur, table_runs;
-    double dt, gap0, dgap, cur0, dcur, gravity, low, high, vdc, period, i0, v0, start_gap, start_current;
+    int n_gap, table_runs, threads;
+    double dt, gap0, dgap, gravity, low, high, vdc, period, i0, v0, start_gap, start_current;
     float duty_scale;
     int gap_adc, cur_adc;
     double gap_adc_p[3], cur_adc_p[3]; /* per_unit, offset_counts, max_count */
@@ -115,45 +116,25 @@ static int update(const Block *B, float *xs, float *slots)
     return any;
 }
 
-static void cell(double value, double origin, double spacing, int n, int *j, double *t)
-{
-    double u = (value - origin) / spacing;
-    if (u < 0.0) u = 0.0;
-    if (u > n - 1.0) u = n - 1.0;
-    double fj = floor(u);
-    if (fj < 1.0) fj = 1.0;
-    if (fj > n - 3.0) fj = n - 3.0;
-    *j = (int)fj;
-    *t = u - fj;
-}
-
-static void weights(double t, double *w)
-{
-    double t2 = t * t, t3 = t * t * t;
-    w[0] = (-t3 + 2.0 * t2 - t) * 0.5;
-    w[1] = (3.0 * t3 - 5.0 * t2 + 2.0) * 0.5;
-    w[2] = (-3.0 * t3 + 4.0 * t2 + t) * 0.5;
-    w[3] = (t3 - t2) * 0.5;
-}
-
-/* F, L, c at (gap, current): table laid out [gap][current][3]. */
+/* F, L, c at (gap, current): per gap node the 9 coefficients (F0, F1, F2, L0, L1, L2, c0, c1, c2)
+ * of the quadratics in the current, Catmull-Rom along the gap (plant_table.interpolate). */
 static void interpolate(const Params *P, const double *table, double gap, double cur, double *out)
 {
-    int jg, ji;
-    double tg, ti, wg[4], wi[4];
-    cell(gap, P->gap0, P->dgap, P->n_gap, &jg, &tg);
-    cell(cur, P->cur0, P->dcur, P->n_cur, &ji, &ti);
-    weights(tg, wg);
-    weights(ti, wi);
-    double total[3] = {0.0, 0.0, 0.0};
-    for (int a = 0; a < 4; a++) {
-        const double *base = table + ((size_t)(jg + a - 1) * P->n_cur + (size_t)(ji - 1)) * 3;
-        double row[3] = {0.0, 0.0, 0.0};
-        for (int b = 0; b < 4; b++)
-            for (int q = 0; q < 3; q++) row[q] += wi[b] * base[3 * b + q];
-        for (int q = 0; q < 3; q++) total[q] += wg[a] * row[q];
-    }
-    out[0] = total[0]; out[1] = total[1]; out[2] = total[2];
+    double u = (gap - P->gap0) / P->dgap;
+    if (u < 0.0) u = 0.0;
+    if (u > P->n_gap - 1.0) u = P->n_gap - 1.0;
+    double fj = floor(u);
+    if (fj < 1.0) fj = 1.0;
+    if (fj > P->n_gap - 3.0) fj = P->n_gap - 3.0;
+    double t = u - fj, t2 = t * t, t3 = t * t * t;
+    double w0 = (-t3 + 2.0 * t2 - t) * 0.5, w1 = (3.0 * t3 - 5.0 * t2 + 2.0) * 0.5;
+    double w2 = (-3.0 * t3 + 4.0 * t2 + t) * 0.5, w3 = (t3 - t2) * 0.5;
+    const double *a = table + ((size_t)fj - 1) * 9, *b = a + 9, *c = b + 9, *d = c + 9;
+    double k[9];
+    for (int q = 0; q < 9; q++) k[q] = w0 * a[q] + w1 * b[q] + w2 * c[q] + w3 * d[q];
+    out[0] = k[0] + cur * (k[1] + cur * k[2]);
+    out[1] = k[3] + cur * (k[4] + cur * k[5]);
+    out[2] = k[6] + cur * (k[7] + cur * k[8]);
 }
 
 static void derivs(const Params *P, const double *table, double R, double gap, double vel, double cur,
@@ -202,8 +183,11 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
     if (n_states < 0 || n_states > 64) return -1;
     const Block *role[6];
     for (int k = 0; k < 6; k++) role[k] = P->roles[k] >= 0 ? &blocks[P->roles[k]] : 0;
-    size_t table_size = (size_t)P->n_gap * P->n_cur * 3;
+    size_t table_size = (size_t)P->n_gap * 9;
     double h = P->dt / P->n_sub;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(dynamic, 1) num_threads(P->threads > 0 ? P->threads : 1)
+#endif
     for (int r = 0; r < runs; r++) {
         const double *table = tables + (P->table_runs > 1 ? (size_t)r * table_size : 0);
         double R = resistance[P->table_runs > 1 ? r : 0], m0 = mass[P->table_runs > 1 ? r : 0];
@@ -216,7 +200,8 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
         size_t row = (size_t)r * samples;
         for (int n = 0; n < samples; n++) {
             size_t o = row + n;
-            o_gap[o] = gap; o_vel[o] = vel; o_cur[o] = cur; o_energy[o] = energy;
+            o_gap[o] = gap; o_cur[o] = cur; o_energy[o] = energy;
+            if (o_vel) o_vel[o] = vel;
             o_contact[o] = gap <= P->low || gap >= P->high;
             double gm = noise_gap ? gap + noise_gap[o] : gap, im = noise_cur ? cur + noise_cur[o] : cur;
             slots[S_GAP_MEAS] = (float)sense(gm, P->gap_adc, P->gap_adc_p, P->gap_adc_f);
@@ -243,11 +228,13 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
                 slots[S_I_REF] = i_cmd;
                 sat = cmd_sat | update(role[R_CURRENT], xs, slots);
                 v = slots[S_V];
-                o_command[o] = command;
-            } else {
+                if (o_command) o_command[o] = command;
+            } else if (o_command) {
                 o_command[o] = NAN;
             }
-            o_voltage[o] = v; o_gap_meas[o] = slots[S_GAP_MEAS]; o_i_meas[o] = slots[S_I_MEAS];
+            o_voltage[o] = v;
+            if (o_gap_meas) o_gap_meas[o] = slots[S_GAP_MEAS];
+            if (o_i_meas) o_i_meas[o] = slots[S_I_MEAS];
             o_sat[o] = (uint8_t)(sat != 0);
             double mm = m0 + payload[n], ff = force[n];
             double duty = 0.0, applied = (double)v_prev;

@@ -25,7 +25,7 @@ import numpy as np
 from levtune.firmware import controllers, reference
 from levtune.simulation import linear
 
-FLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c99")
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c99")
 SLOTS = {"gap_meas": 0, "i_meas": 1, "gap_ref": 2, "gap_est": 3, "vel_est": 4, "i_ref": 5, "i_applied": 6,
          "gap_corr": 7, "i_cmd": 8, "v": 9}
 """The kernel's signal slots (kernel.c: S_*), by step-function argument or output name."""
@@ -38,8 +38,8 @@ class _Params(ctypes.Structure):
     _fields_ = [
         ("n_blocks", ctypes.c_int), ("roles", ctypes.c_int * 6), ("n_states_total", ctypes.c_int),
         ("oversampling", ctypes.c_int), ("cascade", ctypes.c_int), ("switched", ctypes.c_int),
-        ("n_sub", ctypes.c_int), ("n_gap", ctypes.c_int), ("n_cur", ctypes.c_int), ("table_runs", ctypes.c_int),
-        *[(name, ctypes.c_double) for name in ("dt", "gap0", "dgap", "cur0", "dcur", "gravity", "low", "high",
+        ("n_sub", ctypes.c_int), ("n_gap", ctypes.c_int), ("table_runs", ctypes.c_int), ("threads", ctypes.c_int),
+        *[(name, ctypes.c_double) for name in ("dt", "gap0", "dgap", "gravity", "low", "high",
                                                "vdc", "period", "i0", "v0", "start_gap", "start_current")],
         ("duty_scale", ctypes.c_float), ("gap_adc", ctypes.c_int), ("cur_adc", ctypes.c_int),
         ("gap_adc_p", ctypes.c_double * 3), ("cur_adc_p", ctypes.c_double * 3),
@@ -65,7 +65,19 @@ def _library():
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None
-    digest = hashlib.sha256((source + " ".join(FLAGS) + compiler).encode()).hexdigest()[:16]
+    for flags in ((*FLAGS, "-fopenmp"), FLAGS):  # OpenMP where the compiler has it
+        lib = _build(source, compiler, flags)
+        if lib is not None:
+            break
+    else:
+        return None
+    lib.levtune_simulate.restype = ctypes.c_int
+    return lib
+
+
+def _build(source: str, compiler: str, flags):
+    """The library built from ``source`` with ``flags`` (cached), loaded; None on failure."""
+    digest = hashlib.sha256((source + " ".join(flags) + compiler).encode()).hexdigest()[:16]
     path = _cache_dir() / f"levtune-simulate-{digest}.so"
     if not path.exists():
         try:
@@ -73,17 +85,22 @@ def _library():
             with tempfile.TemporaryDirectory(dir=path.parent) as work:
                 c_file, so_file = Path(work) / "kernel.c", Path(work) / "kernel.so"
                 c_file.write_text(source, encoding="utf-8")
-                subprocess.run([compiler, *FLAGS, "-o", str(so_file), str(c_file), "-lm"], check=True,
+                subprocess.run([compiler, *flags, "-o", str(so_file), str(c_file), "-lm"], check=True,
                                capture_output=True, timeout=120)
                 os.replace(so_file, path)
         except (OSError, subprocess.SubprocessError):
             return None
     try:
-        lib = ctypes.CDLL(str(path))
+        return ctypes.CDLL(str(path))
     except OSError:
         return None
-    lib.levtune_simulate.restype = ctypes.c_int
-    return lib
+
+
+def threads(runs: int) -> int:
+    """Threads for ``runs`` runs: $LEVTUNE_THREADS, else one per CPU (at most one per run)."""
+    given = os.environ.get("LEVTUNE_THREADS", "")
+    count = int(given) if given.isdigit() and int(given) > 0 else (os.cpu_count() or 1)
+    return max(1, min(count, runs))
 
 
 def available() -> bool:
@@ -127,8 +144,11 @@ def _adc(sensor):
     return 1, (per_unit, offset_counts, max_count), (float(scale), float(offset))
 
 
-def simulate(design, table, inp, options, *, first_run: int = 0):
-    """engine.simulate on the compiled kernel (the same Traces)."""
+def simulate(design, table, inp, options, *, first_run: int = 0, light: bool = False, buffers=None):
+    """engine.simulate on the compiled kernel (the same Traces). light: record only what the
+    metrics read (velocity, gap_meas, i_meas and command are None); buffers: a dict the output
+    arrays are kept in and reused from by the next call of the same or fewer runs (a batch's
+    chunks: no fresh pages to fault in)."""
     from levtune.errors import ConfigError
     from levtune.simulation import traces as engine
 
@@ -149,9 +169,10 @@ def simulate(design, table, inp, options, *, first_run: int = 0):
     p.cascade = int("current" in controllers.blocks(design))
     p.switched = int(options.pwm == "switched")
     p.n_sub = engine.substeps(design, table, options)
-    p.n_gap, p.n_cur = table.shape
+    p.n_gap = table.nodes
     p.table_runs = table.runs
-    p.dt, p.gap0, p.dgap, p.cur0, p.dcur = inp.dt, table.gap0, table.dgap, table.cur0, table.dcur
+    p.threads = threads(runs)
+    p.dt, p.gap0, p.dgap = inp.dt, table.gap0, table.dgap
     p.gravity, (p.low, p.high) = table.gravity, table.gap_range
     p.vdc, p.period = cfg.drive.dc_link, 1.0 / cfg.drive.pwm_frequency
     p.i0, p.v0 = float(np.float32(op.bias_current)), float(np.float32(op.resistance * op.bias_current))
@@ -161,11 +182,22 @@ def simulate(design, table, inp, options, *, first_run: int = 0):
     p.gap_adc_p[:], p.gap_adc_f[:] = gp, gf
     p.cur_adc, cp, cf = _adc(current_sensor)
     p.cur_adc_p[:], p.cur_adc_f[:] = cp, cf
-    tables = np.ascontiguousarray(np.stack([table.force, table.inductance, table.motional], axis=-1))
-    out = {k: np.empty((runs, samples)) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command",
-                                                  "voltage", "energy")}
-    saturated = np.zeros((runs, samples), dtype=np.uint8)
-    contact = np.zeros((runs, samples), dtype=np.uint8)
+    tables = np.ascontiguousarray(table.coefficients)
+    skipped = ("velocity", "gap_meas", "i_meas", "command") if light else ()
+    buffers = {} if buffers is None else buffers
+
+    def output(name, dtype=float):
+        if name in skipped:
+            return None
+        held = buffers.get(name)
+        if held is None or held.shape[0] < runs or held.shape[1] != samples or held.dtype != dtype:
+            held = buffers[name] = np.empty((runs, samples), dtype=dtype)
+        return held[:runs]
+
+    out = {k: output(k) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage",
+                                  "energy")}
+    saturated = output("saturated", np.uint8)
+    contact = output("contact", np.uint8)
     keep = []
 
     def ptr(array, ctype=ctypes.c_double):
@@ -187,6 +219,6 @@ def simulate(design, table, inp, options, *, first_run: int = 0):
         raise ConfigError("the controllers exceed the simulation kernel's sizes; use --engine numpy", key="--engine")
     return engine.Traces(dt=inp.dt, gap=out["gap"], velocity=out["velocity"], current=out["current"],
                          gap_meas=out["gap_meas"], i_meas=out["i_meas"], command=out["command"],
-                         voltage=out["voltage"], energy=out["energy"], saturated=saturated.astype(bool),
-                         contact=contact.astype(bool), gap_ref=inp.gap_ref, payload=inp.payload,
+                         voltage=out["voltage"], energy=out["energy"], saturated=saturated.view(bool),
+                         contact=contact.view(bool), gap_ref=inp.gap_ref, payload=inp.payload,
                          force=inp.force, engine="kernel")

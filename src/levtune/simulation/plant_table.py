@@ -1,20 +1,22 @@
-"""The actuator as the simulator integrates it: force, inductance and motional coefficient tabulated
-on a (gap, current) grid and interpolated by bicubic Catmull-Rom (Keys' cubic convolution).
+"""The actuator as the simulator integrates it: force, inductance and motional coefficient as
+quadratics in the coil current whose coefficients are tabulated along the gap and interpolated by
+Catmull-Rom (Keys' cubic convolution).
 
-Why tables: one engine (numpy along the batch axis, or the compiled kernel of
-``simulation.kernel``) runs every actuator model and every Monte Carlo variant of it without
-knowing its formulas; each formula stays in one place (``levtune.plant``). The cubic
-convolution reproduces quadratics exactly (the force of every model is quadratic in the current
-at a fixed gap) and has O(h^3) error elsewhere: on the default 257 x 129 grid the force and its
-gap derivative k_x are within ~1e-6 relative of the model's over the gap range.
+Why: one engine (numpy along the batch axis, or the compiled kernel of ``simulation.kernel``)
+runs every actuator model and every Monte Carlo variant without knowing its formulas; each
+formula stays in one place (``levtune.plant``). Every model of ``plant.nonlinear`` is exactly
+quadratic in the current at a fixed gap (the flux is affine in it: paper 000 Eqs. 6-8, thesis
+Eqs. 2.6, 2.23, 5.3), so the current needs no grid; :func:`tabulate` checks it (ConfigError
+otherwise). Along the gap the cubic convolution has O(h^3) error: on the default 513 nodes the
+force and k_x are within ~1e-7 relative of the model's.
 
 Equations of motion (ERRATA, common sign convention; F the attractive magnetic force, the gap
 x grows away from the stator, F_ext [N] pushes away from the stator like the weight):
 
     dx/dt = x'
     m x'' = m g - F(x, i) + F_ext                     (Newton, end stops at gap_range, inelastic)
-    L(x, i) di/dt = v - R i + c(x, i) x'              (thesis Eq. 2.19; c = k_i(x, i), the motional
-                                                       coefficient, -d psi/dx)
+    L(x, i) di/dt = v - R i + c(x, i) x'              (thesis Eq. 2.19; c = -M = -d psi/dx, the
+                                                       motional coefficient, k_i at the point)
 
 Linearised at the operating point (x0, I_0) these are ``loop.blocks.coil_plant``:
 m dx'' = -k_x dx - k_i di, L0 di' = dv - R di + k_i dx'.
@@ -22,33 +24,34 @@ m dx'' = -k_x dx - k_i di, L0 di' = dv - R di + k_i dx'.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-GRID = (257, 129)
-"""Default (gap, current) nodes of a single run."""
-BATCH_GRID = (129, 65)
-"""Nodes of a Monte Carlo variant (many tables are held at once)."""
+from levtune.errors import ConfigError
+
+GRID = 513
+"""Gap nodes of a single run."""
+BATCH_GRID = 257
+"""Gap nodes of a Monte Carlo variant."""
+QUADRATIC_TOLERANCE = 1e-9
+"""Largest deviation from a quadratic in the current, relative to the largest value [-]."""
 
 
 @dataclass(frozen=True)
 class PlantTable:
     """Tabulated plants, one per run along the first axis (1 = shared by every run).
 
-    gap0 [m], dgap [m]: first node and spacing of the gap axis; cur0 [A], dcur [A] likewise;
-    force [N], inductance [H], motional [V s/m]: shape (runs, n_gap, n_cur); mass [kg],
-    resistance [Ohm]: shape (runs,); gravity [m/s^2]; gap_range (low, high) [m], the end stops;
-    linear_only: the tables are the linearised plant (model "linearized"); model: the force model.
+    gap0 [m], dgap [m]: first node and spacing of the gap axis; coefficients: shape (runs,
+    n_gap, 9), at each node (F0, F1, F2, L0, L1, L2, c0, c1, c2) with F = F0 + F1 i + F2 i^2 [N]
+    and likewise L [H], c [V s/m]; mass [kg], resistance [Ohm]: shape (runs,); gravity
+    [m/s^2]; gap_range (low, high) [m], the end stops; linear_only: the linearised plant (model
+    "linearized"); model: the force model; notes: what the output says about the model.
     """
 
     gap0: float
     dgap: float
-    cur0: float
-    dcur: float
-    force: np.ndarray
-    inductance: np.ndarray
-    motional: np.ndarray
+    coefficients: np.ndarray
     mass: np.ndarray
     resistance: np.ndarray
     gravity: float
@@ -59,48 +62,61 @@ class PlantTable:
 
     @property
     def runs(self) -> int:
-        return self.force.shape[0]
+        return self.coefficients.shape[0]
 
     @property
-    def shape(self) -> tuple[int, int]:
-        return self.force.shape[1], self.force.shape[2]
+    def nodes(self) -> int:
+        return self.coefficients.shape[1]
+
+    def run(self, r: int) -> "PlantTable":
+        """The plant of run ``r`` alone."""
+        if self.runs == 1:
+            return self
+        return replace(self, coefficients=self.coefficients[r:r + 1], mass=self.mass[r:r + 1],
+                       resistance=self.resistance[r:r + 1])
 
 
-def current_span(config) -> float:
-    """Half-width of the current axis [A]: every current the drive can reach, 1.2 max(|current
-    limits|, V_dc / R) (the coil current is voltage-driven and may pass the command's clamp)."""
+def current_scale(config) -> float:
+    """The current [A] the quadratics are fitted over: 1.2 max(|current limits|, V_dc / R)."""
     low, high = config.drive.current_limits
     return 1.2 * max(abs(low), abs(high), config.drive.dc_link / config.actuator.coil.resistance)
 
 
-def axes(config, shape=GRID):
-    """(gaps, currents): the grid nodes [m], [A], the gap axis spanning gap_range."""
-    low, high = config.actuator.gap_range
-    span = current_span(config)
-    return np.linspace(low, high, shape[0]), np.linspace(-span, span, shape[1])
-
-
 def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravity=None,
              linear_only=False, model="", notes=()) -> PlantTable:
-    """Tables of ``functions`` = (force, inductance, motional), each f(gap, current) vectorised
-    [N], [H], [V s/m], on :func:`axes` of ``config``; mass, resistance and gravity default to the
-    config's."""
-    gaps, currents = axes(config, shape)
-    g, i = np.meshgrid(gaps, currents, indexing="ij")
-    force, inductance, motional = (np.broadcast_to(np.asarray(f(g, i), dtype=float), g.shape)[None].copy()
-                                   for f in functions)
+    """Tables of ``functions`` = (force, inductance, motional c), each f(gap, current) vectorised
+    [N], [H], [V s/m], on ``shape`` gap nodes spanning gap_range; mass, resistance and gravity
+    default to the config's. ConfigError if a function is not quadratic in the current."""
+    low, high = config.actuator.gap_range
+    gaps = np.linspace(low, high, shape)[:, None]
+    s = current_scale(config)
+    fit = np.array([-s, 0.0, s])[None, :]
+    probe = np.array([-2.0 * s, -0.37 * s, 0.61 * s, 2.0 * s])[None, :]
+    columns = []
+    for f, name in zip(functions, ("force", "inductance", "motional coefficient")):
+        values = np.broadcast_to(np.asarray(f(gaps, fit), dtype=float), (shape, 3))
+        c0 = values[:, 1]
+        c1 = (values[:, 2] - values[:, 0]) / (2.0 * s)
+        c2 = (values[:, 2] + values[:, 0] - 2.0 * values[:, 1]) / (2.0 * s * s)
+        checks = np.broadcast_to(np.asarray(f(gaps, probe), dtype=float), (shape, probe.size))
+        model_values = c0[:, None] + probe * (c1[:, None] + probe * c2[:, None])
+        scale = max(float(np.max(np.abs(checks))), 1e-300)
+        if np.max(np.abs(model_values - checks)) > QUADRATIC_TOLERANCE * scale:
+            raise ConfigError(f"the {model or 'actuator'} model's {name} is not quadratic in the coil current; "
+                              "levtune simulate tabulates it as one (every model of plant.nonlinear is)",
+                              key="actuator.model")
+        columns += [c0, c1, c2]
     return PlantTable(
-        gap0=float(gaps[0]), dgap=float(gaps[1] - gaps[0]), cur0=float(currents[0]),
-        dcur=float(currents[1] - currents[0]), force=force, inductance=inductance, motional=motional,
+        gap0=float(low), dgap=float(gaps[1, 0] - gaps[0, 0]), coefficients=np.stack(columns, axis=-1)[None].copy(),
         mass=np.array([config.actuator.mass if mass is None else mass], dtype=float),
         resistance=np.array([config.actuator.coil.resistance if resistance is None else resistance], dtype=float),
         gravity=float(config.environment.gravity if gravity is None else gravity),
-        gap_range=tuple(config.actuator.gap_range), linear_only=linear_only, model=model, notes=tuple(notes))
+        gap_range=(float(low), float(high)), linear_only=linear_only, model=model, notes=tuple(notes))
 
 
 def from_plant(plant, config, shape=GRID) -> PlantTable:
     """The table of a ``plant.nonlinear.NonlinearPlant`` (its force, inductance and motional
-    coefficient c = -M = -dpsi/dx) on the grid of ``config``."""
+    coefficient c = -M = -dpsi/dx) on the gap nodes of ``config``."""
 
     def motional(g, i):
         return -plant.motional(g, i)
@@ -138,14 +154,11 @@ def linear_functions(op, gravity: float):
 
 
 def stack(tables: list[PlantTable]) -> PlantTable:
-    """One PlantTable of several (same grid) along the run axis."""
+    """One PlantTable of several (same gap nodes) along the run axis."""
     first = tables[0]
-    return PlantTable(
-        first.gap0, first.dgap, first.cur0, first.dcur,
-        np.concatenate([t.force for t in tables]), np.concatenate([t.inductance for t in tables]),
-        np.concatenate([t.motional for t in tables]), np.concatenate([t.mass for t in tables]),
-        np.concatenate([t.resistance for t in tables]), first.gravity, first.gap_range,
-        first.linear_only, first.model)
+    return replace(first, coefficients=np.concatenate([t.coefficients for t in tables]),
+                   mass=np.concatenate([t.mass for t in tables]),
+                   resistance=np.concatenate([t.resistance for t in tables]))
 
 
 def _weights(t):
@@ -155,30 +168,20 @@ def _weights(t):
             (-3.0 * t3 + 4.0 * t2 + t) * 0.5, (t3 - t2) * 0.5)
 
 
-def _cell(value, origin, spacing, n):
-    """(cell index j in 1..n-3, fraction t) of ``value`` on an axis (clamped to the axis)."""
-    u = np.clip((value - origin) / spacing, 0.0, n - 1.0)
-    j = np.clip(np.floor(u), 1.0, n - 3.0)
-    return j.astype(np.intp), u - j
-
-
 def interpolate(table: PlantTable, gap, current):
-    """(F, L, c) at ``gap``, ``current`` (arrays of one value per run) by bicubic Catmull-Rom."""
-    ng, ni = table.shape
-    jg, tg = _cell(gap, table.gap0, table.dgap, ng)
-    ji, ti = _cell(current, table.cur0, table.dcur, ni)
-    wg, wi = _weights(tg), _weights(ti)
+    """(F, L, c) at ``gap``, ``current`` (arrays of one value per run): the coefficients by
+    Catmull-Rom along the gap (clamped to the nodes), the quadratics in the current by Horner."""
+    n = table.nodes
+    u = np.clip((gap - table.gap0) / table.dgap, 0.0, n - 1.0)
+    j = np.clip(np.floor(u), 1.0, n - 3.0)
+    t = u - j
+    j = j.astype(np.intp)
+    w = _weights(t)
     runs = np.arange(gap.shape[0]) if table.runs > 1 else np.zeros(gap.shape[0], dtype=np.intp)
-    out = []
-    for data in (table.force, table.inductance, table.motional):
-        total = np.zeros(gap.shape)
-        for a in range(4):
-            row = np.zeros(gap.shape)
-            for b in range(4):
-                row += wi[b] * data[runs, jg + (a - 1), ji + (b - 1)]
-            total += wg[a] * row
-        out.append(total)
-    return out
+    data = table.coefficients
+    c = w[0][:, None] * data[runs, j - 1] + w[1][:, None] * data[runs, j] + w[2][:, None] * data[runs, j + 1] \
+        + w[3][:, None] * data[runs, j + 2]
+    return [c[:, k] + current * (c[:, k + 1] + current * c[:, k + 2]) for k in (0, 3, 6)]
 
 
 def derivatives(table: PlantTable, gap, velocity, current, voltage, mass, external_force):

@@ -139,15 +139,7 @@ def _force_at(table, gap, current):
     from levtune.simulation.plant_table import interpolate
 
     g, i = np.broadcast_arrays(np.asarray(gap, dtype=float), np.asarray(current, dtype=float))
-    return interpolate(_first(table), g.ravel(), i.ravel())[0].reshape(g.shape)
-
-
-def _first(table):
-    from dataclasses import replace
-
-    return table if table.runs == 1 else replace(table, force=table.force[:1], inductance=table.inductance[:1],
-                                                 motional=table.motional[:1], mass=table.mass[:1],
-                                                 resistance=table.resistance[:1])
+    return interpolate(table.run(0), g.ravel(), i.ravel())[0].reshape(g.shape)
 
 
 def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> float:
