@@ -83,12 +83,19 @@ def main() -> None:
     print(f"whole process: levtune simulate --lift-off --duration 10: {sim_wall:.3f} s; levtune design: "
           f"{design_wall:.3f} s; goal <= design + 0.1 s = {design_wall + 0.1:.3f} s")
 
+    cpu = time.process_time()
+    engine.simulate(d, table, lift, options)
+    cpu = time.process_time() - cpu
+    print(f"  CPU time of one run: {cpu * 1e3:.1f} ms = {10.0 / cpu:.0f}x real time per CPU second "
+          f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+
     step = Scenario(kind="step", step=1e-4, duration=1.0)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     found = batch.run(d, step, args.runs, seed=1, options=options)
-    wall = time.perf_counter() - start
-    print(f"Monte Carlo: {args.runs} runs of 1 s ({found.infeasible} infeasible): {wall:.2f} s wall "
-          f"({found.wall:.2f} s simulating) = {found.simulated / wall:.0f} simulated s/s (goal >= 1000)")
+    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+    print(f"Monte Carlo: {args.runs} runs of 1 s ({found.infeasible} infeasible), variants' tables included: "
+          f"{wall:.2f} s wall ({found.wall:.2f} s simulating) = {found.simulated / wall:.0f} simulated s/s "
+          f"(goal >= 1000); {cpu:.2f} s CPU on {kernel.threads(args.runs)} threads")
 
     pc_wall, _ = python_control_loop(d, 0.05)
     pc_rate = 0.05 / pc_wall

@@ -178,3 +178,41 @@ def test_energy_drawn_balances_losses_and_stored_energy():
               + plant.kinetic_energy(vel) - plant.kinetic_energy(start[1])
               + plant.potential_energy(gap) - plant.potential_energy(start[0]))
     assert float(energy[0]) == pytest.approx(loss + float(stored[0]), rel=1e-4)
+
+
+SENSORS = {"sensors": {"adc_bits": 12, "adc_reference": 3.3,
+                       "gap": {"gain": 2000.0, "noise": 2e-7},
+                       "current": {"sensitivity": 0.206, "offset": 1.65, "noise": 0.01}}}
+
+
+def test_a_batch_of_variants_with_adc_and_noise_is_the_numpy_path_run_by_run():
+    # 5 Monte Carlo variants (payload, temperature, R and L tolerances), 12-bit ADC and sensor noise:
+    # the kernel's vector lanes, its one-run path and the numpy path agree bit for bit
+    import tomllib
+
+    from levtune.config import Config
+    from levtune.simulation import batch
+
+    data = tomllib.loads((CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8"))
+    data.update(SENSORS)
+    d = design(Config.model_validate(data))
+    tables, infeasible = batch.variants(d.config, 5, seed=2)
+    table = plant_table.stack(tables)
+    assert table.runs == 5 and not infeasible
+    inp = scenarios.inputs(d, table, Scenario(kind="step", step=1e-4, duration=0.004))
+    options = engine.Options(seed=7)
+    a = engine.simulate_numpy(d, table, inp, options)
+    assert np.ptp(a.gap_meas[:, :10]) > 0  # the noise and the ADC act
+    lsb = 3.3 / 2 ** 12 / 2000.0
+    assert np.allclose(np.round((a.gap_meas - a.gap_meas[0, 0]) / lsb, 3) % 1, 0, atol=2e-3)  # on the ADC's grid
+    if not kernel.available():
+        pytest.skip("no C compiler: the numpy path runs alone")
+    for lanes in (True, False):
+        b = kernel.simulate(d, table, inp, options, lanes=lanes)
+        for name in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy",
+                     "saturated", "contact"):
+            assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), (lanes, name)
+    # the same runs split into chunks draw the same noise (batch.run simulates in chunks)
+    tail = plant_table.stack(tables[3:])
+    c = engine.simulate_numpy(d, tail, inp, options, first_run=3)
+    assert np.array_equal(c.gap, a.gap[3:])

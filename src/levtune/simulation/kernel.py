@@ -5,8 +5,13 @@ ctypes itself, ~5 ms). The library is cached under $LEVTUNE_CACHE (default
 it. Without a compiler (or with LEVTUNE_NO_KERNEL=1) :func:`available` is False and the engine
 runs its numpy path, which computes the same numbers.
 
-Why C through ctypes rather than numba: numba is not a dependency (its import alone costs
-~0.5 s and it pulls in llvmlite); one compile of this file takes ~0.3 s once per machine.
+Why C through ctypes rather than numba or cffi: neither is a dependency of levtune (numba pulls
+in llvmlite and compiles at every new process unless cached; cffi needs a build step), while
+ctypes is in the standard library and a C compiler is on every development and CI machine. One
+compile takes ~0.5 s, once per machine and source version; loading the cached library costs a
+few ms, so ``levtune simulate``'s whole process stays within ``levtune design`` + 0.1 s for a
+10 s run (benchmarks/bench_simulate.py). -ffp-contract=off keeps every float32 operation of the
+controllers and every float64 operation of the plant exactly those of the numpy path.
 """
 
 from __future__ import annotations
@@ -72,6 +77,7 @@ def _library():
     else:
         return None
     lib.levtune_simulate.restype = ctypes.c_int
+    lib.levtune_simulate_lanes.restype = ctypes.c_int
     return lib
 
 
@@ -144,7 +150,12 @@ def _adc(sensor):
     return 1, (per_unit, offset_counts, max_count), (float(scale), float(offset))
 
 
-def simulate(design, table, inp, options, *, first_run: int = 0, light: bool = False, buffers=None):
+LANES_FROM = 4
+"""Runs from which the kernel runs them in blocks of 8 lanes (vector instructions) rather than one by one."""
+
+
+def simulate(design, table, inp, options, *, first_run: int = 0, light: bool = False, buffers=None,
+             lanes: bool | None = None):
     """engine.simulate on the compiled kernel (the same Traces). light: record only what the
     metrics read (velocity, gap_meas, i_meas and command are None); buffers: a dict the output
     arrays are kept in and reused from by the next call of the same or fewer runs (a batch's
@@ -207,7 +218,8 @@ def simulate(design, table, inp, options, *, first_run: int = 0, light: bool = F
         keep.append(array)
         return array.ctypes.data_as(ctypes.POINTER(ctype))
 
-    code = lib.levtune_simulate(
+    lanes = runs >= LANES_FROM if lanes is None else lanes
+    code = (lib.levtune_simulate_lanes if lanes else lib.levtune_simulate)(
         ctypes.byref(p), ptr(np.array(ints, dtype=np.intc), ctypes.c_int),
         ptr(np.array(floats, dtype=np.float32), ctypes.c_float), runs, samples, ptr(tables),
         ptr(np.asarray(table.mass, dtype=float)), ptr(np.asarray(table.resistance, dtype=float)),
