@@ -186,7 +186,8 @@ SENSORS = {"sensors": {"adc_bits": 12, "adc_reference": 3.3,
 
 
 def test_a_batch_of_variants_with_adc_and_noise_is_the_numpy_path_run_by_run():
-    # 5 Monte Carlo variants (payload, temperature, R and L tolerances), 12-bit ADC and sensor noise:
+    # 5 Monte Carlo variants (payload, temperature, R, L and sensor gain tolerances), 12-bit ADC and
+    # sensor noise:
     # the kernel's vector lanes, its one-run path and the numpy path agree bit for bit
     import tomllib
 
@@ -195,16 +196,20 @@ def test_a_batch_of_variants_with_adc_and_noise_is_the_numpy_path_run_by_run():
 
     data = tomllib.loads((CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8"))
     data.update(SENSORS)
+    data["envelope"]["tolerances"].update(gap_sensor_gain=0.02, current_sensor_gain=0.03)
     d = design(Config.model_validate(data))
     tables, infeasible = batch.variants(d.config, 5, seed=2)
     table = plant_table.stack(tables)
     assert table.runs == 5 and not infeasible
+    assert np.all(np.abs(table.gains - 1) > 1e-4) and np.all(np.abs(table.gains - 1) <= 0.03)
     inp = scenarios.inputs(d, table, Scenario(kind="step", step=1e-4, duration=0.004))
     options = engine.Options(seed=7)
     a = engine.simulate_numpy(d, table, inp, options)
     assert np.ptp(a.gap_meas[:, :10]) > 0  # the noise and the ADC act
     lsb = 3.3 / 2 ** 12 / 2000.0
     assert np.allclose(np.round((a.gap_meas - a.gap_meas[0, 0]) / lsb, 3) % 1, 0, atol=2e-3)  # on the ADC's grid
+    # each run reads its gap through its own sensor gain: 2 % reads 20 um on 1.1 mm
+    assert np.allclose(a.gap_meas[:, 0] / a.gap[:, 0], table.gains[:, 0], atol=2 * lsb / 1.1e-3 + 3e-6)
     if not kernel.available():
         pytest.skip("no C compiler: the numpy path runs alone")
     for lanes in (True, False):

@@ -4,7 +4,8 @@ with the nominal design's controllers (the firmware is fixed), all run along the
 ``simulation.engine`` in chunks that bound the memory of the traces.
 
 Each variant's plant is the nonlinear plant of ``pipeline.envelope.perturbed_config`` tabulated on
-the nominal grid; a variant where the actuator cannot hold the load (InfeasiblePoint) is not
+the nominal grid, with its sensor gain tolerances (``pipeline.envelope.SENSOR_GAINS``, which a
+config cannot carry) as factors on the readings; a variant where the actuator cannot hold the load (InfeasiblePoint) is not
 simulated, counted as infeasible and as failing the requirements.
 """
 
@@ -44,7 +45,7 @@ class Batch:
 
 def variants(config, n: int, seed: int):
     """(tables, infeasible count): the plant tables of n variants drawn from config.envelope."""
-    from levtune.pipeline.envelope import InfeasiblePoint, draw, perturbed_config, sample_point
+    from levtune.pipeline.envelope import SENSOR_GAINS, InfeasiblePoint, draw, perturbed_config, sample_point
     from levtune.plant.nonlinear import nonlinear_plant
 
     if config.envelope is None:
@@ -53,11 +54,15 @@ def variants(config, n: int, seed: int):
     samples = draw(config.envelope, n, seed)
     tables, infeasible = [], 0
     for i in range(n):
+        point = sample_point(samples, i, with_gap=False)
         try:
-            cfg = perturbed_config(config, sample_point(samples, i, with_gap=False))
-            tables.append(plant_table.from_plant(nonlinear_plant(cfg), config, plant_table.BATCH_GRID))
+            cfg = perturbed_config(config, point)
+            table = plant_table.from_plant(nonlinear_plant(cfg), config, plant_table.BATCH_GRID)
         except InfeasiblePoint:
             infeasible += 1
+            continue
+        gains = np.array([[point.factor(name) for name in SENSOR_GAINS]])
+        tables.append(replace(table, sensor_gains=gains))
     return tables, infeasible
 
 

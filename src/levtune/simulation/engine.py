@@ -9,7 +9,8 @@ Timing (exactly that of ``simulation.linear``, model (c) of ``loop.assembly.as_r
                            the current loop follows it one gap sample later)
         current loop (or the state feedback): v[n], applied on [t_{n+1}, t_{n+2}]
 
-Sensors: value + white noise (sigma per sample, [sensors.gap] / [sensors.current] noise), then,
+Sensors: value times the sensor's gain factor (1, or a Monte Carlo tolerance) plus white noise
+(sigma per sample, [sensors.gap] / [sensors.current] noise), then,
 where [sensors] gives the sensor, the ADC: counts = round(per_unit value + offset) clamped to
 0..2^bits - 1, read back as counts * scale + offset in float32 (the header's conversion);
 without it the float32 of the value.
@@ -93,11 +94,13 @@ def simulate_numpy(design, table, inp, options: Options = Options(), *, first_ru
     corr = np.zeros(runs, dtype=np.float32)
     cmd_sat = np.zeros(runs, dtype=bool)
     base_mass = table.mass
+    gains = np.broadcast_to(table.gains, (runs, 2))
     for n in range(n_samples):
         out["gap"][:, n], out["velocity"][:, n], out["current"][:, n], out["energy"][:, n] = gap, vel, cur, energy
         contact[:, n] = (gap <= low) | (gap >= high)
-        sig = {"gap_meas": gap_sensor.read(gap if noise_g is None else gap + noise_g[:, n]),
-               "i_meas": current_sensor.read(cur if noise_i is None else cur + noise_i[:, n])}
+        gm, im = gap * gains[:, 0], cur * gains[:, 1]
+        sig = {"gap_meas": gap_sensor.read(gm if noise_g is None else gm + noise_g[:, n]),
+               "i_meas": current_sensor.read(im if noise_i is None else im + noise_i[:, n])}
         sat = np.zeros(runs, dtype=bool)
         if n % m == 0:
             ref = np.full(runs, f32(inp.gap_ref[n]), dtype=np.float32)

@@ -173,7 +173,7 @@ static double sense(double value, int adc, const double *p, const float *f)
 int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, int runs, int samples,
                      const double *tables, const double *mass, const double *resistance,
                      const double *gap_ref, const double *payload, const double *force,
-                     const double *noise_gap, const double *noise_cur,
+                     const double *noise_gap, const double *noise_cur, const double *gains,
                      double *o_gap, double *o_vel, double *o_cur, double *o_gap_meas, double *o_i_meas,
                      double *o_command, double *o_voltage, double *o_energy, uint8_t *o_sat, uint8_t *o_contact)
 {
@@ -191,6 +191,7 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
     for (int r = 0; r < runs; r++) {
         const double *table = tables + (P->table_runs > 1 ? (size_t)r * table_size : 0);
         double R = resistance[P->table_runs > 1 ? r : 0], m0 = mass[P->table_runs > 1 ? r : 0];
+        int gr = P->table_runs > 1 ? r : 0;
         float xs[64], slots[SLOTS];
         memset(xs, 0, sizeof xs);
         memset(slots, 0, sizeof slots);
@@ -203,7 +204,9 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
             o_gap[o] = gap; o_cur[o] = cur; o_energy[o] = energy;
             if (o_vel) o_vel[o] = vel;
             o_contact[o] = gap <= P->low || gap >= P->high;
-            double gm = noise_gap ? gap + noise_gap[o] : gap, im = noise_cur ? cur + noise_cur[o] : cur;
+            double gm = gap * gains[2 * gr], im = cur * gains[2 * gr + 1];
+            if (noise_gap) gm = gm + noise_gap[o];
+            if (noise_cur) im = im + noise_cur[o];
             slots[S_GAP_MEAS] = (float)sense(gm, P->gap_adc, P->gap_adc_p, P->gap_adc_f);
             slots[S_I_MEAS] = (float)sense(im, P->cur_adc, P->cur_adc_p, P->cur_adc_f);
             int sat = 0;
@@ -383,7 +386,7 @@ static void derivs_lanes(const Params *P, const double *tables, const size_t *ba
 int levtune_simulate_lanes(const Params *P, const int *prog_i, const float *prog_f, int runs, int samples,
                            const double *tables, const double *mass, const double *resistance,
                            const double *gap_ref, const double *payload, const double *force,
-                           const double *noise_gap, const double *noise_cur,
+                           const double *noise_gap, const double *noise_cur, const double *gains,
                            double *o_gap, double *o_vel, double *o_cur, double *o_gap_meas, double *o_i_meas,
                            double *o_command, double *o_voltage, double *o_energy, uint8_t *o_sat, uint8_t *o_contact)
 {
@@ -431,8 +434,10 @@ int levtune_simulate_lanes(const Params *P, const int *prog_i, const float *prog
             }
             FOR_LANES {
                 size_t o = (size_t)lane_run[k] * samples + n;
-                double gm = noise_gap ? gap[k] + noise_gap[o] : gap[k];
-                double im = noise_cur ? cur[k] + noise_cur[o] : cur[k];
+                int gr = P->table_runs > 1 ? lane_run[k] : 0;
+                double gm = gap[k] * gains[2 * gr], im = cur[k] * gains[2 * gr + 1];
+                if (noise_gap) gm = gm + noise_gap[o];
+                if (noise_cur) im = im + noise_cur[o];
                 slots[S_GAP_MEAS][k] = (float)sense(gm, P->gap_adc, P->gap_adc_p, P->gap_adc_f);
                 slots[S_I_MEAS][k] = (float)sense(im, P->cur_adc, P->cur_adc_p, P->cur_adc_f);
                 sat[k] = 0;

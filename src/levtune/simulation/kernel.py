@@ -224,7 +224,7 @@ def simulate(design, table, inp, options, *, first_run: int = 0, light: bool = F
         ptr(np.array(floats, dtype=np.float32), ctypes.c_float), runs, samples, ptr(tables),
         ptr(np.asarray(table.mass, dtype=float)), ptr(np.asarray(table.resistance, dtype=float)),
         ptr(np.asarray(inp.gap_ref, dtype=float)), ptr(np.asarray(inp.payload, dtype=float)),
-        ptr(np.asarray(inp.force, dtype=float)), ptr(noise_g), ptr(noise_i),
+        ptr(np.asarray(inp.force, dtype=float)), ptr(noise_g), ptr(noise_i), ptr(np.asarray(table.gains, dtype=float)),
         *[ptr(out[k]) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy")],
         ptr(saturated, ctypes.c_uint8), ptr(contact, ctypes.c_uint8))
     if code != 0:

@@ -46,7 +46,9 @@ class PlantTable:
     n_gap, 9), at each node (F0, F1, F2, L0, L1, L2, c0, c1, c2) with F = F0 + F1 i + F2 i^2 [N]
     and likewise L [H], c [V s/m]; mass [kg], resistance [Ohm]: shape (runs,); gravity
     [m/s^2]; gap_range (low, high) [m], the end stops; linear_only: the linearised plant (model
-    "linearized"); model: the force model; notes: what the output says about the model.
+    "linearized"); model: the force model; notes: what the output says about the model;
+    sensor_gains: (runs, 2) factors 1 + e on the gap and current sensors (Monte Carlo
+    tolerances, envelope gap_sensor_gain / current_sensor_gain; None: 1).
     """
 
     gap0: float
@@ -59,6 +61,12 @@ class PlantTable:
     linear_only: bool = False
     model: str = ""
     notes: tuple[str, ...] = ()
+    sensor_gains: np.ndarray | None = None
+
+    @property
+    def gains(self) -> np.ndarray:
+        """(runs, 2): the factors on the gap and current sensors' readings (1: nominal)."""
+        return np.ones((self.runs, 2)) if self.sensor_gains is None else self.sensor_gains
 
     @property
     def runs(self) -> int:
@@ -73,7 +81,7 @@ class PlantTable:
         if self.runs == 1:
             return self
         return replace(self, coefficients=self.coefficients[r:r + 1], mass=self.mass[r:r + 1],
-                       resistance=self.resistance[r:r + 1])
+                       resistance=self.resistance[r:r + 1], sensor_gains=self.gains[r:r + 1])
 
 
 def current_scale(config) -> float:
@@ -158,7 +166,8 @@ def stack(tables: list[PlantTable]) -> PlantTable:
     first = tables[0]
     return replace(first, coefficients=np.concatenate([t.coefficients for t in tables]),
                    mass=np.concatenate([t.mass for t in tables]),
-                   resistance=np.concatenate([t.resistance for t in tables]))
+                   resistance=np.concatenate([t.resistance for t in tables]),
+                   sensor_gains=np.concatenate([t.gains for t in tables]))
 
 
 def _weights(t):

@@ -114,8 +114,10 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
                           f"simulates at most {MAX_SAMPLES:.0e} per run: give a shorter duration",
                           key=_key(key, "duration"))
     t = np.arange(samples) * dt
-    if kind == "ramp":
-        gap_ref = np.interp(t, [0.0, approach, at, settle_from], [x0, ref_before, ref_before, ref_after])
+    if kind == "ramp":  # x0 -> start over [0, approach], start until at, start -> end from at
+        toward = np.sign(ref_before - x0) * np.minimum(t * rate, abs(ref_before - x0))
+        along = np.sign(ref_after - ref_before) * np.clip((t - at) * rate, 0.0, abs(ref_after - ref_before))
+        gap_ref = np.where(t < at, x0 + toward, ref_before + along)
     elif kind == "lift-off" and ref_before != ref_after:
         step = np.clip((t - at) * rate, 0.0, abs(ref_after - ref_before))
         gap_ref = ref_before + math.copysign(1.0, ref_after - ref_before) * step
