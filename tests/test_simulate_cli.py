@@ -139,3 +139,51 @@ def test_bad_config_scenarios_exit_2_name_the_key_and_write_nothing(tmp_path, bo
 def test_zero_power_has_no_set_point_to_ramp():
     result = run_cli("simulate", ZERO_POWER, "--ramp", "6 mm", "7 mm", "1 mm/s")
     assert result.returncode == 2 and "no gap set point" in result.stderr
+
+
+SCENARIO_KEYS = {"step": ("step", "duration", "at"), "ramp": ("start", "end", "rate", "at"),
+                 "payload": ("mass", "at"), "force": ("force", "at"), "lift-off": ("rate", "duration")}
+BASE = {"step": {"step": "0.05 mm"}, "ramp": {"start": "1 mm", "end": "1.2 mm", "rate": "20 mm/s"},
+        "payload": {"mass": "0.5 kg", "at": "5 ms"}, "force": {"force": "3 N", "at": "5 ms"}, "lift-off": {}}
+
+
+def _toml_value(value):
+    import json as json_module
+
+    if isinstance(value, str):
+        return json_module.dumps(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    return repr(float(value)) if isinstance(value, float) else str(value)
+
+
+def test_mutated_scenarios_keep_the_contract(tmp_path):
+    # every key of every kind with never-a-number and extreme values: exit 0, or exit 2 with one
+    # line naming the file and the key, no traceback, nothing written
+    import random
+
+    from fuzz import EXTREME, NEVER_A_NUMBER
+
+    rng = random.Random(11)
+    values = [v for v in NEVER_A_NUMBER if not (isinstance(v, str) and len(v) > 1000)] + EXTREME
+    for n in range(40):
+        kind = rng.choice(sorted(SCENARIO_KEYS))
+        key = rng.choice(SCENARIO_KEYS[kind])
+        fields = {**BASE[kind], "duration": "20 ms", key: rng.choice(values)}
+        body = "\n".join(f"{k} = {_toml_value(v)}" for k, v in fields.items())
+        config = tmp_path / f"c{n}.toml"
+        config.write_text(PAPER_CONFIG.read_text() + f'\n[[simulate.scenario]]\nkind = "{kind}"\n{body}\n')
+        out = tmp_path / f"t{n}.csv"
+        result = run_cli("simulate", config, "--csv", out)
+        assert result.returncode in (0, 2), (fields, result.stderr)
+        assert "Traceback" not in result.stderr and "internal error" not in result.stderr, (fields, result.stderr)
+        if result.returncode == 2:
+            assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+            assert str(config) in result.stderr and "simulate.scenario.0" in result.stderr, (fields, result.stderr)
+            assert not out.exists()
+        else:
+            assert out.exists()
