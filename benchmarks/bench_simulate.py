@@ -56,7 +56,7 @@ def whole_process(args, repeat):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--runs", type=int, default=1000)
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--engine", default="auto", choices=("auto", "kernel", "numpy"))
     args = parser.parse_args()
 

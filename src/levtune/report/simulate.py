@@ -10,7 +10,8 @@ from levtune.report.format import eng, jsonable
 ROWS = (
     ("overshoot", "overshoot", "%"), ("settling_time", "settling time (2 %)", "s"),
     ("steady_state_error", "steady-state error", "m"), ("final_gap", "final gap", "m"),
-    ("peak_deviation", "peak deviation", "m"), ("peak_current", "peak |current|", "A"),
+    ("peak_deviation", "peak deviation", "m"), ("sag", "sag under the load", "m"),
+    ("peak_current", "peak |current|", "A"),
     ("rms_current", "RMS current", "A"), ("peak_voltage", "peak |voltage|", "V"), ("energy", "energy drawn", "J"),
     ("saturation_time", "time in saturation", "s"), ("contacts", "end-stop contacts", ""),
     ("last_contact", "last on an end stop", "s"), ("mean_current_settled", "mean current, settled", "A"),

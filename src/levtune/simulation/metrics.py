@@ -6,7 +6,9 @@ from the event (the end of a ramp or lift-off) to the last sample outside the 2 
 the target (2 % of the travel, or for a disturbance of the peak deviation); NaN if it never
 enters the band; steady_state_error [m]: mean of gap - target over the last 10 % of the run;
 final_gap [m]: mean gap over that window; peak_deviation [m]: largest |gap - target| after the
-event; peak_current, rms_current [A]; peak_voltage [V] (the command); energy [J]: integral of
+event; sag [m]: for a payload or force, the largest excursion of the gap beyond its value at the
+event in the direction the load pushes it (thesis Fig. 5.6; NaN for a set-point change);
+peak_current, rms_current [A]; peak_voltage [V] (the command); energy [J]: integral of
 v i dt; saturation_time [s]: samples with a controller output clamped, times dt; contacts:
 end-stop contacts begun after the start; last_contact [s]: time of the last sample on a stop
 (NaN: none after the start); mean_current_settled [A]: mean coil current over the last 20 % of
@@ -36,6 +38,7 @@ class Metrics:
     steady_state_error: np.ndarray
     final_gap: np.ndarray
     peak_deviation: np.ndarray
+    sag: np.ndarray
     peak_current: np.ndarray
     rms_current: np.ndarray
     peak_voltage: np.ndarray
@@ -56,7 +59,7 @@ class Metrics:
 
 
 UNITS = {"overshoot": "", "settling_time": "s", "steady_state_error": "m", "final_gap": "m",
-         "peak_deviation": "m", "peak_current": "A", "rms_current": "A", "peak_voltage": "V", "energy": "J",
+         "peak_deviation": "m", "sag": "m", "peak_current": "A", "rms_current": "A", "peak_voltage": "V", "energy": "J",
          "saturation_time": "s", "contacts": "", "last_contact": "s", "mean_current_settled": "A"}
 
 
@@ -91,10 +94,16 @@ def measure(traces, inp) -> Metrics:
     last_index = n - 1 - np.argmax(contact[:, ::-1], axis=1)
     last_contact = np.where(any_contact, last_index * traces.dt, np.nan)
     energy = traces.energy[:, -1]
+    load = float(np.sign(inp.payload[-1] + inp.force[-1])) if inp.samples else 0.0
+    if load and after.any():
+        at_event = gap[:, int(np.argmax(after))]
+        sag = np.maximum(np.max(np.where(after, (gap - at_event[:, None]) * load, -np.inf), axis=1), 0.0)
+    else:
+        sag = np.full(runs, np.nan)
     settled_tail = slice(max(int(n * (1 - SETTLED_TAIL)), 0), n)
     return Metrics(
         overshoot=overshoot, settling_time=settling, steady_state_error=np.where(known, final - target, np.nan),
-        final_gap=final, peak_deviation=peak_dev,
+        final_gap=final, peak_deviation=peak_dev, sag=sag,
         peak_current=np.max(np.abs(cur), axis=1), rms_current=np.sqrt(np.mean(cur * cur, axis=1)),
         peak_voltage=np.max(np.abs(traces.voltage), axis=1), energy=energy,
         saturation_time=traces.saturated.sum(axis=1) * traces.dt, contacts=onsets.astype(float),
