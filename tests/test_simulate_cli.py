@@ -34,6 +34,7 @@ def test_zero_power_payload_current_returns_to_zero_at_the_new_balance_gap():
     assert float(m.final_gap[0]) == pytest.approx(after, abs=1e-6)
     assert abs(float(m.mean_current_settled[0])) < 1e-4
     assert np.max(np.abs(tr.current[0])) > 1.0  # it did work to pull the load up
+    assert float(m.sag[0]) == pytest.approx(np.max(tr.gap[0][t >= 0.5]) - before, abs=1e-6)  # it sagged first
     assert float(m.energy[0]) > 0
 
 
