@@ -1,4 +1,5 @@
-"""The compiled kernel of ``simulation.engine``: kernel.c built once with the system's C compiler
+"""The compiled kernel of ``simulation.engine``: kernel.c (one run at a time) and kernel_lanes.c
+(a batch, 8 runs per vector) built once with the system's C compiler
 and loaded through ctypes (the standard library: nothing to install, no import cost beyond
 ctypes itself, ~5 ms). The library is cached under $LEVTUNE_CACHE (default
 ~/.cache/levtune), keyed by a hash of the source and the flags, so a later process only loads
@@ -52,8 +53,12 @@ class _Params(ctypes.Structure):
     ]
 
 
+SOURCES = ("kernel.c", "kernel_lanes.c")
+"""The kernel's C files, compiled as one translation unit in this order."""
+
+
 def _source() -> str:
-    return (Path(__file__).with_name("kernel.c")).read_text(encoding="utf-8")
+    return "\n".join(Path(__file__).with_name(name).read_text(encoding="utf-8") for name in SOURCES)
 
 
 def _cache_dir() -> Path:
