@@ -61,9 +61,14 @@ def _source() -> str:
     return "\n".join(Path(__file__).with_name(name).read_text(encoding="utf-8") for name in SOURCES)
 
 
-def _cache_dir() -> Path:
-    root = os.environ.get("LEVTUNE_CACHE") or os.path.join(os.path.expanduser("~"), ".cache", "levtune")
-    return Path(root)
+def _cache_dirs() -> list[Path]:
+    """Where the library is cached: $LEVTUNE_CACHE, else ~/.cache/levtune, then a folder of this
+    user's own in the temporary directory (a read-only home)."""
+    given = os.environ.get("LEVTUNE_CACHE")
+    if given:
+        return [Path(given)]
+    return [Path(os.path.expanduser("~")) / ".cache" / "levtune",
+            Path(tempfile.gettempdir()) / f"levtune-{os.getuid() if hasattr(os, 'getuid') else 'user'}"]
 
 
 @functools.cache
@@ -75,10 +80,14 @@ def _library():
     compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None
-    for flags in ((*FLAGS, "-fopenmp"), FLAGS):  # OpenMP where the compiler has it
-        lib = _build(source, compiler, flags)
-        if lib is not None:
-            break
+    for folder in _cache_dirs():
+        for flags in ((*FLAGS, "-fopenmp"), FLAGS):  # OpenMP where the compiler has it
+            lib = _build(source, compiler, flags, folder)
+            if lib is not None:
+                break
+        else:
+            continue
+        break
     else:
         return None
     lib.levtune_simulate.restype = ctypes.c_int
@@ -86,13 +95,13 @@ def _library():
     return lib
 
 
-def _build(source: str, compiler: str, flags):
-    """The library built from ``source`` with ``flags`` (cached), loaded; None on failure."""
+def _build(source: str, compiler: str, flags, folder: Path):
+    """The library built from ``source`` with ``flags`` (cached in ``folder``), loaded; None on failure."""
     digest = hashlib.sha256((source + " ".join(flags) + compiler).encode()).hexdigest()[:16]
-    path = _cache_dir() / f"levtune-simulate-{digest}.so"
+    path = folder / f"levtune-simulate-{digest}.so"
     if not path.exists():
         try:
-            path.parent.mkdir(parents=True, exist_ok=True)
+            path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory(dir=path.parent) as work:
                 c_file, so_file = Path(work) / "kernel.c", Path(work) / "kernel.so"
                 c_file.write_text(source, encoding="utf-8")
