@@ -188,3 +188,24 @@ def test_mutated_scenarios_keep_the_contract(tmp_path):
             assert not out.exists()
         else:
             assert out.exists()
+
+
+@pytest.mark.parametrize("argv, absent", [
+    (["--help"], ("levtune.simulation.engine", "levtune.plant.nonlinear", "ctypes", "matplotlib", "control")),
+    (["design", str(PAPER_CONFIG)], ("levtune.simulation.engine", "levtune.simulation.kernel", "matplotlib")),
+    (["simulate", str(PAPER_CONFIG), "--step", "1e-4", "--json"], ("control", "matplotlib", "scipy.integrate",
+                                                                     "scipy.optimize", "numba", "pint")),
+    (["check", str(PAPER_CONFIG)], ("control", "matplotlib", "scipy.integrate", "scipy.optimize", "numba")),
+])
+def test_the_simulator_stays_off_the_fast_paths_and_imports_nothing_heavy(argv, absent):
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys, runpy; sys.argv = ['levtune'] + sys.argv[1:]\n"
+        "try:\n    runpy.run_module('levtune', run_name='__main__')\n"
+        "except SystemExit:\n    pass\n"
+        f"print('LOADED', [m for m in {absent!r} if m in sys.modules], file=sys.stderr)"
+    )
+    result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, timeout=120)
+    assert "LOADED []" in result.stderr, result.stderr[-500:]
