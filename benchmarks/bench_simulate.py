@@ -30,6 +30,10 @@ import sys
 import time
 from pathlib import Path
 
+# as levtune.cli.main does before numpy loads: BLAS threads only spin on levtune's small matrices
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "rickwaertz2021.toml"
 

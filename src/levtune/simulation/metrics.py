@@ -75,17 +75,20 @@ def measure(traces, inp) -> Metrics:
     known = np.isfinite(given)
     target = np.where(known, given, final)
     after = t >= inp.event
-    deviation = np.abs(gap - target[:, None])
-    peak_dev = np.where(after.any(), np.max(np.where(after, deviation, 0.0), axis=1), np.nan)
+    e = int(np.argmax(after)) if after.any() else n  # the event's first sample: metrics of [e, n)
+    offset = gap[:, e:] - target[:, None]
+    deviation = np.abs(offset)
+    peak_dev = deviation.max(axis=1) if e < n else np.full(runs, np.nan)
     if inp.travel:
-        beyond = (gap - target[:, None]) * np.sign(inp.travel)
-        overshoot = np.maximum(np.max(np.where(after, beyond, -np.inf), axis=1), 0.0) / abs(inp.travel)
+        beyond = offset * np.sign(inp.travel)
+        overshoot = np.maximum(beyond.max(axis=1) if e < n else np.full(runs, -np.inf), 0.0) / abs(inp.travel)
         band = np.full(runs, BAND * abs(inp.travel))
     else:
         overshoot = np.full(runs, np.nan)
         band = BAND * peak_dev
-    outside = (deviation > band[:, None]) & (t >= inp.event)
-    last_out = np.where(outside.any(axis=1), n - 1 - np.argmax(outside[:, ::-1], axis=1), -1)
+    outside = deviation > band[:, None]
+    last_out = np.where(outside.any(axis=1), n - 1 - np.argmax(outside[:, ::-1], axis=1), -1) if e < n \
+        else np.full(runs, -1)  # n - 1 - argmax of the reversed slice: an index of the whole run
     settled_at = np.where(last_out < 0, inp.settle_from, (last_out + 1) * traces.dt)
     settling = np.where(last_out >= n - 1, np.nan, np.maximum(settled_at - inp.settle_from, 0.0))
     contact = traces.contact
@@ -95,17 +98,17 @@ def measure(traces, inp) -> Metrics:
     last_contact = np.where(any_contact, last_index * traces.dt, np.nan)
     energy = traces.energy[:, -1]
     load = float(np.sign(inp.payload[-1] + inp.force[-1])) if inp.samples else 0.0
-    if load and after.any():
-        at_event = gap[:, int(np.argmax(after))]
-        sag = np.maximum(np.max(np.where(after, (gap - at_event[:, None]) * load, -np.inf), axis=1), 0.0)
+    if load and e < n:
+        sag = np.maximum(((gap[:, e:] - gap[:, e:e + 1]) * load).max(axis=1), 0.0)
     else:
         sag = np.full(runs, np.nan)
     settled_tail = slice(max(int(n * (1 - SETTLED_TAIL)), 0), n)
     return Metrics(
         overshoot=overshoot, settling_time=settling, steady_state_error=np.where(known, final - target, np.nan),
         final_gap=final, peak_deviation=peak_dev, sag=sag,
-        peak_current=np.max(np.abs(cur), axis=1), rms_current=np.sqrt(np.mean(cur * cur, axis=1)),
-        peak_voltage=np.max(np.abs(traces.voltage), axis=1), energy=energy,
+        peak_current=np.maximum(cur.max(axis=1), -cur.min(axis=1)),
+        rms_current=np.sqrt(np.einsum("ij,ij->i", cur, cur) / n),
+        peak_voltage=np.maximum(traces.voltage.max(axis=1), -traces.voltage.min(axis=1)), energy=energy,
         saturation_time=traces.saturated.sum(axis=1) * traces.dt, contacts=onsets.astype(float),
         last_contact=last_contact, mean_current_settled=cur[:, settled_tail].mean(axis=1),
     )
