@@ -20,8 +20,10 @@ import numpy as np
 from levtune.errors import ConfigError
 from levtune.simulation import engine, metrics, plant_table, scenarios
 
-TRACE_BUDGET = 2e7
-"""Samples times runs held in memory at once (about 1.5 GB of float64 traces at most)."""
+TRACE_BUDGET = 3.8e6
+"""Samples times runs of one chunk: each recorded float64 signal then takes under 32 MB, which
+malloc serves from its heap again (past that every chunk's arrays and the metrics' temporaries
+are fresh pages to fault in); the chunk is a multiple of the kernel's 8 lanes."""
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,7 @@ def variants(config, n: int, seed: int):
         point = sample_point(samples, i, with_gap=False)
         try:
             cfg = perturbed_config(config, point)
-            table = plant_table.from_plant(nonlinear_plant(cfg), config, plant_table.BATCH_GRID)
+            table = plant_table.from_plant(nonlinear_plant(cfg), config, plant_table.BATCH_GRID, check=False)
         except InfeasiblePoint:
             infeasible += 1
             continue
@@ -77,7 +79,7 @@ def run(design, scenario, n: int, seed: int, options=engine.Options(), *, key: s
     tables, infeasible = variants(config, n, seed)
     nominal = plant_table.design_table(design, shape=plant_table.BATCH_GRID)
     inp = scenarios.inputs(design, nominal, scenario, key)
-    chunk = max(1, int(TRACE_BUDGET // max(inp.samples * 10, 1)))
+    chunk = max(8, int(TRACE_BUDGET // max(inp.samples, 1)) // 8 * 8)
     found: metrics.Metrics | None = None
     buffers: dict = {}
     start = time.perf_counter()

@@ -76,16 +76,15 @@ def measure(traces, inp) -> Metrics:
     target = np.where(known, given, final)
     after = t >= inp.event
     e = int(np.argmax(after)) if after.any() else n  # the event's first sample: metrics of [e, n)
-    offset = gap[:, e:] - target[:, None]
-    deviation = np.abs(offset)
-    peak_dev = deviation.max(axis=1) if e < n else np.full(runs, np.nan)
-    if inp.travel:
-        beyond = offset * np.sign(inp.travel)
-        overshoot = np.maximum(beyond.max(axis=1) if e < n else np.full(runs, -np.inf), 0.0) / abs(inp.travel)
-        band = np.full(runs, BAND * abs(inp.travel))
+    deviation = np.subtract(gap[:, e:], target[:, None])  # the one full-size temporary, reused
+    if inp.travel and e < n:
+        beyond = deviation.max(axis=1) if inp.travel > 0 else -deviation.min(axis=1)
+        overshoot = np.maximum(beyond, 0.0) / abs(inp.travel)
     else:
-        overshoot = np.full(runs, np.nan)
-        band = BAND * peak_dev
+        overshoot = np.full(runs, -np.inf if inp.travel else np.nan)
+    np.abs(deviation, out=deviation)
+    peak_dev = deviation.max(axis=1) if e < n else np.full(runs, np.nan)
+    band = np.full(runs, BAND * abs(inp.travel)) if inp.travel else BAND * peak_dev
     outside = deviation > band[:, None]
     last_out = np.where(outside.any(axis=1), n - 1 - np.argmax(outside[:, ::-1], axis=1), -1) if e < n \
         else np.full(runs, -1)  # n - 1 - argmax of the reversed slice: an index of the whole run

@@ -91,10 +91,11 @@ def current_scale(config) -> float:
 
 
 def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravity=None,
-             linear_only=False, model="", notes=()) -> PlantTable:
+             linear_only=False, model="", notes=(), check=True) -> PlantTable:
     """Tables of ``functions`` = (force, inductance, motional c), each f(gap, current) vectorised
     [N], [H], [V s/m], on ``shape`` gap nodes spanning gap_range; mass, resistance and gravity
-    default to the config's. ConfigError if a function is not quadratic in the current."""
+    default to the config's. ConfigError if a function is not quadratic in the current (checked
+    unless ``check`` is False: a Monte Carlo variant of a model whose nominal table passed)."""
     low, high = config.actuator.gap_range
     gaps = np.linspace(low, high, shape)[:, None]
     s = current_scale(config)
@@ -106,10 +107,7 @@ def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravi
         c0 = values[:, 1]
         c1 = (values[:, 2] - values[:, 0]) / (2.0 * s)
         c2 = (values[:, 2] + values[:, 0] - 2.0 * values[:, 1]) / (2.0 * s * s)
-        checks = np.broadcast_to(np.asarray(f(gaps, probe), dtype=float), (shape, probe.size))
-        model_values = c0[:, None] + probe * (c1[:, None] + probe * c2[:, None])
-        scale = max(float(np.max(np.abs(checks))), 1e-300)
-        if np.max(np.abs(model_values - checks)) > QUADRATIC_TOLERANCE * scale:
+        if check and not _quadratic(f, gaps, probe, c0, c1, c2):
             raise ConfigError(f"the {model or 'actuator'} model's {name} is not quadratic in the coil current; "
                               "levtune simulate tabulates it as one (every model of plant.nonlinear is)",
                               key="actuator.model")
@@ -122,7 +120,15 @@ def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravi
         gap_range=(float(low), float(high)), linear_only=linear_only, model=model, notes=tuple(notes))
 
 
-def from_plant(plant, config, shape=GRID) -> PlantTable:
+def _quadratic(f, gaps, probe, c0, c1, c2) -> bool:
+    """Whether f(gaps, probe) is the quadratic c0 + c1 i + c2 i^2 to QUADRATIC_TOLERANCE."""
+    checks = np.broadcast_to(np.asarray(f(gaps, probe), dtype=float), (gaps.shape[0], probe.size))
+    model_values = c0[:, None] + probe * (c1[:, None] + probe * c2[:, None])
+    scale = max(float(np.max(np.abs(checks))), 1e-300)
+    return bool(np.max(np.abs(model_values - checks)) <= QUADRATIC_TOLERANCE * scale)
+
+
+def from_plant(plant, config, shape=GRID, check=True) -> PlantTable:
     """The table of a ``plant.nonlinear.NonlinearPlant`` (its force, inductance and motional
     coefficient c = -M = -dpsi/dx) on the gap nodes of ``config``."""
 
@@ -131,7 +137,7 @@ def from_plant(plant, config, shape=GRID) -> PlantTable:
 
     return tabulate((plant.force, plant.inductance, motional), config, shape=shape, mass=plant.mass,
                     resistance=plant.resistance, gravity=plant.gravity, linear_only=plant.linear_only,
-                    model=plant.model, notes=plant.notes)
+                    model=plant.model, notes=plant.notes, check=check)
 
 
 def design_table(design, config=None, shape=GRID) -> PlantTable:
