@@ -94,12 +94,16 @@ def main() -> None:
           f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
 
     step = Scenario(kind="step", step=1e-4, duration=1.0)
-    start, cpu = time.perf_counter(), time.process_time()
-    found = batch.run(d, step, args.runs, seed=1, options=options)
-    wall, cpu = time.perf_counter() - start, time.process_time() - cpu
-    print(f"Monte Carlo: {args.runs} runs of 1 s ({found.infeasible} infeasible), variants' tables included: "
-          f"{wall:.2f} s wall ({found.wall:.2f} s simulating) = {found.simulated / wall:.0f} simulated s/s "
-          f"(goal >= 1000); {cpu:.2f} s CPU on {kernel.threads(args.runs)} threads")
+    walls = []
+    for label in ("first in the process", "again (malloc's heap warm)"):
+        start, cpu = time.perf_counter(), time.process_time()
+        found = batch.run(d, step, args.runs, seed=1, options=options)
+        wall, cpu = time.perf_counter() - start, time.process_time() - cpu
+        walls.append(wall)
+        print(f"Monte Carlo, {label}: {args.runs} runs of 1 s ({found.infeasible} infeasible), variants' tables "
+              f"included: {wall:.2f} s wall ({found.wall:.2f} s simulating) = {found.simulated / wall:.0f} "
+              f"simulated s/s (goal >= 1000); {cpu:.2f} s CPU on {kernel.threads(args.runs)} threads")
+    wall = min(walls)
 
     pc_wall, _ = python_control_loop(d, 0.05)
     pc_rate = 0.05 / pc_wall
