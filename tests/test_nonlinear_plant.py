@@ -25,13 +25,18 @@ from levtune.plant.operating_point import actuator_profile
 BUNDLED = sorted(p.name for p in CONFIGS.glob("*.toml"))
 
 
-def _matrix_config(plant_name: str):
-    combo = next(c for c in M.combinations() if c.plant == plant_name and not M.violations(c))
+def _matrix_config(plant_name: str, zero_power: bool | None = None):
+    """The first valid combination of the matrix on this actuator (with or without [zero_power]:
+    the operating point moves to the force-balance gap with it)."""
+    combo = next(c for c in M.combinations() if c.plant == plant_name and not M.violations(c)
+                 and zero_power in (None, c.zero_power))
     return parse_config(M.config_text(combo), file=f"matrix:{combo.id}")
 
 
 CASES = {**{name: (lambda name=name: load_config(CONFIGS / name)) for name in BUNDLED},
-         **{f"matrix:{name}": (lambda name=name: _matrix_config(name)) for name in M.PLANTS}}
+         **{f"matrix:{name}": (lambda name=name: _matrix_config(name, False)) for name in M.PLANTS},
+         **{f"matrix:{name}/zero-power": (lambda name=name: _matrix_config(name, True))
+            for name, plant in M.PLANTS.items() if plant.magnet}}
 """Every config the nonlinear plant is tested on, built lazily (name -> () -> Config)."""
 
 
@@ -76,9 +81,9 @@ def test_linearised_at_the_operating_point_is_the_analysed_plant(case):
     plant = nonlinear_plant(config)
     assert plant.operating_point == op
     lin = linearise(plant, op.gap, op.bias_current)
-    # the analytic Jacobian: the same arithmetic as coil_plant, to the last bit or one rounding
-    np.testing.assert_allclose(lin.A, analysed.A, rtol=1e-13, atol=0)
-    np.testing.assert_allclose(lin.B, analysed.B, rtol=1e-13, atol=0)
+    # the analytic Jacobian: the same coefficients and arithmetic as coil_plant, to the last bit
+    np.testing.assert_array_equal(lin.A, analysed.A)
+    np.testing.assert_array_equal(lin.B, analysed.B)
     np.testing.assert_allclose(lin.E[:, 0], [0.0, 1.0 / parts.mass, 0.0], rtol=1e-15)
     # numerically, by central differences of the derivatives at the steady coil voltage R i0
     a_num, b_num = numeric_jacobian(plant, op.gap, 0.0, op.bias_current, op.resistance * op.bias_current)
