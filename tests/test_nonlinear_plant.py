@@ -9,10 +9,14 @@ linearised tables), each with the first valid combination of loops the matrix bu
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import matrix as M  # before numpy: it keeps BLAS single-threaded (see tests/matrix.py)
 import numpy as np
 import pytest
 from conftest import CONFIGS
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from levtune.config import load_config, parse_config
 from levtune.errors import ConfigError
@@ -331,3 +335,48 @@ def test_impact_on_the_near_stop_loses_the_velocity():
     assert s.gap == low and s.velocity == 0.0 and s.net_force == 0.0 and s.contact
     # the coil still sees its voltage, the motional term of a carrier at rest is 0
     assert d[2] == pytest.approx((0.0 - plant.resistance * 3.0) / plant.inductance(low, 3.0), rel=1e-14)
+
+
+_finite = dict(allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(gap=st.floats(-1.0, 3.0, **_finite), velocity=st.floats(-5.0, 5.0, **_finite),
+       net=st.floats(-100.0, 100.0, **_finite))
+def test_end_stop_rule_properties(gap, velocity, net):
+    low, high = 0.5, 2.0
+    s = end_stop(gap, velocity, net, (low, high))
+    assert low <= s.gap <= high
+    if low < gap < high:  # off the stops nothing changes
+        assert (s.gap, s.velocity, s.net_force, bool(s.contact)) == (gap, velocity, net, False)
+        return
+    assert s.contact
+    at_low = gap <= low
+    # never into the stop: neither moving nor accelerated into it
+    assert (s.velocity >= 0) if at_low else (s.velocity <= 0)
+    if s.velocity == 0:
+        assert (s.net_force >= 0) if at_low else (s.net_force <= 0)
+    # a force away from the stop always passes (it lifts the carrier off)
+    if (net > 0) == at_low and net != 0:
+        assert s.net_force == net
+    # the rule is a projection: applying it twice changes nothing more
+    again = end_stop(s.gap, s.velocity, s.net_force, (low, high))
+    assert tuple(map(float, again[:3])) == tuple(map(float, s[:3]))
+
+
+def test_plant_parameters_may_be_arrays_along_the_batch_axis():
+    # a Monte Carlo batch of tolerances: the coil resistance and the magnets' remanence per run
+    config = load_config(CONFIGS / "rickwaertz2021.toml")
+    plant = nonlinear_plant(config)
+    resistance = np.array([1.0, 1.064, 1.2])
+    remanence = np.array([0.85, 0.87, 0.9])
+    circuit = plant.magnetics.circuit
+    batch = replace(plant, resistance=resistance,
+                    magnetics=replace(plant.magnetics, circuit=replace(circuit, remanence=remanence)))
+    out = batch.derivatives(1.2e-3, 0.01, 0.5, 2.0, mass=np.array([5.3, 5.3, 6.0]))
+    assert all(o.shape == (3,) for o in out)
+    for k in range(3):
+        one = replace(plant, resistance=float(resistance[k]),
+                      magnetics=replace(plant.magnetics, circuit=replace(circuit, remanence=float(remanence[k]))))
+        expected = one.derivatives(1.2e-3, 0.01, 0.5, 2.0, mass=[5.3, 5.3, 6.0][k])
+        assert [float(o[k]) for o in out] == pytest.approx([float(e) for e in expected], rel=1e-15)
