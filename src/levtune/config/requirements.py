@@ -93,3 +93,5 @@ class Requirements(Section):
         "max_settling_time (default: the run) with no end-stop contact afterwards"))
     max_energy: Annotated[float, SI("J", **Positive)] | None = Field(None, description=(
         "electrical energy drawn, integral of v i dt, in every [[simulate.scenario]] [J]"))
+    min_yield: Annotated[float, Number(ge=0, le=1)] | None = Field(None, description=(
+        "share of the [envelope] Monte Carlo samples that meet every requirement [-] (0.95 = 95 %)"))
