@@ -10,7 +10,8 @@ Prints
   ``levtune simulate configs/rickwaertz2021.toml --lift-off --duration 10 --json`` beside that of
   ``levtune design`` of the same config (goal: simulate <= design + 10 s / 100);
 - a Monte Carlo batch of --runs runs of 1 s (a 0.1 mm step on variants from the config's
-  [envelope]) as simulated seconds per wall-clock second, the variants' plant tables included;
+  [envelope] block, commented out in the config: 0 to 2 kg, 20 to 60 degC, R and L +/- 5 %) as
+  simulated seconds per wall-clock second, the variants' plant tables included;
 - both against python-control's ``input_output_response`` on the same loop: a discrete-time
   ``nlsys`` at the current-loop rate whose update runs the same float32 controllers and an RK4
   step of ``plant.nonlinear``'s equations (timed on 0.05 s and scaled; for the batch, one run
@@ -36,6 +37,15 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "configs" / "rickwaertz2021.toml"
+ENVELOPE = """
+[envelope]
+payload = [0.0, 2.0]
+temperature = [20.0, 60.0]
+
+[envelope.tolerances]
+resistance = 0.05
+inductance = 0.05
+"""
 
 
 def best(fn, repeat):
@@ -67,11 +77,15 @@ def main() -> None:
     sys.path.insert(0, str(ROOT / "tests"))
     from test_simulate_control import python_control_loop
 
-    from levtune.config import Scenario, load_config
+    from levtune.config import Scenario
     from levtune.pipeline.run import design
     from levtune.simulation import batch, engine, kernel, plant_table, scenarios
 
-    config = load_config(PAPER)
+    from levtune.config import parse_config
+
+    # the paper config's [envelope] (commented out there): 0 to 2 kg, 20 to 60 degC, R and L +/- 5 %
+    text = PAPER.read_text(encoding="utf-8") + ENVELOPE
+    config = parse_config(text, file=str(PAPER))
     d = design(config, reference_models=False)
     options = engine.Options(engine=args.engine)
     print(f"engine: {args.engine} (compiled kernel available: {kernel.available()})")

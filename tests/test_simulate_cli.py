@@ -13,6 +13,15 @@ from levtune.commands import simulate as sim
 from levtune.config import Scenario, load_config
 
 ZERO_POWER = CONFIGS / "ahmed2016-zero-power.toml"
+ENVELOPE = """
+[envelope]                        # 0 to 2 kg, 20 to 60 degC, R and L +/- 5 % (the paper config's, commented out there)
+payload = [0.0, 2.0]
+temperature = [20.0, 60.0]
+
+[envelope.tolerances]
+resistance = 0.05
+inductance = 0.05
+"""
 
 
 def test_zero_power_payload_current_returns_to_zero_at_the_new_balance_gap():
@@ -85,8 +94,10 @@ duration = "50 ms"
     assert "overshoot" in result.stdout and "add 1 kg" in result.stdout
 
 
-def test_monte_carlo_reports_the_distribution():
-    result = run_cli("simulate", PAPER_CONFIG, "--step", "0.1 mm", "--duration", "0.03", "--monte-carlo", "20",
+def test_monte_carlo_reports_the_distribution(tmp_path):
+    config = tmp_path / "paper.toml"
+    config.write_text(PAPER_CONFIG.read_text() + ENVELOPE)
+    result = run_cli("simulate", config, "--step", "0.1 mm", "--duration", "0.03", "--monte-carlo", "20",
                      "--seed", "3", "--json")
     assert result.returncode == 0, result.stderr
     mc = json.loads(result.stdout)["monte_carlo"]
@@ -209,3 +220,8 @@ def test_the_simulator_stays_off_the_fast_paths_and_imports_nothing_heavy(argv, 
     )
     result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True, timeout=120)
     assert "LOADED []" in result.stderr, result.stderr[-500:]
+
+
+def test_monte_carlo_needs_an_envelope():
+    result = run_cli("simulate", PAPER_CONFIG, "--step", "1e-4", "--duration", "0.01", "--monte-carlo", "5")
+    assert result.returncode == 2 and "--monte-carlo" in result.stderr and "[envelope]" in result.stderr

@@ -196,7 +196,9 @@ def test_a_batch_of_variants_with_adc_and_noise_is_the_numpy_path_run_by_run():
 
     data = tomllib.loads((CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8"))
     data.update(SENSORS)
-    data["envelope"]["tolerances"].update(gap_sensor_gain=0.02, current_sensor_gain=0.03)
+    data["envelope"] = {"payload": [0.0, 2.0], "temperature": [20.0, 60.0],
+                        "tolerances": {"resistance": 0.05, "inductance": 0.05, "gap_sensor_gain": 0.02,
+                                       "current_sensor_gain": 0.03}}
     d = design(Config.model_validate(data))
     tables, infeasible = batch.variants(d.config, 5, seed=2)
     table = plant_table.stack(tables)
