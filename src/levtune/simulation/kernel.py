@@ -97,7 +97,7 @@ def _library():
 
 def _build(source: str, compiler: str, flags, folder: Path):
     """The library built from ``source`` with ``flags`` (cached in ``folder``), loaded; None on failure."""
-    digest = hashlib.sha256((source + " ".join(flags) + compiler).encode()).hexdigest()[:16]
+    digest = hashlib.sha256((source + " ".join(flags) + compiler + _cpu()).encode()).hexdigest()[:16]
     path = folder / f"levtune-simulate-{digest}.so"
     if not path.exists():
         try:
@@ -114,6 +114,20 @@ def _build(source: str, compiler: str, flags, folder: Path):
         return ctypes.CDLL(str(path))
     except OSError:
         return None
+
+
+def _cpu() -> str:
+    """What -march=native compiles for: the machine and its CPU flags (a cache shared by machines
+    of different CPUs keeps one library each)."""
+    import platform
+
+    flags = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as info:
+            flags = next((line for line in info if line.startswith(("flags", "Features"))), "")
+    except OSError:
+        pass
+    return platform.machine() + flags
 
 
 def threads(runs: int) -> int:
