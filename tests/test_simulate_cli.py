@@ -225,3 +225,23 @@ def test_the_simulator_stays_off_the_fast_paths_and_imports_nothing_heavy(argv, 
 def test_monte_carlo_needs_an_envelope():
     result = run_cli("simulate", PAPER_CONFIG, "--step", "1e-4", "--duration", "0.01", "--monte-carlo", "5")
     assert result.returncode == 2 and "--monte-carlo" in result.stderr and "[envelope]" in result.stderr
+
+
+def test_without_a_compiler_the_numpy_path_gives_the_same_numbers(monkeypatch):
+    from levtune.simulation import kernel
+
+    args = ("simulate", PAPER_CONFIG, "--step", "1e-4", "--duration", "0.01", "--json")
+    with_kernel = json.loads(run_cli(*args).stdout)
+    assert with_kernel["engine"] == ("kernel" if kernel.available() else "numpy")
+    monkeypatch.setenv("LEVTUNE_NO_KERNEL", "1")
+    kernel._library.cache_clear()
+    try:
+        assert not kernel.available()
+        fallback = json.loads(run_cli(*args).stdout)
+        refused = run_cli(*args[:-1], "--engine", "kernel")
+    finally:
+        monkeypatch.delenv("LEVTUNE_NO_KERNEL")
+        kernel._library.cache_clear()
+    assert fallback["engine"] == "numpy"
+    assert fallback["scenarios"] == with_kernel["scenarios"]
+    assert refused.returncode == 2 and "--engine" in refused.stderr
