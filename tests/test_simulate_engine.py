@@ -223,3 +223,22 @@ def test_a_batch_of_variants_with_adc_and_noise_is_the_numpy_path_run_by_run():
     tail = plant_table.stack(tables[3:])
     c = engine.simulate_numpy(d, tail, inp, options, first_run=3)
     assert np.array_equal(c.gap, a.gap[3:])
+
+
+@pytest.mark.parametrize("file", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
+def test_the_python_float_path_of_one_run_computes_what_the_numpy_path_computes(file):
+    from levtune.simulation import scalar
+
+    d = design(load_config(file))
+    table = plant_table.design_table(d, shape=33)
+    for scenario in SCENARIOS:
+        for pwm in ("averaged", "switched"):
+            inp = scenarios.inputs(d, table, scenario)
+            inp = type(inp)(**{**inp.__dict__, "gap_ref": inp.gap_ref[:12], "payload": inp.payload[:12],
+                               "force": inp.force[:12]})
+            options = engine.Options(pwm=pwm)
+            a = engine.simulate_numpy(d, table, inp, options)
+            b = scalar.simulate(d, table, inp, options)
+            for name in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy",
+                         "saturated", "contact"):
+                assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), (scenario.kind, pwm, name)

@@ -37,18 +37,9 @@ from levtune.firmware import controllers, reference
 from levtune.simulation import linear
 from levtune.simulation.as_run import BatchController
 from levtune.simulation.plant_table import derivatives
-from levtune.simulation.traces import Options, Traces, noise_arrays, sensors, substeps
+from levtune.simulation.traces import Options, Traces, high_time, noise_arrays, sensors, substeps
 
 f32 = np.float32
-
-
-def high_time(t, duty, period):
-    """Time in [0, t] that the centre-aligned PWM output is high (+V_dc): within each carrier
-    period [kT, (k+1)T] it is high for |t - kT| < d T / 2 and |t - (k+1)T| < d T / 2."""
-    k = np.floor(t / period)
-    r = t - k * period
-    half = duty * period * 0.5
-    return k * duty * period + np.minimum(r, half) + np.clip(r - (period - half), 0.0, None)
 
 
 def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0, light: bool = False,
@@ -61,6 +52,10 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
 
         if kernel.available() or options.engine == "kernel":
             return kernel.simulate(design, table, inp, options, first_run=first_run, light=light, buffers=buffers)
+    if table.runs == 1:  # Python floats: the numpy path's numbers at ~10x its speed for one run
+        from levtune.simulation import scalar
+
+        return scalar.simulate(design, table, inp, options, first_run=first_run)
     return simulate_numpy(design, table, inp, options, first_run=first_run)
 
 

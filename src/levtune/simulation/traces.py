@@ -123,3 +123,12 @@ def noise_arrays(runs: int, samples: int, sigmas, seed: int, first_run: int = 0)
         rows = [np.random.default_rng([seed, k, first_run + r]).standard_normal(samples) for r in range(runs)]
         out.append(sigma * np.stack(rows))
     return out
+
+
+def high_time(t, duty, period):
+    """Time in [0, t] that the centre-aligned PWM output is high (+V_dc): within each carrier
+    period [kT, (k+1)T] it is high for |t - kT| < d T / 2 and |t - (k+1)T| < d T / 2."""
+    k = np.floor(t / period)
+    r = t - k * period
+    half = duty * period * 0.5
+    return k * duty * period + np.minimum(r, half) + np.clip(r - (period - half), 0.0, None)

@@ -1,0 +1,198 @@
+"""One run of ``simulation.engine`` in plain Python floats (the fallback without a C compiler).
+
+Numpy costs about a microsecond per operation on arrays of one run, which makes the numpy path
+~0.3 ms per sample for a single run; Python floats cost tens of nanoseconds. This module runs
+the engine's algorithm for one run, operation for operation (the float32 controllers of
+``firmware.reference.Controller``, the float64 plant of ``plant_table``), so it gives the numpy
+path's numbers bit for bit (tests/test_simulate_engine.py) at ~10x its speed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from levtune.firmware import controllers, reference
+from levtune.simulation import linear
+from levtune.simulation.traces import Options, Traces, high_time, noise_arrays, sensors, substeps
+
+f32 = np.float32
+
+
+def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
+    """engine.simulate for a table of one run."""
+    assert table.runs == 1
+    n_samples, dt = inp.samples, inp.dt
+    cfg = design.config
+    ctrl = {name: _Controller(b) for name, b in controllers.blocks(design).items()}
+    m = linear.oversampling(design)
+    cascade = "current" in ctrl
+    gap_sensor, current_sensor = sensors(cfg, options.noise)
+    noise_g, noise_i = noise_arrays(1, n_samples, (gap_sensor.sigma, current_sensor.sigma), options.seed, first_run)
+    n_sub = substeps(design, table, options)
+    h = dt / n_sub
+    vdc, period = cfg.drive.dc_link, 1.0 / cfg.drive.pwm_frequency
+    low, high = table.gap_range
+    op = design.operating_point
+    rows = table.coefficients[0].tolist()
+    plant = (table.gap0, table.dgap, len(rows), rows, float(table.resistance[0]), table.gravity, low, high)
+    gain_gap, gain_cur = (float(g) for g in table.gains[0])
+    read_gap, read_cur = _reader(gap_sensor), _reader(current_sensor)
+    out = {k: np.empty(n_samples) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command",
+                                            "voltage", "energy")}
+    saturated = np.zeros(n_samples, dtype=bool)
+    contact = np.zeros(n_samples, dtype=bool)
+    gap, vel, cur, energy = float(inp.start_gap), 0.0, float(inp.start_current), 0.0
+    command = f32(op.bias_current)
+    i_cmd = command
+    v_prev = f32(op.resistance * op.bias_current)
+    corr = f32(0.0)
+    cmd_sat = False
+    v = f32(0.0)
+    base_mass = float(table.mass[0])
+    payload, force_in, gap_ref = inp.payload.tolist(), inp.force.tolist(), inp.gap_ref.tolist()
+    for n in range(n_samples):
+        out["gap"][n], out["velocity"][n], out["current"][n], out["energy"][n] = gap, vel, cur, energy
+        contact[n] = gap <= low or gap >= high
+        gm, im = gap * gain_gap, cur * gain_cur
+        if noise_g is not None:
+            gm = gm + float(noise_g[0, n])
+        if noise_i is not None:
+            im = im + float(noise_i[0, n])
+        sig = {"gap_meas": read_gap(gm), "i_meas": read_cur(im)}
+        sat = False
+        if n % m == 0:
+            ref = f32(gap_ref[n])
+            if "observer" in ctrl:
+                sig["gap_est"], sig["vel_est"] = _call(ctrl["observer"], sig)[0]
+            if cascade:
+                i_cmd = command
+                if "zero_current" in ctrl:
+                    corr = _call(ctrl["zero_current"], sig)[0][0]
+                sig["gap_ref"] = ref + corr
+                (gap_output,), cmd_sat = _call(ctrl["gap"], sig)
+                sig["i_ref"], sig["i_applied"] = gap_output, i_cmd
+                if "dob" in ctrl:
+                    (command,), dob_sat = _call(ctrl["dob"], sig)
+                    cmd_sat = cmd_sat or dob_sat
+                else:
+                    command = gap_output
+            else:
+                sig["gap_ref"] = ref
+                (v,), sat = _call(ctrl["state_feedback"], sig)
+        if cascade:
+            sig["i_ref"] = i_cmd
+            (v,), v_sat = _call(ctrl["current"], sig)
+            sat = cmd_sat or v_sat
+            out["command"][n] = command
+        else:
+            out["command"][n] = math.nan
+        out["voltage"][n], out["gap_meas"][n], out["i_meas"][n] = v, sig["gap_meas"], sig["i_meas"]
+        saturated[n] = sat
+        mass = base_mass + payload[n]
+        force = force_in[n]
+        duty = float(reference.duty_from_voltage(v_prev, vdc)) if options.pwm == "switched" else 0.0
+        applied = float(v_prev)
+        for k in range(n_sub):
+            if options.pwm == "switched":
+                a = n * dt + k * h
+                on = float(high_time(a + h, duty, period)) - float(high_time(a, duty, period))
+                applied = vdc * (2.0 * on / h - 1.0)
+            gap, vel, cur, energy = _rk4(plant, gap, vel, cur, energy, applied, mass, force, h)
+            if gap <= low and vel < 0.0:
+                vel = 0.0
+            elif gap >= high and vel > 0.0:
+                vel = 0.0
+            gap = low if gap < low else (high if gap > high else gap)
+        v_prev = v
+    return Traces(dt=dt, gap=out["gap"][None], velocity=out["velocity"][None], current=out["current"][None],
+                  gap_meas=out["gap_meas"][None], i_meas=out["i_meas"][None], command=out["command"][None],
+                  voltage=out["voltage"][None], energy=out["energy"][None], saturated=saturated[None],
+                  contact=contact[None], gap_ref=inp.gap_ref, payload=inp.payload, force=inp.force,
+                  engine="numpy")
+
+
+def _reader(sensor):
+    """The sensor's reading of a float as the engine's Sensor.read computes it (float32)."""
+    if sensor.adc is None:
+        return f32
+    per_unit, offset_counts, max_count, scale, offset = sensor.adc
+
+    def read(value):
+        counts = min(max(float(np.rint(value * per_unit + offset_counts)), 0.0), max_count)
+        return f32(counts) * scale + offset
+
+    return read
+
+
+class _Controller(reference.Controller):
+    """reference.Controller whose sample also says which outputs were clamped (the engine counts
+    the time in saturation); the same float32 operations as Controller.update."""
+
+    def sample(self, *args):
+        values = [f32(a) for a in args]
+        s = []
+        for plus, minus, offset in self._signals:
+            if minus is not None:
+                s.append(values[plus] - values[minus])
+            elif offset != 0:
+                s.append(values[plus] - offset)
+            else:
+                s.append(values[plus])
+        x = self.x
+        y, saturation = [], []
+        for i, row in enumerate(self._outputs):
+            v = reference._evaluate(row, x, s)
+            if self._offsets[i] != 0:
+                v = v + self._offsets[i]
+            v, sat = reference.clamp(v, self._clamps[i])
+            y.append(v)
+            saturation.append(sat)
+        self.x = reference.conditional_integration(self.plan.freeze, [reference._evaluate(row, x, s)
+                                                                     for row in self._states], x, saturation)
+        return y, any(saturation)
+
+
+def _call(controller, sig):
+    """(outputs, whether one was clamped) of one sample of ``controller``."""
+    return controller.sample(*[sig[a] for a in controller.arg_names])
+
+
+def _derivs(plant, gap, vel, cur, volt, mass, force):
+    gap0, dgap, n, rows, resistance, gravity, low, high = plant
+    held = low if gap < low else (high if gap > high else gap)
+    u = (held - gap0) / dgap
+    u = 0.0 if u < 0.0 else (n - 1.0 if u > n - 1.0 else u)
+    j = math.floor(u)
+    j = 1.0 if j < 1.0 else (n - 3.0 if j > n - 3.0 else float(j))
+    t = u - j
+    t2, t3 = t * t, t * t * t
+    w0, w1 = (-t3 + 2.0 * t2 - t) * 0.5, (3.0 * t3 - 5.0 * t2 + 2.0) * 0.5
+    w2, w3 = (-3.0 * t3 + 4.0 * t2 + t) * 0.5, (t3 - t2) * 0.5
+    i = int(j)
+    a, b, c, d = rows[i - 1], rows[i], rows[i + 1], rows[i + 2]
+    k = [w0 * a[q] + w1 * b[q] + w2 * c[q] + w3 * d[q] for q in range(9)]
+    f = k[0] + cur * (k[1] + cur * k[2])
+    inductance = k[3] + cur * (k[4] + cur * k[5])
+    motional = k[6] + cur * (k[7] + cur * k[8])
+    at_low, at_high = gap <= low, gap >= high
+    if (at_low and vel < 0.0) or (at_high and vel > 0.0):
+        vel = 0.0
+    net = mass * gravity - f + force
+    if vel == 0.0 and ((at_low and net < 0.0) or (at_high and net > 0.0)):
+        net = 0.0
+    return vel, net / mass, (volt - resistance * cur + motional * vel) / inductance
+
+
+def _rk4(plant, gap, vel, cur, energy, volt, mass, force, h):
+    k1 = _derivs(plant, gap, vel, cur, volt, mass, force)
+    k2 = _derivs(plant, gap + 0.5 * h * k1[0], vel + 0.5 * h * k1[1], cur + 0.5 * h * k1[2], volt, mass, force)
+    k3 = _derivs(plant, gap + 0.5 * h * k2[0], vel + 0.5 * h * k2[1], cur + 0.5 * h * k2[2], volt, mass, force)
+    k4 = _derivs(plant, gap + h * k3[0], vel + h * k3[1], cur + h * k3[2], volt, mass, force)
+    c1, c2, c3 = cur + 0.5 * h * k1[2], cur + 0.5 * h * k2[2], cur + h * k3[2]
+    sixth = h / 6.0
+    return (gap + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            vel + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            cur + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            energy + sixth * volt * (cur + 2.0 * c1 + 2.0 * c2 + c3))
