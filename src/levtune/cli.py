@@ -278,6 +278,55 @@ def trace(
     command.run(config, loop=loop, input=input, output=output)
 
 
+class PwmMode(str, Enum):
+    averaged = "averaged"
+    switched = "switched"
+
+
+class SimEngine(str, Enum):
+    auto = "auto"
+    kernel = "kernel"
+    numpy = "numpy"
+
+
+@app.command()
+def simulate(
+    config: Path = CONFIG_ARG,
+    step: Optional[str] = typer.Option(None, "--step", metavar="GAP", help="set-point step, e.g. '0.1 mm' "
+                                       "(+ opens the gap; zero power: released that far from equilibrium)"),
+    ramp: Optional[tuple[str, str, str]] = typer.Option(
+        None, "--ramp", metavar="FROM TO RATE", help="set-point ramp, e.g. '0.8 mm' '1.3 mm' '1 mm/s' (paper Fig. 13)"),
+    payload: Optional[tuple[str, str]] = typer.Option(
+        None, "--payload", metavar="MASS AT", help="payload put on at time AT, e.g. '0.88 kg' '0.5 s' (thesis Fig. 5.6)"),
+    force: Optional[tuple[str, str]] = typer.Option(
+        None, "--force", metavar="N AT", help="external force from time AT, + away from the stator"),
+    lift_off: bool = typer.Option(False, "--lift-off", help="start at rest on the far end stop, ramp the set point "
+                                  "to the operating gap"),
+    duration: Optional[str] = typer.Option(None, "--duration", metavar="T", help="simulated time of the scenarios "
+                                           "given as options (default: the design's settling time after the event)"),
+    pwm: PwmMode = typer.Option(PwmMode.averaged, "--pwm", help="H-bridge: averaged over the PWM period, or switched "
+                                "centre-aligned PWM (shows the current ripple)"),
+    no_noise: bool = typer.Option(False, "--no-noise", help="leave out the \\[sensors.*] noise"),
+    seed: int = typer.Option(0, "--seed", help="seed of the sensor noise and of the Monte Carlo draw"),
+    monte_carlo: Optional[int] = typer.Option(None, "--monte-carlo", metavar="N", help="also run N Monte Carlo "
+                                              "variants from \\[envelope] of the first scenario, as one batch"),
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units) instead of tables"),
+    csv: Optional[str] = typer.Option(None, "--csv", metavar=PATH, help="write every sample of every scenario as CSV"),
+    plot: Optional[str] = typer.Option(None, "--plot", metavar=PATH, help="draw gap, current and command, voltage "
+                                       "against time to FILE.png or FILE.svg"),
+    engine: SimEngine = typer.Option(SimEngine.auto, "--engine", help="auto: the compiled kernel where a C compiler "
+                                     "is found, else numpy (the same numbers)"),
+) -> None:
+    """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
+    nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
+    Monte Carlo batches over \\[envelope]."""
+    from levtune.commands import simulate as command
+
+    command.run(config, step=step, ramp=ramp, payload=payload, force=force, lift_off=lift_off, duration=duration,
+                pwm=pwm.value, noise=not no_noise, seed=seed, monte_carlo=monte_carlo, json=json, csv=csv,
+                plot=plot, engine=engine.value)
+
+
 def _reflowed(doc: str | None) -> str | None:
     """A docstring with each paragraph on one line: typer's rich help keeps the single line
     breaks of every paragraph after the first, which wraps them mid-sentence on any terminal."""

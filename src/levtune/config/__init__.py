@@ -36,13 +36,14 @@ from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
 from levtune.config.requirements import Requirements
 from levtune.config.sensorless import Sensorless, SensorlessInverse, sensorless_problems
+from levtune.config.simulate import Scenario, Simulate, scenario_problems
 from levtune.errors import ConfigError
 
 __all__ = [
     "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
     "Envelope", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
-    "Observer", "Quantity", "Requirements", "Sensorless", "SensorlessInverse", "Sensors", "Tolerances",
-    "ZeroCurrent", "ZeroPower",
+    "Observer", "Quantity", "Requirements", "Scenario", "Sensorless", "SensorlessInverse", "Sensors",
+    "Simulate", "Tolerances", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
     "required",
 ]
@@ -71,6 +72,7 @@ class Config(Section):
     export: Export | None = None
     envelope: Envelope | None = None
     sensorless: Sensorless | None = None
+    simulate: Simulate | None = None
 
     @model_validator(mode="after")
     def _one_gap_sample_time(self) -> Config:
@@ -209,6 +211,8 @@ def consistency_problems(config: Config):
             if getattr(a.coil, name) is None:
                 yield f"actuator.coil.{name}", f'model "hybrid-circuit" needs actuator.coil.{name}'
     yield from sensorless_problems(config)
+    if config.simulate is not None:
+        yield from scenario_problems(config.simulate.scenario, a)
     r = config.requirements
     if r is not None and r.step_gap is not None and r.step_gap == 0:
         yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""

@@ -1,0 +1,293 @@
+"""``levtune simulate``: the loop as it runs, on the nonlinear plant, for the config's scenarios
+or those given on the command line (issue 11). Pure apart from nothing: it returns results; the
+CLI renders them with ``report.simulate``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from levtune.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Run:
+    """One simulated scenario: its sampled inputs (scenarios.Inputs), the traces and metrics."""
+
+    inputs: Any
+    traces: Any
+    metrics: Any
+    scenario: Any = None
+
+
+@dataclass(frozen=True)
+class Result:
+    """``levtune simulate`` of one config: the design, its plant table, the runs, notes for the
+    user, and (with --monte-carlo) the batch."""
+
+    design: Any
+    table: Any
+    runs: tuple[Run, ...]
+    options: Any
+    notes: tuple[str, ...] = ()
+    batch: Any = None
+    extra: dict = field(default_factory=dict)
+
+
+def cli_scenarios(step=None, ramp=None, payload=None, force=None, lift_off=False, duration=None) -> list:
+    """The scenarios given as options (each a config.Scenario; ConfigError naming the option)."""
+    from pydantic import ValidationError
+
+    from levtune.config import Scenario
+
+    given = []
+    if step is not None:
+        given.append(("--step", {"kind": "step", "step": step}))
+    if ramp is not None:
+        given.append(("--ramp", {"kind": "ramp", "start": ramp[0], "end": ramp[1], "rate": ramp[2]}))
+    if payload is not None:
+        given.append(("--payload", {"kind": "payload", "mass": payload[0], "at": payload[1]}))
+    if force is not None:
+        given.append(("--force", {"kind": "force", "force": force[0], "at": force[1]}))
+    if lift_off:
+        given.append(("--lift-off", {"kind": "lift-off"}))
+    out = []
+    for option, data in given:
+        if duration is not None:
+            data["duration"] = duration
+        data = {k: _number(v) for k, v in data.items()}
+        try:
+            out.append((option, Scenario.model_validate(data)))
+        except ValidationError as exc:
+            first = exc.errors(include_url=False)[0]
+            message = first["msg"].removeprefix("Value error, ")
+            error = first.get("ctx", {}).get("error")
+            key = getattr(error, "key", None) or ".".join(str(p) for p in first["loc"])
+            where = "--duration" if key == "duration" else option
+            raise ConfigError(f"{key}: {message}" if key else message, key=where) from None
+    if duration is not None and not given:
+        raise ConfigError("needs a scenario option (--step, --ramp, --payload, --force or --lift-off)",
+                          key="--duration")
+    return out
+
+
+def _number(value):
+    """A command-line value: a plain number as float, else the text (a unit string for the config's parser)."""
+    if not isinstance(value, str):
+        return value
+    from levtune.config.number import plain_number
+
+    number = plain_number(value)
+    return value if number is None else number
+
+
+def scenarios_of(config, given) -> list:
+    """(key, Scenario) pairs to run: those given on the command line, else [[simulate.scenario]],
+    else a 0.1 mm step (a release from equilibrium for the zero-power loop)."""
+    from levtune.config import Scenario
+    from levtune.config.simulate import scenario_problems
+
+    if given:
+        for option, s in given:
+            for _, message in scenario_problems([s], config.actuator):
+                raise ConfigError(message, key=option)
+        return given
+    if config.simulate is not None and config.simulate.scenario:
+        return [(f"simulate.scenario.{n}", s) for n, s in enumerate(config.simulate.scenario)]
+    return [("--step", Scenario(kind="step", step=1e-4))]
+
+
+def simulate(config, given=(), options=None, design=None) -> Result:
+    """Design ``config`` and run each scenario (see scenarios_of) on its nonlinear plant."""
+    from levtune.pipeline.run import design as run_design
+    from levtune.simulation import engine, metrics, plant_table, scenarios
+
+    options = options or engine.Options()
+    d = design if design is not None else run_design(config, reference_models=False)
+    table = plant_table.design_table(d)
+    runs = []
+    for key, scenario in scenarios_of(config, list(given)):
+        inp = scenarios.inputs(d, table, scenario, key)
+        traces = engine.simulate(d, table, inp, options)
+        runs.append(Run(inp, traces, metrics.measure(traces, inp), scenario))
+    notes = tuple(table.notes)
+    op = d.operating_point
+    if not op.is_equilibrium or abs(op.force - op.weight) > 1e-9 * op.weight:
+        notes += (f"the operating point is not an exact force balance (F - m g = {op.force - op.weight:.3g} N at "
+                  f"x0 = {op.gap * 1e3:.4g} mm, I_0 = {op.bias_current:.4g} A): the runs start there with the "
+                  "controllers at rest, and the integrators take the difference up",)
+    return Result(d, table, tuple(runs), options, notes)
+
+
+def with_monte_carlo(result: Result, n: int, seed: int, progress: bool = False) -> Result:
+    """``result`` with a Monte Carlo batch of its first scenario over n variants of [envelope]
+    (simulation.batch), a progress bar on stderr when ``progress`` and the batch is long."""
+    from dataclasses import replace
+
+    from levtune.simulation import batch
+
+    d = result.design
+    first, scenario = result.runs[0].inputs, result.runs[0].scenario
+    if not progress or n < 50:
+        found = batch.run(d, scenario, n, seed, result.options, key=first.key, requirements=d.config.requirements)
+        return replace(result, batch=found)
+    from rich.console import Console
+    from rich.progress import Progress
+
+    with Progress(console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(f"Monte Carlo, {n} runs", total=n)
+        found = batch.run(d, scenario, n, seed, result.options, key=first.key, requirements=d.config.requirements,
+                          progress=lambda done, total: bar.update(task, completed=done, total=total))
+    return replace(result, batch=found)
+
+
+@dataclass(frozen=True)
+class StepCurrent:
+    """The coil current [A] and current command [A] (NaN for the voltage-output loops) of a
+    simulated gap step, one entry per fast sample (``levtune check``'s step-current check)."""
+
+    current: Any
+    i_ref: Any
+
+
+def step_current(design, step_gap: float) -> StepCurrent:
+    """The gap step of ``requirements.step_gap`` on the nonlinear plant as run (simulation.engine,
+    the default duration of simulation.linear, a release from equilibrium for zero power)."""
+    from levtune.config import Scenario
+    from levtune.simulation import engine, plant_table, scenarios
+
+    table = plant_table.design_table(design)
+    inp = scenarios.inputs(design, table, Scenario(kind="step", step=step_gap), "requirements.step_gap")
+    traces = engine.simulate(design, table, inp, engine.Options(noise=False))
+    return StepCurrent(traces.current[0], traces.command[0])
+
+
+REQUIREMENTS = ("max_overshoot", "max_settling_time", "lift_off", "max_energy")
+"""The simulation requirements of [requirements]."""
+
+
+def requirement_findings(design, req) -> list[tuple]:
+    """Each simulation requirement ``req`` (config.Requirements) sets, evaluated on the config's
+    [[simulate.scenario]] (lift_off on a lift-off scenario, the config's or the default one), as
+    (name, label, measured, required, unit, relation, measured text, required text); the worst
+    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate."""
+    from levtune.config import Scenario
+    from levtune.report.format import eng
+    from levtune.simulation import engine, metrics, plant_table, scenarios
+
+    wanted = [name for name in REQUIREMENTS if getattr(req, name) not in (None, False)]
+    if not wanted:
+        return []
+    config = design.config
+    given = list(config.simulate.scenario) if config.simulate is not None else []
+    table = plant_table.design_table(design)
+    keyed = [(f"simulate.scenario.{n}", s) for n, s in enumerate(given)]
+    if req.lift_off and not any(s.kind == "lift-off" for s in given):
+        keyed.append(("requirements.lift_off", Scenario(kind="lift-off")))
+    measured = []
+    for key, scenario in keyed:
+        inp = scenarios.inputs(design, table, scenario, key)
+        traces = engine.simulate(design, table, inp, engine.Options(noise=False))
+        measured.append((key, scenario, inp, metrics.measure(traces, inp)))
+    out = []
+    for name in wanted:
+        pool = [(k, s, i, m) for k, s, i, m in measured if name != "lift_off" or s.kind == "lift-off"]
+        if name == "max_overshoot":
+            pool = [p for p in pool if p[2].travel]
+        if not pool:
+            raise ConfigError(f"needs a [[simulate.scenario]] to evaluate it on (a set-point change for "
+                              f"{name})" if name == "max_overshoot" else "needs a [[simulate.scenario]] to "
+                              "evaluate it on", key=f"requirements.{name}")
+        out.append(_finding(name, req, pool, eng))
+    return out
+
+
+def _finding(name, req, pool, eng):
+    import math
+
+    def worst(field, default=math.inf):
+        values = [(float(getattr(m, field)[0]), s.label, k) for k, s, _, m in pool]
+        return max(values, key=lambda v: default if math.isnan(v[0]) else v[0])
+
+    if name == "max_overshoot":
+        value, label, _ = worst("overshoot")
+        return (name, "overshoot", value, req.max_overshoot, "", "<=",
+                f"overshoot {_percent(value)} ({label}, nonlinear plant as run)", _percent(req.max_overshoot))
+    if name == "max_settling_time":
+        value, label, _ = worst("settling_time")
+        value = math.inf if math.isnan(value) else value
+        return (name, "settling time", value, req.max_settling_time, "s", "<=",
+                f"2 % settling time {eng(value, 's')} ({label})", eng(req.max_settling_time, "s"))
+    if name == "max_energy":
+        value, label, _ = worst("energy")
+        return (name, "energy", value, req.max_energy, "J", "<=", f"energy drawn {eng(value, 'J')} ({label})",
+                eng(req.max_energy, "J"))
+    # lift_off: every lift-off reaches the set point within max_settling_time (default: its run)
+    # and touches no end stop once it has settled
+    failures = []
+    for _, s, inp, m in pool:
+        settle = float(m.settling_time[0])
+        limit = req.max_settling_time if req.max_settling_time is not None else inp.duration - inp.settle_from
+        last = float(m.last_contact[0])
+        if math.isnan(settle) or settle > limit:
+            failures.append(f"{s.label}: not settled within {eng(limit, 's')}")
+        elif not math.isnan(last) and last > inp.settle_from + settle:
+            failures.append(f"{s.label}: on an end stop at {eng(last, 's')}, after settling")
+    ok = not failures
+    text = "lifts off and settles at the set point" if ok else "; ".join(failures)
+    return (name, "lift-off", ok, True, "", "equal", text, "true")
+
+
+def _percent(value) -> str:
+    import math
+
+    return "n/a" if math.isnan(value) else f"{100 * value:.3g} %"
+
+
+def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off=False, duration=None,
+        pwm: str = "averaged", noise: bool = True, seed: int = 0, monte_carlo: int | None = None,
+        json: bool = False, csv: str | None = None, plot: str | None = None, engine: str = "auto") -> None:
+    """``levtune simulate CONFIG``: run the scenarios (and a Monte Carlo batch), print the metrics,
+    write the traces and the plot."""
+    from levtune.commands.console import console, echo, note
+    from levtune.config import load_config
+    from levtune.errors import in_file
+    from levtune.files import all_or_none, check_outputs
+    from levtune.report import simulate as out
+    from levtune.simulation.traces import Options
+
+    csv_path, plot_path = check_outputs((csv, "--csv", "traces.csv"), (plot, "--plot", "simulate.png"),
+                                        inputs=(config_path,))
+    if plot_path is not None:
+        from levtune.report.plots import plot_format
+
+        plot_format(plot_path)
+    if monte_carlo is not None and not 1 <= monte_carlo <= 100_000:
+        raise ConfigError(f"{monte_carlo} runs: give 1 to 100000", key="--monte-carlo")
+    given = cli_scenarios(step, ramp, payload, force, lift_off, duration)
+    cfg = load_config(config_path)
+    options = Options(pwm=pwm, noise=noise, seed=seed, engine=engine)
+    with in_file(config_path):
+        result = simulate(cfg, given, options)
+        if monte_carlo is not None:
+            result = with_monte_carlo(result, monte_carlo, seed, progress=not json)
+    with all_or_none():
+        if csv_path is not None:
+            from levtune.files import write_atomic
+
+            write_atomic(csv_path, out.traces_csv(result))
+        if plot_path is not None:
+            out.plot(result, plot_path)
+        if json:
+            import json as json_module
+
+            echo(json_module.dumps(out.result_json(result, config_path.name), indent=2, allow_nan=False))
+        else:
+            terminal = console()
+            for table in out.summary_tables(result):
+                terminal.print(table)
+    for path in (csv_path, plot_path):
+        if path is not None:
+            echo(f"wrote {path}", err=True)
+    for message in result.notes:
+        note(message)

@@ -1,0 +1,215 @@
+"""The actuator as the simulator integrates it: force, inductance and motional coefficient as
+quadratics in the coil current whose coefficients are tabulated along the gap and interpolated by
+Catmull-Rom (Keys' cubic convolution).
+
+Why: one engine (numpy along the batch axis, or the compiled kernel of ``simulation.kernel``)
+runs every actuator model and every Monte Carlo variant without knowing its formulas; each
+formula stays in one place (``levtune.plant``). Every model of ``plant.nonlinear`` is exactly
+quadratic in the current at a fixed gap (the flux is affine in it: paper 000 Eqs. 6-8, thesis
+Eqs. 2.6, 2.23, 5.3), so the current needs no grid; :func:`tabulate` checks it (ConfigError
+otherwise). Along the gap the cubic convolution has O(h^3) error: on the default 513 nodes the
+force and k_x are within ~1e-7 relative of the model's.
+
+Equations of motion (ERRATA, common sign convention; F the attractive magnetic force, the gap
+x grows away from the stator, F_ext [N] pushes away from the stator like the weight):
+
+    dx/dt = x'
+    m x'' = m g - F(x, i) + F_ext                     (Newton, end stops at gap_range, inelastic)
+    L(x, i) di/dt = v - R i + c(x, i) x'              (thesis Eq. 2.19; c = -M = -d psi/dx, the
+                                                       motional coefficient, k_i at the point)
+
+Linearised at the operating point (x0, I_0) these are ``loop.blocks.coil_plant``:
+m dx'' = -k_x dx - k_i di, L0 di' = dv - R di + k_i dx'.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from levtune.errors import ConfigError
+
+GRID = 513
+"""Gap nodes of a single run."""
+BATCH_GRID = 257
+"""Gap nodes of a Monte Carlo variant."""
+QUADRATIC_TOLERANCE = 1e-9
+"""Largest deviation from a quadratic in the current, relative to the largest value [-]."""
+
+
+@dataclass(frozen=True)
+class PlantTable:
+    """Tabulated plants, one per run along the first axis (1 = shared by every run).
+
+    gap0 [m], dgap [m]: first node and spacing of the gap axis; coefficients: shape (runs,
+    n_gap, 9), at each node (F0, F1, F2, L0, L1, L2, c0, c1, c2) with F = F0 + F1 i + F2 i^2 [N]
+    and likewise L [H], c [V s/m]; mass [kg], resistance [Ohm]: shape (runs,); gravity
+    [m/s^2]; gap_range (low, high) [m], the end stops; linear_only: the linearised plant (model
+    "linearized"); model: the force model; notes: what the output says about the model;
+    sensor_gains: (runs, 2) factors 1 + e on the gap and current sensors (Monte Carlo
+    tolerances, envelope gap_sensor_gain / current_sensor_gain; None: 1).
+    """
+
+    gap0: float
+    dgap: float
+    coefficients: np.ndarray
+    mass: np.ndarray
+    resistance: np.ndarray
+    gravity: float
+    gap_range: tuple[float, float]
+    linear_only: bool = False
+    model: str = ""
+    notes: tuple[str, ...] = ()
+    sensor_gains: np.ndarray | None = None
+
+    @property
+    def gains(self) -> np.ndarray:
+        """(runs, 2): the factors on the gap and current sensors' readings (1: nominal)."""
+        return np.ones((self.runs, 2)) if self.sensor_gains is None else self.sensor_gains
+
+    @property
+    def runs(self) -> int:
+        return self.coefficients.shape[0]
+
+    @property
+    def nodes(self) -> int:
+        return self.coefficients.shape[1]
+
+    def run(self, r: int) -> "PlantTable":
+        """The plant of run ``r`` alone."""
+        if self.runs == 1:
+            return self
+        return replace(self, coefficients=self.coefficients[r:r + 1], mass=self.mass[r:r + 1],
+                       resistance=self.resistance[r:r + 1], sensor_gains=self.gains[r:r + 1])
+
+
+def current_scale(config) -> float:
+    """The current [A] the quadratics are fitted over: 1.2 max(|current limits|, V_dc / R)."""
+    low, high = config.drive.current_limits
+    return 1.2 * max(abs(low), abs(high), config.drive.dc_link / config.actuator.coil.resistance)
+
+
+def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravity=None,
+             linear_only=False, model="", notes=(), check=True) -> PlantTable:
+    """Tables of ``functions`` = (force, inductance, motional c), each f(gap, current) vectorised
+    [N], [H], [V s/m], on ``shape`` gap nodes spanning gap_range; mass, resistance and gravity
+    default to the config's. ConfigError if a function is not quadratic in the current (checked
+    unless ``check`` is False: a Monte Carlo variant of a model whose nominal table passed)."""
+    low, high = config.actuator.gap_range
+    gaps = np.linspace(low, high, shape)[:, None]
+    s = current_scale(config)
+    fit = np.array([-s, 0.0, s])[None, :]
+    probe = np.array([-2.0 * s, -0.37 * s, 0.61 * s, 2.0 * s])[None, :]
+    columns = []
+    for f, name in zip(functions, ("force", "inductance", "motional coefficient")):
+        values = np.broadcast_to(np.asarray(f(gaps, fit), dtype=float), (shape, 3))
+        c0 = values[:, 1]
+        c1 = (values[:, 2] - values[:, 0]) / (2.0 * s)
+        c2 = (values[:, 2] + values[:, 0] - 2.0 * values[:, 1]) / (2.0 * s * s)
+        if check and not _quadratic(f, gaps, probe, c0, c1, c2):
+            raise ConfigError(f"the {model or 'actuator'} model's {name} is not quadratic in the coil current; "
+                              "levtune simulate tabulates it as one (every model of plant.nonlinear is)",
+                              key="actuator.model")
+        columns += [c0, c1, c2]
+    return PlantTable(
+        gap0=float(low), dgap=float(gaps[1, 0] - gaps[0, 0]), coefficients=np.stack(columns, axis=-1)[None].copy(),
+        mass=np.array([config.actuator.mass if mass is None else mass], dtype=float),
+        resistance=np.array([config.actuator.coil.resistance if resistance is None else resistance], dtype=float),
+        gravity=float(config.environment.gravity if gravity is None else gravity),
+        gap_range=(float(low), float(high)), linear_only=linear_only, model=model, notes=tuple(notes))
+
+
+def _quadratic(f, gaps, probe, c0, c1, c2) -> bool:
+    """Whether f(gaps, probe) is the quadratic c0 + c1 i + c2 i^2 to QUADRATIC_TOLERANCE."""
+    checks = np.broadcast_to(np.asarray(f(gaps, probe), dtype=float), (gaps.shape[0], probe.size))
+    model_values = c0[:, None] + probe * (c1[:, None] + probe * c2[:, None])
+    scale = max(float(np.max(np.abs(checks))), 1e-300)
+    return bool(np.max(np.abs(model_values - checks)) <= QUADRATIC_TOLERANCE * scale)
+
+
+def from_plant(plant, config, shape=GRID, check=True) -> PlantTable:
+    """The table of a ``plant.nonlinear.NonlinearPlant`` (its force, inductance and motional
+    coefficient c = -M = -dpsi/dx) on the gap nodes of ``config``."""
+
+    def motional(g, i):
+        return -plant.motional(g, i)
+
+    return tabulate((plant.force, plant.inductance, motional), config, shape=shape, mass=plant.mass,
+                    resistance=plant.resistance, gravity=plant.gravity, linear_only=plant.linear_only,
+                    model=plant.model, notes=plant.notes, check=check)
+
+
+def design_table(design, config=None, shape=GRID) -> PlantTable:
+    """The table of the nonlinear plant of ``config`` (default: the design's own, linearised at
+    the design's operating point)."""
+    from levtune.plant.nonlinear import nonlinear_plant
+
+    if config is None:
+        return from_plant(nonlinear_plant(design.config, design.operating_point), design.config, shape)
+    return from_plant(nonlinear_plant(config), config, shape)
+
+
+def linear_functions(op, gravity: float):
+    """The linearised plant as (force, inductance, motional) functions: F = m g + k_x (x - x0) +
+    k_i (i - I_0), L = L0, c = k_i (exactly ``coil_plant`` at every point)."""
+    weight = op.mass * gravity
+
+    def force(g, i):
+        return weight + op.k_x * (g - op.gap) + op.k_i * (i - op.bias_current)
+
+    def inductance(g, i):
+        return np.full(np.broadcast(g, i).shape, op.inductance)
+
+    def motional(g, i):
+        return np.full(np.broadcast(g, i).shape, op.k_i)
+
+    return force, inductance, motional
+
+
+def stack(tables: list[PlantTable]) -> PlantTable:
+    """One PlantTable of several (same gap nodes) along the run axis."""
+    first = tables[0]
+    return replace(first, coefficients=np.concatenate([t.coefficients for t in tables]),
+                   mass=np.concatenate([t.mass for t in tables]),
+                   resistance=np.concatenate([t.resistance for t in tables]),
+                   sensor_gains=np.concatenate([t.gains for t in tables]))
+
+
+def _weights(t):
+    """Catmull-Rom weights of the nodes j-1, j, j+1, j+2 at fraction t of the cell [j, j+1]."""
+    t2, t3 = t * t, t * t * t
+    return ((-t3 + 2.0 * t2 - t) * 0.5, (3.0 * t3 - 5.0 * t2 + 2.0) * 0.5,
+            (-3.0 * t3 + 4.0 * t2 + t) * 0.5, (t3 - t2) * 0.5)
+
+
+def interpolate(table: PlantTable, gap, current):
+    """(F, L, c) at ``gap``, ``current`` (arrays of one value per run): the coefficients by
+    Catmull-Rom along the gap (clamped to the nodes), the quadratics in the current by Horner."""
+    n = table.nodes
+    u = np.clip((gap - table.gap0) / table.dgap, 0.0, n - 1.0)
+    j = np.clip(np.floor(u), 1.0, n - 3.0)
+    t = u - j
+    j = j.astype(np.intp)
+    w = _weights(t)
+    runs = np.arange(gap.shape[0]) if table.runs > 1 else np.zeros(gap.shape[0], dtype=np.intp)
+    data = table.coefficients
+    c = w[0][:, None] * data[runs, j - 1] + w[1][:, None] * data[runs, j] + w[2][:, None] * data[runs, j + 1] \
+        + w[3][:, None] * data[runs, j + 2]
+    return [c[:, k] + current * (c[:, k + 1] + current * c[:, k + 2]) for k in (0, 3, 6)]
+
+
+def derivatives(table: PlantTable, gap, velocity, current, voltage, mass, external_force):
+    """(dx/dt, dx'/dt, di/dt) of the module docstring's equations, one value per run, with the
+    end-stop rule of ``plant.nonlinear.end_stop``: on a stop a velocity into it is lost, and a
+    resting carrier pressed on it feels no net force; the model is read at the gap held at the stop."""
+    low, high = table.gap_range
+    held = np.clip(gap, low, high)
+    force, inductance, motional = interpolate(table, held, current)
+    at_low, at_high = gap <= low, gap >= high
+    velocity = np.where((at_low & (velocity < 0)) | (at_high & (velocity > 0)), 0.0, velocity)
+    net = mass * table.gravity - force + external_force
+    pressed = (velocity == 0) & ((at_low & (net < 0)) | (at_high & (net > 0)))
+    net = np.where(pressed, 0.0, net)
+    dcurrent = (voltage - table.resistance * current + motional * velocity) / inductance
+    return velocity, net / mass, dcurrent
