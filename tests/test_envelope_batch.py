@@ -181,7 +181,7 @@ def test_batched_linear_algebra_equals_lti():
     A = rng.normal(size=(5, 4, 4)) * 3
     B = rng.normal(size=(5, 4, 1))
     for i in range(5):
-        np.testing.assert_allclose(bl.expm(A)[i], lti.expm(A[i]), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(lti.expm(A)[i], lti.expm(A[i]), rtol=1e-12, atol=1e-12)  # a stack
     phi, gamma = bl.zoh(A, B, 0.01)
     lifted = bl.lift(phi, gamma, 13)
     for i in range(5):

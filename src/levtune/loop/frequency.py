@@ -89,12 +89,17 @@ def _asymptotic_span(loop_gain, lo, hi, nyquist, decades=2.0):
 
 def _bisect_crossings(f, omega, values, rtol=1e-14, max_iter=100):
     """Frequencies where ``values`` (= f(omega)) changes sign, each refined on f to relative
-    width ``rtol`` by regula falsi in log omega with the Illinois rule (vectorised over the
-    crossings, always bracketed; bisection after max_iter/2 steps as a safeguard)."""
+    width ``rtol`` (:func:`refine_sign_changes`)."""
     idx = np.nonzero(np.sign(values[:-1]) * np.sign(values[1:]) < 0)[0]
-    a, b = np.log(omega[idx]), np.log(omega[idx + 1])
-    fa, fb = values[idx], values[idx + 1]
-    side = np.zeros(idx.size)
+    return refine_sign_changes(f, np.log(omega[idx]), np.log(omega[idx + 1]), values[idx], values[idx + 1],
+                               rtol, max_iter)
+
+
+def refine_sign_changes(f, a, b, fa, fb, rtol=1e-14, max_iter=100):
+    """The roots of f(w) in each bracket [e^a, e^b] (f(e^a) = fa and f(e^b) = fb of opposite
+    signs, arrays of brackets), by regula falsi in log w with the Illinois rule, vectorised over
+    the brackets (always bracketed; bisection after max_iter/2 steps as a safeguard)."""
+    side = np.zeros(np.shape(a))
     for step in range(max_iter):
         if not np.any(b - a > rtol):
             break

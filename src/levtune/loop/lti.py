@@ -219,18 +219,20 @@ _THETA13 = 5.371920351148152
 
 
 def expm(A) -> np.ndarray:
-    """Matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005).
+    """Matrix exponential by scaling and squaring with the [13/13] Pade approximant (Higham 2005),
+    of one matrix (n, n) or of each of a stack (..., n, n), scaled by the largest 1-norm of the
+    stack (pipeline.envelope_lti samples a whole envelope's plants at once).
 
     numpy only: scipy.linalg.expm does the same, but importing scipy.linalg costs ~0.15 s on the
     design path, against microseconds for the small matrices of a zero-order hold. The tests
     compare the two.
     """
     A = np.asarray(A, dtype=float)
-    norm = np.linalg.norm(A, 1)
+    norm = float(np.max(np.abs(A).sum(axis=-2))) if A.size else 0.0  # the 1-norm (largest of a stack)
     squarings = max(0, int(np.ceil(np.log2(norm / _THETA13)))) if norm > _THETA13 else 0
     A = A / 2.0**squarings
     b = _PADE13
-    eye = np.eye(A.shape[0])
+    eye = np.eye(A.shape[-1])
     A2 = A @ A
     A4 = A2 @ A2
     A6 = A4 @ A2

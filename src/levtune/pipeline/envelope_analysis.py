@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.loop.analysis import iso14839_zone
+from levtune.loop.frequency import refine_sign_changes
 from levtune.loop.lti import poles_to_s
 from levtune.pipeline.envelope_lti import BatchLoop
 
@@ -119,34 +120,13 @@ def dominant_modes(poles_s: np.ndarray):
     return zeta, size / (2 * np.pi)
 
 
-def _refine(f, index, a, b, fa, fb, rtol=1e-14, max_iter=100):
-    """Roots of f(index, w) between w = e^a and e^b (sign change fa, fb) for many crossings at
-    once, by regula falsi in log w with the Illinois rule (``frequency._bisect_crossings``,
-    batched over ``index``)."""
-    side = np.zeros(index.size)
-    for step in range(max_iter):
-        if not np.any(b - a > rtol):
-            break
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = (a * fb - b * fa) / (fb - fa)
-        inside = (x > a) & (x < b)
-        x = np.where(inside & (step < max_iter // 2), x, 0.5 * (a + b))
-        fx = f(index, np.exp(x))
-        left = np.sign(fx) == np.sign(fa)
-        fb = np.where(left & (side == 1), 0.5 * fb, fb)
-        fa = np.where(~left & (side == -1), 0.5 * fa, fa)
-        a, fa = np.where(left, x, a), np.where(left, fx, fa)
-        b, fb = np.where(left, b, x), np.where(left, fb, fx)
-        side = np.where(left, 1, -1)
-    return np.exp(0.5 * (a + b))
-
-
 def _crossings(f, values, omega, points):
     """(point index, refined w) of every sign change of ``values`` (M, F) = f on the grid."""
     rows, cols = np.nonzero(np.sign(values[:, :-1]) * np.sign(values[:, 1:]) < 0)
     index = points[rows]
     log_w = np.log(omega)
-    return index, _refine(f, index, log_w[cols], log_w[cols + 1], values[rows, cols], values[rows, cols + 1])
+    return index, refine_sign_changes(lambda w: f(index, w), log_w[cols], log_w[cols + 1],
+                                      values[rows, cols], values[rows, cols + 1])
 
 
 def _frequency_grid(dt: float, poles: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ import numpy as np
 
 from levtune.loop import cascade
 from levtune.loop.assembly import CASCADES, LoopParts, as_run_blocks
-from levtune.loop.lti import _PADE13, _THETA13, StateSpace, external_signals, interconnect, unit_delay
+from levtune.loop.lti import StateSpace, expm, external_signals, interconnect, unit_delay
 
 
 @dataclass(frozen=True)
@@ -71,25 +71,6 @@ def coil_matrices(p: BatchPlant):
     B = np.zeros((n, 3, 1))
     B[:, 2, 0] = 1.0 / p.inductance
     return A, B
-
-
-def expm(A: np.ndarray) -> np.ndarray:
-    """exp of each matrix of a stack (N, n, n): ``lti.expm`` (Higham 2005, Pade 13) batched, with
-    the scaling of the largest norm in the stack."""
-    norm = float(np.max(np.abs(A).sum(axis=-2))) if A.size else 0.0
-    squarings = max(0, int(np.ceil(np.log2(norm / _THETA13)))) if norm > _THETA13 else 0
-    A = A / 2.0**squarings
-    b = _PADE13
-    eye = np.eye(A.shape[-1])
-    A2 = A @ A
-    A4 = A2 @ A2
-    A6 = A4 @ A2
-    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * eye)
-    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * eye
-    result = np.linalg.solve(V - U, V + U)
-    for _ in range(squarings):
-        result = result @ result
-    return result
 
 
 def zoh(A: np.ndarray, B: np.ndarray, dt: float):
