@@ -229,13 +229,10 @@ static inline void {x}sensorless_init({x}sensorless_state *s)
 }}"""
 
 
-def _float_sample(x: str, u: str) -> str:
-    return f"""static inline void {x}sensorless_sample({x}sensorless_state *s, float i)
-{{
-    uint32_t k = s->k++, j;
-    int w;
-    float d;
-    if (k >= {u}SL_BLANKING && k < s->edge) {{
+def _window(u: str) -> str:
+    """The C that picks a sample's window (0: rising, 1: falling, after the blanking of each
+    edge) and its index j in it, or returns for a sample outside both."""
+    return f"""    if (k >= {u}SL_BLANKING && k < s->edge) {{
         w = 0;
         j = k - {u}SL_BLANKING;
     }} else if (k >= s->edge + {u}SL_BLANKING && k < {u}SL_SAMPLES) {{
@@ -244,7 +241,16 @@ def _float_sample(x: str, u: str) -> str:
     }} else {{
         return;
     }}
-    if (j == 0u) {{
+"""
+
+
+def _float_sample(x: str, u: str) -> str:
+    return f"""static inline void {x}sensorless_sample({x}sensorless_state *s, float i)
+{{
+    uint32_t k = s->k++, j;
+    int w;
+    float d;
+{_window(u)}    if (j == 0u) {{
         s->ref[w] = i;
     }}
     d = i - s->ref[w];
@@ -262,16 +268,7 @@ def _fixed_sample(x: str, u: str, shift: bool = False) -> str:
     uint32_t k = s->k++, j;
     int w;
     int64_t d;
-    if (k >= {u}SL_BLANKING && k < s->edge) {{
-        w = 0;
-        j = k - {u}SL_BLANKING;
-    }} else if (k >= s->edge + {u}SL_BLANKING && k < {u}SL_SAMPLES) {{
-        w = 1;
-        j = k - s->edge - {u}SL_BLANKING;
-    }} else {{
-        return;
-    }}
-    if (j == 0u) {{
+{_window(u)}    if (j == 0u) {{
         s->ref_q[w] = i;
     }}
     d = (int64_t)i - (int64_t)s->ref_q[w];
