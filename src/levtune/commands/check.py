@@ -20,69 +20,32 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from levtune.commands.check_output import (
     key_lines,
     lookup_line,
 )
+from levtune.commands.check_result import (
+    RELATION_TEXT,
+    ConfigReport,
+    Result,
+    compare,
+    db_text,
+    deg_text,
+    eng_text,
+    exit_code,
+    spectral_radius,
+    zone_limit,
+)
 from levtune.errors import ConfigError, UnstableDesignError
+
+__all__ = ["ConfigReport", "Result", "check_config", "check_file", "check_paths", "evaluate", "exit_code",
+           "headers_dir"]
 
 DESIGN_KEYS = ("gap_loop.kc", "gap_loop", "zero_power", "current_loop")
 """Where a finding about a default requirement points: the first of these keys the config has
 (the paper cascade's kc, the gain that trades these margins, else the gap controller's table)."""
-
-ZONES = "ABCD"
-
-
-@dataclass(frozen=True)
-class Result:
-    """One evaluated requirement (or the header gate, or the error that stopped a config).
-
-    key: the requirement's key ("requirements.min_phase_margin"), "header", or for an error the
-    config key at fault; status: "pass", "fail" or "error"; measured / required: the values in
-    ``unit`` (SI, degrees or dB; None when not applicable); relation: ">=", "<=", "within" or
-    "equal"; default: the required value is levtune's default (the config does not set it);
-    message: one line for people; file, line: where an annotation points (the config's TOML line,
-    or the header's first differing line); diff: unified diff of a header.
-    """
-
-    key: str
-    name: str
-    status: str
-    measured: object
-    required: object
-    unit: str
-    relation: str
-    default: bool
-    message: str
-    file: str
-    line: int
-    diff: str = ""
-
-    @property
-    def passed(self) -> bool:
-        return self.status == "pass"
-
-
-@dataclass(frozen=True)
-class ConfigReport:
-    """Everything ``check`` found about one config file."""
-
-    file: str
-    actuator: str | None
-    results: tuple[Result, ...] = field(default=())
-
-    @property
-    def status(self) -> str:
-        statuses = {r.status for r in self.results}
-        return "error" if "error" in statuses else "fail" if "fail" in statuses else "pass"
-
-    @property
-    def failures(self) -> tuple[Result, ...]:
-        return tuple(r for r in self.results if not r.passed)
-
 
 # ---------------------------------------------------------------------------------------------
 # Finding the configs
@@ -206,40 +169,40 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
 
     def add(name, label, measured, required, unit, relation, text_measured, text_required):
         key, line, default = where(name)
-        ok = _compare(measured, required, relation)
+        ok = compare(measured, required, relation)
         suffix = " (default)" if default else ""
-        message = f"{text_measured}, required {_RELATION_TEXT[relation]} {text_required}{suffix}"
+        message = f"{text_measured}, required {RELATION_TEXT[relation]} {text_required}{suffix}"
         out.append(Result(key, label, "pass" if ok else "fail", measured, required, unit, relation,
                           default, message, file, line))
 
     current = d.current_loop_analysis
-    radius = max(_spectral_radius(loop.poles_z), _spectral_radius(current.poles_z if current else None))
-    timing = f"gap loop {_eng(loop.dt, 's')}" + (f", current loop {_eng(current.dt, 's')}" if current else "")
+    radius = max(spectral_radius(loop.poles_z), spectral_radius(current.poles_z if current else None))
+    timing = f"gap loop {eng_text(loop.dt, 's')}" + (f", current loop {eng_text(current.dt, 's')}" if current else "")
     out.append(Result("stability", "discrete stability", "pass", True, True, "", "equal", True,
                       f"stable as run ({timing} sampling; largest |z| {radius:.4f} < 1)",
                       file, lookup_line(lines, design_key)))
     add("min_phase_margin", "phase margin", loop.phase_margin_deg, req.min_phase_margin, "deg", ">=",
-        f"phase margin {_deg(loop.phase_margin_deg)} as run", _deg(req.min_phase_margin, "g"))
+        f"phase margin {deg_text(loop.phase_margin_deg)} as run", deg_text(req.min_phase_margin, "g"))
     add("min_gain_margin_lower", "lower gain margin", loop.gain_margin_lower_db, req.min_gain_margin_lower,
-        "dB", ">=", f"lower gain margin {_db(loop.gain_margin_lower_db)} (gain reduction that destabilises)",
-        _db(req.min_gain_margin_lower, "g"))
+        "dB", ">=", f"lower gain margin {db_text(loop.gain_margin_lower_db)} (gain reduction that destabilises)",
+        db_text(req.min_gain_margin_lower, "g"))
     add("min_gain_margin_upper", "upper gain margin", loop.gain_margin_upper_db, req.min_gain_margin_upper,
-        "dB", ">=", f"upper gain margin {_db(loop.gain_margin_upper_db)} (gain increase that destabilises)",
-        _db(req.min_gain_margin_upper, "g"))
+        "dB", ">=", f"upper gain margin {db_text(loop.gain_margin_upper_db)} (gain increase that destabilises)",
+        db_text(req.min_gain_margin_upper, "g"))
     if req.min_delay_margin is not None:
         add("min_delay_margin", "delay margin", loop.delay_margin_s, req.min_delay_margin, "s", ">=",
-            f"delay margin {_eng(loop.delay_margin_s, 's')}", _eng(req.min_delay_margin, "s"))
+            f"delay margin {eng_text(loop.delay_margin_s, 's')}", eng_text(req.min_delay_margin, "s"))
     if req.max_peak_sensitivity is not None:
         add("max_peak_sensitivity", "peak sensitivity", loop.peak_sensitivity, req.max_peak_sensitivity, "",
             "<=", f"peak sensitivity Ms {loop.peak_sensitivity:.3g}", f"{req.max_peak_sensitivity:g}")
     zone = loop.iso14839_zone or "D"
     add("max_iso14839_zone", "ISO 14839-3 zone", zone, req.max_iso14839_zone, "", "<=",
         f"ISO 14839-3 zone {zone} (Ms {loop.peak_sensitivity:.3g})",
-        f"zone {req.max_iso14839_zone}{_zone_limit(req.max_iso14839_zone)}")
+        f"zone {req.max_iso14839_zone}{zone_limit(req.max_iso14839_zone)}")
     if req.min_damping is not None:
         dom = loop.dominant
         add("min_damping", "damping", dom.zeta, req.min_damping, "", ">=",
-            f"damping {dom.zeta:.3f} of the least-damped closed-loop pair ({_eng(dom.fn, 'Hz', 3)})",
+            f"damping {dom.zeta:.3f} of the least-damped closed-loop pair ({eng_text(dom.fn, 'Hz', 3)})",
             f"{req.min_damping:g}")
     if req.min_bandwidth_separation is not None and current is None:
         out.append(_not_applicable(where("min_bandwidth_separation"), file, "bandwidth separation",
@@ -247,8 +210,8 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
     elif req.min_bandwidth_separation is not None:
         ratio = d.current_loop_bandwidth / loop.crossover if loop.crossover > 0 else math.inf
         add("min_bandwidth_separation", "bandwidth separation", ratio, req.min_bandwidth_separation, "",
-            ">=", f"bandwidth separation {ratio:.3g} (current loop {_eng(d.current_loop_bandwidth / (2 * math.pi), 'Hz', 3)}"
-            f" / gap-loop crossover {_eng(loop.crossover / (2 * math.pi), 'Hz', 3)})",
+            ">=", f"bandwidth separation {ratio:.3g} (current loop {eng_text(d.current_loop_bandwidth / (2 * math.pi), 'Hz', 3)}"
+            f" / gap-loop crossover {eng_text(loop.crossover / (2 * math.pi), 'Hz', 3)})",
             f"{req.min_bandwidth_separation:g}")
     if req.step_gap is not None:
         place = where("max_step_current" if req.max_step_current is not None else "step_gap")
@@ -266,7 +229,7 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
             continue
         measured = getattr(std, label)
         add(name, f"{label} noise", measured, limit, unit, "<=",
-            f"{label} noise std {_eng(measured, unit)} as run", _eng(limit, unit))
+            f"{label} noise std {eng_text(measured, unit)} as run", eng_text(limit, unit))
     out.extend(simulation_results(d, req, where, add, file))
     if config.envelope is not None:  # every requirement at the envelope's worst point (issue 10)
         from levtune.commands.envelope import check_findings
@@ -335,10 +298,10 @@ def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Resu
     ok = low <= i_min and i_max <= high and not saturated
     peak = max(abs(i_min), abs(i_max))
     note = "; the current reference hit drive.current_limits (saturated)" if saturated else ""
-    step = (f"step of {_eng(req.step_gap, 'm')}" if has_gap_reference(d) else
-            f"release {_eng(req.step_gap, 'm')} from equilibrium (zero power: no gap set point)")
-    message = (f"{step}: current {_eng(i_min, 'A', 3)} to {_eng(i_max, 'A', 3)} "
-               f"(peak |i| {_eng(peak, 'A', 3)}){note}, required within [{_eng(low, 'A', 3)}, {_eng(high, 'A', 3)}]")
+    step = (f"step of {eng_text(req.step_gap, 'm')}" if has_gap_reference(d) else
+            f"release {eng_text(req.step_gap, 'm')} from equilibrium (zero power: no gap set point)")
+    message = (f"{step}: current {eng_text(i_min, 'A', 3)} to {eng_text(i_max, 'A', 3)} "
+               f"(peak |i| {eng_text(peak, 'A', 3)}){note}, required within [{eng_text(low, 'A', 3)}, {eng_text(high, 'A', 3)}]")
     if not command.size:
         message += (f"; the {d.kind} loop commands the coil voltage, so there is no current command "
                     "whose saturation could be checked")
@@ -380,63 +343,3 @@ def header_result(design, file: str, headers: Path) -> Result:
     return Result("header", "header", "fail", shown, name, "", "equal", False,
                   f"header {shown} differs from the one {file} generates; run levtune export-header "
                   f"{file} -o {shown}", shown, first + 1, diff)
-
-
-_RELATION_TEXT = {">=": "≥", "<=": "≤", "within": "within", "equal": "="}
-
-
-def _compare(measured, required, relation: str) -> bool:
-    if relation == "<=" and isinstance(measured, str):
-        return ZONES.index(measured) <= ZONES.index(required)
-    if measured is None or (isinstance(measured, float) and math.isnan(measured)):
-        return False
-    if relation == ">=":
-        return measured >= required
-    if relation == "<=":
-        return measured <= required
-    if relation == "equal":
-        return measured == required
-    raise ValueError(relation)
-
-
-def _spectral_radius(poles_z) -> float:
-    import numpy as np
-
-    return float(np.max(np.abs(poles_z))) if poles_z is not None and len(poles_z) else 0.0
-
-
-def _zone_limit(zone: str) -> str:
-    from levtune.loop.analysis import ISO_14839_ZONES
-
-    limits = dict(ISO_14839_ZONES)
-    return f" (Ms < {limits[zone]:g})" if zone in limits else ""
-
-
-def _eng(value, unit: str, digits: int = 4) -> str:
-    from levtune.report.format import eng
-
-    return eng(value, unit, digits)
-
-
-def _deg(value, fmt: str = ".1f") -> str:
-    return "∞" if math.isinf(value) else "n/a" if math.isnan(value) else f"{value:{fmt}}°"
-
-
-def _db(value, fmt: str = ".2f") -> str:
-    return "∞ dB" if math.isinf(value) else "n/a" if math.isnan(value) else f"{value:{fmt}} dB"
-
-
-def exit_code(reports) -> int:
-    """0 all pass, 1 a requirement or header failed, 2 a config is invalid (2 wins)."""
-    statuses = {r.status for r in reports}
-    return 2 if "error" in statuses or not reports else 1 if "fail" in statuses else 0
-
-
-# ---------------------------------------------------------------------------------------------
-# TOML key -> line (tomllib gives no positions)
-
-
-# ---------------------------------------------------------------------------------------------
-# Formats
-
-
