@@ -38,7 +38,8 @@ TEXT_DAMAGE = ["\ufeff", "[[", "= 1", "a = ", "[actuator]\n", "\x00", "x = 1\nx 
                "a = " + "[" * 2000 + "]" * 2000, "a = " + "9" * 5000]
 COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/design.toml"),
             ("export-header", "--output", "{out}/x.h"), ("export-header", "--target", "stm32", "--output", "-"),
-            ("check",), ("sweep-kc", "--points", "3")]
+            ("check",), ("sweep-kc", "--points", "3"), ("simulate", "--step", "0.05 mm", "--duration", "0.05", "--json"),
+            ("envelope", "--json")]
 
 
 @dataclass(frozen=True)
