@@ -6,8 +6,9 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
-from conftest import CONFIGS, run_cli
+from conftest import CONFIGS, config_variant_of, run_cli
 
 from levtune.config import load_config
 from levtune.loop.noise import noise_std
@@ -143,17 +144,33 @@ def test_a_delay_that_destabilises_is_refused_with_the_delay_named(tmp_path):
 
 
 def test_step_current_check_simulates_the_late_gap_measurement(tmp_path):
-    """check's step current runs the reference simulation with the gap measurement as late as
-    the as-run analysis has it (its linear model locates the peak: they must agree)."""
+    """check's step current runs the simulate engine with the gap measurement as late as the
+    as-run analysis has it: on check's 0.1 mm step the late loop swings more than the prompt one,
+    and on a small step (small signal) the engine's gap is the linear as-run model's, which has
+    the delay, to 1e-3 of the step (as tests/test_simulate_engine.py)."""
+    from levtune.config import Scenario
+    from levtune.simulation import engine, plant_table, scenarios
+    from levtune.simulation.linear import linear_gap_step
+
     def peak(gap, name):
+        # 3e5 counts/m: the 12-bit ADC spans 13.7 mm, the thesis actuator's 8 mm gap included
+        # (SENSORS' 1e6 counts/m spans 4.1 mm: the reading would stay clamped at full scale)
         path = _config(tmp_path, gap=gap, requirements=LENIENT + 'step_gap = "0.1 mm"\n', name=name)
+        path.write_text(path.read_text(encoding="utf-8").replace("counts_per_metre = 1e6", "counts_per_metre = 3e5"),
+                        encoding="utf-8")
         found = {r["key"]: r for r in json.loads(run_cli("check", path, "--format", "json").stdout)[0]["results"]}
         return found["requirements.step_gap"]["measured"]
 
     late, plain = peak("delay_samples = 1", "late.toml"), peak("", "plain.toml")
-    d = design(load_config(tmp_path / "late.toml"))
-    from levtune.simulation.linear import linear_gap_step
-
-    linear = linear_gap_step(d, 1e-4)
-    assert late == pytest.approx([linear.current.min(), linear.current.max()], rel=1e-4)
-    assert late[1] - late[0] > 1.01 * (plain[1] - plain[0])  # the late loop swings more
+    assert late[1] - late[0] > 1.1 * (plain[1] - plain[0])  # the late loop swings more
+    # small signal: the bias current from the force balance, ADCs finer than the float32 signals
+    d = design(config_variant_of(tmp_path / "late.toml", **{
+        "actuator.bias_current": None, "sensors.adc_bits": 32, "sensors.gap.counts_per_metre": 1e11,
+        "sensors.current.counts_per_ampere": 1e8}))
+    assert d.loop_parts.gap_delay == 1
+    step = 3e-6
+    table = plant_table.design_table(d)
+    inp = scenarios.inputs(d, table, Scenario(kind="step", step=step))
+    simulated = engine.simulate(d, table, inp, engine.Options(noise=False)).gap[0]
+    linear = linear_gap_step(d, step, duration=inp.duration).gap
+    assert np.max(np.abs(simulated - linear)) <= 1e-3 * step

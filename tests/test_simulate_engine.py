@@ -15,7 +15,7 @@ from conftest import CONFIGS, config_variant_of
 from levtune.config import Scenario, load_config
 from levtune.firmware import controllers, reference
 from levtune.pipeline.run import design
-from levtune.simulation import engine, kernel, linear, plant_table, scenarios
+from levtune.simulation import engine, kernel, linear, plant_table, scenarios, traces
 
 # Configs whose operating point is an exact force balance, so that a small step is small signal:
 # the paper's actuator at its holding current without the zero-current loop (which would move it
@@ -54,6 +54,78 @@ def test_small_step_on_the_nonlinear_plant_is_the_linear_as_run_step(name):
     closed_form = linear.linear_gap_step(d, step, duration=inp.duration).gap - op.gap
     assert inp.samples > 100
     assert np.max(np.abs(simulated - closed_form)) <= 1e-3 * step
+
+
+# The gap measurement late by gap-loop samples (LoopParts.gap_delay: [sensors.gap] delay_samples,
+# or one PWM period for the sensorless estimate) on the small-signal configs above; the sensor a
+# 32-bit ADC of 10 pm counts, finer than the float32 of the gap (0.93 nm at 8 mm). name: (base
+# of EQUILIBRIUM, delay [gap samples], small step [m]). 3 um on the thesis cascade as above.
+LATE_GAP = {"paper-pid-late-1": ("paper-pid", 1, 1e-6), "thesis-observer-dob-late-1": ("thesis-observer-dob", 1, 3e-6),
+            "thesis-state-feedback-late-1": ("thesis-state-feedback", 1, 1e-6)}
+# the zero-power step starts at rest at x0 - step, where the engine's sensor has read x0 - step
+# before t = 0, while the linear model's delayed measurement starts at x0: bit-for-bit test only
+LATE_PATHS = {**LATE_GAP, "zero-power-late-1": ("zero-power", 1, 0.0), "thesis-pd-late-1": ("thesis-pd", 1, 0.0),
+              "thesis-state-feedback-late-2": ("thesis-state-feedback", 2, 0.0)}
+
+
+def late_gap_design(name):
+    base, delay, _ = LATE_PATHS[name]
+    file, changes = EQUILIBRIUM[base]
+    if base == "paper-pid":
+        changes = {**changes, "actuator.bias_current": equilibrium_design(base).config.actuator.bias_current}
+    return design(config_variant_of(CONFIGS / file, **changes, **{"sensors.adc_bits": 32,
+                                                                "sensors.gap.counts_per_metre": 1e11,
+                                                                "sensors.gap.delay_samples": delay}))
+
+
+@pytest.mark.parametrize("name", sorted(LATE_GAP))
+def test_small_step_with_the_gap_measurement_late_is_the_linear_as_run_step(name):
+    """The engine delays the gap measurement as the as-run analysis does: a small step equals the
+    closed form of the as-run model, which has the delay, to 1e-3 of the step (and differs from
+    the step of the loop without the delay by far more)."""
+    base, delay, step = LATE_GAP[name]
+    d = late_gap_design(name)
+    assert d.loop_parts.gap_delay == delay
+    op = d.operating_point
+    assert abs(op.force - op.weight) <= 1e-9 * op.weight
+    table = plant_table.design_table(d)
+    inp = scenarios.inputs(d, table, Scenario(kind="step", step=step))
+    simulated = engine.simulate(d, table, inp).gap[0] - op.gap
+    closed_form = linear.linear_gap_step(d, step, duration=inp.duration).gap - op.gap
+    assert inp.samples > 100
+    assert np.max(np.abs(simulated - closed_form)) <= 1e-3 * step
+    prompt = linear.linear_gap_step(equilibrium_design(base), step, duration=inp.duration).gap - op.gap
+    assert np.max(np.abs(prompt - closed_form)) > 0.02 * step
+
+
+@pytest.mark.parametrize("name", sorted(LATE_PATHS))
+def test_the_three_paths_delay_the_gap_bit_for_bit(name):
+    """numpy, plain-Python and compiled (one run, vector lanes) paths with the late gap, noise and
+    the switched bridge: the same numbers bit for bit."""
+    from levtune.simulation import scalar
+
+    d = late_gap_design(name)
+    table = plant_table.design_table(d, shape=33)
+    inp = scenarios.inputs(d, table, Scenario(kind="payload", mass=0.2, at=0.01, duration=0.06))
+    for pwm in ("averaged", "switched"):
+        options = engine.Options(pwm=pwm, seed=3)
+        a = engine.simulate_numpy(d, table, inp, options)
+        paths = {"scalar": scalar.simulate(d, table, inp, options)}
+        if kernel.available():
+            paths["kernel"] = kernel.simulate(d, table, inp, options, lanes=False)
+            paths["lanes"] = kernel.simulate(d, table, inp, options, lanes=True)
+        for path, b in paths.items():
+            for field in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy",
+                          "saturated", "contact"):
+                assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), (pwm, path, field)
+    m = linear.oversampling(d)
+    delay = LATE_PATHS[name][1]
+    on_time = engine.simulate_numpy(d, table, inp, engine.Options(noise=False))
+    # what the gap controllers read at gap sample k is the gap measured at k - delay
+    read = on_time.gap_meas[0, ::m]
+    gap_sensor = traces.sensors(d.config, noise=False)[0]
+    assert np.array_equal(read[delay:], gap_sensor.read(on_time.gap[0, ::m][:-delay]).astype(float))
+    assert np.all(read[:delay] == read[delay])  # at rest before t = 0
 
 
 def test_the_table_is_the_nonlinear_plant_and_its_tangent_the_analysed_plant():

@@ -67,6 +67,8 @@ def simulate_numpy(design, table, inp, options: Options = Options(), *, first_ru
     ctrl = {name: BatchController(b, runs) for name, b in blocks.items()}
     m = linear.oversampling(design)
     cascade = "current" in ctrl
+    delay = linear.gap_delay(design)
+    gap_line: list[np.ndarray] = []
     gap_sensor, current_sensor = sensors(cfg, options.noise)
     noise_g, noise_i = noise_arrays(runs, n_samples, (gap_sensor.sigma, current_sensor.sigma), options.seed,
                                     first_run)
@@ -98,6 +100,10 @@ def simulate_numpy(design, table, inp, options: Options = Options(), *, first_ru
                "i_meas": current_sensor.read(im if noise_i is None else im + noise_i[:, n])}
         sat = np.zeros(runs, dtype=bool)
         if n % m == 0:
+            if delay:  # the gap-rate controllers read the gap measured `delay` gap samples ago
+                gap_line = gap_line or [sig["gap_meas"]] * delay  # at rest before t = 0
+                gap_line.append(sig["gap_meas"])
+                sig["gap_meas"] = gap_line.pop(0)
             ref = np.full(runs, f32(inp.gap_ref[n]), dtype=np.float32)
             if "observer" in ctrl:
                 (sig["gap_est"], sig["vel_est"]), _ = _call(ctrl["observer"], sig)

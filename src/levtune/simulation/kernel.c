@@ -11,6 +11,7 @@
 #define MAX_N 16
 #define MAX_TERMS 64
 #define SLOTS 10
+#define MAX_DELAY 100 /* config.firmware.MAX_DELAY_SAMPLES */
 
 enum { S_GAP_MEAS, S_I_MEAS, S_GAP_REF, S_GAP_EST, S_VEL_EST, S_I_REF, S_I_APPLIED, S_CORR, S_COMMAND, S_V };
 enum { R_OBSERVER, R_ZERO_CURRENT, R_GAP, R_DOB, R_CURRENT, R_STATE_FEEDBACK };
@@ -36,6 +37,7 @@ typedef struct {
     int gap_adc, cur_adc;
     double gap_adc_p[3], cur_adc_p[3]; /* per_unit, offset_counts, max_count */
     float gap_adc_f[2], cur_adc_f[2];  /* scale, offset */
+    int gap_delay; /* gap-loop samples the gap controllers read the gap late (LoopParts.gap_delay) */
 } Params;
 
 static int parse(const int *pi, const float *pf, Block *blocks, int n_blocks)
@@ -178,7 +180,7 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
                      double *o_command, double *o_voltage, double *o_energy, uint8_t *o_sat, uint8_t *o_contact)
 {
     Block blocks[MAX_BLOCKS];
-    if (P->n_blocks > MAX_BLOCKS) return -1;
+    if (P->n_blocks > MAX_BLOCKS || P->gap_delay < 0 || P->gap_delay > MAX_DELAY) return -1;
     int n_states = parse(prog_i, prog_f, blocks, P->n_blocks);
     if (n_states < 0 || n_states > 64) return -1;
     const Block *role[6];
@@ -197,7 +199,8 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
         memset(slots, 0, sizeof slots);
         double gap = P->start_gap, vel = 0.0, cur = P->start_current, energy = 0.0;
         float command = (float)P->i0, i_cmd = command, v_prev = (float)P->v0, corr = 0.0f, v = 0.0f;
-        int cmd_sat = 0;
+        int cmd_sat = 0, line_pos = 0;
+        float gap_line[MAX_DELAY];
         size_t row = (size_t)r * samples;
         for (int n = 0; n < samples; n++) {
             size_t o = row + n;
@@ -211,6 +214,13 @@ int levtune_simulate(const Params *P, const int *prog_i, const float *prog_f, in
             slots[S_I_MEAS] = (float)sense(im, P->cur_adc, P->cur_adc_p, P->cur_adc_f);
             int sat = 0;
             if (n % P->oversampling == 0) {
+                if (P->gap_delay) { /* the gap measured gap_delay gap samples ago; at rest before t = 0 */
+                    if (n == 0) for (int j = 0; j < P->gap_delay; j++) gap_line[j] = slots[S_GAP_MEAS];
+                    float late = gap_line[line_pos];
+                    gap_line[line_pos] = slots[S_GAP_MEAS];
+                    line_pos = (line_pos + 1) % P->gap_delay;
+                    slots[S_GAP_MEAS] = late;
+                }
                 float ref = (float)gap_ref[n];
                 if (role[R_OBSERVER]) update(role[R_OBSERVER], xs, slots);
                 if (P->cascade) {

@@ -117,7 +117,7 @@ int levtune_simulate_lanes(const Params *P, const int *prog_i, const float *prog
                            double *o_command, double *o_voltage, double *o_energy, uint8_t *o_sat, uint8_t *o_contact)
 {
     Block blocks[MAX_BLOCKS];
-    if (P->n_blocks > MAX_BLOCKS) return -1;
+    if (P->n_blocks > MAX_BLOCKS || P->gap_delay < 0 || P->gap_delay > MAX_DELAY) return -1;
     int n_states = parse(prog_i, prog_f, blocks, P->n_blocks);
     if (n_states < 0 || n_states > 64) return -1;
     const Block *role[6];
@@ -145,7 +145,8 @@ int levtune_simulate_lanes(const Params *P, const int *prog_i, const float *prog
         memset(slots, 0, sizeof slots);
         double gap[LANES], vel[LANES], cur[LANES], energy[LANES];
         float command[LANES], i_cmd[LANES], v_prev[LANES], corr[LANES], v[LANES];
-        int cmd_sat[LANES], sat[LANES], any[LANES];
+        int cmd_sat[LANES], sat[LANES], any[LANES], line_pos = 0;
+        float gap_line[MAX_DELAY][LANES];
         FOR_LANES {
             gap[k] = P->start_gap; vel[k] = 0.0; cur[k] = P->start_current; energy[k] = 0.0;
             command[k] = (float)P->i0; i_cmd[k] = command[k]; v_prev[k] = (float)P->v0; corr[k] = 0.0f;
@@ -169,6 +170,15 @@ int levtune_simulate_lanes(const Params *P, const int *prog_i, const float *prog
                 sat[k] = 0;
             }
             if (n % P->oversampling == 0) {
+                if (P->gap_delay) { /* as kernel.c: the gap measured gap_delay gap samples ago */
+                    if (n == 0) for (int j = 0; j < P->gap_delay; j++) FOR_LANES gap_line[j][k] = slots[S_GAP_MEAS][k];
+                    FOR_LANES {
+                        float late = gap_line[line_pos][k];
+                        gap_line[line_pos][k] = slots[S_GAP_MEAS][k];
+                        slots[S_GAP_MEAS][k] = late;
+                    }
+                    line_pos = (line_pos + 1) % P->gap_delay;
+                }
                 float ref = (float)gap_ref[n];
                 if (role[R_OBSERVER]) update_lanes(role[R_OBSERVER], xs, slots, any);
                 if (P->cascade) {

@@ -186,7 +186,7 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0,
     v_prev = f32(p.v0)
     corr = f32(0.0)
     cascade_loop = "current" in ctrl
-    delay = design.loop_parts.gap_delay if design.loop_parts is not None else 0
+    delay = gap_delay(design)
     gap_line = [f32(p.x0)] * delay  # a late gap measurement (assembly.with_gap_sensor), at rest
     for n in range(n_samples):
         gap_abs = p.x0 + x[0]
@@ -230,6 +230,12 @@ def run(design, gap_ref, *, step_gap: float = 0.0, initial_offset: float = 0.0,
 
 def _call(controller, signals):
     return controller.update(*[signals[a] for a in controller.arg_names])
+
+
+def gap_delay(design) -> int:
+    """The gap measurement's extra delay in gap-loop samples (``LoopParts.gap_delay``: [sensors.gap]
+    delay, or one PWM period for the sensorless estimate; 0 without loop parts)."""
+    return design.loop_parts.gap_delay if design.loop_parts is not None else 0
 
 
 # ---------------------------------------------------------------------------------------------

@@ -28,6 +28,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
     ctrl = {name: _Controller(b) for name, b in controllers.blocks(design).items()}
     m = linear.oversampling(design)
     cascade = "current" in ctrl
+    delay = linear.gap_delay(design)
+    gap_line: list = []
     gap_sensor, current_sensor = sensors(cfg, options.noise)
     noise_g, noise_i = noise_arrays(1, n_samples, (gap_sensor.sigma, current_sensor.sigma), options.seed, first_run)
     n_sub = substeps(design, table, options)
@@ -63,6 +65,10 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
         sig = {"gap_meas": read_gap(gm), "i_meas": read_cur(im)}
         sat = False
         if n % m == 0:
+            if delay:  # the gap-rate controllers read the gap measured `delay` gap samples ago
+                gap_line = gap_line or [sig["gap_meas"]] * delay  # at rest before t = 0
+                gap_line.append(sig["gap_meas"])
+                sig["gap_meas"] = gap_line.pop(0)
             ref = f32(gap_ref[n])
             if "observer" in ctrl:
                 sig["gap_est"], sig["vel_est"] = _call(ctrl["observer"], sig)[0]
