@@ -304,6 +304,9 @@ def simulate(
                                   "to the operating gap"),
     duration: Optional[str] = typer.Option(None, "--duration", metavar="T", help="simulated time of the scenarios "
                                            "given as options (default: the design's settling time after the event)"),
+    resistance_step: Optional[tuple[str, str]] = typer.Option(
+        None, "--resistance-step", metavar="DR AT", help="the coil resistance changes by DR at time AT in every "
+        "scenario, e.g. '0.3 ohm' '1 s' (thesis Fig. 4.10; with \\[sensorless] needs --pwm switched)"),
     pwm: PwmMode = typer.Option(PwmMode.averaged, "--pwm", help="H-bridge: averaged over the PWM period, or switched "
                                 "centre-aligned PWM (shows the current ripple)"),
     no_noise: bool = typer.Option(False, "--no-noise", help="leave out the \\[sensors.*] noise"),
@@ -323,7 +326,7 @@ def simulate(
     from levtune.commands import simulate as command
 
     command.run(config, step=step, ramp=ramp, payload=payload, force=force, lift_off=lift_off, duration=duration,
-                pwm=pwm.value, noise=not no_noise, seed=seed, monte_carlo=monte_carlo, json=json, csv=csv,
+                resistance_step=resistance_step, pwm=pwm.value, noise=not no_noise, seed=seed, monte_carlo=monte_carlo, json=json, csv=csv,
                 plot=plot, engine=engine.value)
 
 

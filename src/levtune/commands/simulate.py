@@ -81,9 +81,10 @@ def _number(value):
     return value if number is None else number
 
 
-def scenarios_of(config, given) -> list:
+def scenarios_of(config, given, resistance_step=None) -> list:
     """(key, Scenario) pairs to run: those given on the command line, else [[simulate.scenario]],
-    else a 0.1 mm step (a release from equilibrium for the zero-power loop)."""
+    else a 0.1 mm step (a release from equilibrium for the zero-power loop); each with the
+    command line's --resistance-step (dR, at) where given."""
     from levtune.config import Scenario
     from levtune.config.simulate import scenario_problems
 
@@ -91,13 +92,31 @@ def scenarios_of(config, given) -> list:
         for option, s in given:
             for _, message in scenario_problems([s], config.actuator):
                 raise ConfigError(message, key=option)
-        return given
-    if config.simulate is not None and config.simulate.scenario:
-        return [(f"simulate.scenario.{n}", s) for n, s in enumerate(config.simulate.scenario)]
-    return [("--step", Scenario(kind="step", step=1e-4))]
+        out = list(given)
+    elif config.simulate is not None and config.simulate.scenario:
+        out = [(f"simulate.scenario.{n}", s) for n, s in enumerate(config.simulate.scenario)]
+    else:
+        out = [("--step", Scenario(kind="step", step=1e-4))]
+    if resistance_step is None:
+        return out
+    return [("--resistance-step", _with_drift(s, resistance_step)) for _, s in out]
 
 
-def simulate(config, given=(), options=None, design=None) -> Result:
+def _with_drift(scenario, resistance_step):
+    """``scenario`` with resistance_step = (dR, at) from the command line (ConfigError naming it)."""
+    from pydantic import ValidationError
+
+    from levtune.config import Scenario
+
+    data = {**scenario.model_dump(exclude_none=True), "resistance_step": [_number(v) for v in resistance_step]}
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        raise ConfigError(first["msg"].removeprefix("Value error, "), key="--resistance-step") from None
+
+
+def simulate(config, given=(), options=None, design=None, resistance_step=None) -> Result:
     """Design ``config`` and run each scenario (see scenarios_of) on its nonlinear plant."""
     from levtune.pipeline.run import design as run_design
     from levtune.simulation import engine, metrics, plant_table, scenarios
@@ -106,7 +125,7 @@ def simulate(config, given=(), options=None, design=None) -> Result:
     d = design if design is not None else run_design(config, reference_models=False)
     table = plant_table.design_table(d)
     runs = []
-    for key, scenario in scenarios_of(config, list(given)):
+    for key, scenario in scenarios_of(config, list(given), resistance_step):
         inp = scenarios.inputs(d, table, scenario, key)
         traces = engine.simulate(d, table, inp, options)
         runs.append(Run(inp, traces, metrics.measure(traces, inp), scenario))
@@ -116,7 +135,26 @@ def simulate(config, given=(), options=None, design=None) -> Result:
         notes += (f"the operating point is not an exact force balance (F - m g = {op.force - op.weight:.3g} N at "
                   f"x0 = {op.gap * 1e3:.4g} mm, I_0 = {op.bias_current:.4g} A): the runs start there with the "
                   "controllers at rest, and the integrators take the difference up",)
-    return Result(d, table, tuple(runs), options, notes)
+    return Result(d, table, tuple(runs), options, notes + sensorless_notes(d, options))
+
+
+def sensorless_notes(design, options) -> tuple[str, ...]:
+    """What the controllers read as the gap with [sensorless]: the firmware estimator on the
+    simulated ripple (--pwm switched), or the analysed model of the estimate (averaged)."""
+    cfg = design.config
+    if cfg.sensorless is None:
+        return ()
+    if options.pwm == "switched":
+        return (f"the gap the controllers read is the firmware estimator's (levtune.firmware.sensorless, the "
+                f"exported header's float32 plan) on the simulated current ripple sampled every "
+                f"{cfg.sensorless.adc_sample_time:g} s, one PWM period late; it runs in Python floats, not in the "
+                "compiled kernel",)
+    from levtune.simulation.traces import sensors
+
+    sigma = sensors(cfg, True, design.operating_point)[0].sigma
+    return (f"averaged PWM has no ripple for the estimator to read: the gap the controllers read is the analysed "
+            f"model of the estimate, the gap plus white noise sigma_x = {sigma * 1e6:.3g} um (the sensorless "
+            "budget), one PWM period late; --pwm switched runs the estimator itself",)
 
 
 def with_monte_carlo(result: Result, n: int, seed: int, progress: bool = False) -> Result:
@@ -245,7 +283,7 @@ def _percent(value) -> str:
 
 
 def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off=False, duration=None,
-        pwm: str = "averaged", noise: bool = True, seed: int = 0, monte_carlo: int | None = None,
+        resistance_step=None, pwm: str = "averaged", noise: bool = True, seed: int = 0, monte_carlo: int | None = None,
         json: bool = False, csv: str | None = None, plot: str | None = None, engine: str = "auto") -> None:
     """``levtune simulate CONFIG``: run the scenarios (and a Monte Carlo batch), print the metrics,
     write the traces and the plot."""
@@ -268,7 +306,7 @@ def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off
     cfg = load_config(config_path)
     options = Options(pwm=pwm, noise=noise, seed=seed, engine=engine)
     with in_file(config_path):
-        result = simulate(cfg, given, options)
+        result = simulate(cfg, given, options, resistance_step=resistance_step)
         if monte_carlo is not None:
             result = with_monte_carlo(result, monte_carlo, seed, progress=not json)
     with all_or_none():

@@ -55,6 +55,10 @@ class Scenario(Section):
         None, description="force: external force [N], + pushes the carrier away from the stator")
     at: Annotated[float, SI("s", ge=0)] | None = Field(
         None, description="time of the event [s] (payload, force; step and ramp default 0)")
+    resistance_step: tuple[Annotated[float, SI("ohm")], Annotated[float, SI("s", ge=0)]] | None = Field(
+        None, description='any kind: the coil resistance changes by dR [Ohm] at at [s], [dR, at], e.g. '
+        '["0.3 ohm", "1 s"] (a drift, thesis 001 Fig. 4.10); with [sensorless] it needs --pwm switched '
+        "(the estimator in the loop)")
 
     @model_validator(mode="after")
     def _keys_of_kind(self) -> "Scenario":
@@ -72,6 +76,9 @@ class Scenario(Section):
             raise KeyedValueError("step", 'must not be 0: give the set-point change, e.g. "0.1 mm"')
         if self.kind == "ramp" and self.start == self.end:
             raise KeyedValueError("end", "a ramp needs end != start")
+        if self.duration is not None and self.resistance_step is not None and self.resistance_step[1] >= self.duration:
+            raise KeyedValueError("resistance_step", f"the resistance step at {self.resistance_step[1]:g} s comes "
+                                  f"after the end of the run (duration {self.duration:g} s)")
         if self.duration is not None and self.at is not None and self.at >= self.duration:
             raise KeyedValueError("at", f"the event at {self.at:g} s comes after the end of the run "
                                   f"(duration {self.duration:g} s)")

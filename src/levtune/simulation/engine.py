@@ -46,7 +46,11 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
              buffers=None) -> Traces:
     """Run the scenario ``inp`` (scenarios.Inputs) on every plant of ``table`` (plant_table.
     PlantTable; its runs along the batch axis, or one plant) with ``design``'s controllers.
-    light, buffers: see kernel.simulate (the numpy path records everything)."""
+    light, buffers: see kernel.simulate (the numpy path records everything).
+    With [sensorless] and the switched bridge (the firmware estimator in the loop,
+    simulation.sensorless) or a resistance drift, every run goes in Python floats (scalar)."""
+    if runs_in_python(design, inp, options):
+        return simulate_python(design, table, inp, options, first_run=first_run)
     if options.engine in ("auto", "kernel"):
         from levtune.simulation import kernel
 
@@ -59,6 +63,47 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
     return simulate_numpy(design, table, inp, options, first_run=first_run)
 
 
+def runs_in_python(design, inp, options: Options) -> bool:
+    """Whether the run needs the Python-float path: the estimator in the loop (with [sensorless]
+    and --pwm switched) or a resistance drift, which neither numpy nor the kernel carries.
+    ConfigError for a drift on the analysed model of the estimate (it cannot show it) and for
+    --engine kernel."""
+    from levtune.errors import ConfigError
+
+    estimator = design.config.sensorless is not None and options.pwm == "switched"
+    if inp.resistance is not None and design.config.sensorless is not None and not estimator:
+        raise ConfigError("with [sensorless] a resistance drift moves the gap through the estimate, which the "
+                          "averaged bridge models as the gap plus noise only: simulate it with --pwm switched "
+                          "(the estimator in the loop)",
+                          key=f"{inp.key}.resistance_step" if inp.key and not inp.key.startswith("--") else
+                          "--resistance-step")
+    python = estimator or inp.resistance is not None
+    if python and options.engine == "kernel":
+        raise ConfigError("the estimator in the loop and the resistance drift run in Python floats, not in the "
+                          "compiled kernel: use --engine auto", key="--engine")
+    return python
+
+
+def simulate_python(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
+    """Every run of ``table`` in Python floats (scalar.simulate), with the firmware estimator in the
+    loop where [sensorless] and the switched bridge ask for it."""
+    from levtune.simulation import scalar, sensorless
+
+    estimator = design.config.sensorless is not None and options.pwm == "switched"
+    if estimator:
+        sensorless.check_timing(design)
+    current_sensor = sensors(design.config, options.noise, design.operating_point)[1]
+    runs = []
+    for r in range(table.runs):
+        loop = (sensorless.EstimatorLoop(design, current_sensor, current_sensor.sigma, options.seed, first_run + r)
+                if estimator else None)
+        runs.append(scalar.simulate(design, table.run(r), inp, options, first_run=first_run + r, estimator=loop))
+    stacked = {name: np.concatenate([getattr(t, name) for t in runs]) for name in (
+        "gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy", "saturated", "contact")}
+    return Traces(dt=inp.dt, **stacked, gap_ref=inp.gap_ref, payload=inp.payload, force=inp.force,
+                  engine="python-estimator" if estimator else "python")
+
+
 def simulate_numpy(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
     """:func:`simulate` in numpy along the batch axis (the fallback without a C compiler)."""
     runs, n_samples, dt = table.runs, inp.samples, inp.dt
@@ -69,7 +114,7 @@ def simulate_numpy(design, table, inp, options: Options = Options(), *, first_ru
     cascade = "current" in ctrl
     delay = linear.gap_delay(design)
     gap_line: list[np.ndarray] = []
-    gap_sensor, current_sensor = sensors(cfg, options.noise)
+    gap_sensor, current_sensor = sensors(cfg, options.noise, design.operating_point)
     noise_g, noise_i = noise_arrays(runs, n_samples, (gap_sensor.sigma, current_sensor.sigma), options.seed,
                                     first_run)
     n_sub = substeps(design, table, options)

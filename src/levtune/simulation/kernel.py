@@ -198,7 +198,7 @@ def simulate(design, table, inp, options, *, first_run: int = 0, light: bool = F
     cfg, op = design.config, design.operating_point
     runs, samples = table.runs, inp.samples
     ints, floats, roles = program(design)
-    gap_sensor, current_sensor = engine.sensors(cfg, options.noise)
+    gap_sensor, current_sensor = engine.sensors(cfg, options.noise, op)
     noise_g, noise_i = engine.noise_arrays(runs, samples, (gap_sensor.sigma, current_sensor.sigma), options.seed,
                                            first_run)
     p = _Params()

@@ -20,17 +20,19 @@ from levtune.simulation.traces import Options, Traces, high_time, noise_arrays, 
 f32 = np.float32
 
 
-def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0) -> Traces:
-    """engine.simulate for a table of one run."""
+def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0, estimator=None) -> Traces:
+    """engine.simulate for a table of one run. estimator: a simulation.sensorless.EstimatorLoop
+    (the gap the controllers read is its estimate, the bridge its periods) or None. The plant's
+    resistance steps by inp.resistance where given (a drift)."""
     assert table.runs == 1
     n_samples, dt = inp.samples, inp.dt
     cfg = design.config
     ctrl = {name: _Controller(b) for name, b in controllers.blocks(design).items()}
     m = linear.oversampling(design)
     cascade = "current" in ctrl
-    delay = linear.gap_delay(design)
+    delay = 0 if estimator is not None else linear.gap_delay(design)  # the estimate is a period late itself
     gap_line: list = []
-    gap_sensor, current_sensor = sensors(cfg, options.noise)
+    gap_sensor, current_sensor = sensors(cfg, options.noise, design.operating_point)
     noise_g, noise_i = noise_arrays(1, n_samples, (gap_sensor.sigma, current_sensor.sigma), options.seed, first_run)
     n_sub = substeps(design, table, options)
     h = dt / n_sub
@@ -39,6 +41,7 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
     op = design.operating_point
     rows = table.coefficients[0].tolist()
     plant = (table.gap0, table.dgap, len(rows), rows, float(table.resistance[0]), table.gravity, low, high)
+    drift = inp.resistance.tolist() if inp.resistance is not None else None
     gain_gap, gain_cur = (float(g) for g in table.gains[0])
     read_gap, read_cur = _reader(gap_sensor), _reader(current_sensor)
     out = {k: np.empty(n_samples) for k in ("gap", "velocity", "current", "gap_meas", "i_meas", "command",
@@ -62,7 +65,17 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
             gm = gm + float(noise_g[0, n])
         if noise_i is not None:
             im = im + float(noise_i[0, n])
-        sig = {"gap_meas": read_gap(gm), "i_meas": read_cur(im)}
+        mass = base_mass + payload[n]
+        force = force_in[n]
+        if drift is not None:
+            plant = (*plant[:4], float(table.resistance[0]) + drift[n], *plant[5:])
+        if estimator is None:
+            sig = {"gap_meas": read_gap(gm), "i_meas": read_cur(im)}
+        else:  # period n integrated first: the current loop reads its sample mid-pulse (sensorless.py)
+            estimate = estimator.gap()
+            after, i_mid = estimator.period_run(plant, (gap, vel, cur, energy),
+                                                reference.duty_from_voltage(v_prev, vdc), mass, force, gain_cur)
+            sig = {"gap_meas": estimate, "i_meas": i_mid}
         sat = False
         if n % m == 0:
             if delay:  # the gap-rate controllers read the gap measured `delay` gap samples ago
@@ -96,8 +109,10 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
             out["command"][n] = math.nan
         out["voltage"][n], out["gap_meas"][n], out["i_meas"][n] = v, sig["gap_meas"], sig["i_meas"]
         saturated[n] = sat
-        mass = base_mass + payload[n]
-        force = force_in[n]
+        if estimator is not None:
+            gap, vel, cur, energy = after
+            v_prev = v
+            continue
         duty = float(reference.duty_from_voltage(v_prev, vdc)) if options.pwm == "switched" else 0.0
         applied = float(v_prev)
         for k in range(n_sub):
@@ -106,17 +121,22 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
                 on = float(high_time(a + h, duty, period)) - float(high_time(a, duty, period))
                 applied = vdc * (2.0 * on / h - 1.0)
             gap, vel, cur, energy = _rk4(plant, gap, vel, cur, energy, applied, mass, force, h)
-            if gap <= low and vel < 0.0:
-                vel = 0.0
-            elif gap >= high and vel > 0.0:
-                vel = 0.0
-            gap = low if gap < low else (high if gap > high else gap)
+            gap, vel = end_stops(gap, vel, low, high)
         v_prev = v
     return Traces(dt=dt, gap=out["gap"][None], velocity=out["velocity"][None], current=out["current"][None],
                   gap_meas=out["gap_meas"][None], i_meas=out["i_meas"][None], command=out["command"][None],
                   voltage=out["voltage"][None], energy=out["energy"][None], saturated=saturated[None],
                   contact=contact[None], gap_ref=inp.gap_ref, payload=inp.payload, force=inp.force,
-                  engine="numpy")
+                  engine="numpy" if estimator is None and drift is None else "python")
+
+
+def end_stops(gap: float, vel: float, low: float, high: float) -> tuple[float, float]:
+    """engine.end_stops of one run in floats: the gap clamped to [low, high], a velocity into the stop 0."""
+    if gap <= low and vel < 0.0:
+        vel = 0.0
+    elif gap >= high and vel > 0.0:
+        vel = 0.0
+    return (low if gap < low else (high if gap > high else gap)), vel
 
 
 def _reader(sensor):

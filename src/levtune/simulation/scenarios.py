@@ -48,6 +48,8 @@ class Inputs:
     target: float
     travel: float
     key: str = ""
+    resistance: np.ndarray | None = None
+    """the coil resistance's change from the plant's [Ohm] per sample (a drift), None: none"""
 
     @property
     def samples(self) -> int:
@@ -134,7 +136,24 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
             target = balance
     return Inputs(name=scenario.label, kind=kind, dt=dt, gap_ref=gap_ref, payload=payload_mass * on,
                   force=force * on, start_gap=start_gap, start_current=start_current, event=event,
-                  settle_from=settle_from, target=target, travel=travel, key=key)
+                  settle_from=settle_from, target=target, travel=travel, key=key,
+                  resistance=resistance_drift(design, scenario, t, key))
+
+
+def resistance_drift(design, scenario, t, key: str) -> np.ndarray | None:
+    """The scenario's resistance_step = [dR, at] as dR from ``at`` on (None without one);
+    ConfigError naming the key where R + dR is not positive or ``at`` is past the run."""
+    if scenario.resistance_step is None:
+        return None
+    delta, at = scenario.resistance_step
+    r = design.operating_point.resistance
+    if r + delta <= 0:
+        raise ConfigError(f"a resistance change of {delta:g} Ohm leaves the coil {r + delta:g} Ohm; give more "
+                          f"than {-r:g} Ohm", key=_key(key, "resistance_step"))
+    if at >= t[-1] + (t[1] - t[0] if t.size > 1 else 0.0):
+        raise ConfigError(f"the resistance step at {at:g} s comes after the end of the run "
+                          f"({t.size * (t[1] - t[0] if t.size > 1 else 0.0):g} s)", key=_key(key, "resistance_step"))
+    return delta * (t >= at)
 
 
 def _force_at(table, gap, current):

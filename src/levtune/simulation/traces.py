@@ -80,23 +80,39 @@ class Sensor:
         return counts.astype(np.float32) * scale + offset
 
 
-def sensors(config, noise: bool) -> tuple[Sensor, Sensor]:
-    """(gap sensor, current sensor) from [sensors] (see module docstring)."""
+def sensors(config, noise: bool, op=None) -> tuple[Sensor, Sensor]:
+    """(gap sensor, current sensor) from [sensors] (see module docstring). With [sensorless] the
+    gap "sensor" is the analysed model of the estimate: the gap plus white noise sigma_x of the
+    estimator's budget at the operating point ``op`` (synthesis.sensorless_budget.gap_noise, via
+    pipeline.noise.noise_sigmas), no ADC, read one PWM period late (LoopParts.gap_delay); the
+    current carries sigma_i (sensorless.current_noise unless [sensors.current] gives it)."""
     from levtune.firmware.targets import sensor_scales
 
     s = config.sensors
+    if config.sensorless is not None:
+        from levtune.pipeline.noise import noise_sigmas
+
+        sigma_x, sigma_i = noise_sigmas(config, op)
+        gap_sensor = Sensor(float(sigma_x or 0.0) if noise else 0.0)
+        current = _adc_sensor(s, "current", sigma_i, noise, sensor_scales) if s is not None else None
+        return gap_sensor, current or Sensor(float(sigma_i or 0.0) if noise else 0.0)
     if s is None:
         return Sensor(0.0), Sensor(0.0)
-    scales = sensor_scales(s)
     out: list[Sensor] = []
     for name, section in (("gap", s.gap), ("current", s.current)):
-        if section is None:
-            out.append(Sensor(0.0))
-            continue
-        sigma = float(section.noise or 0.0) if noise else 0.0
-        scale, offset, _ = scales[name]
-        out.append(Sensor(sigma, (1.0 / scale, -offset / scale, float(2 ** s.adc_bits - 1), f32(scale), f32(offset))))
+        sensor = _adc_sensor(s, name, None if section is None else section.noise, noise, sensor_scales)
+        out.append(sensor or Sensor(0.0))
     return out[0], out[1]
+
+
+def _adc_sensor(s, name: str, sigma, noise: bool, sensor_scales) -> Sensor | None:
+    """The sensor ``name`` of [sensors] ``s`` read through its ADC with noise ``sigma``; None where
+    [sensors] does not give it."""
+    if getattr(s, name) is None:
+        return None
+    scale, offset, _ = sensor_scales(s)[name]
+    sigma = float(sigma or 0.0) if noise else 0.0
+    return Sensor(sigma, (1.0 / scale, -offset / scale, float(2 ** s.adc_bits - 1), f32(scale), f32(offset)))
 
 
 def substeps(design, table, options: Options) -> int:
