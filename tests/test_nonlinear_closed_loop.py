@@ -106,8 +106,7 @@ def _call(controller, signals):
 def engine_run(design, inp_scenario):
     config = design.config
     plant = nonlinear_plant(config, design.operating_point)
-    table = plant_table.tabulate((plant.force, plant.inductance, lambda g, i: -plant.motional(g, i)), config,
-                                 linear_only=plant.linear_only, model=plant.model)
+    table = plant_table.from_plant(plant, config)
     inp = scenarios.inputs(design, table, inp_scenario)
     traces = engine.simulate_numpy(design, table, inp, Options(noise=False, engine="numpy"))
     return inp, traces

@@ -314,3 +314,19 @@ def test_the_python_float_path_of_one_run_computes_what_the_numpy_path_computes(
             for name in ("gap", "velocity", "current", "gap_meas", "i_meas", "command", "voltage", "energy",
                          "saturated", "contact"):
                 assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), (scenario.kind, pwm, name)
+
+
+@pytest.mark.parametrize("file", ["rickwaertz2021.toml", "ahmed2016-zero-power.toml"])
+def test_balance_gap_is_where_the_tabulated_magnets_carry_the_load(file):
+    """scenarios.balance_gap (the plant's closed form) against the table the engine integrates:
+    F(x, 0 A) = (m + payload) g + force there, to the table's 2e-5; NaN without magnets."""
+    d = design(load_config(CONFIGS / file))
+    table = plant_table.design_table(d)
+    for payload, force in ((0.0, 0.0), (0.5, 0.0), (0.0, -2.0)):
+        gap = scenarios.balance_gap(d, table, payload, force)
+        load = (float(table.mass[0]) + payload) * table.gravity + force
+        f = plant_table.interpolate(table, np.array([gap]), np.array([0.0]))[0][0]
+        assert f == pytest.approx(load, rel=2e-5)
+    pd = design(load_config(CONFIGS / "ahmed2016-pd.toml"))
+    assert np.isnan(scenarios.balance_gap(pd, plant_table.design_table(pd)))
+

@@ -158,3 +158,35 @@ def test_simulate_says_what_the_controllers_read():
     averaged = run_cli("simulate", SENSORLESS, "--step", "0.1 mm", "--duration", "0.2")
     assert averaged.returncode == 0 and "analysed model of the estimate" in averaged.stderr
     assert "46.3 um" in averaged.stderr
+
+
+def test_the_adc_samples_interpolate_the_integrated_current_to_nanoamperes():
+    """The current at the ADC instants (cubic Hermite between the RK4 steps of a phase) against
+    RK4 stepped at every ADC instant (1.25 us): within 5 nA (measured 1.5 nA) over a 1 ms high
+    phase at the bundled operating point, far below the float32 of the current (0.5 uA) and the
+    noise (31.6 mA)."""
+    from levtune.simulation import sensorless
+
+    d = design(load_config(SENSORLESS))
+    table = plant_table.design_table(d)
+    rows = table.coefficients[0].tolist()
+    low, high = table.gap_range
+    plant = (table.gap0, table.dgap, len(rows), rows, float(table.resistance[0]), table.gravity, low, high)
+    op = d.operating_point
+    state, mass, volt = (op.gap, 0.0, op.bias_current, 0.0), float(table.mass[0]), d.config.drive.dc_link
+    ts, n, k = d.config.sensorless.adc_sample_time, 800, sensorless.STEPS_PER_PERIOD // 2
+    h = n * ts / k
+    times, values, slopes, s = [0.0], [state[2]], [sensorless._slope(plant, state, volt, mass, 0.0)], state
+    for j in range(k):
+        s = sensorless._step(plant, s, volt, mass, 0.0, h)
+        times.append((j + 1) * h)
+        values.append(s[2])
+        slopes.append(sensorless._slope(plant, s, volt, mass, 0.0))
+    at = np.arange(n) * ts
+    interpolated = sensorless.hermite(np.array(times), np.array(values), np.array(slopes), at)
+    fine, s = [], state
+    for _ in range(n):
+        fine.append(s[2])
+        s = sensorless._step(plant, s, volt, mass, 0.0, ts)
+    assert np.ptp(fine) > 1.0  # the ripple's rise, ~1.6 A
+    assert np.max(np.abs(interpolated - np.array(fine))) < 5e-9

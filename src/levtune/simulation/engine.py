@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 
 from levtune.firmware import controllers, reference
+from levtune.plant.nonlinear import end_stop
 from levtune.simulation import linear
 from levtune.simulation.as_run import BatchController
 from levtune.simulation.plant_table import derivatives
@@ -215,7 +216,7 @@ def rk4(table, gap, vel, cur, energy, voltage, mass, force, h):
 
 
 def end_stops(gap, vel, low, high):
-    """Inelastic end stops: the gap clamped to [low, high], a velocity into the stop set to 0."""
-    at_low, at_high = gap <= low, gap >= high
-    vel = np.where(at_low & (vel < 0), 0.0, np.where(at_high & (vel > 0), 0.0, vel))
-    return np.clip(gap, low, high), vel
+    """Inelastic end stops after a step (``plant.nonlinear.end_stop``): the gap clamped to
+    [low, high], a velocity into the stop set to 0."""
+    stop = end_stop(gap, vel, 0.0, (low, high))
+    return stop.gap, stop.velocity

@@ -62,6 +62,8 @@ class PlantTable:
     model: str = ""
     notes: tuple[str, ...] = ()
     sensor_gains: np.ndarray | None = None
+    plants: tuple = ()
+    """the plant.nonlinear.NonlinearPlant of each run (from_plant; () for a table of functions)"""
 
     @property
     def gains(self) -> np.ndarray:
@@ -81,7 +83,8 @@ class PlantTable:
         if self.runs == 1:
             return self
         return replace(self, coefficients=self.coefficients[r:r + 1], mass=self.mass[r:r + 1],
-                       resistance=self.resistance[r:r + 1], sensor_gains=self.gains[r:r + 1])
+                       resistance=self.resistance[r:r + 1], sensor_gains=self.gains[r:r + 1],
+                       plants=self.plants[r:r + 1])
 
 
 def current_scale(config) -> float:
@@ -135,9 +138,10 @@ def from_plant(plant, config, shape=GRID, check=True) -> PlantTable:
     def motional(g, i):
         return -plant.motional(g, i)
 
-    return tabulate((plant.force, plant.inductance, motional), config, shape=shape, mass=plant.mass,
-                    resistance=plant.resistance, gravity=plant.gravity, linear_only=plant.linear_only,
-                    model=plant.model, notes=plant.notes, check=check)
+    table = tabulate((plant.force, plant.inductance, motional), config, shape=shape, mass=plant.mass,
+                     resistance=plant.resistance, gravity=plant.gravity, linear_only=plant.linear_only,
+                     model=plant.model, notes=plant.notes, check=check)
+    return replace(table, plants=(plant,))
 
 
 def design_table(design, config=None, shape=GRID) -> PlantTable:
@@ -173,7 +177,8 @@ def stack(tables: list[PlantTable]) -> PlantTable:
     return replace(first, coefficients=np.concatenate([t.coefficients for t in tables]),
                    mass=np.concatenate([t.mass for t in tables]),
                    resistance=np.concatenate([t.resistance for t in tables]),
-                   sensor_gains=np.concatenate([t.gains for t in tables]))
+                   sensor_gains=np.concatenate([t.gains for t in tables]),
+                   plants=sum((t.plants for t in tables), ()))
 
 
 def _weights(t):

@@ -131,7 +131,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
 
 
 def end_stops(gap: float, vel: float, low: float, high: float) -> tuple[float, float]:
-    """engine.end_stops of one run in floats: the gap clamped to [low, high], a velocity into the stop 0."""
+    """``plant.nonlinear.end_stop`` (the gap clamped to [low, high], a velocity into the stop 0) for
+    one run in floats: numpy's ~1 us an operation would be most of a substep here."""
     if gap <= low and vel < 0.0:
         vel = 0.0
     elif gap >= high and vel > 0.0:

@@ -165,25 +165,12 @@ def _force_at(table, gap, current):
 
 def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> float:
     """The gap in gap_range where the magnets alone (coil at 0 A) carry the weight with ``payload``
-    [kg] and the external ``force`` [N]: F(x, 0) = (m + payload) g + force, by bisection on the
-    table (the force falls with the gap); NaN when there is none."""
+    [kg] and the external ``force`` [N]: the closed form of the table's plant
+    (``plant.nonlinear.NonlinearPlant.balance_gap``); NaN when there is none in gap_range."""
     low, high = design.config.actuator.gap_range
-    load = (float(table.mass[0]) + payload) * table.gravity + force
-    gaps = np.linspace(low, high, 2001)
-    excess = _force_at(table, gaps, 0.0) - load
-    sign_change = np.flatnonzero(np.diff(np.sign(excess)) != 0)
-    if not sign_change.size:
-        return math.nan
-    a, b = gaps[sign_change[0]], gaps[sign_change[0] + 1]
-    fa = float(_force_at(table, a, 0.0)) - load
-    for _ in range(60):
-        mid = 0.5 * (a + b)
-        fm = float(_force_at(table, mid, 0.0)) - load
-        if (fm > 0) == (fa > 0):
-            a, fa = mid, fm
-        else:
-            b = mid
-    return 0.5 * (a + b)
+    with np.errstate(all="ignore"):
+        gap = float(table.plants[0].balance_gap(0.0, mass=float(table.mass[0]) + payload, external_force=force))
+    return gap if math.isfinite(gap) and low <= gap <= high else math.nan
 
 
 def check_held(design, table, payload: float, balance: float, set_point: float, key: str) -> None:

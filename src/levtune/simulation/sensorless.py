@@ -20,8 +20,8 @@ Timing (thesis 001 Sec. 4.1, the header's calling sequence; one fast sample = on
 The plant is integrated with the engine's RK4 (``scalar._rk4``), the steps aligned to the
 switching edge (``steps`` per phase at least 16 over a whole period), and the current at each
 ADC instant is the cubic Hermite interpolant of the step points' current and its derivative:
-its error, ~(h/tau)^4/384 of the ripple, is below 1e-9 A here, far below the float32 of the
-current and the noise. It runs in Python floats (the C kernel does not carry the estimator), at
+it is within a few nA of RK4 stepped at every ADC instant (1.5 nA measured,
+tests/test_simulate_sensorless.py), far below the float32 of the current and the noise. It runs in Python floats (the C kernel does not carry the estimator), at
 ~1 ms a PWM period.
 """
 
@@ -48,14 +48,14 @@ class EstimatorLoop:
         self.plan = firmware.plan(cfg)
         self.estimator = firmware.Estimator(self.plan)
         self.vdc = float(cfg.drive.dc_link)
-        self.ts = float(self.plan.sample_time)
+        self.ts = float(cfg.sensorless.adc_sample_time)
         self.n = self.plan.samples
         self.period = 1.0 / cfg.drive.pwm_frequency
         self.sensor = current_sensor
         self.sigma_i = sigma_i
         self.rng = np.random.default_rng([seed, 2, run])
         self.noise = self._draw()
-        self.sample_times = np.arange(self.n) * float(cfg.sensorless.adc_sample_time)
+        self.sample_times = np.arange(self.n) * self.ts
 
     def _draw(self) -> np.ndarray | None:
         return self.sigma_i * self.rng.standard_normal(self.n) if self.sigma_i else None
@@ -84,7 +84,8 @@ class EstimatorLoop:
                 times.append(start + (j + 1) * h if j + 1 < k else end)
                 values.append(state[2])
                 slopes.append(_slope(plant, state, volt, mass, force))
-            inside = (self.sample_times >= start) & (self.sample_times < end)
+            # every ADC sample before the edge in the high phase, every one after it in the low
+            inside = self.sample_times < t_edge if volt > 0 else self.sample_times >= t_edge
             current[inside] = hermite(np.array(times), np.array(values), np.array(slopes), self.sample_times[inside])
         current = current * gain
         read = self.sensor.read(current if self.noise is None else current + self.noise)
