@@ -308,7 +308,8 @@ def simulate(
         None, "--resistance-step", metavar="DR AT", help="the coil resistance changes by DR at time AT in every "
         "scenario, e.g. '0.3 ohm' '1 s' (thesis Fig. 4.10; with \\[sensorless] needs --pwm switched)"),
     pwm: PwmMode = typer.Option(PwmMode.averaged, "--pwm", help="H-bridge: averaged over the PWM period, or switched "
-                                "centre-aligned PWM (shows the current ripple)"),
+                                "centre-aligned PWM (shows the current ripple; with \\[sensorless] edge-aligned, the "
+                                "firmware estimator reading the ripple)"),
     no_noise: bool = typer.Option(False, "--no-noise", help="leave out the \\[sensors.*] noise"),
     seed: int = typer.Option(0, "--seed", help="seed of the sensor noise and of the Monte Carlo draw"),
     monte_carlo: Optional[int] = typer.Option(None, "--monte-carlo", metavar="N", help="also run N Monte Carlo "
