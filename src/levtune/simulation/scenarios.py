@@ -48,6 +48,8 @@ class Inputs:
     target: float
     travel: float
     key: str = ""
+    resistance: np.ndarray | None = None
+    """the coil resistance's change from the plant's [Ohm] per sample (a drift), None: none"""
 
     @property
     def samples(self) -> int:
@@ -134,7 +136,24 @@ def inputs(design, table, scenario, key: str = "") -> Inputs:
             target = balance
     return Inputs(name=scenario.label, kind=kind, dt=dt, gap_ref=gap_ref, payload=payload_mass * on,
                   force=force * on, start_gap=start_gap, start_current=start_current, event=event,
-                  settle_from=settle_from, target=target, travel=travel, key=key)
+                  settle_from=settle_from, target=target, travel=travel, key=key,
+                  resistance=resistance_drift(design, scenario, t, key))
+
+
+def resistance_drift(design, scenario, t, key: str) -> np.ndarray | None:
+    """The scenario's resistance_step = [dR, at] as dR from ``at`` on (None without one);
+    ConfigError naming the key where R + dR is not positive or ``at`` is past the run."""
+    if scenario.resistance_step is None:
+        return None
+    delta, at = scenario.resistance_step
+    r = design.operating_point.resistance
+    if r + delta <= 0:
+        raise ConfigError(f"a resistance change of {delta:g} Ohm leaves the coil {r + delta:g} Ohm; give more "
+                          f"than {-r:g} Ohm", key=_key(key, "resistance_step"))
+    if at >= t[-1] + (t[1] - t[0] if t.size > 1 else 0.0):
+        raise ConfigError(f"the resistance step at {at:g} s comes after the end of the run "
+                          f"({t.size * (t[1] - t[0] if t.size > 1 else 0.0):g} s)", key=_key(key, "resistance_step"))
+    return delta * (t >= at)
 
 
 def _force_at(table, gap, current):
@@ -146,25 +165,12 @@ def _force_at(table, gap, current):
 
 def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> float:
     """The gap in gap_range where the magnets alone (coil at 0 A) carry the weight with ``payload``
-    [kg] and the external ``force`` [N]: F(x, 0) = (m + payload) g + force, by bisection on the
-    table (the force falls with the gap); NaN when there is none."""
+    [kg] and the external ``force`` [N]: the closed form of the table's plant
+    (``plant.nonlinear.NonlinearPlant.balance_gap``); NaN when there is none in gap_range."""
     low, high = design.config.actuator.gap_range
-    load = (float(table.mass[0]) + payload) * table.gravity + force
-    gaps = np.linspace(low, high, 2001)
-    excess = _force_at(table, gaps, 0.0) - load
-    sign_change = np.flatnonzero(np.diff(np.sign(excess)) != 0)
-    if not sign_change.size:
-        return math.nan
-    a, b = gaps[sign_change[0]], gaps[sign_change[0] + 1]
-    fa = float(_force_at(table, a, 0.0)) - load
-    for _ in range(60):
-        mid = 0.5 * (a + b)
-        fm = float(_force_at(table, mid, 0.0)) - load
-        if (fm > 0) == (fa > 0):
-            a, fa = mid, fm
-        else:
-            b = mid
-    return 0.5 * (a + b)
+    with np.errstate(all="ignore"):
+        gap = float(table.plants[0].balance_gap(0.0, mass=float(table.mass[0]) + payload, external_force=force))
+    return gap if math.isfinite(gap) and low <= gap <= high else math.nan
 
 
 def check_held(design, table, payload: float, balance: float, set_point: float, key: str) -> None:
