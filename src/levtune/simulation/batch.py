@@ -20,10 +20,11 @@ import numpy as np
 from levtune.errors import ConfigError
 from levtune.simulation import engine, metrics, plant_table, scenarios
 
-TRACE_BUDGET = 3.8e6
-"""Samples times runs of one chunk: each recorded float64 signal then takes under 32 MB, which
-malloc serves from its heap again (past that every chunk's arrays and the metrics' temporaries
-are fresh pages to fault in); the chunk is a multiple of the kernel's 8 lanes."""
+TRACE_BUDGET = 1.3e6
+"""Samples times runs of one chunk (64 runs of 1 s at 50 us): its recorded traces, ~34 bytes a
+sample, take ~44 MB, reused by every chunk; the first batch of a process faults those pages in
+(~1 ms/MB), so smaller chunks start faster, down to where the kernel's per-call cost (its
+threads' start and join) counts. A multiple of the kernel's 8 lanes."""
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,8 @@ class Batch:
     """The Monte Carlo result: runs drawn, seed, the nominal inputs, the metrics of the feasible
     runs (metrics.Metrics), statistics {metric: {mean, std, p5, p50, p95, worst}}, infeasible:
     runs not simulated, passed: share of all runs meeting requirement_text (None: no simulation
-    requirement set), wall: seconds spent simulating, simulated: simulated seconds."""
+    requirement set), wall: seconds spent tabulating the variants' plants, simulating and
+    measuring, simulated: simulated seconds."""
 
     runs: int
     seed: int
@@ -45,8 +47,10 @@ class Batch:
     simulated: float
 
 
-def variants(config, n: int, seed: int):
-    """(tables, infeasible count): the plant tables of n variants drawn from config.envelope."""
+def variant_plants(config, n: int, seed: int):
+    """(plants, sensor gains, infeasible count): the nonlinear plants (plant.nonlinear.
+    NonlinearPlant) of the feasible ones of n variants drawn from config.envelope, and their
+    sensor gain factors, shape (len(plants), 2)."""
     from levtune.pipeline.envelope import SENSOR_GAINS, InfeasiblePoint, draw, perturbed_config, sample_point
     from levtune.plant.nonlinear import nonlinear_plant
 
@@ -54,18 +58,38 @@ def variants(config, n: int, seed: int):
         raise ConfigError("--monte-carlo needs an [envelope] section (payload, temperature, tolerances)",
                           key="--monte-carlo")
     samples = draw(config.envelope, n, seed)
-    tables, infeasible = [], 0
+    plants, gains, infeasible = [], [], 0
     for i in range(n):
         point = sample_point(samples, i, with_gap=False)
         try:
-            cfg = perturbed_config(config, point)
-            table = plant_table.from_plant(nonlinear_plant(cfg), config, plant_table.BATCH_GRID, check=False)
+            plants.append(nonlinear_plant(perturbed_config(config, point)))
         except InfeasiblePoint:
             infeasible += 1
             continue
-        gains = np.array([[point.factor(name) for name in SENSOR_GAINS]])
-        tables.append(replace(table, sensor_gains=gains))
-    return tables, infeasible
+        gains.append([point.factor(name) for name in SENSOR_GAINS])
+    return plants, np.array(gains, dtype=float).reshape(-1, 2), infeasible
+
+
+def tables(config, plants, gains) -> plant_table.PlantTable:
+    """The plant table of ``plants`` (variant_plants) on the nominal gap nodes, one run each, with
+    their sensor gains."""
+    table = plant_table.from_plants(plants, config, plant_table.BATCH_GRID, check=False)
+    return replace(table, sensor_gains=np.asarray(gains, dtype=float))
+
+
+def variants(config, n: int, seed: int):
+    """(tables, infeasible count): the plant tables of n variants drawn from config.envelope, one
+    per feasible variant."""
+    plants, gains, infeasible = variant_plants(config, n, seed)
+    if not plants:
+        return [], infeasible
+    table = tables(config, plants, gains)
+    return [table.run(r) for r in range(table.runs)], infeasible
+
+
+def chunk_runs(samples: int) -> int:
+    """Runs simulated at once: TRACE_BUDGET samples in all, a multiple of the kernel's 8 lanes."""
+    return max(8, int(TRACE_BUDGET // max(samples, 1)) // 8 * 8)
 
 
 def run(design, scenario, n: int, seed: int, options=engine.Options(), *, key: str = "", progress=None,
@@ -76,27 +100,27 @@ def run(design, scenario, n: int, seed: int, options=engine.Options(), *, key: s
     import time
 
     config = design.config
-    tables, infeasible = variants(config, n, seed)
+    plants, gains, infeasible = variant_plants(config, n, seed)
     nominal = plant_table.design_table(design, shape=plant_table.BATCH_GRID)
     inp = scenarios.inputs(design, nominal, scenario, key)
-    chunk = max(8, int(TRACE_BUDGET // max(inp.samples, 1)) // 8 * 8)
-    found: metrics.Metrics | None = None
+    chunk = chunk_runs(inp.samples)
+    parts: list[metrics.Metrics] = []
     buffers: dict = {}
     start = time.perf_counter()
-    for first in range(0, len(tables), chunk):
-        table = plant_table.stack(tables[first:first + chunk])
+    for first in range(0, len(plants), chunk):
+        table = tables(config, plants[first:first + chunk], gains[first:first + chunk])
         chunk_inputs = replace(inp, target=_targets(design, table, inp, scenario))
         traces = engine.simulate(design, table, chunk_inputs, options, first_run=first, light=True, buffers=buffers)
-        part = metrics.measure(traces, chunk_inputs)
-        found = part if found is None else found.chunks(part)
+        parts.append(metrics.measure(traces, chunk_inputs))
         if progress is not None:
-            progress(min(first + chunk, len(tables)), len(tables))
+            progress(min(first + chunk, len(plants)), len(plants))
     wall = time.perf_counter() - start
-    if found is None:
+    if not parts:
         raise ConfigError(f"none of the {n} Monte Carlo variants can hold the load", key="envelope")
+    found = metrics.concatenate(parts)
     passed, text = _passed(found, inp, requirements, n)
     return Batch(n, seed, inp, found, statistics(found), infeasible, passed, text, wall,
-                 inp.duration * len(tables))
+                 inp.duration * len(plants))
 
 
 def _targets(design, table, inp, scenario):

@@ -27,6 +27,8 @@ TAIL = 0.1
 """Share of the run, at its end, that gives the final gap and the steady-state error."""
 SETTLED_TAIL = 0.2
 """Share of the run, at its end, over which the settled mean current is taken."""
+BLOCK = 256
+"""Samples per block of the settling search (``_last_outside``)."""
 
 
 @dataclass(frozen=True)
@@ -52,10 +54,10 @@ class Metrics:
         """The metrics of run ``k`` as plain floats."""
         return {f.name: float(getattr(self, f.name)[k]) for f in fields(self)}
 
-    def chunks(self, other: "Metrics") -> "Metrics":
-        """These runs followed by ``other``'s."""
-        return Metrics(**{f.name: np.concatenate([getattr(self, f.name), getattr(other, f.name)])
-                          for f in fields(self)})
+
+def concatenate(parts: list[Metrics]) -> Metrics:
+    """The runs of ``parts`` (chunks of one batch) in order, as one Metrics."""
+    return Metrics(**{f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(Metrics)})
 
 
 UNITS = {"overshoot": "", "settling_time": "s", "steady_state_error": "m", "final_gap": "m",
@@ -64,50 +66,88 @@ UNITS = {"overshoot": "", "settling_time": "s", "steady_state_error": "m", "fina
 
 
 def measure(traces, inp) -> Metrics:
-    """The metrics of every run of ``traces`` (engine.Traces) for the scenario ``inp``."""
-    t = traces.t
+    """The metrics of every run of ``traces`` (engine.Traces) for the scenario ``inp``.
+
+    Each trace is read a few times at most, without a temporary of its size: the gap's extremes
+    after the event come from its per-block extremes (:func:`_last_outside`), which also find
+    the settling time; the end-stop metrics are computed only for the runs that touched a stop."""
     gap, cur = traces.gap, traces.current
-    n = t.size
-    runs = gap.shape[0]
+    runs, n = gap.shape
     tail = slice(max(int(n * (1 - TAIL)), 0), n)
     final = gap[:, tail].mean(axis=1)
     given = np.broadcast_to(np.asarray(inp.target, dtype=float), (runs,))
     known = np.isfinite(given)
     target = np.where(known, given, final)
-    after = t >= inp.event
+    after = traces.t >= inp.event
     e = int(np.argmax(after)) if after.any() else n  # the event's first sample: metrics of [e, n)
-    deviation = np.subtract(gap[:, e:], target[:, None])  # the one full-size temporary, reused
-    if inp.travel and e < n:
-        beyond = deviation.max(axis=1) if inp.travel > 0 else -deviation.min(axis=1)
-        overshoot = np.maximum(beyond, 0.0) / abs(inp.travel)
+    load = float(np.sign(inp.payload[-1] + inp.force[-1])) if inp.samples else 0.0
+    if e < n:
+        seg = gap[:, e:]
+        starts = np.arange(0, n - e, BLOCK)
+        block_max, block_min = np.maximum.reduceat(seg, starts, axis=1), np.minimum.reduceat(seg, starts, axis=1)
+        high, low = block_max.max(axis=1), block_min.min(axis=1)
+        # fl(x - target) grows with x: the extremes of gap - target are those of the gap, less the target
+        above, below = high - target, low - target
+        overshoot = np.maximum(above if inp.travel > 0 else -below, 0.0) / abs(inp.travel) if inp.travel \
+            else np.full(runs, np.nan)
+        peak_dev = np.maximum(np.abs(above), np.abs(below))
+        band = np.full(runs, BAND * abs(inp.travel)) if inp.travel else BAND * peak_dev
+        found = _last_outside(seg, target, band, block_max, block_min, starts)
+        last_out = np.where(found >= 0, found + e, -1)
+        g0 = gap[:, e]  # for a load, the largest excursion from the gap at the event along the load
+        sag = np.maximum(((high if load > 0 else low) - g0) * load, 0.0) if load else np.full(runs, np.nan)
     else:
         overshoot = np.full(runs, -np.inf if inp.travel else np.nan)
-    np.abs(deviation, out=deviation)
-    peak_dev = deviation.max(axis=1) if e < n else np.full(runs, np.nan)
-    band = np.full(runs, BAND * abs(inp.travel)) if inp.travel else BAND * peak_dev
-    outside = deviation > band[:, None]
-    last_out = np.where(outside.any(axis=1), n - 1 - np.argmax(outside[:, ::-1], axis=1), -1) if e < n \
-        else np.full(runs, -1)  # n - 1 - argmax of the reversed slice: an index of the whole run
+        peak_dev, sag = np.full(runs, np.nan), np.full(runs, np.nan)
+        last_out = np.full(runs, -1)
     settled_at = np.where(last_out < 0, inp.settle_from, (last_out + 1) * traces.dt)
     settling = np.where(last_out >= n - 1, np.nan, np.maximum(settled_at - inp.settle_from, 0.0))
-    contact = traces.contact
-    onsets = (contact[:, 1:] & ~contact[:, :-1]).sum(axis=1)
-    any_contact = contact[:, 1:].any(axis=1)
-    last_index = n - 1 - np.argmax(contact[:, ::-1], axis=1)
-    last_contact = np.where(any_contact, last_index * traces.dt, np.nan)
-    energy = traces.energy[:, -1]
-    load = float(np.sign(inp.payload[-1] + inp.force[-1])) if inp.samples else 0.0
-    if load and e < n:
-        sag = np.maximum(((gap[:, e:] - gap[:, e:e + 1]) * load).max(axis=1), 0.0)
-    else:
-        sag = np.full(runs, np.nan)
+    onsets, last_contact = _contacts(traces.contact, traces.dt)
     settled_tail = slice(max(int(n * (1 - SETTLED_TAIL)), 0), n)
     return Metrics(
         overshoot=overshoot, settling_time=settling, steady_state_error=np.where(known, final - target, np.nan),
         final_gap=final, peak_deviation=peak_dev, sag=sag,
         peak_current=np.maximum(cur.max(axis=1), -cur.min(axis=1)),
         rms_current=np.sqrt(np.einsum("ij,ij->i", cur, cur) / n),
-        peak_voltage=np.maximum(traces.voltage.max(axis=1), -traces.voltage.min(axis=1)), energy=energy,
-        saturation_time=traces.saturated.sum(axis=1) * traces.dt, contacts=onsets.astype(float),
-        last_contact=last_contact, mean_current_settled=cur[:, settled_tail].mean(axis=1),
+        peak_voltage=np.maximum(traces.voltage.max(axis=1), -traces.voltage.min(axis=1)),
+        energy=traces.energy[:, -1].copy(), saturation_time=traces.saturated.sum(axis=1) * traces.dt,
+        contacts=onsets.astype(float), last_contact=last_contact, mean_current_settled=cur[:, settled_tail].mean(axis=1),
     )
+
+
+def _last_outside(seg, target, band, block_max, block_min, starts) -> np.ndarray:
+    """Per run, the index in ``seg`` (runs, m) of its last sample with |seg - target| > band
+    (-1: none), given the extremes of seg over the blocks beginning at ``starts``. A block holds
+    such a sample iff one of its extremes is one (fl(x - target) grows with x), so only the last
+    such block is searched sample by sample; a block with a NaN (its extremes NaN) counts as
+    one, and a run whose block then holds none is searched whole."""
+    t, b = target[:, None], band[:, None]
+    flagged = (np.abs(block_max - t) > b) | (np.abs(block_min - t) > b) | np.isnan(block_max)
+    out = np.full(seg.shape[0], -1)
+    rows = np.flatnonzero(flagged.any(axis=1))
+    if not rows.size:
+        return out
+    m = seg.shape[1]
+    first = starts[flagged.shape[1] - 1 - np.argmax(flagged[rows, ::-1], axis=1)]
+    columns = first[:, None] + np.arange(BLOCK)
+    outside = (np.abs(seg[rows[:, None], np.minimum(columns, m - 1)] - t[rows]) > b[rows]) & (columns < m)
+    hit = outside.any(axis=1)
+    out[rows[hit]] = (first + BLOCK - 1 - np.argmax(outside[:, ::-1], axis=1))[hit]
+    whole = rows[~hit]
+    if whole.size:
+        outside = np.abs(seg[whole] - t[whole]) > b[whole]
+        out[whole] = np.where(outside.any(axis=1), m - 1 - np.argmax(outside[:, ::-1], axis=1), -1)
+    return out
+
+
+def _contacts(contact, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(end-stop contacts begun after the start, time of the last sample on a stop or NaN) per
+    run, counted only on the runs on a stop after the start (the others: 0, NaN)."""
+    runs, n = contact.shape
+    onsets, last = np.zeros(runs, dtype=np.int64), np.full(runs, np.nan)
+    touched = np.flatnonzero(contact[:, 1:].any(axis=1))
+    if touched.size:
+        c = contact if touched.size == runs else contact[touched]
+        onsets[touched] = (c[:, 1:] & ~c[:, :-1]).sum(axis=1)
+        last[touched] = (n - 1 - np.argmax(c[:, ::-1], axis=1)) * dt
+    return onsets, last

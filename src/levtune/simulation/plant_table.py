@@ -24,7 +24,7 @@ m dx'' = -k_x dx - k_i di, L0 di' = dv - R di + k_i dx'.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, is_dataclass, replace
 
 import numpy as np
 
@@ -94,8 +94,11 @@ def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravi
              linear_only=False, model="", notes=(), check=True) -> PlantTable:
     """Tables of ``functions`` = (force, inductance, motional c), each f(gap, current) vectorised
     [N], [H], [V s/m], on ``shape`` gap nodes spanning gap_range; mass, resistance and gravity
-    default to the config's. ConfigError if a function is not quadratic in the current (checked
-    unless ``check`` is False: a Monte Carlo variant of a model whose nominal table passed)."""
+    default to the config's. The functions may return a leading run axis, (runs, shape, 3) for
+    the (shape, 1) gaps and (1, 3) currents they are given (parameters of shape (runs, 1, 1)),
+    with mass and resistance then one per run. ConfigError if a function is not quadratic in
+    the current (checked unless ``check`` is False: a Monte Carlo variant of a model whose
+    nominal table passed)."""
     low, high = config.actuator.gap_range
     gaps = np.linspace(low, high, shape)[:, None]
     s = current_scale(config)
@@ -103,27 +106,37 @@ def tabulate(functions, config, *, shape=GRID, mass=None, resistance=None, gravi
     probe = np.array([-2.0 * s, -0.37 * s, 0.61 * s, 2.0 * s])[None, :]
     columns = []
     for f, name in zip(functions, ("force", "inductance", "motional coefficient")):
-        values = np.broadcast_to(np.asarray(f(gaps, fit), dtype=float), (shape, 3))
-        c0 = values[:, 1]
-        c1 = (values[:, 2] - values[:, 0]) / (2.0 * s)
-        c2 = (values[:, 2] + values[:, 0] - 2.0 * values[:, 1]) / (2.0 * s * s)
+        values = np.asarray(f(gaps, fit), dtype=float)
+        values = np.broadcast_to(values, np.broadcast_shapes(values.shape, (shape, 3))).reshape(-1, shape, 3)
+        c0 = values[..., 1]
+        c1 = (values[..., 2] - values[..., 0]) / (2.0 * s)
+        c2 = (values[..., 2] + values[..., 0] - 2.0 * values[..., 1]) / (2.0 * s * s)
         if check and not _quadratic(f, gaps, probe, c0, c1, c2):
             raise ConfigError(f"the {model or 'actuator'} model's {name} is not quadratic in the coil current; "
                               "levtune simulate tabulates it as one (every model of plant.nonlinear is)",
                               key="actuator.model")
         columns += [c0, c1, c2]
+    runs = max(*(c.shape[0] for c in columns), np.size(mass), np.size(resistance))
+    coefficients = np.stack([np.broadcast_to(c, (runs, shape)) for c in columns], axis=-1)
     return PlantTable(
-        gap0=float(low), dgap=float(gaps[1, 0] - gaps[0, 0]), coefficients=np.stack(columns, axis=-1)[None].copy(),
-        mass=np.array([config.actuator.mass if mass is None else mass], dtype=float),
-        resistance=np.array([config.actuator.coil.resistance if resistance is None else resistance], dtype=float),
+        gap0=float(low), dgap=float(gaps[1, 0] - gaps[0, 0]), coefficients=coefficients,
+        mass=_per_run(config.actuator.mass if mass is None else mass, runs),
+        resistance=_per_run(config.actuator.coil.resistance if resistance is None else resistance, runs),
         gravity=float(config.environment.gravity if gravity is None else gravity),
         gap_range=(float(low), float(high)), linear_only=linear_only, model=model, notes=tuple(notes))
 
 
+def _per_run(value, runs: int) -> np.ndarray:
+    """``value`` (one, or one per run) as a float array of shape (runs,)."""
+    return np.broadcast_to(np.asarray(value, dtype=float).ravel(), (runs,)).copy()
+
+
 def _quadratic(f, gaps, probe, c0, c1, c2) -> bool:
-    """Whether f(gaps, probe) is the quadratic c0 + c1 i + c2 i^2 to QUADRATIC_TOLERANCE."""
-    checks = np.broadcast_to(np.asarray(f(gaps, probe), dtype=float), (gaps.shape[0], probe.size))
-    model_values = c0[:, None] + probe * (c1[:, None] + probe * c2[:, None])
+    """Whether f(gaps, probe) is the quadratic c0 + c1 i + c2 i^2 (c: (runs, nodes)) to
+    QUADRATIC_TOLERANCE of the largest value."""
+    checks = np.asarray(f(gaps, probe), dtype=float)
+    checks = np.broadcast_to(checks, np.broadcast_shapes(checks.shape, (gaps.shape[0], probe.size)))
+    model_values = c0[..., None] + probe * (c1[..., None] + probe * c2[..., None])
     scale = max(float(np.max(np.abs(checks))), 1e-300)
     return bool(np.max(np.abs(model_values - checks)) <= QUADRATIC_TOLERANCE * scale)
 
@@ -131,13 +144,47 @@ def _quadratic(f, gaps, probe, c0, c1, c2) -> bool:
 def from_plant(plant, config, shape=GRID, check=True) -> PlantTable:
     """The table of a ``plant.nonlinear.NonlinearPlant`` (its force, inductance and motional
     coefficient c = -M = -dpsi/dx) on the gap nodes of ``config``."""
+    return from_plants([plant], config, shape, check)
+
+
+def from_plants(plants, config, shape=GRID, check=True) -> PlantTable:
+    """The tables of several NonlinearPlants of one actuator model (Monte Carlo variants), one
+    run each, in one vectorised pass: their magnetic links merged into one whose parameters
+    that differ are arrays along the run axis (:func:`along_runs`; ``plant.nonlinear``'s
+    functions broadcast over them), so every coefficient is the one :func:`from_plant` gives
+    the plant alone, bit for bit. Gravity, model and notes are the first plant's."""
+    first = plants[0]
+    magnetics = along_runs([p.magnetics for p in plants])
 
     def motional(g, i):
-        return -plant.motional(g, i)
+        return -magnetics.motional(g, i)
 
-    return tabulate((plant.force, plant.inductance, motional), config, shape=shape, mass=plant.mass,
-                    resistance=plant.resistance, gravity=plant.gravity, linear_only=plant.linear_only,
-                    model=plant.model, notes=plant.notes, check=check)
+    return tabulate((magnetics.force, magnetics.inductance, motional), config, shape=shape,
+                    mass=[p.mass for p in plants], resistance=[p.resistance for p in plants], gravity=first.gravity,
+                    linear_only=first.linear_only, model=first.model, notes=first.notes, check=check)
+
+
+def along_runs(values):
+    """One object standing for ``values`` (one per run, all of one type): a dataclass field by
+    field; a number that differs between them an array of shape (runs, 1, 1), which broadcasts
+    against tabulate's (gap, current) grid; anything else equal between them the first's
+    (ValueError where it differs: no array of it would broadcast)."""
+    first = values[0]
+    if is_dataclass(first) and not isinstance(first, type):
+        return replace(first, **{f.name: along_runs([getattr(v, f.name) for v in values])
+                                 for f in fields(first) if f.init})
+    numeric = isinstance(first, (int, float, np.number)) and not isinstance(first, bool)
+    if numeric and any(v != first for v in values[1:]):
+        return np.array(values, dtype=float).reshape(-1, 1, 1)
+    if not numeric and any(not _same(v, first) for v in values[1:]):
+        raise ValueError(f"the runs' {type(first).__name__} values differ; only numbers can vary along the runs")
+    return first
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return bool(np.array_equal(a, b))
+    return bool(a == b)
 
 
 def design_table(design, config=None, shape=GRID) -> PlantTable:
@@ -148,23 +195,6 @@ def design_table(design, config=None, shape=GRID) -> PlantTable:
     if config is None:
         return from_plant(nonlinear_plant(design.config, design.operating_point), design.config, shape)
     return from_plant(nonlinear_plant(config), config, shape)
-
-
-def linear_functions(op, gravity: float):
-    """The linearised plant as (force, inductance, motional) functions: F = m g + k_x (x - x0) +
-    k_i (i - I_0), L = L0, c = k_i (exactly ``coil_plant`` at every point)."""
-    weight = op.mass * gravity
-
-    def force(g, i):
-        return weight + op.k_x * (g - op.gap) + op.k_i * (i - op.bias_current)
-
-    def inductance(g, i):
-        return np.full(np.broadcast(g, i).shape, op.inductance)
-
-    def motional(g, i):
-        return np.full(np.broadcast(g, i).shape, op.k_i)
-
-    return force, inductance, motional
 
 
 def stack(tables: list[PlantTable]) -> PlantTable:
