@@ -137,3 +137,50 @@ def test_each_run_of_a_batch_is_that_variant_simulated_alone(kind, monkeypatch):
                                   equal_nan=True), (r, f.name)
     if kind == "payload":  # the zero-current loop settles each run where its own magnets hold it
         assert np.ptp(found.metrics.final_gap) > 0
+
+
+def _bisected(table, load, low, high):
+    """The balance gap of a one-run table by a scalar bisection in Python floats: the first sign
+    change of F(x, 0) - load on 2001 gaps, then 60 halvings."""
+    gaps = np.linspace(low, high, 2001)
+    excess = plant_table.interpolate(table, gaps, np.zeros(gaps.size), runs=np.zeros(gaps.size, dtype=int))[0] - load
+    change = np.flatnonzero(np.diff(np.sign(excess)) != 0)
+    if not change.size:
+        return np.nan
+    a, b = gaps[change[0]], gaps[change[0] + 1]
+
+    def f(x):
+        return float(plant_table.interpolate(table, np.array([x]), np.zeros(1))[0][0]) - load
+
+    fa = f(a)
+    for _ in range(60):
+        mid = 0.5 * (a + b)
+        fm = f(mid)
+        if (fm > 0) == (fa > 0):
+            a, fa = mid, fm
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+def test_the_balance_gaps_of_all_runs_at_once_are_each_runs_bisection_and_the_models_closed_form():
+    # 12 variants of the paper's actuator, payloads 0 to 12 kg: some hold it within gap_range, some
+    # do not (NaN)
+    text = (CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8")
+    config = parse_config(text + "\n[envelope]\npayload = [0.0, 2.0]\n[envelope.tolerances]\nremanence = 0.05\n")
+    plants, gains, _ = batch.variant_plants(config, 12, seed=2)
+    table = batch.tables(config, plants, gains)
+    low, high = config.actuator.gap_range
+    for payload, force in ((0.0, 0.0), (1.5, 0.0), (0.0, -20.0), (12.0, 0.0)):
+        found = plant_table.balance_gaps(table, payload, force, (low, high))
+        for r, plant in enumerate(plants):
+            load = (table.mass[r] + payload) * table.gravity + force
+            expected = _bisected(table.run(r), load, low, high)
+            assert np.array_equal(found[r], expected, equal_nan=True), (payload, r)
+            exact = float(plant.balance_gap(0.0, mass=plant.mass + payload, external_force=force))
+            if low < exact < high:
+                assert found[r] == pytest.approx(exact, rel=1e-6)
+            else:
+                assert np.isnan(found[r])
+    assert np.isnan(plant_table.balance_gaps(table, 12.0, 0.0, (low, high))).all()
+    assert np.isfinite(plant_table.balance_gaps(table, 0.0, 0.0, (low, high))).all()

@@ -51,6 +51,18 @@ def variant_plants(config, n: int, seed: int):
     """(plants, sensor gains, infeasible count): the nonlinear plants (plant.nonlinear.
     NonlinearPlant) of the feasible ones of n variants drawn from config.envelope, and their
     sensor gain factors, shape (len(plants), 2)."""
+    plants, gains = [], []
+    drawn = _draw(config, n, seed)
+    for plant, gain in drawn:
+        if plant is not None:
+            plants.append(plant)
+            gains.append(gain)
+    return plants, np.array(gains, dtype=float).reshape(-1, 2), n - len(plants)
+
+
+def _draw(config, n: int, seed: int):
+    """The n variants of config.envelope in order, each as (its nonlinear plant, its sensor gain
+    factors), (None, None) where it cannot hold the load (InfeasiblePoint)."""
     from levtune.pipeline.envelope import SENSOR_GAINS, InfeasiblePoint, draw, perturbed_config, sample_point
     from levtune.plant.nonlinear import nonlinear_plant
 
@@ -58,23 +70,21 @@ def variant_plants(config, n: int, seed: int):
         raise ConfigError("--monte-carlo needs an [envelope] section (payload, temperature, tolerances)",
                           key="--monte-carlo")
     samples = draw(config.envelope, n, seed)
-    plants, gains, infeasible = [], [], 0
     for i in range(n):
         point = sample_point(samples, i, with_gap=False)
         try:
-            plants.append(nonlinear_plant(perturbed_config(config, point)))
+            plant = nonlinear_plant(perturbed_config(config, point))
         except InfeasiblePoint:
-            infeasible += 1
+            yield None, None
             continue
-        gains.append([point.factor(name) for name in SENSOR_GAINS])
-    return plants, np.array(gains, dtype=float).reshape(-1, 2), infeasible
+        yield plant, [point.factor(name) for name in SENSOR_GAINS]
 
 
 def tables(config, plants, gains) -> plant_table.PlantTable:
     """The plant table of ``plants`` (variant_plants) on the nominal gap nodes, one run each, with
     their sensor gains."""
     table = plant_table.from_plants(plants, config, plant_table.BATCH_GRID, check=False)
-    return replace(table, sensor_gains=np.asarray(gains, dtype=float))
+    return replace(table, sensor_gains=np.asarray(gains, dtype=float).reshape(-1, 2))
 
 
 def variants(config, n: int, seed: int):
@@ -132,10 +142,7 @@ def _targets(design, table, inp, scenario):
     if not scenarios.magnets_hold(design) or not (disturbance or not has_gap_reference(design)):
         return inp.target
     payload, force = float(inp.payload[-1]), float(inp.force[-1])
-    out = np.empty(table.runs)
-    for r in range(table.runs):
-        out[r] = scenarios.balance_gap(design, table.run(r), payload, force)
-    return out
+    return plant_table.balance_gaps(table, payload, force, design.config.actuator.gap_range)
 
 
 def statistics(m) -> dict:

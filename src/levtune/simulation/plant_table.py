@@ -213,20 +213,63 @@ def _weights(t):
             (-3.0 * t3 + 4.0 * t2 + t) * 0.5, (t3 - t2) * 0.5)
 
 
-def interpolate(table: PlantTable, gap, current):
-    """(F, L, c) at ``gap``, ``current`` (arrays of one value per run): the coefficients by
-    Catmull-Rom along the gap (clamped to the nodes), the quadratics in the current by Horner."""
+def interpolate(table: PlantTable, gap, current, runs=None):
+    """(F, L, c) at ``gap``, ``current`` (arrays of one value per run; or of any length with
+    ``runs`` the run of each value, or slice(None) for every run at every gap: shape (runs,
+    gaps)): the coefficients by Catmull-Rom along the gap (clamped to the nodes), the
+    quadratics in the current by Horner."""
+    c = _along_gap(table, gap, runs, slice(None))
+    return [c[..., k] + current * (c[..., k + 1] + current * c[..., k + 2]) for k in (0, 3, 6)]
+
+
+def magnetic_force(table: PlantTable, gap, current, runs=None):
+    """F of :func:`interpolate` alone (the same numbers, a third of the work)."""
+    c = _along_gap(table, gap, runs, slice(0, 3))
+    return c[..., 0] + current * (c[..., 1] + current * c[..., 2])
+
+
+def _along_gap(table: PlantTable, gap, runs, columns: slice):
+    """The coefficients ``columns`` interpolated at ``gap`` (see :func:`interpolate`)."""
     n = table.nodes
     u = np.clip((gap - table.gap0) / table.dgap, 0.0, n - 1.0)
     j = np.clip(np.floor(u), 1.0, n - 3.0)
     t = u - j
     j = j.astype(np.intp)
     w = _weights(t)
-    runs = np.arange(gap.shape[0]) if table.runs > 1 else np.zeros(gap.shape[0], dtype=np.intp)
-    data = table.coefficients
-    c = w[0][:, None] * data[runs, j - 1] + w[1][:, None] * data[runs, j] + w[2][:, None] * data[runs, j + 1] \
+    if runs is None:
+        runs = np.arange(gap.shape[0]) if table.runs > 1 else np.zeros(gap.shape[0], dtype=np.intp)
+    data = table.coefficients[..., columns]
+    return w[0][:, None] * data[runs, j - 1] + w[1][:, None] * data[runs, j] + w[2][:, None] * data[runs, j + 1] \
         + w[3][:, None] * data[runs, j + 2]
-    return [c[:, k] + current * (c[:, k + 1] + current * c[:, k + 2]) for k in (0, 3, 6)]
+
+
+BALANCE_GRID = 2001
+"""Gaps on which :func:`balance_gaps` looks for the force balance before bisecting."""
+BISECTIONS = 60
+
+
+def balance_gaps(table: PlantTable, payload: float, force: float, gap_range) -> np.ndarray:
+    """Per run, the gap in gap_range (low, high) [m] where the magnets alone (coil at 0 A) carry
+    the run's weight with ``payload`` [kg] and the external ``force`` [N]: F(x, 0) = (m +
+    payload) g + force at the first sign change on BALANCE_GRID gaps, refined by BISECTIONS
+    bisections (the force falls with the gap); NaN where there is none. All runs at once: run r
+    gets the numbers it gets alone."""
+    low, high = gap_range
+    runs = table.runs
+    load = (table.mass + payload) * table.gravity + force
+    gaps = np.linspace(low, high, BALANCE_GRID)
+    grid_force = magnetic_force(table, gaps, np.zeros(BALANCE_GRID), runs=slice(None))  # (runs, gaps)
+    change = np.diff(np.sign(grid_force - load[:, None]), axis=1) != 0
+    first = np.argmax(change, axis=1)
+    a, b = gaps[first], gaps[first + 1]
+    zero = np.zeros(runs)
+    fa = magnetic_force(table, a, zero) - load
+    for _ in range(BISECTIONS):
+        mid = 0.5 * (a + b)
+        fm = magnetic_force(table, mid, zero) - load
+        same = (fm > 0) == (fa > 0)
+        a, fa, b = np.where(same, mid, a), np.where(same, fm, fa), np.where(same, b, mid)
+    return np.where(change.any(axis=1), 0.5 * (a + b), np.nan)
 
 
 def derivatives(table: PlantTable, gap, velocity, current, voltage, mass, external_force):

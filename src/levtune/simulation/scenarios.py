@@ -146,25 +146,11 @@ def _force_at(table, gap, current):
 
 def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> float:
     """The gap in gap_range where the magnets alone (coil at 0 A) carry the weight with ``payload``
-    [kg] and the external ``force`` [N]: F(x, 0) = (m + payload) g + force, by bisection on the
-    table (the force falls with the gap); NaN when there is none."""
-    low, high = design.config.actuator.gap_range
-    load = (float(table.mass[0]) + payload) * table.gravity + force
-    gaps = np.linspace(low, high, 2001)
-    excess = _force_at(table, gaps, 0.0) - load
-    sign_change = np.flatnonzero(np.diff(np.sign(excess)) != 0)
-    if not sign_change.size:
-        return math.nan
-    a, b = gaps[sign_change[0]], gaps[sign_change[0] + 1]
-    fa = float(_force_at(table, a, 0.0)) - load
-    for _ in range(60):
-        mid = 0.5 * (a + b)
-        fm = float(_force_at(table, mid, 0.0)) - load
-        if (fm > 0) == (fa > 0):
-            a, fa = mid, fm
-        else:
-            b = mid
-    return 0.5 * (a + b)
+    [kg] and the external ``force`` [N] (``plant_table.balance_gaps`` of the table's first run);
+    NaN when there is none."""
+    from levtune.simulation.plant_table import balance_gaps
+
+    return float(balance_gaps(table.run(0), payload, force, design.config.actuator.gap_range)[0])
 
 
 def check_held(design, table, payload: float, balance: float, set_point: float, key: str) -> None:
