@@ -166,11 +166,10 @@ def _force_at(table, gap, current):
 def balance_gap(design, table, payload: float = 0.0, force: float = 0.0) -> float:
     """The gap in gap_range where the magnets alone (coil at 0 A) carry the weight with ``payload``
     [kg] and the external ``force`` [N]: the closed form of the table's plant
-    (``plant.nonlinear.NonlinearPlant.balance_gap``); NaN when there is none in gap_range."""
-    low, high = design.config.actuator.gap_range
-    with np.errstate(all="ignore"):
-        gap = float(table.plants[0].balance_gap(0.0, mass=float(table.mass[0]) + payload, external_force=force))
-    return gap if math.isfinite(gap) and low <= gap <= high else math.nan
+    (``plant_table.balance_gaps`` of its first run); NaN when there is none in gap_range."""
+    from levtune.simulation.plant_table import balance_gaps
+
+    return float(balance_gaps(table.run(0), payload, force, design.config.actuator.gap_range)[0])
 
 
 def check_held(design, table, payload: float, balance: float, set_point: float, key: str) -> None:
