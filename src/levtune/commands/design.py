@@ -7,20 +7,16 @@ from pathlib import Path
 
 from levtune.commands.console import console, echo, note, warn
 from levtune.errors import in_file
+from levtune.commands.outputs import data_and_plot
 
 
 def run(config: Path, *, json: bool, output: str | None, plot: str | None, step: float) -> None:
     from levtune import report
     from levtune.config import load_config
-    from levtune.files import all_or_none, check_outputs
+    from levtune.files import all_or_none
     from levtune.pipeline.run import design
 
-    output_path, plot_path = check_outputs((output, "--output", "design.toml"), (plot, "--plot", "design.png"),
-                                           inputs=(config,))
-    if plot_path is not None:
-        from levtune.report.plots import plot_format
-
-        plot_format(plot_path)
+    output_path, plot_path = data_and_plot((output, "--output", "design.toml"), plot, "design.png", inputs=(config,))
     cfg = load_config(config)
     with in_file(config):
         result = design(cfg)

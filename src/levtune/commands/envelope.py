@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from levtune.errors import ConfigError
+from levtune.commands.outputs import data_and_plot
 
 PROGRESS_AFTER = 1.0
 """Seconds a run is expected to take (from its point count) above which a progress bar shows."""
@@ -38,17 +39,12 @@ def expected_points(config) -> int:
 def run(config_path: Path, *, json: bool = False, csv: str | None = None, plot: str | None = None,
         console=None, progress: bool | None = None) -> int:
     """Run the envelope and print or write its results; the exit code (0)."""
-    from levtune.files import all_or_none, check_outputs, open_atomic
+    from levtune.files import all_or_none, open_atomic
     from levtune.report import envelope as report
 
     if json and csv is not None:
         raise ConfigError("choose one of --json and --csv", key="--csv")
-    csv_path, plot_path = check_outputs((csv, "--csv", "envelope.csv"), (plot, "--plot", "envelope.png"),
-                                        inputs=(config_path,))
-    if plot_path is not None:
-        from levtune.report.plots import plot_format
-
-        plot_format(plot_path)
+    csv_path, plot_path = data_and_plot((csv, "--csv", "envelope.csv"), plot, "envelope.png", inputs=(config_path,))
     config = load_envelope_config(config_path)
     show = progress if progress is not None else (
         sys.stderr.isatty() and expected_points(config) / POINTS_PER_SECOND > PROGRESS_AFTER)

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from levtune.errors import ConfigError
+from levtune.commands.outputs import data_and_plot
 
 
 @dataclass(frozen=True)
@@ -290,16 +291,11 @@ def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off
     from levtune.commands.console import console, echo, note
     from levtune.config import load_config
     from levtune.errors import in_file
-    from levtune.files import all_or_none, check_outputs
+    from levtune.files import all_or_none
     from levtune.report import simulate as out
     from levtune.simulation.traces import Options
 
-    csv_path, plot_path = check_outputs((csv, "--csv", "traces.csv"), (plot, "--plot", "simulate.png"),
-                                        inputs=(config_path,))
-    if plot_path is not None:
-        from levtune.report.plots import plot_format
-
-        plot_format(plot_path)
+    csv_path, plot_path = data_and_plot((csv, "--csv", "traces.csv"), plot, "simulate.png", inputs=(config_path,))
     if monte_carlo is not None and not 1 <= monte_carlo <= 100_000:
         raise ConfigError(f"{monte_carlo} runs: give 1 to 100000", key="--monte-carlo")
     given = cli_scenarios(step, ramp, payload, force, lift_off, duration)

@@ -8,13 +8,14 @@ from pathlib import Path
 
 from levtune.commands.console import console, echo
 from levtune.errors import ConfigError, in_file
+from levtune.commands.outputs import data_and_plot
 
 
 def run(config: Path, *, kc_from: float | None, kc_to: float | None, step: float | None,
         points: int | None, kc: str | None, retune: bool, json: bool, csv: str | None,
         plot: str | None, summary: bool) -> None:
     from levtune.config import load_config
-    from levtune.files import all_or_none, check_outputs
+    from levtune.files import all_or_none
     from levtune.pipeline import kc_sweep
     from levtune.pipeline.run import design
     from levtune.report import sweep as sr
@@ -24,12 +25,7 @@ def run(config: Path, *, kc_from: float | None, kc_to: float | None, step: float
         raise ConfigError("choose one of --json and --csv", key="--csv")
     if summary and csv is not None:
         raise ConfigError("--summary prints only the boundaries; leave out --csv", key="--summary")
-    csv_path, plot_path = check_outputs((csv, "--csv", "sweep.csv"), (plot, "--plot", "sweep.png"),
-                                        inputs=(config,))
-    if plot_path is not None:
-        from levtune.report.plots import plot_format
-
-        plot_format(plot_path)
+    csv_path, plot_path = data_and_plot((csv, "--csv", "sweep.csv"), plot, "sweep.png", inputs=(config,))
     cfg = load_config(config)
     with in_file(config):
         sweeper = kc_sweep.Sweeper(design(cfg), retune=retune)

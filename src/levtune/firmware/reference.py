@@ -184,6 +184,11 @@ class Controller:
 
     def update(self, *args) -> list:
         """:meth:`step` with the outputs as a list of float32 scalars."""
+        return self.sample(*args)[0]
+
+    def sample(self, *args) -> tuple[list, bool]:
+        """:meth:`update` and whether an output was clamped this sample (the simulation counts
+        the time in saturation)."""
         values = [f32(a) for a in args]
         s = []
         for plus, minus, offset in self._signals:
@@ -204,7 +209,7 @@ class Controller:
             saturation.append(sat)
         self.x = conditional_integration(self.plan.freeze, [_evaluate(row, x, s) for row in self._states], x,
                                          saturation)
-        return y
+        return y, any(saturation)
 
     def run(self, columns: dict[str, np.ndarray]) -> np.ndarray:
         """Step through input columns named like the step function's arguments; outputs

@@ -35,7 +35,7 @@ import numpy as np
 
 from levtune.firmware import controllers, reference
 from levtune.plant.nonlinear import end_stop
-from levtune.simulation import linear
+from levtune.simulation import integrator, linear
 from levtune.simulation.as_run import BatchController
 from levtune.simulation.plant_table import derivatives
 from levtune.simulation.traces import Options, Traces, high_time, noise_arrays, sensors, substeps
@@ -202,17 +202,8 @@ def _call(controller, sig):
 
 
 def rk4(table, gap, vel, cur, energy, voltage, mass, force, h):
-    """One classical Runge-Kutta step of (x, x', i, E) with E' = v i, inputs held."""
-    k1 = derivatives(table, gap, vel, cur, voltage, mass, force)
-    k2 = derivatives(table, gap + 0.5 * h * k1[0], vel + 0.5 * h * k1[1], cur + 0.5 * h * k1[2], voltage, mass, force)
-    k3 = derivatives(table, gap + 0.5 * h * k2[0], vel + 0.5 * h * k2[1], cur + 0.5 * h * k2[2], voltage, mass, force)
-    k4 = derivatives(table, gap + h * k3[0], vel + h * k3[1], cur + h * k3[2], voltage, mass, force)
-    c1, c2, c3 = cur + 0.5 * h * k1[2], cur + 0.5 * h * k2[2], cur + h * k3[2]
-    sixth = h / 6.0
-    return (gap + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            vel + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            cur + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-            energy + sixth * voltage * (cur + 2.0 * c1 + 2.0 * c2 + c3))
+    """One classical Runge-Kutta step of (x, x', i, E) on the table (simulation.integrator)."""
+    return integrator.rk4(derivatives, table, gap, vel, cur, energy, voltage, mass, force, h)
 
 
 def end_stops(gap, vel, low, high):

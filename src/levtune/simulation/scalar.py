@@ -14,7 +14,7 @@ import math
 import numpy as np
 
 from levtune.firmware import controllers, reference
-from levtune.simulation import linear
+from levtune.simulation import integrator, linear
 from levtune.simulation.traces import Options, Traces, high_time, noise_arrays, sensors, substeps
 
 f32 = np.float32
@@ -27,7 +27,7 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
     assert table.runs == 1
     n_samples, dt = inp.samples, inp.dt
     cfg = design.config
-    ctrl = {name: _Controller(b) for name, b in controllers.blocks(design).items()}
+    ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
     m = linear.oversampling(design)
     cascade = "current" in ctrl
     delay = 0 if estimator is not None else linear.gap_delay(design)  # the estimate is a period late itself
@@ -153,34 +153,6 @@ def _reader(sensor):
     return read
 
 
-class _Controller(reference.Controller):
-    """reference.Controller whose sample also says which outputs were clamped (the engine counts
-    the time in saturation); the same float32 operations as Controller.update."""
-
-    def sample(self, *args):
-        values = [f32(a) for a in args]
-        s = []
-        for plus, minus, offset in self._signals:
-            if minus is not None:
-                s.append(values[plus] - values[minus])
-            elif offset != 0:
-                s.append(values[plus] - offset)
-            else:
-                s.append(values[plus])
-        x = self.x
-        y, saturation = [], []
-        for i, row in enumerate(self._outputs):
-            v = reference._evaluate(row, x, s)
-            if self._offsets[i] != 0:
-                v = v + self._offsets[i]
-            v, sat = reference.clamp(v, self._clamps[i])
-            y.append(v)
-            saturation.append(sat)
-        self.x = reference.conditional_integration(self.plan.freeze, [reference._evaluate(row, x, s)
-                                                                     for row in self._states], x, saturation)
-        return y, any(saturation)
-
-
 def _call(controller, sig):
     """(outputs, whether one was clamped) of one sample of ``controller``."""
     return controller.sample(*[sig[a] for a in controller.arg_names])
@@ -213,13 +185,5 @@ def _derivs(plant, gap, vel, cur, volt, mass, force):
 
 
 def _rk4(plant, gap, vel, cur, energy, volt, mass, force, h):
-    k1 = _derivs(plant, gap, vel, cur, volt, mass, force)
-    k2 = _derivs(plant, gap + 0.5 * h * k1[0], vel + 0.5 * h * k1[1], cur + 0.5 * h * k1[2], volt, mass, force)
-    k3 = _derivs(plant, gap + 0.5 * h * k2[0], vel + 0.5 * h * k2[1], cur + 0.5 * h * k2[2], volt, mass, force)
-    k4 = _derivs(plant, gap + h * k3[0], vel + h * k3[1], cur + h * k3[2], volt, mass, force)
-    c1, c2, c3 = cur + 0.5 * h * k1[2], cur + 0.5 * h * k2[2], cur + h * k3[2]
-    sixth = h / 6.0
-    return (gap + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            vel + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            cur + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-            energy + sixth * volt * (cur + 2.0 * c1 + 2.0 * c2 + c3))
+    """One Runge-Kutta step in plain floats (simulation.integrator with :func:`_derivs`)."""
+    return integrator.rk4(_derivs, plant, gap, vel, cur, energy, volt, mass, force, h)
