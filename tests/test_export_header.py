@@ -596,3 +596,20 @@ def test_fixed_point_duty_and_sensor_conversions_equal_the_integer_reference(tmp
     sensors = [tuple(map(int, line.split())) for line in lines[voltages.size:]]
     assert sensors == [(fixedpoint.sensor_q(terms["gap"], int(c), fmt), fixedpoint.sensor_q(terms["current"], int(c), fmt))
                        for c in counts]
+
+
+@pytest.mark.parametrize("gap_sensor, saturates", [
+    ({"gain": "2 V/mm", "offset": "0.3 V"}, False),     # 1.1 mm reads 2.5 V of 3.3 V
+    ({"gain": "4 V/mm", "offset": "0.3 V"}, True),      # 4.7 V: beyond the reference
+    ({"counts_per_metre": 1e6, "offset_counts": -2000}, True),  # below 0 counts
+])
+def test_a_sensor_that_cannot_read_the_operating_point_is_warned_about(tmp_path, gap_sensor, saturates):
+    data = paper_config_data()
+    data["sensors"] = {"adc_bits": 12, "adc_reference": "3.3 V", "gap": gap_sensor,
+                       "current": {"sensitivity": "0.206 V/A", "offset": "1.65 V"}}
+    d = design(load_config(write_toml(tmp_path, data)))
+    found = [w for w in d.warnings if w.startswith("sensors.gap:")]
+    assert bool(found) == saturates, d.warnings
+    if saturates:
+        assert "saturates at the operating point" in found[0] and "1.1 mm" in found[0]
+    assert not any(w.startswith("sensors.current:") for w in d.warnings)  # 0 A reads 1.65 V

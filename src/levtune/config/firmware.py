@@ -120,6 +120,12 @@ class Sensors(Section):
     gap: GapSensor | None = None
     current: CurrentSensor | None = None
 
+    def counts(self, name: str, value: float) -> float:
+        """The ADC reading [counts] of ``value`` (m for "gap", A for "current") by that sensor."""
+        sensor = getattr(self, name)
+        lsb = None if self.adc_reference is None else self.adc_reference / 2.0 ** self.adc_bits
+        return value * sensor.counts_per_unit(lsb) + sensor.offset_in_counts(lsb)
+
     @model_validator(mode="after")
     def _reference_when_volts(self) -> "Sensors":
         uses_volts = any(

@@ -57,6 +57,7 @@ def _pid_cascade_design(config: Config, *, reference_models: bool, allow_unstabl
         raise ConfigError("[zero_power] (state-feedback-integral) is the whole controller: four states, "
                           "voltage output; remove [gap_loop]", key="gap_loop")
     warnings = list(verdicts._operating_point_checks(config, op))
+    warnings += verdicts.sensor_range_warnings(config, op)
     warnings += verdicts.rule_warnings(config, parts)
     paper = analyse(assembly.ideal_model(loop)) if reference_models else None
     continuous = analyse(assembly.continuous_model(loop)) if reference_models else None
@@ -110,6 +111,7 @@ def _cdm_design(config: Config, *, reference_models: bool, allow_unstable: bool)
                                        parts.zp, parts.obs)
     zc, gains, cdm, loop = parts.zc, parts.gains, parts.cdm, parts.loop
     warnings = list(verdicts._operating_point_checks(config, op))
+    warnings += verdicts.sensor_range_warnings(config, op)
     notes = list(verdicts._operating_point_notes(config, op, kind))
     warnings += verdicts.rule_warnings(config, parts)
 

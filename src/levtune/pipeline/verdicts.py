@@ -97,6 +97,24 @@ def _operating_point_checks(config: Config, op: OperatingPoint):
         )
 
 
+def sensor_range_warnings(config: Config, op: OperatingPoint):
+    """A sensor whose ADC cannot read the operating point: its reading saturates there, so the
+    loop as run is not the analysed one (the simulation quantises and clamps as the ADC does)."""
+    sensors = config.sensors
+    if sensors is None:
+        return
+    full = 2.0 ** sensors.adc_bits - 1.0
+    for name, value, unit, shown in (("gap", op.gap, "m", f"{op.gap * 1e3:.4g} mm"),
+                                     ("current", op.bias_current, "A", f"{op.bias_current:.4g} A")):
+        if getattr(sensors, name) is None or not np.isfinite(value):
+            continue
+        counts = sensors.counts(name, value)
+        if not 0.0 <= counts <= full:
+            yield (f"sensors.{name}: the {sensors.adc_bits}-bit ADC reads the operating {name} {shown} as "
+                   f"{counts:.6g} counts, outside 0 to {full:.0f}: the measurement saturates at the "
+                   f"operating point (check the sensor's sensitivity and offset)")
+
+
 def _kc(config: Config) -> float:
     return required(required(config.gap_loop, "gap_loop").kc, "gap_loop.kc")
 
