@@ -119,7 +119,12 @@ def main() -> None:
               f"simulated s/s (goal >= 1000); {cpu:.2f} s CPU on {kernel.threads(args.runs)} threads")
     wall = min(walls)
 
-    pc_wall, _ = python_control_loop(d, 0.05)
+    import control
+
+    loop = python_control_loop(d, 0.05)
+    start = time.perf_counter()
+    control.input_output_response(*loop)
+    pc_wall = time.perf_counter() - start
     pc_rate = 0.05 / pc_wall
     print(f"python-control input_output_response, same loop: {pc_rate:.3f} simulated s/s "
           f"({pc_wall:.2f} s for 0.05 s)")

@@ -6,7 +6,6 @@ equations (no table, no batch axis); levtune simulate's engine agrees with it. T
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 
 import numpy as np
@@ -18,8 +17,9 @@ from levtune.simulation import engine, plant_table, scenarios
 
 
 def python_control_loop(design, duration):
-    """The same sampled-data loop as a python-control discrete nlsys; returns the wall time of
-    input_output_response over ``duration`` [s] and the gap trace."""
+    """The same sampled-data loop as a python-control discrete nlsys, as the arguments of
+    ``control.input_output_response`` over ``duration`` [s]: (system, T, U, x0). The benchmark
+    times that call; the test compares its gap trace."""
     import control
     import numpy as np
 
@@ -78,15 +78,15 @@ def python_control_loop(design, duration):
     x0[3] = x0[4] = f32(op.bias_current)
     x0[5] = f32(op.resistance * op.bias_current)
     U = np.full((1, steps), op.gap)
-    start = time.perf_counter()
-    response = control.input_output_response(sys, T, U, x0)
-    return time.perf_counter() - start, response.outputs[0]
+    return sys, T, U, x0
 
 
 def test_engine_agrees_with_a_python_control_nlsys_of_the_same_loop():
     d = design(load_config(PAPER_CONFIG), reference_models=False)
     duration = 0.02
-    _, gap = python_control_loop(d, duration)
+    import control
+
+    gap = control.input_output_response(*python_control_loop(d, duration)).outputs[0]
     table = plant_table.design_table(d)
     inp = scenarios.inputs(d, table, Scenario(kind="lift-off", duration=duration))
     inp = replace(inp, gap_ref=np.full(inp.samples, d.operating_point.gap))  # the set point at once, as above
