@@ -137,10 +137,10 @@ def _settled(config: Config, point: EnvelopePoint) -> Config:
     low, high = a.gap_range
     if point.gap is None and config.zero_current is None:
         if a.bias_current is None and a.model != "hybrid-circuit":  # the force balance holds it
-            _check_holding(config, float(_holding_current(config, weight, a.gap)), a.gap, point)
+            _check_holding(config, float(holding_current(force_model(config), weight, a.gap)), a.gap, point)
         return config
     if point.gap is None:  # the zero-current loop settles where the magnets carry the load
-        gap = float(_magnet_gap(config, weight))
+        gap = float(balance_gap(force_model(config), weight, 0.0))
         if not (np.isfinite(gap) and low <= gap <= high):
             shown = f"{gap * 1e3:.4g} mm" if np.isfinite(gap) else "at no gap"
             raise InfeasiblePoint(
@@ -148,7 +148,7 @@ def _settled(config: Config, point: EnvelopePoint) -> Config:
                 f"{high * 1e3:g}] mm: the zero-current loop has nowhere to settle ({point.label()})",
                 key="envelope")
         return config.model_copy(update={"actuator": a.model_copy(update={"gap": gap, "bias_current": 0.0})})
-    current = float(_holding_current(config, weight, point.gap))
+    current = float(holding_current(force_model(config), weight, point.gap))
     _check_holding(config, current, point.gap, point)
     return config.model_copy(update={
         "actuator": a.model_copy(update={"gap": point.gap, "bias_current": current}), "zero_current": None})
@@ -162,23 +162,31 @@ def _check_holding(config: Config, current: float, gap: float, point: EnvelopePo
             f"[{i_min:g}, {i_max:g}] A ({point.label()})", key="envelope")
 
 
-def _magnet_gap(config: Config, weight):
-    """Gap [m] at which the magnets alone carry ``weight`` (NaN: at none)."""
+def force_model(config: Config):
+    """The actuator's force law: the magnetic circuit (hybrid-circuit) or the inductance profile."""
     if config.actuator.model == "hybrid-circuit":
-        gap = plant.hybrid_zero_current_gap(hybrid_circuit(config), weight)
+        return hybrid_circuit(config)
+    return actuator_profile(config)[0]
+
+
+def balance_gap(model, weight, bias):
+    """Gap [m] where the force of ``model`` at coil current ``bias`` carries ``weight`` (NaN: at
+    none); numpy arrays alike."""
+    if isinstance(model, plant.HybridCircuit):
+        if np.any(bias != 0):  # the closed form below is the I = 0 case of paper 000 Eqs. 6-8
+            return np.full(np.shape(weight), np.nan)
+        gap = plant.hybrid_zero_current_gap(model, weight)
         return np.where(gap > 0, gap, np.nan)
-    profile, _ = actuator_profile(config)
-    if not float(profile.magnet_current) > 0:
-        return np.nan
-    return ind.zero_power_gap(profile, weight)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return ind.balance_gap(model, weight, bias)
 
 
-def _holding_current(config: Config, weight, gap):
+def holding_current(model, weight, gap):
     """Coil current [A] whose force with the magnets' carries ``weight`` at ``gap``."""
-    if config.actuator.model == "hybrid-circuit":
-        return plant.hybrid_holding_current(hybrid_circuit(config), weight, gap)
-    profile, _ = actuator_profile(config)
-    return ind.holding_current(profile, weight, gap)
+    if isinstance(model, plant.HybridCircuit):
+        return plant.hybrid_holding_current(model, weight, gap)
+    with np.errstate(invalid="ignore"):
+        return ind.holding_current(model, weight, gap)
 
 
 # ---------------------------------------------------------------------------------------------

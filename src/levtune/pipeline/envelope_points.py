@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from levtune.config import Config, required
-from levtune.pipeline.envelope import SENSOR_GAINS, EnvelopePoint, temperature_factors
+from levtune.pipeline.envelope import SENSOR_GAINS, EnvelopePoint, balance_gap, holding_current, temperature_factors
 from levtune.pipeline.envelope_lti import BatchPlant
 from levtune.plant import hybrid as plant
 from levtune.plant import profile as ind
@@ -95,14 +95,14 @@ def operating_points(config: Config, points: Points) -> OperatingPoints:
         else:
             model = _profile(config, points.factor("magnet_current") * magnet_t, inductance_f)
             magnet_current = np.broadcast_to(model.magnet_current, (n,))  # type: ignore[attr-defined]
-        holding = _holding_current(model, weight, np.where(gap_set, points.gap, a.gap))
+        holding = holding_current(model, weight, np.where(gap_set, points.gap, a.gap))
         if zero_power:
             bias = np.full(n, a.bias_current or 0.0)
-            gap = _balance_gap(model, weight, bias)
+            gap = balance_gap(model, weight, bias)
             _mark(reason, ~(np.isfinite(gap) & (gap >= low) & (gap <= high)), _no_gap(gap, low, high, "zero-power"))
             held = np.zeros(n, dtype=bool)
         elif zero_current:  # it settles where the magnets carry the load, unless given a set-point
-            gap = np.where(gap_set, points.gap, _balance_gap(model, weight, np.zeros(n)))
+            gap = np.where(gap_set, points.gap, balance_gap(model, weight, np.zeros(n)))
             bias = np.where(gap_set, holding, 0.0)
             outside = ~gap_set & ~(np.isfinite(gap) & (gap >= low) & (gap <= high))
             _mark(reason, outside, _no_gap(gap, low, high, "zero-current"))
@@ -188,24 +188,6 @@ def _profile(config: Config, magnet_factor, inductance_factor):
                                       profile.q1, profile.magnet_current * magnet_factor)
     return replace(profile, pole_area=profile.pole_area * inductance_factor,
                    coercivity=profile.coercivity * magnet_factor)
-
-
-def _balance_gap(model, weight, bias):
-    """Gap where the force at ``bias`` carries ``weight`` (NaN: none)."""
-    if isinstance(model, plant.HybridCircuit):
-        if np.any(bias != 0):  # the closed form below is the I = 0 case of paper 000 Eqs. 6-8
-            return np.full(np.shape(weight), np.nan)
-        gap = plant.hybrid_zero_current_gap(model, weight)
-        return np.where(gap > 0, gap, np.nan)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return ind.balance_gap(model, weight, bias)
-
-
-def _holding_current(model, weight, gap):
-    if isinstance(model, plant.HybridCircuit):
-        return plant.hybrid_holding_current(model, weight, gap)
-    with np.errstate(invalid="ignore"):
-        return ind.holding_current(model, weight, gap)
 
 
 def _coefficients(config: Config, model, gap, bias, inductance_factor):
