@@ -120,11 +120,25 @@ class Sensors(Section):
     gap: GapSensor | None = None
     current: CurrentSensor | None = None
 
+    @property
+    def lsb(self) -> float | None:
+        """Volts per ADC count (None without adc_reference)."""
+        return None if self.adc_reference is None else self.adc_reference / 2.0 ** self.adc_bits
+
+    @property
+    def full_scale(self) -> float:
+        """The largest ADC reading [counts]."""
+        return 2.0 ** self.adc_bits - 1.0
+
+    def scaling(self, name: str) -> tuple[float, float]:
+        """(counts per SI unit, counts at zero) of the sensor ``name`` ("gap": m, "current": A)."""
+        sensor = getattr(self, name)
+        return sensor.counts_per_unit(self.lsb), sensor.offset_in_counts(self.lsb)
+
     def counts(self, name: str, value: float) -> float:
         """The ADC reading [counts] of ``value`` (m for "gap", A for "current") by that sensor."""
-        sensor = getattr(self, name)
-        lsb = None if self.adc_reference is None else self.adc_reference / 2.0 ** self.adc_bits
-        return value * sensor.counts_per_unit(lsb) + sensor.offset_in_counts(lsb)
+        per_unit, offset = self.scaling(name)
+        return value * per_unit + offset
 
     @model_validator(mode="after")
     def _reference_when_volts(self) -> "Sensors":

@@ -36,12 +36,10 @@ def sensor_scales(sensors) -> dict[str, tuple[float, float, str]]:
     """ADC counts -> SI per configured sensor: {name: (scale [unit/count], offset [unit], unit)},
     value = counts * scale + offset."""
     out = {}
-    lsb = None if sensors.adc_reference is None else sensors.adc_reference / 2.0 ** sensors.adc_bits
     for name, sensor, unit in (("gap", sensors.gap, "m"), ("current", sensors.current, "A")):
         if sensor is None:
             continue
-        per_unit = sensor.counts_per_unit(lsb)  # counts per metre / ampere
-        offset_counts = sensor.offset_in_counts(lsb)
+        per_unit, offset_counts = sensors.scaling(name)  # counts per metre / ampere, counts at 0
         scale = 1.0 / per_unit
         out[name] = (scale, -offset_counts * scale, unit)
     return out

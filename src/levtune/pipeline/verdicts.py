@@ -103,7 +103,7 @@ def sensor_range_warnings(config: Config, op: OperatingPoint):
     sensors = config.sensors
     if sensors is None:
         return
-    full = 2.0 ** sensors.adc_bits - 1.0
+    full = sensors.full_scale
     for name, value, unit, shown in (("gap", op.gap, "m", f"{op.gap * 1e3:.4g} mm"),
                                      ("current", op.bias_current, "A", f"{op.bias_current:.4g} A")):
         if getattr(sensors, name) is None or not np.isfinite(value):

@@ -112,7 +112,7 @@ def _adc_sensor(s, name: str, sigma, noise: bool, sensor_scales) -> Sensor | Non
         return None
     scale, offset, _ = sensor_scales(s)[name]
     sigma = float(sigma or 0.0) if noise else 0.0
-    return Sensor(sigma, (1.0 / scale, -offset / scale, float(2 ** s.adc_bits - 1), f32(scale), f32(offset)))
+    return Sensor(sigma, (1.0 / scale, -offset / scale, s.full_scale, f32(scale), f32(offset)))
 
 
 def substeps(design, table, options: Options) -> int:
