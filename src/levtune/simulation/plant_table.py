@@ -29,6 +29,7 @@ from dataclasses import dataclass, fields, is_dataclass, replace
 import numpy as np
 
 from levtune.errors import ConfigError
+from levtune.plant.nonlinear import end_stop
 
 GRID = 513
 """Gap nodes of a single run."""
@@ -258,13 +259,8 @@ def derivatives(table: PlantTable, gap, velocity, current, voltage, mass, extern
     """(dx/dt, dx'/dt, di/dt) of the module docstring's equations, one value per run, with the
     end-stop rule of ``plant.nonlinear.end_stop``: on a stop a velocity into it is lost, and a
     resting carrier pressed on it feels no net force; the model is read at the gap held at the stop."""
-    low, high = table.gap_range
-    held = np.clip(gap, low, high)
+    held = np.clip(gap, *table.gap_range)
     force, inductance, motional = interpolate(table, held, current)
-    at_low, at_high = gap <= low, gap >= high
-    velocity = np.where((at_low & (velocity < 0)) | (at_high & (velocity > 0)), 0.0, velocity)
-    net = mass * table.gravity - force + external_force
-    pressed = (velocity == 0) & ((at_low & (net < 0)) | (at_high & (net > 0)))
-    net = np.where(pressed, 0.0, net)
-    dcurrent = (voltage - table.resistance * current + motional * velocity) / inductance
-    return velocity, net / mass, dcurrent
+    stop = end_stop(gap, velocity, mass * table.gravity - force + external_force, table.gap_range)
+    dcurrent = (voltage - table.resistance * current + motional * stop.velocity) / inductance
+    return stop.velocity, stop.net_force / mass, dcurrent
