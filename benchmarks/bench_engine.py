@@ -130,7 +130,8 @@ def main() -> None:
     parser.add_argument("--plants", type=int, default=1000)
     parser.add_argument("--analysed", type=int, default=50_000, help="loops of the full-analysis figure")
     args = parser.parse_args()
-    from levtune.loop import batch
+    from levtune import compiled
+    from levtune.loop import batch, figures_kernel
     from levtune.loop.figures import analyse_batch
 
     rng = np.random.default_rng(1)
@@ -154,20 +155,26 @@ def main() -> None:
     n_c = max(1, args.analysed // 50)
     ca, pa = controllers(loop, n_c, rng, spread=0.1, current_loop=False), plants(loop, 50, rng)
 
-    def analysed():
+    def analysed(compiled=None):
         figures = []
         for _, column, row in batch.pair_chunks(ca, pa, 2**13):
             polys = batch.loop_polynomials(column, row)
             flat = polys.take(np.arange(int(np.prod(polys.batch_shape))))
-            figures.append(analyse_batch(flat, damping=False).disk_margin)
+            figures.append(analyse_batch(flat, damping=False, compiled=compiled).disk_margin)
         return np.concatenate(figures)
 
     analysed()
+    cpu = time.process_time()
     t_full, alpha = best(analysed, args.repeat)
+    cpu = (time.process_time() - cpu) / args.repeat
     full_rate = alpha.size / t_full
+    t_numpy, _ = best(lambda: analysed(compiled=False), 1)
     control_rate = control_analysis(ca, pa, 20)
-    print(f"full analysis (margins, Ms, delay and disk margin): {alpha.size} loops in {t_full:.2f} s = "
-          f"{full_rate:.3g} loops/s; python-control {control_rate:.3g} loops/s: {full_rate / control_rate:.0f}x")
+    path = "compiled figures (loop/figures.c)" if figures_kernel.available() else "numpy path (no C compiler)"
+    print(f"full analysis (margins, Ms, delay and disk margin), {path}: {alpha.size} loops in {t_full:.2f} s = "
+          f"{full_rate:.3g} loops/s ({alpha.size / cpu:.3g} loops per CPU-second, {compiled.threads(alpha.size)} "
+          f"threads); numpy path {alpha.size / t_numpy:.3g} loops/s: {t_numpy / t_full:.1f}x; python-control "
+          f"{control_rate:.3g} loops/s: {full_rate / control_rate:.0f}x")
 
     small, large = peak_rss(10**5), peak_rss(10**6)
     print(f"peak RSS: {small:.0f} MB at 1e5 verdicts, {large:.0f} MB at 1e6 ({large / small:.2f}x for 10x the loops)")

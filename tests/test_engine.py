@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from levtune.config import parse_config
-from levtune.loop import assembly, batch
+from levtune.loop import assembly, batch, figures_kernel
 from levtune.loop import polynomial as poly
 from levtune.loop.analysis import analyse
 from levtune.loop.figures import analyse_batch
@@ -119,6 +119,42 @@ def test_batch_of_random_controllers_and_plants_equals_each_member(combo):
 @pytest.mark.parametrize("combo", _valid(), ids=lambda c: c.id)
 def test_batch_equals_each_member_over_the_whole_matrix(combo):
     _check_members(_loop(combo), seed=7, n=3)
+
+
+LOCATIONS = ("crossover", "peak_sensitivity_freq", "disk_margin_freq")
+"""Where a figure lies: a peak is flat to second order, so its location is defined to about
+sqrt(eps) (tests/golden_outputs.py compares peak locations at 1e-6, as here)."""
+
+
+@pytest.mark.skipif(not figures_kernel.available(), reason="no C compiler here: the numpy path runs alone")
+@pytest.mark.parametrize("combo", _kinds(), ids=lambda c: c.id)
+def test_the_compiled_figures_equal_the_numpy_path(combo):
+    """figures.c computes every figure of the numpy path (figures._figures): values to 1e-9,
+    locations to 1e-6, on 200 random controllers x plants of each kind of loop."""
+    loop = _loop(combo)
+    rng = np.random.default_rng(sum(map(ord, combo.id)))
+    controllers, _ = _random_controllers(loop, rng, 200)
+    loops = batch.loop_polynomials(controllers, _random_plants(loop, rng, 200))
+    compiled = analyse_batch(loops, damping=False, compiled=True)
+    numpy_path = analyse_batch(loops, damping=False, compiled=False)
+    assert compiled.stable.sum() >= 20
+    for name in (*FIGURES, *LOCATIONS, "gain_lower", "gain_upper", "disk_gain_margin_db"):
+        got, expected = getattr(compiled, name), getattr(numpy_path, name)
+        np.testing.assert_allclose(got, expected, rtol=1e-6 if name in LOCATIONS else 1e-9, atol=0, err_msg=name)
+    assert list(compiled.zone) == list(numpy_path.zone)
+
+
+def test_without_a_compiler_the_numpy_path_computes_the_figures(paper_loop, monkeypatch):
+    """LEVTUNE_NO_KERNEL (or no C compiler): figures.analyse_batch runs its numpy path."""
+    monkeypatch.setenv("LEVTUNE_NO_KERNEL", "1")
+    figures_kernel._library.cache_clear()
+    try:
+        assert not figures_kernel.available()
+        loops = batch.loop_polynomials(paper_loop, _random_plants(paper_loop, np.random.default_rng(2), 5))
+        assert np.isfinite(analyse_batch(loops).phase_margin_deg).all()
+    finally:
+        monkeypatch.delenv("LEVTUNE_NO_KERNEL")
+        figures_kernel._library.cache_clear()
 
 
 def test_controllers_times_plants_broadcast(paper_loop):

@@ -16,8 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from levtune.loop import figures_kernel
 from levtune.loop import polynomial as poly
 from levtune.loop.characteristic import LoopPolynomials
+from levtune.loop.disk_margin import GOLDEN_ITERATIONS as DISK_STEPS
 from levtune.loop.disk_margin import disk_gain_margin_db, disk_margin, disk_phase_margin_deg
 from levtune.loop.frequency import refine_sign_changes
 from levtune.loop.lti import poles_to_s
@@ -123,6 +125,17 @@ def iso14839_zone(peak_sensitivity) -> str:
         if peak_sensitivity < limit:
             return zone
     return "D"
+
+
+def iso14839_zones(peak_sensitivity: np.ndarray) -> np.ndarray:
+    """``iso14839_zone`` of every peak sensitivity of an array (object array of str)."""
+    ms = np.asarray(peak_sensitivity, dtype=float)
+    zone = np.full(ms.shape, "D", dtype=object)
+    for name, limit in reversed(ISO_14839_ZONES):
+        zone[ms < limit] = name
+    zone[np.isinf(ms)] = "D"
+    zone[np.isnan(ms)] = ""
+    return zone
 
 
 def largest_corner(c: np.ndarray) -> np.ndarray:
@@ -234,9 +247,12 @@ def _golden_peak(f, index, lo, hi, iterations=GOLDEN_STEPS):
     return w, f(index, w)
 
 
-def analyse_batch(loops: LoopPolynomials, damping: bool = True, chunk: int = 2_000_000) -> BatchAnalysis:
+def analyse_batch(loops: LoopPolynomials, damping: bool = True, chunk: int = 2_000_000,
+                  compiled: bool | None = None) -> BatchAnalysis:
     """The figures of every loop of a flat batch (BatchAnalysis); ``chunk``: grid evaluations per
-    block; ``damping``: the least-damped closed-loop pair too (one eigenvalue solve per loop)."""
+    block of the numpy path; ``damping``: the least-damped closed-loop pair too (one eigenvalue
+    solve per loop); ``compiled``: the C kernel (figures_kernel) or the numpy path, by default
+    the kernel where it is available."""
     n = loops.closed.shape[1]
     stable = loops.stable()
     nan = np.full(n, np.nan)
@@ -247,10 +263,13 @@ def analyse_batch(loops: LoopPolynomials, damping: bool = True, chunk: int = 2_0
     gains = _Gains(loops)
     if points.size:
         omega = _frequency_grid(gains, points)
-        per = max(1, chunk // omega.size)
-        for start in range(0, points.size, per):
-            block = points[start:start + per]
-            _figures(gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk)
+        if figures_kernel.available() if compiled is None else compiled:
+            _compiled_figures(gains, points, omega, pm, wc, dm, lower, upper, ms, ms_w, disk)
+        else:
+            per = max(1, chunk // omega.size)
+            for start in range(0, points.size, per):
+                block = points[start:start + per]
+                _figures(gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk)
     with np.errstate(divide="ignore"):
         gm_lower = np.where(np.isnan(lower), np.nan, np.where(lower > 0, -20 * np.log10(np.where(lower > 0, lower, 1.0)), np.inf))
         gm_upper = 20 * np.log10(upper)
@@ -260,9 +279,20 @@ def analyse_batch(loops: LoopPolynomials, damping: bool = True, chunk: int = 2_0
         zeta, fn = dominant_modes(poles_to_s(closed, loops.dt))
     else:
         radius, zeta, fn = nan.copy(), nan.copy(), nan.copy()
-    zone = np.array([iso14839_zone(v) for v in ms], dtype=object)
+    zone = iso14839_zones(ms)
     return BatchAnalysis(stable, radius, pm, wc, gm_lower, gm_upper, lower, upper, dm, ms, ms_w, zone, zeta, fn,
                          disk[0], disk[1], disk_gain_margin_db(disk[0]), disk_phase_margin_deg(disk[0]))
+
+
+def _compiled_figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk) -> None:
+    """``_figures`` by the C kernel (figures.c): the same figures, written into the arrays."""
+    out = figures_kernel.block_figures(gains.closed[:, block], gains.open[:, block], gains.scale[block],
+                                       gains.integrator[block], gains.dt, omega, GAIN_SCAN, GOLDEN_STEPS,
+                                       DISK_STEPS)
+    pm[block], wc[block], dm[block] = out["phase_margin_deg"], out["crossover"], out["delay_margin_s"]
+    lower[block], upper[block] = out["gain_lower"], out["gain_upper"]
+    ms[block], ms_w[block] = out["peak_sensitivity"], out["peak_sensitivity_freq"]
+    disk[0][block], disk[1][block] = out["disk_margin"], out["disk_margin_freq"]
 
 
 def _figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk) -> None:

@@ -1,10 +1,8 @@
 """The compiled kernel of ``simulation.engine``: kernel.c (one run at a time) and kernel_lanes.c
 (a batch, 8 runs per vector) built once with the system's C compiler
-and loaded through ctypes (the standard library: nothing to install, no import cost beyond
-ctypes itself, ~5 ms). The library is cached under $LEVTUNE_CACHE (default
-~/.cache/levtune), keyed by a hash of the source and the flags, so a later process only loads
-it. Without a compiler (or with LEVTUNE_NO_KERNEL=1) :func:`available` is False and the engine
-runs its numpy path, which computes the same numbers.
+and loaded through ctypes (``levtune.compiled``: cached, so a later process only loads it).
+Without a compiler (or with LEVTUNE_NO_KERNEL=1) :func:`available` is False and the engine runs
+its numpy path, which computes the same numbers.
 
 Why C through ctypes rather than numba or cffi: neither is a dependency of levtune (numba pulls
 in llvmlite and compiles at every new process unless cached; cffi needs a build step), while
@@ -19,15 +17,11 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from levtune import compiled
 from levtune.firmware import controllers, reference
 from levtune.simulation import linear, start
 
@@ -62,80 +56,18 @@ def _source() -> str:
     return "\n".join(Path(__file__).with_name(name).read_text(encoding="utf-8") for name in SOURCES)
 
 
-def _cache_dirs() -> list[Path]:
-    """Where the library is cached: $LEVTUNE_CACHE, else ~/.cache/levtune, then a folder of this
-    user's own in the temporary directory (a read-only home)."""
-    given = os.environ.get("LEVTUNE_CACHE")
-    if given:
-        return [Path(given)]
-    return [Path(os.path.expanduser("~")) / ".cache" / "levtune",
-            Path(tempfile.gettempdir()) / f"levtune-{os.getuid() if hasattr(os, 'getuid') else 'user'}"]
-
-
 @functools.cache
 def _library():
     """The loaded kernel, building it first when the cache lacks it; None when it cannot be built."""
-    if os.environ.get("LEVTUNE_NO_KERNEL"):
-        return None
-    source = _source()
-    compiler = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if compiler is None:
-        return None
-    for folder in _cache_dirs():
-        for flags in ((*FLAGS, "-fopenmp"), FLAGS):  # OpenMP where the compiler has it
-            lib = _build(source, compiler, flags, folder)
-            if lib is not None:
-                break
-        else:
-            continue
-        break
-    else:
+    lib = compiled.load("simulate", _source(), ((*FLAGS, "-fopenmp"), FLAGS))  # OpenMP where the compiler has it
+    if lib is None:
         return None
     lib.levtune_simulate.restype = ctypes.c_int
     lib.levtune_simulate_lanes.restype = ctypes.c_int
     return lib
 
 
-def _build(source: str, compiler: str, flags, folder: Path):
-    """The library built from ``source`` with ``flags`` (cached in ``folder``), loaded; None on failure."""
-    digest = hashlib.sha256((source + " ".join(flags) + compiler + _cpu()).encode()).hexdigest()[:16]
-    path = folder / f"levtune-simulate-{digest}.so"
-    if not path.exists():
-        try:
-            path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=path.parent) as work:
-                c_file, so_file = Path(work) / "kernel.c", Path(work) / "kernel.so"
-                c_file.write_text(source, encoding="utf-8")
-                subprocess.run([compiler, *flags, "-o", str(so_file), str(c_file), "-lm"], check=True,
-                               capture_output=True, timeout=120)
-                os.replace(so_file, path)
-        except (OSError, subprocess.SubprocessError):
-            return None
-    try:
-        return ctypes.CDLL(str(path))
-    except OSError:
-        return None
-
-
-def _cpu() -> str:
-    """What -march=native compiles for: the machine and its CPU flags (a cache shared by machines
-    of different CPUs keeps one library each)."""
-    import platform
-
-    flags = ""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as info:
-            flags = next((line for line in info if line.startswith(("flags", "Features"))), "")
-    except OSError:
-        pass
-    return platform.machine() + flags
-
-
-def threads(runs: int) -> int:
-    """Threads for ``runs`` runs: $LEVTUNE_THREADS, else one per CPU (at most one per run)."""
-    given = os.environ.get("LEVTUNE_THREADS", "")
-    count = int(given) if given.isdigit() and int(given) > 0 else (os.cpu_count() or 1)
-    return max(1, min(count, runs))
+threads = compiled.threads
 
 
 def available() -> bool:
