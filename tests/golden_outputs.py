@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from collections.abc import Collection
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,24 +99,33 @@ def invoke(*args: str):
     return result.exit_code, result.stdout, result.stderr
 
 
-def outputs(config: Path) -> dict[str, str]:
-    """Every golden output of one config, by file name."""
+def outputs(config: Path, only: Collection[str] | None = None) -> dict[str, str]:
+    """Every golden output of one config, by file name (``only``: those names)."""
     out: dict[str, str] = {}
-    code, stdout, stderr = invoke("design", config)
-    assert code == 0, stderr
-    out["design.txt"] = stdout
-    out["design.stderr.txt"] = stderr
-    code, stdout, stderr = invoke("design", config, "--json")
-    assert code == 0, stderr
-    out["design.json"] = stdout
+
+    def wanted(*names: str) -> bool:
+        return only is None or any(name in only for name in names)
+
+    if wanted("design.txt", "design.stderr.txt"):
+        code, stdout, stderr = invoke("design", config)
+        assert code == 0, stderr
+        out["design.txt"] = stdout
+        out["design.stderr.txt"] = stderr
+    if wanted("design.json"):
+        code, stdout, stderr = invoke("design", config, "--json")
+        assert code == 0, stderr
+        out["design.json"] = stdout
     for target in TARGETS:
         for fixed in FIXED:
+            name = f"{target}{'-' + fixed if fixed else ''}.h"
+            if not wanted(name):
+                continue
             args = ["export-header", config, "--target", target, "-o", "-"]
             if fixed:
                 args += ["--fixed", fixed]
             code, stdout, stderr = invoke(*args)
             assert code == 0, stderr
-            out[f"{target}{'-' + fixed if fixed else ''}.h"] = stdout
+            out[name] = stdout
     return out
 
 

@@ -13,12 +13,22 @@ from golden_outputs import GOLDEN, ROOT, configs, json_mismatch, outputs
 pytestmark = pytest.mark.numeric
 
 
-@pytest.mark.parametrize("config", configs(), ids=lambda p: p.stem)
-def test_outputs_match_golden(config, monkeypatch):
-    monkeypatch.chdir(ROOT)
+ENVELOPE_DEFAULT_OUTPUTS = ("design.txt", "design.stderr.txt", "design.json", "stm32.h")
+"""The outputs of a config with an [envelope] compared in the default run: export-header gates on
+the whole envelope (its Monte Carlo units too) for every header, so the other targets and
+fixed-point variants, whose code the other configs' golden headers run, are compared under the
+slow marker."""
+
+
+def _has_envelope(config) -> bool:
+    return "\n[envelope]" in config.read_text(encoding="utf-8")
+
+
+def _compare(config, only=None) -> None:
     folder = GOLDEN / config.stem
-    produced = outputs(config.relative_to(ROOT))
-    assert sorted(p.name for p in folder.iterdir()) == sorted(produced)
+    produced = outputs(config.relative_to(ROOT), only)
+    expected_names = sorted(p.name for p in folder.iterdir() if only is None or p.name in only)
+    assert expected_names == sorted(produced)
     for name, text in produced.items():
         expected = (folder / name).read_text(encoding="utf-8")
         if name.endswith(".json"):
@@ -26,6 +36,20 @@ def test_outputs_match_golden(config, monkeypatch):
             assert mismatch is None, f"{config.stem}/{name} {mismatch}"
         else:
             assert text == expected, f"{config.stem}/{name} differs from the golden file"
+
+
+@pytest.mark.parametrize("config", configs(), ids=lambda p: p.stem)
+def test_outputs_match_golden(config, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    _compare(config, ENVELOPE_DEFAULT_OUTPUTS if _has_envelope(config) else None)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", [c for c in configs() if _has_envelope(c)], ids=lambda p: p.stem)
+def test_every_header_of_an_envelope_config_matches_golden(config, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    folder = GOLDEN / config.stem
+    _compare(config, [p.name for p in folder.iterdir() if p.name not in ENVELOPE_DEFAULT_OUTPUTS])
 
 
 def test_golden_files_are_not_empty():
