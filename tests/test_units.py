@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from conftest import ROOT
 
 from pint_reference import bits, pint_exact, pint_float
+from slow import split
 
 from levtune.config import exact_units, units
 
@@ -67,33 +68,46 @@ def test_every_schema_unit_is_a_target_with_the_same_definition(full):
         assert bits(pint_exact(f"1 {_root(full, target)}", unit) * float(target.factor)) == bits(1.0), unit
 
 
-def test_every_name_the_exact_reader_reads_means_the_same_unit(full):
+def _names_read(prefix: str):
+    """The names prefix + unit (+ "s") the exact reader reads itself, with their units."""
+    table = exact_units.table()
+    for name in table.units:
+        for suffix in ("", "s"):
+            text = prefix + name + suffix
+            if "%" in text and text != "%":
+                continue  # the reader leaves a prefixed '%' to pint
+            try:
+                yield text, table.unit(text)
+            except exact_units._Declined:
+                continue  # left to pint's default registry
+
+
+EVERY_PREFIX = ("", *exact_units.table().prefixes)
+
+
+@pytest.mark.parametrize("prefix", split(EVERY_PREFIX, ("", "m", "u", "µ", "k", "M"), ids=repr))
+def test_every_name_the_exact_reader_reads_means_the_same_unit(full, prefix):
     # The exact reader resolves a name as pint's get_name does (a unit, else prefix + unit,
     # perhaps with a plural "s"), so this walks all of its combinations: each must mean the
     # same unit as in pint's default registry, with the factor of pint's exact registry and
     # within one ulp of its float one. (The walk found "amps", which pint reads as
     # attometer_per_second, and "mrads", millirads of absorbed dose: hence units.txt defines
     # meter_per_second and leaves out radian, and a name with two readings is left to pint.)
+    read = 0
+    for text, unit in _names_read(prefix):
+        read += 1
+        root = _root(full, unit)
+        value = float(unit.factor)
+        assert bits(pint_exact(f"1 {text}", root)) == bits(value), text
+        assert abs(pint_float(f"1 {text}", root) - value) <= math.ulp(value), text
+    assert read > 10
+
+
+def test_the_exact_reader_reads_thousands_of_names_itself():
     table = exact_units.table()
     assert {"m", "u", "µ", "k", "M", "milli"} <= set(table.prefixes)
     assert {"H", "henry", "T", "Wb", "ohm", "Ω", "V", "A", "m", "s", "g", "N", "Hz"} <= set(table.units)
-    read = 0
-    for prefix in ("", *table.prefixes):
-        for name in table.units:
-            for suffix in ("", "s"):
-                text = prefix + name + suffix
-                if "%" in text and text != "%":
-                    continue  # the reader leaves a prefixed '%' to pint
-                try:
-                    unit = table.unit(text)
-                except exact_units._Declined:
-                    continue  # left to pint's default registry
-                read += 1
-                root = _root(full, unit)
-                value = float(unit.factor)
-                assert bits(pint_exact(f"1 {text}", root)) == bits(value), text
-                assert abs(pint_float(f"1 {text}", root) - value) <= math.ulp(value), text
-    assert read > 4000
+    assert sum(1 for prefix in EVERY_PREFIX for _ in _names_read(prefix)) > 4000
     assert table.unit("ms") == table.unit("millisecond") and table.unit("volts") == table.unit("V")
     with pytest.raises(exact_units._Declined):
         table.unit("amps")  # amp + s, or atto + mps: pint decides (attometer_per_second)
