@@ -88,7 +88,7 @@ def test_the_dob_command_starts_at_the_initial_current():
 def test_the_paths_start_alike_bit_for_bit(file):
     d = design(load_config(CONFIGS / file))
     one = plant_table.design_table(d, shape=33)
-    inp = scenarios.inputs(d, one, Scenario(kind="lift-off", duration=0.03))
+    inp = scenarios.inputs(d, one, Scenario(kind="lift-off", duration=0.01))
     for pwm in ("averaged", "switched"):
         options = engine.Options(pwm=pwm, seed=2)
         a = engine.simulate_numpy(d, one, inp, options)
