@@ -42,11 +42,31 @@ def test_paper_tune_meets_the_requirements_and_check_passes(tmp_path):
     assert data["after"]["worst"]["peak_sensitivity"] < 0.8 * data["before"]["worst"]["peak_sensitivity"]
     check = run_cli("check", out)
     assert check.returncode == 0, check.stdout + check.stderr
+    assert data["check"]["passed"] and data["check"]["failures"] == []
+    assert data["check"]["checks"] == len(json.loads(run_cli("check", out, "--format", "json").stdout)[0]["results"])
     # what tune judged is what design of the written config prints
     design = json.loads(run_cli("design", out, "--json").stdout)
     loop = design["closed_loop"]
     assert loop["peak_sensitivity"] == pytest.approx(data["after"]["worst"]["peak_sensitivity"], rel=1e-9)
     assert loop["phase_margin_deg"] == pytest.approx(data["after"]["worst"]["phase_margin_deg"], rel=1e-9)
+
+
+def test_a_time_domain_requirement_check_fails_ends_the_tune_with_exit_1_and_names_it(tmp_path):
+    """The search meets the frequency-domain goals; levtune check on the tuned config then runs
+    the [[simulate.scenario]] step on the nonlinear plant, whose 0.1 % overshoot limit no PID of
+    this loop meets: tune says so, naming the key, and exits 1 (the config is still written)."""
+    marker = "step_gap = 0.1e-3"
+    text = PAPER.replace(marker, "max_overshoot = 0.001\n" + marker, 1)
+    text += '\n[[simulate.scenario]]\nkind = "step"\nstep = "0.1 mm"\nduration = "0.2 s"\n' + QUICK
+    result, out = _tuned(tmp_path, text)
+    assert result.returncode == 1, result.stderr
+    data = json.loads(result.stdout)
+    assert data["feasible"] and not data["check"]["passed"]
+    assert [f["key"] for f in data["check"]["failures"]] == ["requirements.max_overshoot"]
+    assert out.exists() and run_cli("check", out).returncode == 1
+    table = run_cli("tune", tmp_path / "in.toml")
+    assert table.returncode == 1
+    assert "levtune check fails the tuned config" in table.stdout and "requirements.max_overshoot" in table.stdout
 
 
 def test_the_written_config_keeps_its_comments_and_notes_the_old_values(tmp_path):

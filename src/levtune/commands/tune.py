@@ -1,8 +1,11 @@
 """``levtune tune``: search the config's free parameters so that every requirement holds as run
 over the envelope, then optimise the objective (tuning.search); print the before/after tables,
-write the tuned config (its comments and layout kept), JSON or a plot. Exit 0 when every
-requirement holds, 1 when no design within the bounds meets them (the best compromise shown),
-2 for bad input, nothing written."""
+write the tuned config (its comments and layout kept), JSON or a plot. The tuned config as
+written then meets ``levtune check``'s own evaluation (commands.check.evaluate: the step current,
+the [[simulate.scenario]] runs and the voltage reserve on the nonlinear plant, the envelope with
+its Monte Carlo units), so the gate it will meet next is part of the report. Exit 0 when every
+requirement holds there too, 1 when no design within the bounds meets them (the best compromise
+shown) or check fails the tuned one, 2 for bad input, nothing written."""
 
 from __future__ import annotations
 
@@ -31,22 +34,36 @@ def run(config_path: Path, *, output: str | None = None, json: bool = False, see
         result = _tune(config, seed, show)
     except ConfigError as exc:
         raise exc.with_file(str(config_path)) from None
+    tuned_text = checked = None
+    if result.best is not None and result.best.after is not None:
+        tuned_text = with_values(text, {**result.best.sample_times, **result.best.after.values}, "tuned by levtune tune")
+        checked = _check(tuned_text, str(out_path or config_path))
     with all_or_none():
-        if out_path is not None and result.best is not None and result.best.after is not None:
-            values = {**result.best.sample_times, **result.best.after.values}
-            write_atomic(out_path, with_values(text, values, "tuned by levtune tune"))
+        if out_path is not None and tuned_text is not None:
+            write_atomic(out_path, tuned_text)
         if plot_path is not None and result.best is not None and result.best.after is not None:
             report.plot(config, result, plot_path)
         if json:
-            sys.stdout.write(json_module.dumps(report.as_json(config, result), indent=2, allow_nan=False) + "\n")
+            sys.stdout.write(json_module.dumps(report.as_json(config, result, checked), indent=2,
+                                               allow_nan=False) + "\n")
         else:
             from levtune.commands.console import console as terminal
 
-            report.print_tables(console or terminal(), config, result)
+            report.print_tables(console or terminal(), config, result, checked)
     for path in (out_path, plot_path):
         if path is not None and result.best is not None and result.best.after is not None:
             print(f"wrote {path}", file=sys.stderr)
-    return 0 if result.feasible else 1
+    passed = checked is not None and all(r.status == "pass" for r in checked)
+    return 0 if result.feasible and passed else 1
+
+
+def _check(tuned_text: str, file: str):
+    """levtune check's results (commands.check.evaluate) on the tuned config's text as written."""
+    from levtune.commands.check import evaluate
+    from levtune.config import parse_config
+
+    results, _ = evaluate(parse_config(tuned_text, file=file), file=file)
+    return results
 
 
 def _tune(config, seed: int, show: bool):

@@ -54,7 +54,8 @@ def _margin(value: float, limit: float | None, kind: str) -> float:
     return (value - limit) / scale if kind == "min" else (limit - value) / scale
 
 
-def print_tables(console, config: Config, result: TuneResult) -> None:
+def print_tables(console, config: Config, result: TuneResult, checked=None) -> None:
+    """The before/after tables; ``checked``: levtune check's results on the tuned config."""
     from rich.table import Table
 
     if result.proof:
@@ -114,6 +115,15 @@ def print_tables(console, config: Config, result: TuneResult) -> None:
         console.print(f"[red]no design within the bounds meets every requirement[/red]: the best compromise is "
                       f"shown; binding: {run.after.binding} ({run.loops} candidate loops judged). "
                       + options_hint(result))
+    if checked is not None:
+        failing = [r for r in checked if r.status != "pass"]
+        if not failing:
+            console.print(f"[green]levtune check passes the tuned config[/green]: all {len(checked)} checks "
+                          "(the step, scenarios and voltage reserve on the nonlinear plant too)")
+        else:
+            console.print(f"[red]levtune check fails the tuned config[/red] on {len(failing)} of {len(checked)} checks:")
+            for r in failing:
+                console.print(f"  {r.key}: {r.message}", markup=False, highlight=False)
 
 
 def options_hint(result: TuneResult) -> str:
@@ -140,10 +150,15 @@ def _candidate_json(c: Candidate | None):
             "objective": c.objective, "worst": c.worst, "yield": None if math.isnan(c.yield_share) else c.yield_share}
 
 
-def as_json(config: Config, result: TuneResult) -> dict:
-    """The tune as one JSON object (SI units; non-finite numbers as null by ``clean``)."""
+def as_json(config: Config, result: TuneResult, checked=None) -> dict:
+    """The tune as one JSON object (SI units; non-finite numbers as null by ``clean``);
+    ``checked``: levtune check's results on the tuned config."""
     run = result.best
     return clean({
+        "check": None if checked is None else {
+            "passed": all(r.status == "pass" for r in checked), "checks": len(checked),
+            "failures": [{"key": r.key, "status": r.status, "message": r.message}
+                         for r in checked if r.status != "pass"]},
         "objective": result.objective,
         "feasible": result.feasible,
         "proof": result.proof or None,
