@@ -91,8 +91,11 @@ def test_json_key_names_match_design_json(default_json):
         assert row[key] == pytest.approx(gap[key], rel=1e-12), key
     closed = design_json["closed_loop"]
     assert row["stable_as_run"] == closed["stable"]
+    # the row's poles are roots of the delta-variable polynomial (roots_along), design's are
+    # eigenvalues: equal to 1e-9 of each pole, or to 1e-11 of the largest |z| for a pole near
+    # z = 0, where w = z - 1 carries ~1e-11 absolute (its s = ln(z)/T still agrees to 1e-9)
     assert_same_roots([complex(*p) for p in row["poles_as_run_z"]], [complex(*p) for p in closed["poles_z"]],
-                      rtol=1e-9)
+                      rtol=1e-9, rtol_largest=1e-11)
     ours = np.array([p if p[0] is not None else [-np.inf, 0] for p in row["poles_as_run"]])
     theirs = np.array([p if p[0] is not None else [-np.inf, 0] for p in closed["poles"]])
     np.testing.assert_allclose(ours, theirs, rtol=1e-9)
@@ -240,7 +243,7 @@ def test_held_as_run_rows_equal_the_model_built_per_row(sweeper, paper_design):
     for i, k in enumerate(kc):
         gains = dataclasses.replace(paper_design.gains, k_pid=float(pid_gain(op.k_i, op.k_x, k * op.k_x)))
         ref = assembly.cascade_model(gains).closed_poles(np.array([1.0]))[0]
-        assert_same_roots(rows.poles_as_run_z[i], ref, rtol=1e-9, atol=1e-12)
+        assert_same_roots(rows.poles_as_run_z[i], ref, rtol=1e-9, atol=1e-12, rtol_largest=1e-11)  # see above
         assert rows.stable_as_run[i] == bool(np.all(np.abs(ref) < 1))
     assert rows.stable_as_run.tolist() == [False, True, True, True, True, False]
 

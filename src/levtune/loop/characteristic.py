@@ -21,6 +21,7 @@ import numpy as np
 
 from levtune.loop import polynomial as poly
 from levtune.loop.lti import StateSpace, external_signals, interconnect
+from levtune.loop.roots import companion_roots
 
 
 @dataclass(frozen=True)
@@ -60,11 +61,11 @@ class LoopPolynomials:
         if self.closed_matrix is not None:
             return np.linalg.eigvals(self.closed_matrix) if self.closed_matrix.shape[-1] else \
                 np.zeros(self.closed_matrix.shape[:-1], complex)
-        return _roots(self.closed) + (1.0 if self.dt else 0.0)
+        return companion_roots(self.closed) + (1.0 if self.dt else 0.0)
 
     def open_poles(self) -> np.ndarray:
         """The open-loop poles (*batch, n) (z-plane when sampled)."""
-        return _roots(self.open) + (1.0 if self.dt else 0.0)
+        return companion_roots(self.open) + (1.0 if self.dt else 0.0)
 
     def take(self, index) -> "LoopPolynomials":
         """The loops at ``index`` of the (flattened) batch."""
@@ -75,16 +76,6 @@ class LoopPolynomials:
             matrix = np.broadcast_to(self.closed_matrix, self.batch_shape + (n, n)).reshape(-1, n, n)[index]
         return LoopPolynomials(flat[:, index], self.open.reshape(flat.shape)[:, index],
                                np.broadcast_to(self.scale, self.batch_shape).reshape(-1)[index], self.dt, matrix)
-
-
-def _roots(c: np.ndarray) -> np.ndarray:
-    """Roots of monic polynomials c (n+1, *batch): eigenvalues of their companion matrices."""
-    n = c.shape[0] - 1
-    batch = c.shape[1:]
-    companion = np.zeros(batch + (n, n))
-    companion[..., 0, :] = -np.moveaxis(c[1:], 0, -1) / c[0][..., None]
-    companion[..., np.arange(1, n), np.arange(n - 1)] = 1.0
-    return np.linalg.eigvals(companion) if n else np.zeros(batch + (0,), complex)
 
 
 def split(blocks, wiring, command: str, consumer: str = "apply.in"):

@@ -316,8 +316,11 @@ def poles_to_s(poles, dt: float) -> np.ndarray:
     poles = np.asarray(poles, dtype=complex)
     if not dt:
         return poles
-    with np.errstate(divide="ignore"):
-        return np.log(poles) / dt
+    s = np.empty_like(poles)
+    with np.errstate(divide="ignore"):  # ln z = ln|z| + j arg z (numpy's complex log, 3x slower)
+        s.real = np.log(np.abs(poles)) / dt
+    s.imag = np.arctan2(poles.imag, poles.real) / dt
+    return s
 
 
 def is_stable(poles, dt: float, margin: float = 0.0) -> bool:

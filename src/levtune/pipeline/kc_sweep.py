@@ -14,8 +14,10 @@ import numpy as np
 
 from levtune.errors import ConfigError
 from levtune.loop import assembly, batch
+from levtune.loop import polynomial as poly
 from levtune.loop.analysis import pole_order
 from levtune.loop.lti import poles_to_s
+from levtune.loop.roots import roots_along
 from levtune.synthesis.kc_sweep import KcSweep, kc_real_pair, sweep_eq40
 from levtune.synthesis.roots import bisect_boundary
 from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
@@ -238,6 +240,16 @@ class Sweeper:
         stable = np.zeros(n, dtype=bool)
         ok = np.flatnonzero(np.isfinite(table.k_pid) & np.isfinite(table.tv) & (table.tv > 0.0)
                             & np.isfinite(table.tn) & (table.tn > 0.0))
+        affine = None if self.retune else self._affine_in_k_pid()
+        if affine is not None and ok.size:
+            closed = affine[0][:, None] + affine[1][:, None] * table.k_pid[ok][None, :]
+            path = np.argsort(table.k_pid[ok], kind="stable")  # the roots move along K_PID
+            w = np.empty((ok.size, closed.shape[0] - 1), dtype=complex)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                w[path] = roots_along(closed[:, path])
+                stable[ok] = poly.schur_stable(closed, self.model.dt)
+            poles[ok] = w + 1.0 if self.model.dt else w
+            return poles, stable
         for begin in range(0, ok.size, AS_RUN_CHUNK):
             rows = ok[begin:begin + AS_RUN_CHUNK]
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -245,6 +257,22 @@ class Sweeper:
                 poles[rows] = loops.closed_poles()
                 stable[rows] = loops.stable()
         return poles, stable
+
+    def _affine_in_k_pid(self):
+        """(A, B): the as-run closed-loop characteristic polynomial A + K_PID B at held T_V and
+        T_N (the gap law's numerators scale with K_PID, its denominators do not: char = dP dK -
+        K_PID sum nK_j nP_j), from the engine at K_PID and 2 K_PID; None where the loop is not
+        affine in K_PID to 1e-12 of its coefficients (checked at 1.5 K_PID), for the per-row
+        engine instead."""
+        k = float(self.design.gains.k_pid)
+        tv, tn = self.timing["tv_held"], self.timing["tn_held"]
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            c = batch.closed_polynomials(self.controllers([k, 2 * k, 1.5 * k], [tv] * 3, [tn] * 3)).closed
+        a, b = 2.0 * c[:, 0] - c[:, 1], (c[:, 1] - c[:, 0]) / k
+        if not (np.isfinite(c).all() and np.allclose(a + 1.5 * k * b, c[:, 2], rtol=0.0,
+                                                       atol=1e-12 * np.abs(c).max())):
+            return None
+        return a, b
 
     def _retuned_stable(self, kc) -> np.ndarray:
         """As-run stability of the design retuned at each K_c (bool, shape of kc)."""

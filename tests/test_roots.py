@@ -1,0 +1,64 @@
+"""loop.roots: the roots of a path of polynomials by the compiled Aberth-Ehrlich iteration equal
+companion-matrix eigenvalues, through a double root (where the path restarts) and with the
+kernel off; real roots are real and pairs exact conjugates, as the eigenvalues of a real matrix."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from levtune.loop import roots
+from numeric import assert_same_roots
+
+pytestmark = pytest.mark.numeric
+
+
+def _path(count: int, seed: int):
+    """Monic real polynomials of degree 9 along t in [0, 1], with their exact roots."""
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0.0, 1.0, count)[:, None]
+    pairs = rng.uniform(-0.9, -0.1, 4) + 1j * rng.uniform(0.05, 0.4, 4)
+    moving = pairs[None, :] * (1.0 + 0.5 * t) + 0.05 * np.sin(7.0 * t)
+    exact = np.concatenate([moving, moving.conj(), np.full((count, 1), -0.95)], axis=1)
+    return np.array([np.poly(r) for r in exact]).real.T, exact
+
+
+@pytest.mark.skipif(not roots._library(), reason="no C compiler here: roots_along is companion_roots")
+@pytest.mark.parametrize("seed", range(5))
+def test_roots_along_a_path_equal_the_companion_eigenvalues(seed):
+    c, _ = _path(3000, seed)
+    along, eig = roots.roots_along(c), roots.companion_roots(c)
+    eps = np.finfo(float).eps
+    for i in range(0, c.shape[1], 7):
+        coefficients = c[:, i]
+        r = along[i]
+        # backward stable: |p(r)| within a few eps of sum |c_k| |r|^(n-k) (r is a root of
+        # coefficients rounded by a few eps)
+        size = np.abs(np.polyval(np.abs(coefficients), np.abs(r)))
+        assert np.all(np.abs(np.polyval(coefficients, r)) <= 16 * eps * size), i
+        # and the eigenvalues' roots to the conditioning of each root: |dr| <= eps size / |p'(r)|
+        condition = size / np.abs(np.polyval(np.polyder(coefficients), r))
+        pairs = np.abs(r[:, None] - eig[i][None, :]).min(axis=1)
+        assert np.all(pairs <= 1e3 * eps * condition + 1e-14), (i, pairs.max())
+
+
+def test_a_double_root_on_the_path_and_the_kernel_off(monkeypatch):
+    """Two real roots meet at t = 1/2 (a double root, where the iteration converges slowly and
+    the path restarts from eigenvalues) and part as a pair; the same with LEVTUNE_NO_KERNEL."""
+    t = np.linspace(0.0, 1.0, 401)
+    c = np.array([np.poly([-0.5 + np.sqrt(complex(0.01 * (0.5 - v))), -0.5 - np.sqrt(complex(0.01 * (0.5 - v))),
+                           -0.2, 0.3]) for v in t]).real.T
+    expected = roots.companion_roots(c)
+    for off in (False, True):
+        if off:
+            monkeypatch.setenv("LEVTUNE_NO_KERNEL", "1")
+            roots._library.cache_clear()
+        try:
+            got = roots.roots_along(c)
+        finally:
+            roots._library.cache_clear()
+        for i in range(t.size):
+            assert_same_roots(got[i], expected[i], rtol=0, atol=1e-7)  # a double root: ~sqrt(eps)
+            real = np.abs(got[i].imag) == 0
+            assert np.array_equal(np.sort(got[i][~real]), np.sort(got[i][~real].conj())), i
+        monkeypatch.delenv("LEVTUNE_NO_KERNEL", raising=False)
