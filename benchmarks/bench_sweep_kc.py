@@ -11,8 +11,10 @@ Goals: >= 2e6 points/s and >= 500x python-control. No asserts (timing goals are 
 
 As-run model (c) of configs/rickwaertz2021.toml, as ``levtune sweep-kc`` computes it: every row a
 controller on the batch engine's K_c axis (--as-run-points rows, blocks of kc_sweep.AS_RUN_CHUNK),
-its verdict from the characteristic polynomial and its poles by eigenvalues, including ordering and
-the least-damped mode; held timing, and --retune (T_V, T_N per row, --retune-points rows).
+its verdict from the characteristic polynomial (affine in K_PID at held timing) and its poles
+along the K_c path (loop.roots: Aberth-Ehrlich from the rows before), including ordering and the
+least-damped mode; held timing, and --retune (T_V, T_N per row, --retune-points rows, poles by
+eigenvalues).
 """
 
 from __future__ import annotations
@@ -108,8 +110,8 @@ def as_run(args) -> None:
     held.rows(kc[:100])  # warm-up, builds the model
     t, rows = _best_of(lambda: held.rows(kc), max(1, args.repeat // 2))
     n = rows.poles_as_run.shape[1]
-    print(f"as-run rows (held timing: every row a controller on the engine's K_c axis, its verdict by "
-          f"polynomial, its {n} poles by eigenvalues, + Eq. 40): {kc.size:.0e} K_c in {t * 1e3:.0f} ms = "
+    print(f"as-run rows (held timing: the characteristic polynomial affine in K_PID, its verdict by the "
+          f"Routh test, its {n} poles along the K_c path (loop.roots), + Eq. 40): {kc.size:.0e} K_c in {t * 1e3:.0f} ms = "
           f"{kc.size / t:.2e} rows/s  [{int(rows.stable_as_run.sum())} stable as run] (goal 1e6 rows/s)")
     sub = np.linspace(2.3, 8.0, args.retune_points)
     t, rows = _best_of(lambda: retuned.rows(sub), 1)
