@@ -10,6 +10,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
+DOCS = ROOT / "docs"
 PAPER_CONFIG = CONFIGS / "rickwaertz2021.toml"
 
 
@@ -20,6 +21,11 @@ def paper_design():
     from levtune.pipeline.run import design
 
     return design(load_config(PAPER_CONFIG))
+
+
+def docs_page(name: str) -> str:
+    """The text of the documentation page ``docs/NAME``."""
+    return (DOCS / name).read_text(encoding="utf-8")
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:

@@ -17,7 +17,7 @@ import slow
 from hypothesis import strategies as st
 
 import fuzz
-from conftest import PAPER_CONFIG, ROOT, run_cli
+from conftest import DOCS, PAPER_CONFIG, ROOT, run_cli
 from test_envelope_config import PAPER_TEXT
 
 SMALL = PAPER_TEXT.replace("grid = [21, 21, 3]", "grid = [5, 4, 3]").replace("samples = 10000", "samples = 500")
@@ -152,8 +152,8 @@ def test_bad_options_write_nothing(paper_path, tmp_path, args, key):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["paper.toml"]
 
 
-def test_readme_paper_envelope_is_the_run():
-    """The README's paper-envelope table is `levtune envelope` of the paper config's commented
+def test_documented_paper_envelope_is_the_run():
+    """The paper-envelope table of docs/envelope.md is `levtune envelope` of the paper config's commented
     envelope, uncommented (the whole 21 x 21 x 3 grid, its corners and 10 000 units)."""
     import re
 
@@ -161,9 +161,9 @@ def test_readme_paper_envelope_is_the_run():
     from levtune.envelope.run import run_envelope
     from levtune.report.envelope import summary_markdown
 
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    block = re.search(r"<!-- envelope-paper:start -->\n(.*?)<!-- envelope-paper:end -->", readme, re.S)
-    assert block, "README lost its envelope-paper markers"
+    page = (DOCS / "envelope.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- envelope-paper:start -->\n(.*?)<!-- envelope-paper:end -->", page, re.S)
+    assert block, "docs/envelope.md lost its envelope-paper markers"
     assert block.group(1) == summary_markdown(run_envelope(parse_config(PAPER_TEXT)))
 
 

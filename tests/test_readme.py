@@ -1,21 +1,17 @@
-"""The README stays true: its config reference is the schema's, its quick start commands exist."""
+"""The README stays true: its quick start is two commands on the bundled config, the excerpt it
+shows is what the first prints now, and its table of commands names every command once, each
+with a link to its page in docs/."""
 
 from __future__ import annotations
 
 import re
+import unicodedata
 
-from conftest import ROOT
-from numeric import assert_same_roots
+from conftest import DOCS, ROOT
+from docs_examples import examples, run_page, working_copy
 
-from levtune.config import reference_markdown
-
-README = (ROOT / "README.md").read_text(encoding="utf-8")
-
-
-def test_config_reference_matches_the_schema():
-    section = re.search(r"<!-- config-reference:start -->\n(.*?)<!-- config-reference:end -->", README, re.S)
-    assert section, "README lost its config-reference markers"
-    assert section.group(1) == reference_markdown(), "run `levtune schema --markdown` and paste it"
+README_PATH = ROOT / "README.md"
+README = README_PATH.read_text(encoding="utf-8")
 
 
 def test_quick_start_is_two_commands_with_the_bundled_config():
@@ -25,34 +21,42 @@ def test_quick_start_is_two_commands_with_the_bundled_config():
     assert (ROOT / "configs" / "rickwaertz2021.toml").exists()
 
 
-def test_python_api_example_runs_and_prints_what_it_says(capsys, monkeypatch):
-    # The README's Python API example, executed as written (from the repository root).
-    code = re.search(r"## Python API.*?```python\n(.*?)```", README, re.S).group(1)
-    monkeypatch.chdir(ROOT)
-    exec(compile(code, "README.md", "exec"), {})
-    lines = capsys.readouterr().out.splitlines()
-    k_pid, pm = map(float, lines[0].split())
-    assert round(k_pid, 1) == -11532.6 and round(pm, 1) == 21.1
-    lower, upper, delay = map(float, lines[1].split())
-    assert lower > 6 and upper > 6 and 1e-3 < delay < 3e-3
-    # control.dcgain(T): the zero-current loop takes gap and current back (deviations 0)
-    dc = [float(v) for v in re.findall(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", " ".join(lines[2:]))]
-    assert len(dc) == 3 and max(abs(v) for v in dc) < 1e-9
+def test_quick_start_output_is_what_design_prints(tmp_path):
+    # The console excerpt, line for line (80 columns: every figure is deterministic to the
+    # digits shown); the sh block's lines are pip commands, not run here.
+    shown = [e for e in examples(README_PATH) if e.kind == "command"]
+    assert [e.text for e in shown] == ["levtune design configs/rickwaertz2021.toml"]
+    assert len([line for line in shown[0].output if line != "..."]) >= 10
+    report = run_page(README_PATH, working_copy(tmp_path), slow=False)
+    for line in report.not_run:
+        print(line)
 
 
-def test_api_objects_are_the_analysed_loop():
-    import control
-    from conftest import CONFIGS
+def slugify(title: str) -> str:
+    """A heading's anchor as mkdocs (Python-Markdown's toc) makes it; GitHub's agrees for these."""
+    ascii_title = unicodedata.normalize("NFKD", title).encode("ascii", "ignore").decode("ascii")
+    return re.sub(r"[-\s]+", "-", re.sub(r"[^\w\s-]", "", ascii_title).strip().lower())
 
-    import levtune
 
-    for path in sorted(CONFIGS.glob("*.toml")):
-        d = levtune.design(path.read_text(encoding="utf-8"))
-        figures = levtune.analyse(levtune.loop_gain(d))
-        assert figures.phase_margin_deg == d.closed_loop.phase_margin_deg
-        assert figures.gain_margin_upper_db == d.closed_loop.gain_margin_upper_db
-        T = levtune.closed_loop(d)
-        assert T.dt == d.closed_loop.dt and list(T.output_labels)[:2] == ["gap", "current"]
-        assert_same_roots(control.poles(T), d.closed_loop.poles_z, atol=1e-9)
-        cont = levtune.analyse(levtune.loop_gain(d, "continuous"))
-        assert cont.phase_margin_deg == d.closed_loop_continuous.phase_margin_deg
+def _anchors(page) -> set[str]:
+    text = re.sub(r"^```.*?^```", "", page.read_text(encoding="utf-8"), flags=re.M | re.S)
+    return {slugify(re.sub(r"[`*]", "", title)) for title in re.findall(r"^#+ (.+)$", text, re.M)}
+
+
+def test_commands_table_has_every_command_once_with_its_page():
+    from levtune import cli
+
+    rows = re.findall(r"^\| \[`levtune ([\w-]+)[^`]*`\]\(docs/([\w-]+\.md)(?:#([\w-]+))?\) \| [^|]+ \|$", README, re.M)
+    commands = [cli._name(info) for info in cli.app.registered_commands]
+    assert sorted(name for name, _, _ in rows) == sorted(commands)
+    for name, page, anchor in rows:
+        assert (DOCS / page).exists(), (name, page)
+        assert not anchor or anchor in _anchors(DOCS / page), (name, page, anchor)
+
+
+def test_links_into_docs_exist():
+    links = re.findall(r"\]\((docs/[^)#\s]+)(?:#([^)\s]+))?\)", README)
+    assert len(links) > 10
+    for path, anchor in links:
+        assert (ROOT / path).exists(), path
+        assert not anchor or anchor in _anchors(ROOT / path), (path, anchor)

@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from conftest import CONFIGS, ROOT, run_cli
+from conftest import CONFIGS, docs_page, run_cli
 
 from levtune.config import load_config
 from levtune.plant.operating_point import operating_point
@@ -64,20 +64,20 @@ def test_design_json_carries_the_budget(config):
     assert data["suggestions"]["delay_phase_deg"] == pytest.approx(np.degrees(data["suggestions"]["gap_loop_crossover"] * age))
 
 
-def test_readme_table_4_2_is_the_comparison(config):
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    block = re.search(r"<!-- table-4-2:start -->\n(.*?)<!-- table-4-2:end -->", readme, re.S)
-    assert block, "README lost its table-4-2 markers"
+def test_documents_table_4_2_is_the_comparison(config):
+    page = docs_page("documents.md")
+    block = re.search(r"<!-- table-4-2:start -->\n(.*?)<!-- table-4-2:end -->", page, re.S)
+    assert block, "docs/documents.md lost its table-4-2 markers"
     assert block.group(1) == rep.table_4_2_markdown(config)
 
 
-def test_table_4_2_comparison_is_what_the_readme_says(config):
+def test_table_4_2_comparison_is_what_the_documents_page_says(config):
     """A report, not a tuned assertion: the fit pins the 2 ms sigma_slope; the rest follows."""
     rows = rep.table_4_2_comparison(config)
     by = {round(r["period"] * 1e4): r for r in rows}
     assert by[20]["levtune"]["sigma_slope"] == pytest.approx(3.2584, rel=1e-9)  # the fit itself
     assert by[20]["current_noise"] == pytest.approx(0.02085, rel=1e-3)
-    # white noise: sigma_slope ~ (N (N^2 - 1))^-1/2, the table falls slower (README point 1)
+    # white noise: sigma_slope ~ (N (N^2 - 1))^-1/2, the table falls slower (docs/documents.md, point 1)
     for r in rows:
         n = r["samples"]
         assert r["levtune"]["sigma_slope"] == pytest.approx(
@@ -86,19 +86,19 @@ def test_table_4_2_comparison_is_what_the_readme_says(config):
     assert table_exponent == pytest.approx(1.31, abs=0.01)
     assert by[10]["levtune"]["sigma_slope"] / by[10]["table"]["sigma_slope"] == pytest.approx(1.18, abs=0.01)
     # the blanking: white noise fits the three sigma_slope to 2 % with ~80 us of it, not with
-    # the configured 150 us (README point 1)
+    # the configured 150 us (docs/documents.md, point 1)
     white = rep.table_4_2_white_fit(config)
     assert white["samples"] == 66 and max(abs(e) for e in white["errors"]) < 0.02
     assert white["within_tolerance"] == pytest.approx((75e-6, 85e-6))
     assert max(abs(e) for e in white["errors_configured_blanking"]) > 0.07
     # sigma_x from the table's own sigma_slope at its x_avg and slope_avg: only the 1.5 ms entry
-    # does not follow (README point 2); levtune's sigma_x / sigma_slope is one value
+    # does not follow (docs/documents.md, point 2); levtune's sigma_x / sigma_slope is one value
     ratios = [r["levtune"]["sigma_gap"] / r["levtune"]["sigma_slope"] for r in rows]
     assert max(ratios) / min(ratios) == pytest.approx(1.0, abs=2e-3)
     follows = [r["table"]["sigma_gap"] / r["table"]["sigma_gap_from_sigma_slope"] - 1 for r in rows]
     assert abs(follows[0]) < 0.015 and abs(follows[2]) < 0.015 and follows[1] < -0.25
     assert by[15]["table"]["sigma_gap_from_sigma_slope"] == pytest.approx(64.9e-6, abs=0.1e-6)
-    # the mean slope: levtune's falls with T_pwm, by 0.04 % (README point 3); its straight-line
+    # the mean slope: levtune's falls with T_pwm, by 0.04 % (docs/documents.md, point 3); its straight-line
     # x is low by ~1.4 um at 2 ms; the table's slope falls 2.6 % and its x 0.7 mm
     slopes = [r["levtune"]["slope"] for r in rows]
     assert slopes[0] > slopes[1] > slopes[2]

@@ -2,7 +2,7 @@
 design and through ``levtune design --json`` (issue 3, sections 6-7).
 
 Each assertion names the table row it reproduces and the erratum it relies on; "within 1 %" is
-the issue's tolerance. The printed value is the reference, except where ERRATA.md corrects it.
+the issue's tolerance. The printed value is the reference, except where docs/errata.md corrects it.
 """
 
 from __future__ import annotations

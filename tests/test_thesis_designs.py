@@ -1,7 +1,7 @@
 """Thesis 001 (Ahmed 2016) design mathematics: tables reproduced from the thesis inputs.
 
 Every asserted number is computed by levtune from the thesis inputs and compared with the value the
-thesis prints (or, where the print is a typo, the value ERRATA.md gives), within 1 % unless a test
+thesis prints (or, where the print is a typo, the value docs/errata.md gives), within 1 % unless a test
 says why not. python-control is the independent oracle for poles, gains and transfer functions.
 """
 

@@ -181,7 +181,7 @@ def test_thesis_configs_tune_and_pass_check(tmp_path, name):
     assert run_cli("check", out).returncode == 0
 
 
-README_TABLE = {  # config: (before PM, before Ms, tuned PM, tuned Ms) as the README's thesis table prints them
+TUNE_TABLE = {  # config: (before PM, before Ms, tuned PM, tuned Ms) as the thesis table of docs/tune.md prints them
     "ahmed2016-pd": (8.2, 7.39, 15.6, 3.98),
     "ahmed2016-observer-dob": (13.1, 6.11, 18.6, 3.21),
     "ahmed2016-sensorless": (11.4, 8.21, 15.1, 3.85),
@@ -192,19 +192,19 @@ README_TABLE = {  # config: (before PM, before Ms, tuned PM, tuned Ms) as the RE
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", README_TABLE)
-def test_the_readme_tune_figures(name):
-    """The README's before/after figures of `levtune tune CONFIG` at the nominal point: before is
+@pytest.mark.parametrize("name", TUNE_TABLE)
+def test_the_documented_tune_figures(name):
+    """docs/tune.md's before/after figures of `levtune tune CONFIG` at the nominal point: before is
     design's (to the printed digits); after is a search result, deterministic in the seed but
     steered by the CPU's last digits, so it holds to 5 % (and the tuned design is feasible)."""
     import re
 
-    from conftest import ROOT
+    from conftest import docs_page
 
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    before_pm, before_ms, after_pm, after_ms = README_TABLE[name]
+    page = docs_page("tune.md")
+    before_pm, before_ms, after_pm, after_ms = TUNE_TABLE[name]
     if name != "rickwaertz2021":
-        row = next(line for line in readme.splitlines() if line.startswith(f"| `{name}` |"))
+        row = next(line for line in page.splitlines() if line.startswith(f"| `{name}` |"))
         assert re.findall(r"PM ([\d.]+)°, Ms ([\d.]+)", row)[:2] == [(f"{before_pm}", f"{before_ms}"),
                                                                (f"{after_pm}", f"{after_ms}")]
     result = tune(parse_config((CONFIGS / f"{name}.toml").read_text(encoding="utf-8")), seed=0)
