@@ -251,7 +251,7 @@ def test_loop_above_unit_gain_at_infinity_has_zero_delay_margin(L):
 def test_unstable_closed_loop_gives_nan_margins(name):
     # python-control still reports margins here (e.g. PM 147 deg for the state-space case and
     # gm 0.01 for example21 at K = 1): they are not margins of a loop that is already unstable.
-    # levtune reports NaN for all of them, as README and LoopAnalysis document.
+    # levtune reports NaN for all of them, as docs/python-api.md and LoopAnalysis document.
     L = UNSTABLE[name]
     r = levtune.analyse(L)
     assert not r.stable

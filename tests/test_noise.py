@@ -346,7 +346,7 @@ def test_unstable_loop_has_no_stationary_noise():
 
 
 def test_readme_figures():
-    """The figures README's "Measurement noise" section prints (sigma_x 50 um, sigma_i 30 mA,
+    """The figures docs/noise.md prints (sigma_x 50 um, sigma_i 30 mA,
     the Table 4.3 design), to their printed digits."""
     p = _loop(OBSERVER_DOB)
     both = noise_std(p, SIGMA_X, SIGMA_I)

@@ -183,7 +183,7 @@ def _noise_only(tmp_path, extra=NOISE_ONLY, name="noise_only.toml"):
 
 
 def test_noise_alone_needs_no_adc_keys_and_gives_the_same_figures(tmp_path):
-    # the README's "Give [sensors.gap] noise and/or [sensors.current] noise", as written
+    # docs/noise.md's "Give [sensors.gap] noise and/or [sensors.current] noise", as written
     alone = run_cli("design", _noise_only(tmp_path), "--json")
     assert alone.returncode == 0, alone.stderr
     scaled = run_cli("design", _config(tmp_path), "--json")  # the same noise with the ADC scaling

@@ -141,7 +141,7 @@ def test_a_gap_loop_slower_than_the_pwm_period_is_refused(tmp_path):
 
 
 def test_readme_figures(sensorless):
-    """README's figures of configs/ahmed2016-sensorless.toml, to their printed digits."""
+    """The documented figures (docs/noise.md, docs/simulate.md) of configs/ahmed2016-sensorless.toml, to their printed digits."""
     _, d = sensorless
     n = d.noise
     assert round(n.sigma_gap * 1e6, 1) == 46.3 and round(n.sigma_current * 1e3, 1) == 31.6

@@ -1,4 +1,4 @@
-"""Averaged against switched PWM on the paper's 0.1 mm step (README, "Averaged or switched PWM"):
+"""Averaged against switched PWM on the paper's 0.1 mm step (docs/simulate.md, "Averaged or switched PWM"):
 the switched bridge's ripple accounts for the difference (its copper loss in the energy, its mean
 force in the overshoot), and ``check`` judges the averaged run."""
 

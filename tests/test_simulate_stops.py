@@ -16,7 +16,7 @@ from levtune.config import Scenario, load_config
 from levtune.simulation import batch
 
 RAMP = ("0.8 mm", "1.3 mm", "10 mm/s")
-"""Paper 000 Fig. 13's ramp: without the zero-current loop the carrier falls onto the stator (README)."""
+"""Paper 000 Fig. 13's ramp: without the zero-current loop the carrier falls onto the stator (docs/documents.md)."""
 
 
 def _without_zero_current() -> str:

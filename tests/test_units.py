@@ -99,7 +99,7 @@ def test_every_name_the_exact_reader_reads_means_the_same_unit(full):
         table.unit("amps")  # amp + s, or atto + mps: pint decides (attometer_per_second)
 
 
-# (string, field unit): the README, the tests and every prefix a config plausibly uses.
+# (string, field unit): the docs, the tests and every prefix a config plausibly uses.
 DOCUMENTED = [
     ("389 uH", "H"), ("389 µH", "H"), ("389 μH", "H"), ("24.1 mH", "H"), ("1 H", "H"),
     ("1.1 mm", "m"), ("0.1 mm", "m"), ("0.3 mm", "m"), ("7.5 mm", "m"), ("5.3 m", "m"),

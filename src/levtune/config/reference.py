@@ -21,7 +21,7 @@ def json_schema() -> dict:
 
 def reference_markdown() -> str:
     """The config reference (every key, its unit, default and meaning) as Markdown tables,
-    one per section, from the models' own field descriptions (the README embeds it)."""
+    one per section, from the models' own field descriptions (docs/config-reference.md embeds it)."""
     lines: list[str] = []
     _reference_section(Config, "", lines)
     return "\n".join(lines).rstrip() + "\n"

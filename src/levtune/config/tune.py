@@ -19,7 +19,7 @@ the worst-case phase margin (maximised) or the worst-case symmetric disk margin 
 
 class Tune(Section):
     """[tune]: the search of ``levtune tune``. Without ``bounds`` the parameters of the config's
-    controller kinds are free within default bounds around the closed-form design (README)."""
+    controller kinds are free within default bounds around the closed-form design (docs/tune.md)."""
 
     objective: Literal["peak_sensitivity", "phase_margin", "disk_margin"] = Field(
         "peak_sensitivity", description=(

@@ -104,7 +104,7 @@ def yield_line(result: EnvelopeResult) -> str:
 
 def summary_markdown(result: EnvelopeResult) -> str:
     """The worst cases (nominal, over the grid with nominal parts, including part tolerances,
-    each where it occurs) and the yield as the Markdown the README embeds."""
+    each where it occurs) and the yield as the Markdown docs/envelope.md embeds."""
     lines = ["| figure | nominal | grid, nominal parts | where | including part tolerances | where |",
              "| --- | --- | --- | --- | --- | --- |"]
     for grid, parts in zip(result.worst, result.worst_with_tolerances):

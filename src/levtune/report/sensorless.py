@@ -260,11 +260,11 @@ def table_4_2_white_fit(config) -> dict:
 
 
 WHITE_FIT_TOLERANCE = 0.02
-"""The relative error within which white noise "fits" Table 4.2's sigma_slope (README)."""
+"""The relative error within which white noise "fits" Table 4.2's sigma_slope (docs/documents.md)."""
 
 
 def table_4_2_markdown(config) -> str:
-    """The Table 4.2 comparison as the Markdown table the README embeds."""
+    """The Table 4.2 comparison as the Markdown table docs/documents.md embeds."""
     rows = table_4_2_comparison(config)
     lines = [f"σ_i fitted to the 2 ms column: {rows[0]['current_noise'] * 1e3:.2f} mA per sample.", "",
              "| T_pwm | N | slope_avg table / levtune [A/s] | σ_slope table / levtune [A/s] | "

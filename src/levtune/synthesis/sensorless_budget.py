@@ -15,7 +15,7 @@ figures): first order in the noise (the ratio's bias and variance grow as (sigma
 curvature factor kappa (~1 + 1e-4) left out of the variances; the window means taken on the
 straight-line ripple whose segments are centred on the mean current; the samples' noise white
 (a sensor slower than the ADC correlates neighbouring samples, and the N^-3/2 gain of longer
-windows shrinks, see the Table 4.2 comparison in the README); the duty known exactly (the weights
+windows shrinks, see the Table 4.2 comparison in docs/documents.md); the duty known exactly (the weights
 of Eq. 4.13 use the commanded duty of Eq. 4.9).
 """
 
