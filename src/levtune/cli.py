@@ -339,14 +339,15 @@ def export_header(
 def trace(
     config: Path = CONFIG_ARG,
     loop: str = typer.Option(..., "--loop", help="current, gap, zero-current, state-feedback, observer, "
-                             "dob or sensorless", show_default=False),
-    input: Path = typer.Option(..., "--input", "-i", help="CSV with a header row naming the step "
+                             "dob, sensorless or excitation", show_default=False),
+    input: Optional[Path] = typer.Option(None, "--input", "-i", help="CSV with a header row naming the step "
                                "function's arguments, absolute SI values (current: i_ref, i_meas; gap: "
                                "gap_ref, gap_meas, or gap_ref, gap_est, vel_est behind an observer; "
                                "zero-current: i_meas; observer: i_meas, gap_meas; dob: i_ref, i_applied, "
                                "gap_meas; state-feedback: gap_ref, gap_meas, i_meas, zero power without "
                                "gap_ref; sensorless: duty, i_meas, one row per ADC sample, the duty read at "
-                               "each PWM period's first sample)", show_default=False),
+                               "each PWM period's first sample; excitation: none, it writes n, excitation "
+                               "for the whole measurement of \\[excitation])", show_default=False),
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="write the CSV to "
                                          "FILE instead of stdout ('-' = stdout)", show_default=False),
 ) -> None:

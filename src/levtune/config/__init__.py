@@ -30,6 +30,7 @@ from levtune.config.actuator import (
 )
 from levtune.config.echo import shown
 from levtune.config.envelope import Envelope, Tolerances, envelope_problems
+from levtune.config.excitation import Excitation, excitation_problems
 from levtune.config.fields import SI, Positive, Quantity, Section
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
@@ -42,7 +43,7 @@ from levtune.errors import ConfigError
 
 __all__ = [
     "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
-    "Envelope", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
+    "Envelope", "Excitation", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
     "Observer", "Quantity", "Requirements", "Scenario", "Sensorless", "SensorlessInverse", "Sensors",
     "Simulate", "Tolerances", "Tune", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
@@ -75,6 +76,7 @@ class Config(Section):
     sensorless: Sensorless | None = None
     simulate: Simulate | None = None
     tune: Tune | None = None
+    excitation: Excitation | None = None
 
     @model_validator(mode="after")
     def _one_gap_sample_time(self) -> "Config":
@@ -221,6 +223,7 @@ def consistency_problems(config: Config):
     if r is not None and r.step_gap == 0:
         yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""
     yield from envelope_problems(config)
+    yield from excitation_problems(config)
 
 
 _SECTIONS: dict[str, type[Section]] = {"magnet": Magnet, "inductance": Inductance, "c_core": CCore, "linearized": Linearized}

@@ -264,6 +264,10 @@ def render(design, *, config_name: str, settings: Settings, version: str | None 
 
             fixed_plan = sensorless_q31.fixed_plan(cfg, s.fixed)
             warnings.extend(sensorless_c.emit(w, fixed_plan.plan, fixed_plan))
+    if cfg.excitation is not None:
+        from levtune.firmware import excitation, excitation_c
+
+        excitation_c.emit(w, excitation.plan_of(cfg), cfg.excitation.injection)
     if cfg.sensors is not None:
         sensor_section(w, cfg.sensors, s.fixed, design)
     if s.target == "stm32":
