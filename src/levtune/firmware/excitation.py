@@ -19,7 +19,7 @@ The sine of a phase x in cycles: x - 1 where x >= 0.5, then 0.5 - x above 0.25 a
     sin(2 pi u) ~ u (S1 + u2 (S3 + u2 (S5 + u2 (S7 + u2 S9)))),  u2 = u u,
 
 Horner in float32 (coefficients: a minimax fit of degree 9 on [-1/4, 1/4], rounded to float32;
-error below 2e-7 of the amplitude, float32 rounding included). Table-free, 7 multiplies per
+error below 2.5e-7 of the amplitude, float32 rounding included). Table-free, 7 multiplies per
 line; a table of one multisine period (N floats, 1 000 to 100 000 here) would need as many
 words of flash and nothing else, but a chirp has no period.
 
