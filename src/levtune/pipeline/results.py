@@ -16,6 +16,7 @@ from levtune.synthesis.oscillator_pid import OscillatorPID
 
 if TYPE_CHECKING:  # for the annotations only: whoever builds a Design or a NoiseAnalysis imports them
     from levtune.loop.assembly import LoopParts
+    from levtune.pipeline.excitation import ExcitationPrediction
     from levtune.pipeline.headroom import VoltageHeadroom
     from levtune.loop.noise import NoiseStd
     from levtune.pipeline.cdm_results import (
@@ -109,6 +110,7 @@ class Design:
     loop_parts: LoopParts | None = None
     noise: NoiseAnalysis | None = None
     voltage: VoltageHeadroom | None = None
+    excitation: ExcitationPrediction | None = None
     """kind: "paper-cascade" (paper 000), or thesis 001's "cdm-cascade", "state-feedback",
     "zero-power" (levtune.pipeline.parts): for those, gains is None, the kc fields NaN, closed_loop_paper
     the idealised CDM design model, current_loop* None where there is no current loop, and
@@ -117,7 +119,9 @@ class Design:
     loop_parts: the assembly.LoopParts the models were built from (the thesis kinds'
     counterpart of gains: assembly.as_run_model(d.loop_parts) is the analysed loop).
     noise: the closed-loop noise analysis when a measurement noise is configured, else None.
-    voltage: the DC link's headroom at the default gap step (pipeline.headroom)."""
+    voltage: the DC link's headroom at the default gap step (pipeline.headroom).
+    excitation: the predicted peaks of the [excitation] measurement (pipeline.excitation), None
+    without the section or on a loop unstable as run."""
 
 
 @dataclass(frozen=True)

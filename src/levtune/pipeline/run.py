@@ -93,6 +93,12 @@ def _design(config: Config, *, reference_models: bool, allow_unstable: bool) -> 
     if zp is not None and zp.ke_override:
         notes.append(f"zero_power.ke = {zp.ke:g} V/(A s) applied (override); the Sec. 5.3 formula "
                      f"gives {zp.ke_formula:.4g} (ERRATA 001-4); k1, k2, k3 stay the CDM design")
+    excitation = None
+    if config.excitation is not None and as_run.stable:
+        from levtune.pipeline.excitation import predict
+
+        excitation = predict(config, loop, op)
+        warnings += excitation.warnings() if excitation is not None else []
     limit, interval, interval_continuous = _kc_figures(config, parts, as_run, continuous)
     return Design(
         config=config, operating_point=op, current_loop=cur, gap_loop=gap, zero_current=parts.zc,
@@ -104,7 +110,7 @@ def _design(config: Config, *, reference_models: bool, allow_unstable: bool) -> 
         gains=gains if kind == "paper-cascade" else None, warnings=tuple(warnings), kind=kind,
         state_feedback=parts.sf, zero_power=zp, observer=parts.obs, dob=dob_result(config, parts),
         cdm=parts.cdm, notes=tuple(notes), loop_parts=loop, noise=noise_result(config, loop, op),
-        voltage=voltage,
+        voltage=voltage, excitation=excitation,
     )
 
 

@@ -29,6 +29,10 @@ def design_json(d) -> dict:
         from levtune.report.sensorless import sensorless_json
 
         out["sensorless"] = sensorless_json(d)
+    if d.excitation is not None:
+        from levtune.report.excitation import excitation_json
+
+        out.update(excitation_json(d))
     return out
 
 
@@ -39,6 +43,10 @@ def design_tables(d) -> list:
         from levtune.report.sensorless import sensorless_tables
 
         tables += sensorless_tables(d)
+    if d.excitation is not None:
+        from levtune.report.excitation import excitation_tables
+
+        tables += excitation_tables(d)
     return tables
 
 
