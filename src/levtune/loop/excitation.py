@@ -13,8 +13,9 @@ Injection points, as the firmware adds the signal e (``firmware.excitation_c``):
 
 Outputs (deviations from the operating point, at the gap-loop samples): "gap" the true gap [m],
 "current" [A], "command" the controller's output (the current command, or the state feedback's
-voltage) and "read" the gap the controllers read (gap_sensor) or "total" the command the current
-loop follows (current_command). The coil voltage follows from the coil's equation
+voltage), "measured" the gap measurement (the gap, or the sensor block's delayed reading), and
+"read" the gap the controllers read (gap_sensor) or "total" the command the current loop follows
+(current_command). The coil voltage follows from the coil's equation
 L di' = v - R i + k_i x' (thesis Eq. 2.19): V = (R + j w L) I - j w k_i X (``coil_voltage``).
 """
 
@@ -58,8 +59,8 @@ def injection_loop(p: LoopParts, injection: str) -> InjectionLoop:
     blocks, wiring, command = as_run_blocks(p)
     cascade = p.kind in CASCADES
     dt = blocks[0].dt
+    measured = "gap_meas" if any(GAP_SENSOR_INPUT in b.inputs for b in blocks) else "gap"
     if injection == "gap_sensor":
-        measured = "gap_meas" if any(GAP_SENSOR_INPUT in b.inputs for b in blocks) else "gap"
         wiring = {name: [(gain, "gap_read" if signal == measured and name != GAP_SENSOR_INPUT else signal)
                          for gain, signal in feeds] for name, feeds in wiring.items()}
         blocks = [*blocks, dsc.static_block([[1.0, 1.0]], ("inj.meas", "inj.e"), ("gap_read",), dt)]
@@ -73,8 +74,8 @@ def injection_loop(p: LoopParts, injection: str) -> InjectionLoop:
         extra = "cmd_total"
     held = [name for name in external_signals(blocks, wiring) if name != EXCITATION]  # set points: held
     held += [name for b in blocks for name in b.inputs if name not in wiring and name not in held]
-    system = interconnect(blocks, wiring, [EXCITATION, *held], ["gap", "current", command, extra])
-    names = ("gap", "current", "command", "read" if injection == "gap_sensor" else "total")
+    system = interconnect(blocks, wiring, [EXCITATION, *held], ["gap", "current", command, extra, measured])
+    names = ("gap", "current", "command", "read" if injection == "gap_sensor" else "total", "measured")
     system = StateSpace(system.A, system.B[..., :1], system.C, system.D[..., :1], system.dt, (EXCITATION,), names)
     return InjectionLoop(system, injection, "current" if cascade else "voltage")
 
@@ -88,7 +89,8 @@ def coil_voltage(current, gap, omega, resistance: float, inductance: float, k_i:
 
 def measured_quantity(loop: InjectionLoop, omega) -> np.ndarray:
     """What ``levtune simulate --excite`` measures at ``omega``: the sensitivity read/e at the gap
-    sensor, the plant gap/total at the current command (docs/excitation.md)."""
+    sensor, the plant (gap measurement over total command) at the current command
+    (docs/excitation.md)."""
     if loop.injection == "gap_sensor":
         return loop.response("read", omega)
-    return loop.response("gap", omega) / loop.response("total", omega)
+    return loop.response("measured", omega) / loop.response("total", omega)

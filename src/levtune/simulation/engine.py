@@ -99,7 +99,8 @@ def expected_seconds(design, table, inp, options: Options = Options()) -> float:
 
 def runs_in_python(design, inp, options: Options) -> bool:
     """Whether the run needs the Python-float path: the estimator in the loop (with [sensorless]
-    and --pwm switched) or a resistance drift, which neither numpy nor the kernel carries.
+    and --pwm switched), a resistance drift or an excitation, which neither numpy nor the kernel
+    carries.
     ConfigError for a drift on the analysed model of the estimate (it cannot show it) and for
     --engine kernel."""
     from levtune.errors import ConfigError
@@ -111,10 +112,10 @@ def runs_in_python(design, inp, options: Options) -> bool:
                           "(the estimator in the loop)",
                           key=f"{inp.key}.resistance_step" if inp.key and not inp.key.startswith("--") else
                           "--resistance-step")
-    python = estimator or inp.resistance is not None
+    python = estimator or inp.resistance is not None or inp.excitation is not None
     if python and options.engine == "kernel":
-        raise ConfigError("the estimator in the loop and the resistance drift run in Python floats, not in the "
-                          "compiled kernel: use --engine auto", key="--engine")
+        raise ConfigError("the estimator in the loop, the resistance drift and the excitation run in Python floats, "
+                          "not in the compiled kernel: use --engine auto", key="--engine")
     return python
 
 

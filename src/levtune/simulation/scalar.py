@@ -24,7 +24,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
              progress=None) -> Traces:
     """engine.simulate for a table of one run. estimator: a simulation.sensorless.EstimatorLoop
     (the gap the controllers read is its estimate, the bridge its periods) or None. The plant's
-    resistance steps by inp.resistance where given (a drift). progress(samples done): every
+    resistance steps by inp.resistance where given (a drift); inp.excitation is added at
+    inp.injection where given. progress(samples done): every
     PROGRESS_EVERY samples and at the end."""
     assert table.runs == 1
     n_samples, dt = inp.samples, inp.dt
@@ -63,6 +64,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
     v = f32(0.0)
     base_mass = float(table.mass[0])
     payload, force_in, gap_ref = inp.payload.tolist(), inp.force.tolist(), inp.gap_ref.tolist()
+    excitation = inp.excitation  # float32 per gap sample, added where the firmware adds it
+    at_sensor = inp.injection == "gap_sensor"
     for n in range(n_samples):
         if progress is not None and n % PROGRESS_EVERY == 0:
             progress(n)
@@ -93,6 +96,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
                 gap_line = gap_line or [sig["gap_meas"]] * delay  # at rest before t = 0
                 gap_line.append(sig["gap_meas"])
                 sig["gap_meas"] = gap_line.pop(0)
+            if excitation is not None and at_sensor:  # every gap-loop reader: gap_meas + e
+                sig["gap_meas"] = sig["gap_meas"] + excitation[n // m]
             ref = f32(gap_ref[n])
             if "observer" in ctrl:
                 sig["gap_est"], sig["vel_est"] = _call(ctrl["observer"], sig)[0]
@@ -108,6 +113,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
                     cmd_sat = cmd_sat or dob_sat
                 else:
                     command = gap_output
+                if excitation is not None and not at_sensor:  # the current command + e, after the clamp
+                    command = command + excitation[n // m]
             else:
                 sig["gap_ref"] = ref
                 (v,), sat = _call(ctrl["state_feedback"], sig)
@@ -140,7 +147,7 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
                   gap_meas=out["gap_meas"][None], i_meas=out["i_meas"][None], command=out["command"][None],
                   voltage=out["voltage"][None], energy=out["energy"][None], saturated=saturated[None],
                   contact=contact[None], gap_ref=inp.gap_ref, payload=inp.payload, force=inp.force,
-                  engine="numpy" if estimator is None and drift is None else "python")
+                  engine="numpy" if estimator is None and drift is None and excitation is None else "python")
 
 
 def end_stops(gap: float, vel: float, low: float, high: float) -> tuple[float, float]:

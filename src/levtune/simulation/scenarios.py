@@ -57,6 +57,11 @@ class Inputs:
     at_rest: bool = True
     """the controllers start at rest with the initial state (simulation.start, bumpless); False:
     at their operating point (the zero-power loop's released step, as linear.gap_step has it)"""
+    excitation: np.ndarray | None = None
+    """the excitation signal (float32) per gap-loop sample, added at ``injection`` (``simulation.
+    excitation``: "gap_sensor" to the gap the controllers read, "current_command" to the current
+    command); None: none"""
+    injection: str = ""
 
     @property
     def samples(self) -> int:
