@@ -405,10 +405,27 @@ def simulate(
     scheduler: Optional[str] = typer.Option(
         None, "--scheduler", metavar="ADDRESS", envvar="LEVTUNE_SCHEDULER", show_envvar=False, show_default=False,
         help="dask.distributed scheduler, e.g. tcp://10.0.0.5:8786; default: in-process; env LEVTUNE_SCHEDULER"),
+    excite: bool = typer.Option(False, "--excite", help="run the \\[excitation] measurement instead of the "
+                                "scenarios and estimate the frequency response it measures (docs/excitation.md)"),
+    output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="with --excite: write the "
+                                         "measured FRF as CSV (frequency_hz, magnitude_db, phase_deg, coherence)",
+                                         show_default=False),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
     nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
-    Monte Carlo batches over \\[envelope]."""
+    Monte Carlo batches over \\[envelope]; the \\[excitation] measurement (--excite)."""
+    if excite or output is not None:
+        from levtune.commands import excite as measure
+
+        given = {"--step": step is not None, "--ramp": ramp is not None, "--payload": payload is not None,
+                 "--force": force is not None, "--lift-off": lift_off, "--duration": duration is not None,
+                 "--resistance-step": resistance_step is not None, "--monte-carlo": monte_carlo is not None,
+                 "--csv": csv is not None, "--decimate": decimate != 1, "--plot": plot is not None,
+                 "--scheduler": scheduler is not None}
+        measure.check_options(excite, output, given)
+        measure.run(config, output=output, pwm=pwm.value, noise=not no_noise, seed=seed, json=json,
+                    engine=engine.value)
+        return
     from levtune.commands import simulate as command
 
     command.run(config, step=step, ramp=ramp, payload=payload, force=force, lift_off=lift_off, duration=duration,

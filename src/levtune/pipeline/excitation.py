@@ -26,6 +26,9 @@ from levtune.config.excitation import excitation_dt
 from levtune.loop.excitation import coil_voltage, injection_loop
 from levtune.synthesis.excitation import Chirp, Multisine, signal_of
 
+SETTLE_TIME_CONSTANTS = 5.0
+"""Time constants of the slowest closed-loop mode the settle time should hold (its transient
+then is below e^-5 = 0.7 % of where it started)."""
 CHIRP_GRID = 600
 """Log-spaced frequencies at which the chirp's peak response is sought in [f_min, f_max]."""
 
@@ -62,6 +65,13 @@ class ExcitationPrediction:
     injection: str
     unit: str
     peaks: tuple[Peak, ...]
+    slowest: float = float("nan")
+    """time constant of the slowest closed-loop mode as run [s] (NaN: not known)"""
+
+    @property
+    def settle_time(self) -> float:
+        """The time discarded before the measurement [s] (whole periods of a multisine)."""
+        return self.signal.settle_samples * self.signal.dt
 
     @property
     def amplitude(self) -> float:
@@ -73,6 +83,11 @@ class ExcitationPrediction:
 
     def warnings(self) -> list[str]:
         out = []
+        if self.settle_time < SETTLE_TIME_CONSTANTS * self.slowest:
+            out.append(f"excitation: the measurement starts {self.settle_time:.3g} s after the signal, "
+                       f"{self.settle_time / self.slowest:.2g} time constants of the slowest closed-loop mode "
+                       f"as run ({self.slowest:.3g} s): its transient is not over and biases the lowest "
+                       f"frequencies; give settle_time >= {SETTLE_TIME_CONSTANTS * self.slowest:.3g} s")
         for p in self.peaks:
             if not p.within:
                 out.append(f"excitation: the {p.label} would reach {_value(p.at, p.peak, p.unit)} during the "
@@ -106,9 +121,10 @@ def peak_response(signal: Multisine | Chirp, response) -> float:
     return float(signal.amplitude * np.abs(response(2.0 * np.pi * f)).max())
 
 
-def predict(config, parts, op) -> ExcitationPrediction | None:
+def predict(config, parts, op, poles=None) -> ExcitationPrediction | None:
     """The prediction for a config's [excitation] on its as-run loop ``parts`` (assembly.LoopParts)
-    at the operating point ``op``; None without the section."""
+    at the operating point ``op``; ``poles``: the as-run closed-loop poles [1/s] (the slowest
+    mode's time constant against the settle time); None without the section."""
     e = config.excitation
     dt = excitation_dt(config)
     if e is None or dt is None:
@@ -140,4 +156,8 @@ def predict(config, parts, op) -> ExcitationPrediction | None:
         total = peak_response(signal, lambda w: loop.response("total", w))
         peaks.append(Peak("total", "command + excitation", "A", op.bias_current, total, i_limits))
     unit = "m" if e.injection == "gap_sensor" else "A"
-    return ExcitationPrediction(signal=signal, kind=e.signal, injection=e.injection, unit=unit, peaks=tuple(peaks))
+    slowest = float("nan")
+    if poles is not None and np.size(poles):
+        slowest = float(1.0 / np.abs(np.real(poles)).min())
+    return ExcitationPrediction(signal=signal, kind=e.signal, injection=e.injection, unit=unit, peaks=tuple(peaks),
+                                slowest=slowest)

@@ -97,7 +97,7 @@ def _design(config: Config, *, reference_models: bool, allow_unstable: bool) -> 
     if config.excitation is not None and as_run.stable:
         from levtune.pipeline.excitation import predict
 
-        excitation = predict(config, loop, op)
+        excitation = predict(config, loop, op, as_run.poles)
         warnings += excitation.warnings() if excitation is not None else []
     limit, interval, interval_continuous = _kc_figures(config, parts, as_run, continuous)
     return Design(
