@@ -66,6 +66,7 @@ def check_options(excite: bool, output: str | None, given: dict[str, bool]) -> N
 
 def excite(config, options, progress=None) -> Excited:
     """Design ``config``, run its [excitation] measurement, and model (c)'s response beside it."""
+    from levtune.config import required
     from levtune.loop.excitation import injection_loop, measured_quantity
     from levtune.pipeline.run import design
     from levtune.simulation import excitation as sx
@@ -75,7 +76,7 @@ def excite(config, options, progress=None) -> Excited:
                           "and amplitude (docs/excitation.md)", key="excitation")
     d = design(config)
     measurement = sx.measure(d, options, progress)
-    loop = injection_loop(d.loop_parts, config.excitation.injection)
+    loop = injection_loop(required(d.loop_parts, "gap_loop"), config.excitation.injection)
     return Excited(d, measurement, measured_quantity(loop, 2 * np.pi * measurement.frf.frequency))
 
 

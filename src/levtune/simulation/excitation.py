@@ -109,7 +109,7 @@ def multisine_frf(u: np.ndarray, y: np.ndarray, s: Multisine) -> FRF:
 
 def chirp_frf(u: np.ndarray, y: np.ndarray, s: Chirp) -> FRF:
     """H1 = S_uy/S_uu and the coherence at the Welch frequencies in the band (module docstring)."""
-    from scipy import signal as sp
+    from scipy import signal as sp  # type: ignore[import-untyped]
 
     u, y = u[:s.measure_samples], y[:s.measure_samples]
     fs = 1.0 / s.dt
