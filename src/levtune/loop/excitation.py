@@ -15,8 +15,8 @@ Outputs (deviations from the operating point, at the gap-loop samples): "gap" th
 "current" [A], "command" the controller's output (the current command, or the state feedback's
 voltage), "measured" the gap measurement (the gap, or the sensor block's delayed reading), and
 "read" the gap the controllers read (gap_sensor) or "total" the command the current loop follows
-(current_command). The coil voltage follows from the coil's equation
-L di' = v - R i + k_i x' (thesis Eq. 2.19): V = (R + j w L) I - j w k_i X (``coil_voltage``).
+(current_command); in a cascade "v@j", the current loop's voltage command at its j-th sample of
+each gap sample (``inner_with_voltage_phases``).
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.loop import blocks as dsc
+from levtune.loop import cascade as inner_loops
 from levtune.loop.assembly import CASCADES, GAP_SENSOR_INPUT, LoopParts, as_run_blocks
 from levtune.loop.lti import StateSpace, external_signals, frequency_response_function, interconnect
 
@@ -47,6 +48,11 @@ class InjectionLoop:
     def outputs(self) -> tuple[str, ...]:
         return self.system.outputs
 
+    @property
+    def voltage_phases(self) -> tuple[str, ...]:
+        """The outputs that are the voltage command at each current-loop sample of a gap sample."""
+        return tuple(name for name in self.outputs if name.startswith("v@"))
+
     def response(self, name: str, omega) -> np.ndarray:
         """The complex response from the injection to output ``name`` at ``omega`` [rad/s]."""
         return frequency_response_function(self.system, self.outputs.index(name), 0)(omega)
@@ -58,6 +64,10 @@ def injection_loop(p: LoopParts, injection: str) -> InjectionLoop:
         raise ValueError(f"unknown injection {injection!r}; valid: {', '.join(INJECTIONS)}")
     blocks, wiring, command = as_run_blocks(p)
     cascade = p.kind in CASCADES
+    phases: list[str] = []
+    if cascade and p.cascade is not None:
+        blocks[0] = inner_with_voltage_phases(p.cascade, blocks[0])
+        phases = [name for name in blocks[0].outputs if name.startswith("v@")]
     dt = blocks[0].dt
     measured = "gap_meas" if any(GAP_SENSOR_INPUT in b.inputs for b in blocks) else "gap"
     if injection == "gap_sensor":
@@ -74,17 +84,30 @@ def injection_loop(p: LoopParts, injection: str) -> InjectionLoop:
         extra = "cmd_total"
     held = [name for name in external_signals(blocks, wiring) if name != EXCITATION]  # set points: held
     held += [name for b in blocks for name in b.inputs if name not in wiring and name not in held]
-    system = interconnect(blocks, wiring, [EXCITATION, *held], ["gap", "current", command, extra, measured])
-    names = ("gap", "current", "command", "read" if injection == "gap_sensor" else "total", "measured")
+    system = interconnect(blocks, wiring, [EXCITATION, *held], ["gap", "current", command, extra, measured, *phases])
+    names = ("gap", "current", "command", "read" if injection == "gap_sensor" else "total", "measured", *phases)
     system = StateSpace(system.A, system.B[..., :1], system.C, system.D[..., :1], system.dt, (EXCITATION,), names)
     return InjectionLoop(system, injection, "current" if cascade else "voltage")
 
 
-def coil_voltage(current, gap, omega, resistance: float, inductance: float, k_i: float) -> np.ndarray:
-    """The coil voltage [V per unit of excitation] of a current and gap response at ``omega``:
-    V = (R + j w L) I - j w k_i X (the coil's equation, thesis Eq. 2.19 with the motional voltage)."""
-    jw = 1j * np.asarray(omega, dtype=float)
-    return (resistance + jw * inductance) * current - jw * k_i * gap
+def inner_with_voltage_phases(g, lifted: StateSpace) -> StateSpace:
+    """The cascade's lifted inner loop (``cascade.inner_loop_lifted``, the block ``lifted``) with
+    its voltage command at every current-loop sample j = 0..M-1 of a gap sample as outputs
+    "v@j": v[kM + j] = C_v A^j x[k] + (C_v S_j B + D_v) u[k], S_j = sum_{i<j} A^i, the command u
+    held over the gap sample (lti.lift's algebra, one output per phase). The same states, A and B."""
+    fast = inner_loops.inner_loop_discrete(g, outputs=("gap", "current", "v"))
+    factor = round(g.gap_dt / g.current_dt)
+    n = fast.n_states
+    power, total = np.eye(n), np.zeros((n, n))
+    rows_c, rows_d = [], []
+    c_v, d_v = fast.C[2:3], fast.D[2:3]
+    for _ in range(factor):
+        rows_c.append(c_v @ power)
+        rows_d.append(c_v @ total @ fast.B + d_v)
+        power, total = fast.A @ power, np.eye(n) + fast.A @ total
+    names = tuple(f"v@{j}" for j in range(factor))
+    return StateSpace(lifted.A, lifted.B, np.vstack([lifted.C, *rows_c]), np.vstack([lifted.D, *rows_d]),
+                      lifted.dt, lifted.inputs, (*lifted.outputs, *names))
 
 
 def measured_quantity(loop: InjectionLoop, omega) -> np.ndarray:

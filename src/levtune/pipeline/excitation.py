@@ -11,7 +11,8 @@ From the as-run loop seen from the injection point (``loop.excitation``), in ste
 
 Each peak is compared with its limit: the gap with the band max_gap_deviation around x0
 (default: the distance to the nearer end stop), the coil current and a current command with
-drive.current_limits (the clamp), the coil voltage and a voltage command with +-V_dc. A
+drive.current_limits (the clamp), the voltage command (the current loop's at every one of its
+samples: ``loop.excitation.inner_with_voltage_phases``) with +-V_dc. A
 signal past its limit is a warning (the measurement would not be linear: a clamp, a saturated
 bridge or a carrier on its stop), with the amplitude that would reach the limit exactly.
 """
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.config.excitation import excitation_dt
-from levtune.loop.excitation import coil_voltage, injection_loop
+from levtune.loop.excitation import injection_loop
 from levtune.synthesis.excitation import Chirp, Multisine, signal_of
 
 SETTLE_TIME_CONSTANTS = 5.0
@@ -121,6 +122,13 @@ def peak_response(signal: Multisine | Chirp, response) -> float:
     return float(signal.amplitude * np.abs(response(2.0 * np.pi * f)).max())
 
 
+def voltage_peak(signal: Multisine | Chirp, loop) -> float:
+    """The peak coil voltage command [V]: the current loop's at every current-loop sample of a
+    cascade (its steps at each gap sample included), the state feedback's own command otherwise."""
+    phases = loop.voltage_phases or ("command",)
+    return max(peak_response(signal, lambda w, name=name: loop.response(name, w)) for name in phases)
+
+
 def predict(config, parts, op, poles=None) -> ExcitationPrediction | None:
     """The prediction for a config's [excitation] on its as-run loop ``parts`` (assembly.LoopParts)
     at the operating point ``op``; ``poles``: the as-run closed-loop poles [1/s] (the slowest
@@ -137,15 +145,11 @@ def predict(config, parts, op, poles=None) -> ExcitationPrediction | None:
     v_limits = (-config.drive.dc_link, config.drive.dc_link)
     v0 = op.resistance * op.bias_current
 
-    def voltage(omega):
-        return coil_voltage(loop.response("current", omega), loop.response("gap", omega), omega,
-                            parts.resistance, parts.inductance, parts.k_i)
-
     peaks = [Peak("gap", "air gap", "m", op.gap, peak_response(signal, lambda w: loop.response("gap", w)),
                   (op.gap - band, op.gap + band)),
              Peak("current", "coil current", "A", op.bias_current,
                   peak_response(signal, lambda w: loop.response("current", w)), i_limits),
-             Peak("voltage", "coil voltage", "V", v0, peak_response(signal, voltage), v_limits)]
+             Peak("voltage", "coil voltage", "V", v0, voltage_peak(signal, loop), v_limits)]
     command = peak_response(signal, lambda w: loop.response("command", w))
     if loop.command_kind == "current":
         peaks.append(Peak("command", "controller output (current command)", "A", op.bias_current, command,

@@ -17,7 +17,9 @@ periods, H_k = mean(Y_k)/mean(U_k); the coherence over the P periods
 |sum_p conj(U_pk) Y_pk|^2 / (sum_p |U_pk|^2 sum_p |Y_pk|^2) (1 for a single period).
 Log chirp: H1 = S_uy/S_uu (Welch cross- and auto-spectra, ``scipy.signal.csd``, Hann windows of
 2/f_min rounded up to a power of two, half overlap) and the magnitude-squared coherence, at the
-Welch frequencies inside [f_min, f_max].
+Welch frequencies inside [f_min, f_max], over the sweep with half a segment before it (from the
+settle time, as far as it reaches) and after it (the response run on), so that the windows weigh
+every part of the sweep alike.
 """
 
 from __future__ import annotations
@@ -61,12 +63,25 @@ class Measurement:
     y: np.ndarray
 
 
+def segment(s: Chirp) -> int:
+    """Welch segment of the chirp's estimate [samples]: 2/f_min rounded up to a power of two, at
+    most the sweep."""
+    return min(1 << int(np.ceil(np.log2(2.0 / (s.f_min * s.dt)))), s.measure_samples)
+
+
+def run_samples(signal: Multisine | Chirp) -> int:
+    """Gap-loop samples simulated: the measurement, and after a chirp half a Welch segment of
+    its response (the segments then cover the whole sweep alike)."""
+    return signal.samples + (segment(signal) // 2 if isinstance(signal, Chirp) else 0)
+
+
 def inputs(design, signal: Multisine | Chirp, injection: str) -> scenarios.Inputs:
     """The measurement as simulation inputs: the set point held at x0, no payload or force, the
     excitation's float32 sequence per gap-loop sample."""
     op = design.operating_point
     m = linear.oversampling(design)
-    fast = signal.samples * m
+    samples = run_samples(signal)
+    fast = samples * m
     if fast > scenarios.MAX_SAMPLES:
         from levtune.errors import ConfigError
 
@@ -78,11 +93,11 @@ def inputs(design, signal: Multisine | Chirp, injection: str) -> scenarios.Input
                             gap_ref=np.full(fast, op.gap), payload=zeros, force=zeros, start_gap=op.gap,
                             start_current=op.bias_current, event=0.0, settle_from=signal.settle_samples * signal.dt,
                             target=op.gap, travel=0.0, stops=(float(low), float(high)), key="excitation",
-                            excitation=fw.sequence(fw.plan(signal), signal.samples), injection=injection)
+                            excitation=fw.sequence(fw.plan(signal), samples), injection=injection)
 
 
 def measured_signals(traces, inp: scenarios.Inputs, oversampling: int, settle: int) -> tuple[np.ndarray, np.ndarray]:
-    """(u, y) per gap-loop sample after the settle samples (module docstring)."""
+    """(u, y) per gap-loop sample from sample ``settle`` on (module docstring)."""
     read = traces.gap_meas[0, ::oversampling].astype(float)  # what the gap-loop controllers read
     assert inp.excitation is not None
     if inp.injection == "gap_sensor":
@@ -111,12 +126,10 @@ def chirp_frf(u: np.ndarray, y: np.ndarray, s: Chirp) -> FRF:
     """H1 = S_uy/S_uu and the coherence at the Welch frequencies in the band (module docstring)."""
     from scipy import signal as sp  # type: ignore[import-untyped]
 
-    u, y = u[:s.measure_samples], y[:s.measure_samples]
-    fs = 1.0 / s.dt
-    segment = min(1 << int(np.ceil(np.log2(2.0 / (s.f_min * s.dt)))), u.size)
-    f, s_uy = sp.csd(u, y, fs=fs, nperseg=segment)
-    _, s_uu = sp.welch(u, fs=fs, nperseg=segment)
-    _, coherence = sp.coherence(u, y, fs=fs, nperseg=segment)
+    fs, length = 1.0 / s.dt, segment(s)
+    f, s_uy = sp.csd(u, y, fs=fs, nperseg=length)
+    _, s_uu = sp.welch(u, fs=fs, nperseg=length)
+    _, coherence = sp.coherence(u, y, fs=fs, nperseg=length)
     band = (f >= s.f_min) & (f <= s.f_max)
     return FRF(f[band], s_uy[band] / s_uu[band], coherence[band])
 
@@ -131,7 +144,10 @@ def measure(design, options: engine.Options, progress=None) -> Measurement:
     table = plant_table.design_table(design)
     inp = inputs(design, signal, cfg.excitation.injection)
     traces = engine.simulate(design, table, inp, options, progress=progress)
-    u, y = measured_signals(traces, inp, linear.oversampling(design), signal.settle_samples)
+    start = signal.settle_samples
+    if isinstance(signal, Chirp):  # half a segment before the sweep too, where the settle time has it
+        start = max(start - segment(signal) // 2, 0)
+    u, y = measured_signals(traces, inp, linear.oversampling(design), start)
     frf = multisine_frf(u, y, signal) if isinstance(signal, Multisine) else chirp_frf(u, y, signal)
     return Measurement(inp, traces, signal, frf, u, y)
 
