@@ -24,6 +24,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
+EXAMPLES = sorted(ROOT.glob("examples/*.toml"))
+"""Configs beside the bundled ones that hold sections the bundled ones leave out ([excitation])."""
+MUTATED = CONFIGS + EXAMPLES
 WATCHDOG_S = 60
 
 NEVER_A_NUMBER = [
@@ -40,7 +43,12 @@ TEXT_DAMAGE = ["\ufeff", "[[", "= 1", "a = ", "[actuator]\n", "\x00", "x = 1\nx 
 COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/design.toml"),
             ("export-header", "--output", "{out}/x.h"), ("export-header", "--target", "stm32", "--output", "-"),
             ("check",), ("sweep-kc", "--points", "3"), ("simulate", "--step", "0.05 mm", "--duration", "0.05", "--json"),
-            ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml")]
+            ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml"),
+            ("trace", "--loop", "excitation", "--output", "{out}/excitation.csv"),
+            ("simulate", "--excite", "--output", "{out}/measured.csv", "--json")]
+EXCITE_BUDGET = {"settle_time": "0.05 s", "periods": 1, "measure_time": "0.5 s"}
+"""The keys of [excitation] that ``simulate --excite`` fuzzes with when they are still at the
+example's values (a short measurement: the contract, not the FRF, is under test)."""
 TUNE_BUDGET = "\n[tune]\npopulation = 4\ngenerations = 2\nrounds = 1\n"
 """Appended to a config that ``tune`` fuzzes (unless it has its own [tune]): the contract, not the
 optimum, is under test."""
@@ -76,7 +84,7 @@ def leaves(data, prefix=()):
 
 
 def make_case(rng: random.Random) -> Case:
-    config = rng.choice(CONFIGS)
+    config = rng.choice(MUTATED)
     data = tomllib.loads(config.read_text(encoding="utf-8"))
     items = list(leaves(data))
     path, value = rng.choice(items)
@@ -109,6 +117,27 @@ def config_text(case: Case) -> str:
     else:
         node[case.path[-1]] = case.value
     return tomli_w.dumps(data)
+
+
+def short_measurement(text: str, mutated: tuple[str, ...]) -> str:
+    """``text`` with its [excitation] measurement shortened to EXCITE_BUDGET, every key but the
+    ``mutated`` one (the text is left as it is when it does not parse)."""
+    import tomli_w
+
+    try:
+        data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, ValueError, RecursionError):  # damaged text: the command's own error
+        return text
+    section = data.get("excitation")
+    if not isinstance(section, dict):
+        return text
+    for key, value in EXCITE_BUDGET.items():
+        if key in section and mutated != ("excitation", key):
+            section[key] = value
+    try:
+        return tomli_w.dumps(data)
+    except (TypeError, ValueError):
+        return text
 
 
 class Hang(Exception):
@@ -145,6 +174,8 @@ def run_case(case: Case, folder: Path) -> Outcome:
         return Outcome(None, str(exc), "")
     if case.command[0] == "tune" and "[tune]" not in text:
         text += TUNE_BUDGET
+    if "--excite" in case.command:
+        text = short_measurement(text, case.path)
     config.write_text(text, encoding="utf-8")
     args = [a.format(out=out) for a in case.command]
     argv = [args[0], str(config), *args[1:]]

@@ -25,6 +25,11 @@ SIGNAL_KEYS = {"log_chirp": ("measure_time",), "multisine": ("lines", "periods")
 MAX_PERIOD_SAMPLES = 1 << 24
 """Most gap-loop samples in one multisine period: the line's phase index m < N converts to
 float32 exactly below 2^24 (``firmware.excitation``)."""
+MAX_LINES = 200
+"""Most multisine lines: the MCU evaluates a sine per line every gap-loop sample."""
+MAX_LINE_SAMPLES = 20_000_000
+"""Most lines times period samples: the period's peak is designed over every line at every
+sample of a period."""
 MAX_MEASURE_SAMPLES = 4_000_000
 """Most gap-loop samples of settle and measurement together."""
 
@@ -58,7 +63,7 @@ class Excitation(Section):
         "whole periods (rounded up) are discarded; a chirp starts after it")
     measure_time: Annotated[float, SI("s", **Positive)] | None = Field(
         None, description="log_chirp: sweep time from f_min to f_max [s] (required)")
-    lines: Annotated[int, Integer(ge=2, le=4096)] = Field(
+    lines: Annotated[int, Integer(ge=2, le=MAX_LINES)] = Field(
         20, description="multisine: number of log-spaced lines in [f_min, f_max] [-]")
     periods: Annotated[int, Integer(ge=1, le=1000)] = Field(
         4, description="multisine: whole periods measured after the settle time [-]; a period is 1/f_min "
@@ -74,8 +79,13 @@ class Excitation(Section):
             return data
         injection = data.get("injection", "gap_sensor")
         unit = INJECTION_UNITS.get(injection) if isinstance(injection, str) else None
-        if unit is None:
-            return data  # the injection's own error
+        if unit is None:  # the injection's own error; the amplitude as either unit reads it
+            for unit in INJECTION_UNITS.values():
+                try:
+                    return {**data, "amplitude": float(si_value(data["amplitude"], unit, positive=True))}
+                except (ValueError, TypeError):
+                    continue
+            return data
         try:
             value = si_value(data["amplitude"], unit, positive=True)
         except ValueError as exc:
@@ -136,6 +146,10 @@ def excitation_problems(config):
         if n > MAX_PERIOD_SAMPLES:
             yield "excitation.f_min", (f"a period of 1/f_min is {n} gap-loop samples, more than the "
                                        f"{MAX_PERIOD_SAMPLES} the generator indexes exactly: raise f_min")
+            return
+        if e.lines * n > MAX_LINE_SAMPLES:
+            yield "excitation.lines", (f"{e.lines} lines over a period of {n} gap-loop samples are more than "
+                                       f"{MAX_LINE_SAMPLES:.0e} line samples to design: fewer lines or a higher f_min")
             return
         harmonics = int(math.floor(e.f_max * n * dt + 1e-9))
         if harmonics < e.lines:

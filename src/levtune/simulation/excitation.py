@@ -109,10 +109,10 @@ def measured_signals(traces, inp: scenarios.Inputs, oversampling: int, settle: i
 
 def multisine_frf(u: np.ndarray, y: np.ndarray, s: Multisine) -> FRF:
     """H_k and the coherence over the periods at the lines (module docstring)."""
-    n = np.arange(s.period)
-    kernel = np.exp(-2j * np.pi * np.outer(s.harmonics, n) / s.period)  # lines x samples
-    u_p = u[:s.periods * s.period].reshape(s.periods, s.period) @ kernel.T  # periods x lines
-    y_p = y[:s.periods * s.period].reshape(s.periods, s.period) @ kernel.T
+    def lines(x):  # the DFT of each period at the lines: periods x lines
+        return np.fft.rfft(x[:s.periods * s.period].reshape(s.periods, s.period), axis=1)[:, s.harmonics]
+
+    u_p, y_p = lines(u), lines(y)
     response = y_p.mean(axis=0) / u_p.mean(axis=0)
     if s.periods > 1:
         coherence = (np.abs((np.conj(u_p) * y_p).sum(axis=0)) ** 2
