@@ -45,15 +45,18 @@ def case(request):
 
 
 @pytest.mark.parametrize("target", ["cortex-m7", "host"])
-@pytest.mark.parametrize("vendor", ["generic", "stm32", "c2000"])
+@pytest.mark.parametrize("vendor", ["generic", "stm32", "c2000", "generic-q15"])
 def test_header_generator_is_bit_exact_with_trace(case, target, vendor, tmp_path):
     if target == "cortex-m7" and vendor != "generic":
-        pytest.skip("the vendor sections do not touch the generator; the host build checks they compile with it")
+        pytest.skip("the vendor sections and the integer controllers do not touch the float32 generator; the host "
+                    "build checks they compile with it")
     reason = target_missing(target)
     if reason is not None:
         pytest.skip(reason)
     name, cfg, d = case
-    text = header.render(d, config_name=f"{name}.toml", settings=header.Settings(target=vendor, force=True)).text
+    kind, _, fixed = vendor.partition("-")
+    settings = header.Settings(target=kind, fixed=fixed or None, force=True)
+    text = header.render(d, config_name=f"{name}.toml", settings=settings).text
     samples = fw.measurement_samples(cfg) + 5  # and past the end of the sweep
     out = build_and_run(target, {"controller.h": text}, driver(samples), tmp_path, timeout=120)
     actual = parse_float32_lines(out)[:, 0]
