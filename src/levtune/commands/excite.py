@@ -15,6 +15,8 @@ from levtune.errors import ConfigError
 COHERENT = 0.9
 """Coherence from which a measured frequency counts in the comparison with the model."""
 SHOWN_ROWS = 12
+OFF_POINT = 0.01
+"""Relative distance of the measured mean gap from x0 above which the output says so."""
 """Rows of the FRF table printed (the CSV has every frequency)."""
 
 
@@ -35,14 +37,29 @@ class Excited:
         ratio = frf.response[keep] / self.model[keep]
         return float(np.abs(20 * np.log10(np.abs(ratio))).max()), float(np.abs(np.degrees(np.angle(ratio))).max())
 
+    def mean_gap(self) -> float:
+        """The mean gap over the measurement [m]."""
+        m = self.measurement
+        return float(m.traces.gap[0, round(m.inputs.settle_from / m.inputs.dt):].mean())
+
+    def notes(self) -> list[str]:
+        """Where the carrier was measured, when that is not the operating point the model is linearised at."""
+        x0, gap = self.design.operating_point.gap, self.mean_gap()
+        if abs(gap - x0) <= OFF_POINT * x0:
+            return []
+        return [f"the carrier sits at {gap * 1e3:.4g} mm during the measurement, not at x0 = {x0 * 1e3:.4g} mm (the "
+                "operating point is no equilibrium of the loop as run, or a zero-current loop moves it): the measured "
+                "response is the loop linearised there, model (c) beside it is linearised at x0"]
+
     def simulated_peaks(self) -> dict[str, float]:
         """The peak deviation of gap, current, voltage and command over the measurement, each from
         its mean there (the zero-current loop may move the operating point)."""
         m = self.measurement
         start = round(m.inputs.settle_from / m.inputs.dt)
         out = {}
+        command = m.traces.command if np.isfinite(m.traces.command).all() else m.traces.voltage  # state feedback
         for name, trace in (("gap", m.traces.gap), ("current", m.traces.current), ("voltage", m.traces.voltage),
-                            ("command", m.traces.command)):
+                            ("command", command)):
             x = np.asarray(trace[0, start:], dtype=float)
             out[name] = float(np.abs(x - x.mean()).max()) if np.isfinite(x).all() else float("nan")
         out["saturated_s"] = float(m.traces.saturated[0, start:].sum() * m.inputs.dt)
@@ -93,7 +110,7 @@ def result_json(x: Excited) -> dict:
         "model_c": {"magnitude_db": (20 * np.log10(np.abs(x.model))).tolist(),
                     "phase_deg": np.degrees(np.unwrap(np.angle(x.model))).tolist()},
         "deviation": {"magnitude_db": mag, "phase_deg": phase, "coherence_at_least": COHERENT},
-        "simulated_peaks": x.simulated_peaks(),
+        "simulated_peaks": x.simulated_peaks(), "mean_gap": x.mean_gap(), "notes": x.notes(),
         "predicted_peaks": {} if e is None else {p.name: p.peak for p in e.peaks},
     })
 
@@ -134,7 +151,7 @@ def tables(x: Excited) -> list:
 def run(config_path: Path, *, output: str | None, pwm: str = "averaged", noise: bool = True, seed: int = 0,
         json: bool = False, engine: str = "auto", progress: bool | None = None) -> None:
     """``levtune simulate CONFIG --excite``: measure, print the comparison, write the FRF CSV."""
-    from levtune.commands.console import console, echo, warn
+    from levtune.commands.console import console, echo, note, warn
     from levtune.commands.simulate import Stages
     from levtune.config import load_config
     from levtune.errors import in_file
@@ -163,6 +180,8 @@ def run(config_path: Path, *, output: str | None, pwm: str = "averaged", noise: 
             terminal.print(table)
     if out_path is not None:
         echo(f"wrote {out_path}", err=True)
+    for message in x.notes():
+        note(message)
     for message in () if x.design.excitation is None else x.design.excitation.warnings():
         warn(message)
 
