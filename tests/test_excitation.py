@@ -145,7 +145,9 @@ def test_the_example_is_the_bundled_paper_config_with_an_excitation():
 BAD = [
     # (what to append to [excitation], key named, words)
     ('f_min = "1 Hz"\nf_max = "500 Hz"\namplitude = "20 um"\n', "excitation.f_max", ["Nyquist frequency 500 Hz"]),
-    ('f_min = "1 Hz"\nf_max = "200 Hz"\namplitude = "20 um"\nlines = 300\n', "excitation.lines", ["at most 200"]),
+    ('f_min = "1 Hz"\nf_max = "100 Hz"\namplitude = "20 um"\nlines = 150\n', "excitation.lines", ["at most 100"]),
+    ('f_min = "1 Hz"\nf_max = "200 Hz"\namplitude = "20 um"\nlines = 300\n', "excitation.lines",
+     ["less than or equal to 200"]),
     ('f_min = "1 Hz"\nf_max = "200 Hz"\namplitude = "0.1 A"\n', "excitation.amplitude",
      ["is a current, expected a length", "takes the amplitude in m"]),
     ('injection = "current_command"\nf_min = "1 Hz"\nf_max = "200 Hz"\namplitude = "20 um"\n', "excitation.amplitude",

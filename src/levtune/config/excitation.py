@@ -16,7 +16,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field, model_validator
 
-from levtune.config.fields import SI, Integer, KeyedValueError, Positive, Section, si_value
+from levtune.config.fields import SI, Integer, KeyedValueError, Positive, Section, refuse_bool, si_value
 
 INJECTION_UNITS = {"gap_sensor": "m", "current_command": "A"}
 """The SI unit of the amplitude at each injection point."""
@@ -32,11 +32,6 @@ MAX_LINE_SAMPLES = 20_000_000
 sample of a period."""
 MAX_MEASURE_SAMPLES = 4_000_000
 """Most gap-loop samples of settle and measurement together."""
-
-
-def _as_read(value: Any) -> Any:
-    """The amplitude as the section's own check converted it (its unit depends on the injection)."""
-    return value
 
 
 class Excitation(Section):
@@ -55,7 +50,7 @@ class Excitation(Section):
     f_min: Annotated[float, SI("Hz", **Positive)] = Field(description="lowest excited frequency [Hz], e.g. \"1 Hz\"")
     f_max: Annotated[float, SI("Hz", **Positive)] = Field(
         description="highest excited frequency [Hz], below the gap loop's Nyquist frequency 1/(2 T_s)")
-    amplitude: Annotated[float, BeforeValidator(_as_read, json_schema_input_type=float | str)] = Field(
+    amplitude: Annotated[float, BeforeValidator(refuse_bool, json_schema_input_type=float | str)] = Field(
         json_schema_extra={"unit": "m or A"}, description="peak of the signal in the unit of the injection "
         "point: m at gap_sensor (e.g. \"20 um\"), A at current_command (e.g. \"0.1 A\")")
     settle_time: Annotated[float, SI("s", **Positive)] = Field(
@@ -75,8 +70,8 @@ class Excitation(Section):
     @model_validator(mode="before")
     @classmethod
     def _amplitude_in_the_injection_unit(cls, data: Any) -> Any:
-        if not isinstance(data, dict) or "amplitude" not in data:
-            return data
+        if not isinstance(data, dict) or "amplitude" not in data or isinstance(data["amplitude"], bool):
+            return data  # a boolean: the field's own error (refuse_bool)
         injection = data.get("injection", "gap_sensor")
         unit = INJECTION_UNITS.get(injection) if isinstance(injection, str) else None
         if unit is None:  # the injection's own error; the amplitude as either unit reads it
