@@ -26,6 +26,7 @@ def emit(w: Writer, p: Plan, injection: str) -> None:
         "Same float32 operations as `levtune trace --loop excitation` (bit for bit with -ffp-contract=off);\n"
         "the sine is a degree-9 polynomial on [-1/4, 1/4] cycles, not sinf.",
     )
+    w.define("EXC_TS", c_float(p.dt), "s, call period of excitation_step: the gap loop's sample time")
     for name, value in zip(("S1", "S3", "S5", "S7", "S9"), SINE_COEFFICIENTS):
         w.define(f"EXC_{name}", c_float(value), "sin(2 pi u) polynomial coefficient")
     if p.kind == "multisine":
