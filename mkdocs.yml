@@ -32,6 +32,7 @@ nav:
   - "levtune tune": tune.md
   - Scaling out: scaling-out.md
   - "levtune export-header and trace": export-header.md
+  - The excitation for measuring on the rig: excitation.md
   - Python API: python-api.md
   - Config reference: config-reference.md
   - Against the documents: documents.md

@@ -20,7 +20,7 @@ What a page marks up, and how it is run:
 - A command that names the cluster address ``tcp://HOST:8786`` runs in the slow run, on a local
   dask.distributed cluster whose address replaces it.
 
-A page runs in a fresh working directory holding a copy of ``configs/``, so every command reads
+A page runs in a fresh working directory holding a copy of ``configs/`` and ``examples/``, so every command reads
 the bundled configs by the paths the page prints and every file it writes lands there.
 """
 
@@ -133,6 +133,7 @@ def examples(path: Path) -> list[Example]:
 def working_copy(directory: Path) -> Path:
     """``directory`` with a copy of the bundled configs, as the pages' commands expect."""
     shutil.copytree(ROOT / "configs", directory / "configs")
+    shutil.copytree(ROOT / "examples", directory / "examples")
     return directory
 
 
