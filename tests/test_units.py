@@ -60,7 +60,8 @@ def _root(full, exact: exact_units.Exact) -> str:
 def test_every_schema_unit_is_a_target_with_the_same_definition(full):
     found = schema_units()
     assert {"H", "T", "m^2", "ohm", "m/(A*s)", "V/(A*s)", "H*m", "1/m", ""} <= found
-    for unit in sorted(found):
+    # "m or A": a key whose unit another key chooses ([excitation] amplitude, by its injection)
+    for unit in sorted(part for unit in found for part in unit.split(" or ")):
         if not unit:
             continue
         target = exact_units._target(unit)
