@@ -43,9 +43,21 @@ def _lyapunov(d, gap_delay, gap_age=None):
     return noise_std(replace(d.loop_parts, gap_delay=gap_delay, gap_age=gap_age), sigma_x, sigma_i).gap
 
 
+def test_the_bundled_sensorless_config_holds_the_carrier_on_the_estimate_for_three_seconds():
+    """The default run's share of the long runs below: the estimator in the loop with switched
+    PWM, a 0.1 mm step, no end-stop contact, and the gap's scatter over the last second within
+    twice the Lyapunov figure of the estimate a whole PWM period late (51.5 um)."""
+    d = design(load_config(SENSORLESS))
+    inp, t = _run(d, Scenario(kind="step", step=1e-4, duration=3.0), pwm="switched", seed=1)
+    assert t.engine == "python-estimator"
+    assert not t.contact[0].any()
+    assert t.gap[0, -int(1.0 / inp.dt):].std() < 2 * 51.5e-6
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario", [Scenario(kind="step", step=1e-4, duration=12.0),
-                                      pytest.param(Scenario(kind="payload", mass=0.1, at=0.5, duration=12.0),
-                                                   marks=pytest.mark.slow)], ids=lambda s: s.kind)
+                                      Scenario(kind="payload", mass=0.1, at=0.5, duration=12.0)],
+                         ids=lambda s: s.kind)
 def test_the_bundled_sensorless_config_levitates_on_the_estimate(scenario):
     """The estimator in the loop, R estimate on: no end-stop contact, and the gap settles (the
     means of the last 4 s's two halves agree within 40 um; the noise's own scatter of such a
