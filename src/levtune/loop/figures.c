@@ -18,7 +18,6 @@
 
 typedef struct { double re, im; } cplx;
 
-#define LANES 8              /* grid points evaluated side by side (vector lanes) */
 #define MAX_COEFFICIENTS 64  /* per polynomial: degree 63, far beyond any as-run loop */
 
 typedef struct {
@@ -30,7 +29,7 @@ typedef struct {
     double dt;
     int grid_size;
     const double *omega;
-    const cplx *X;       /* the points of the frequency axis at omega (point_at) */
+    const double *Xr, *Xi; /* the points of the frequency axis at omega (point_at) */
     double k_lo, k_hi;
     int golden_steps, disk_steps, max_iter;
     double rtol;
@@ -146,7 +145,7 @@ static double mod_2pi(double a) {
  * Ms, where, disk margin alpha, where */
 static double norm2(cplx a) { return a.re * a.re + a.im * a.im; }
 
-static void one_loop(const Block *B, int i, cplx *G, double *out) {
+static void one_loop(const Block *B, int i, cplx *G, double *W, double *out) {
     const int F = B->grid_size, n = B->n;
     const double *omega = B->omega;
     const double scale = B->scale[i];
@@ -158,27 +157,32 @@ static void one_loop(const Block *B, int i, cplx *G, double *out) {
     double cc[MAX_COEFFICIENTS], oc[MAX_COEFFICIENTS];
     for (int k = 0; k < B->n_closed; ++k) cc[k] = B->closed[k * n + i];
     for (int k = 0; k < B->n_open; ++k) oc[k] = B->open[k * n + i];
-    /* C conj(O)/|O|^2 rather than Smith's quotient: no branch, so the compiler vectorises over
-     * the grid; the grid only brackets and locates (below), to far better than its spacing */
-    for (int f0 = 0; f0 < F; f0 += LANES) {
-        double xr[LANES], xi[LANES], cr[LANES], ci[LANES], or_[LANES], oi[LANES];
-        for (int l = 0; l < LANES; ++l) {
-            int f = f0 + l < F ? f0 + l : F - 1;
-            xr[l] = B->X[f].re; xi[l] = B->X[f].im;
-            cr[l] = cc[0]; ci[l] = 0.0; or_[l] = oc[0]; oi[l] = 0.0;
+    /* C conj(O)/|O|^2 rather than Smith's quotient, Horner's rule run over the whole grid at
+     * each power (the loops over f have no branch, so the compiler vectorises them); the grid
+     * only brackets and locates (below), to far better than its spacing */
+    double *cr = W, *ci = W + F, *or_ = W + 2 * F, *oi = W + 3 * F;
+    const double *xr = B->Xr, *xi = B->Xi;
+    for (int f = 0; f < F; ++f) { cr[f] = cc[0]; ci[f] = 0.0; or_[f] = oc[0]; oi[f] = 0.0; }
+    for (int k = 1; k < B->n_closed; ++k) {
+        const double a = cc[k];
+        for (int f = 0; f < F; ++f) {
+            double t = cr[f] * xr[f] - ci[f] * xi[f];
+            ci[f] = cr[f] * xi[f] + ci[f] * xr[f];
+            cr[f] = t + a;
         }
-        for (int k = 1; k < B->n_closed; ++k)
-            for (int l = 0; l < LANES; ++l) {
-                double t = cr[l] * xr[l] - ci[l] * xi[l]; ci[l] = cr[l] * xi[l] + ci[l] * xr[l]; cr[l] = t + cc[k];
-            }
-        for (int k = 1; k < B->n_open; ++k)
-            for (int l = 0; l < LANES; ++l) {
-                double t = or_[l] * xr[l] - oi[l] * xi[l]; oi[l] = or_[l] * xi[l] + oi[l] * xr[l]; or_[l] = t + oc[k];
-            }
-        for (int l = 0; l < LANES && f0 + l < F; ++l) {
-            double q = scale / (or_[l] * or_[l] + oi[l] * oi[l]);
-            G[f0 + l].re = (cr[l] * or_[l] + ci[l] * oi[l]) * q; G[f0 + l].im = (ci[l] * or_[l] - cr[l] * oi[l]) * q;
+    }
+    for (int k = 1; k < B->n_open; ++k) {
+        const double a = oc[k];
+        for (int f = 0; f < F; ++f) {
+            double t = or_[f] * xr[f] - oi[f] * xi[f];
+            oi[f] = or_[f] * xi[f] + oi[f] * xr[f];
+            or_[f] = t + a;
         }
+    }
+    for (int f = 0; f < F; ++f) {
+        double q = scale / (or_[f] * or_[f] + oi[f] * oi[f]);
+        G[f].re = (cr[f] * or_[f] + ci[f] * oi[f]) * q;
+        G[f].im = (ci[f] * or_[f] - cr[f] * oi[f]) * q;
     }
     for (int f = 0; f < F; ++f) {
         double g2 = norm2(G[f]);
@@ -242,20 +246,22 @@ int levtune_figures(int n, int n_closed, const double *closed, int n_open, const
                     const double *scale, const unsigned char *integrator, double dt, int grid_size,
                     const double *omega, double k_lo, double k_hi, int golden_steps, int disk_steps,
                     int max_iter, double rtol, int threads, double *out) {
-    cplx *X = malloc(sizeof(cplx) * (size_t)grid_size);
+    double *X = malloc(sizeof(double) * 2 * (size_t)grid_size);
     if (!X) return 1;
-    for (int f = 0; f < grid_size; ++f) X[f] = point_at(omega[f], dt);
-    Block B = {n, n_closed, n_open, closed, open, scale, integrator, dt, grid_size, omega, X, k_lo, k_hi,
-               golden_steps, disk_steps, max_iter, rtol};
+    for (int f = 0; f < grid_size; ++f) { cplx x = point_at(omega[f], dt); X[f] = x.re; X[grid_size + f] = x.im; }
+    Block B = {n, n_closed, n_open, closed, open, scale, integrator, dt, grid_size, omega, X, X + grid_size, k_lo,
+               k_hi, golden_steps, disk_steps, max_iter, rtol};
     int failed = 0;
 #pragma omp parallel num_threads(threads > 0 ? threads : 1) reduction(|:failed)
     {
         cplx *G = malloc(sizeof(cplx) * (size_t)grid_size);
+        double *W = malloc(sizeof(double) * 4 * (size_t)grid_size);
 #pragma omp for schedule(static)
         for (int i = 0; i < n; ++i) {
-            if (G) one_loop(&B, i, G, out); else failed = 1;
+            if (G && W) one_loop(&B, i, G, W, out); else failed = 1;
         }
         free(G);
+        free(W);
     }
     free(X);
     return failed;
