@@ -19,6 +19,10 @@ from levtune.config.fields import MAGNITUDE, KeyedValueError, model_of
 from levtune.errors import ConfigError
 
 MAX_PROBLEMS = 10
+KEY_LIST_BUDGET = 280
+"""Most characters of the valid keys an unknown key's message lists: a table with more keys
+(the [requirements] table) lists those that fit and says how many more, so that the message
+stays one readable line; ``levtune schema`` lists every key."""
 """Most problems one error lists (each on its own line); beyond, a count."""
 
 _BOUNDS = ("greater_than", "greater_than_equal", "less_than", "less_than_equal")
@@ -74,7 +78,7 @@ def _message(error: ErrorDetails, loc: tuple[str, ...], model: type[BaseModel],
         if table in listed:
             return f"unknown key{hint}"
         listed.add(table)
-        return f"unknown key{hint} Valid keys here: {', '.join(known)}"
+        return f"unknown key{hint} Valid keys here: {key_list(known)}"
     if kind == "missing":
         section = _section_at(model, loc)
         if section is not None:
@@ -263,3 +267,14 @@ def _leaf(loc: tuple[str, ...]) -> str:
 def _field_names(model: type[BaseModel], loc: tuple[str, ...]) -> list[str]:
     """Field names of the (sub)model found by following ``loc`` from ``model``."""
     return list(_fields(model, loc))
+
+
+def key_list(known) -> str:
+    """The keys ``known`` comma-separated, at most KEY_LIST_BUDGET characters of them and then
+    how many are left out."""
+    shown: list[str] = []
+    for i, name in enumerate(known):
+        if len(", ".join([*shown, name])) > KEY_LIST_BUDGET:
+            return ", ".join(shown) + f" and {len(known) - i} more (levtune schema lists them all)"
+        shown.append(name)
+    return ", ".join(shown)
