@@ -454,7 +454,7 @@ def test_github_annotations_point_at_the_toml_line(mixed_reports):
     out = check_output.format_github(reports)
     kc = line_of(PAPER_TEXT, "kc = ")
     assert (f"::error file={root / 'b.toml'},line={kc},title=levtune check%3A requirements.min_phase_margin"
-            f"::phase margin 21.1° as run, required ≥ 30° (default)") in out.splitlines()
+            f"::phase margin 21.1° as run (loop cut at i_ref), required ≥ 30° (default)") in out.splitlines()
     typo = line_of(with_requirements("min_phase_margn = 1\n"), "min_phase_margn")
     assert any(row.startswith(f"::error file={root / 'c.toml'},line={typo},title=levtune check%3A "
                               "requirements.min_phase_margn (invalid config)::unknown key")

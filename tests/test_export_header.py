@@ -306,14 +306,14 @@ def test_a_design_that_fails_its_requirements_is_refused_unless_forced(tmp_path)
     assert refused.returncode == 2 and not out.exists() and "Traceback" not in refused.stderr
     (line,) = refused.stderr.strip().splitlines()
     assert line.startswith(f"error: {cfg_path}: requirements.min_phase_margin: the design fails ")
-    assert "requirements.min_phase_margin: phase margin 4.2° as run, required ≥ 20°" in line
+    assert "requirements.min_phase_margin: phase margin 4.2° as run (loop cut at i_ref), required ≥ 20°" in line
     assert "requirements.min_gain_margin_upper: upper gain margin 0.69 dB" in line and "--force" in line
 
     forced = run_cli("export-header", cfg_path, "-o", out, "--force")
     assert forced.returncode == 0, forced.stderr
     text = out.read_text()
     assert " * options    --target generic --prefix levtune_ --force\n" in text
-    assert "- FORCED EXPORT: fails requirements.min_phase_margin: phase margin 4.2 deg as run, required >= 20 deg" in text
+    assert "- FORCED EXPORT: fails requirements.min_phase_margin: phase margin 4.2 deg as run (loop cut at i_ref), required >= 20 deg" in text
     assert "- FORCED EXPORT: fails requirements.min_gain_margin_upper: upper gain margin 0.69 dB" in text
     assert "warning: FORCED EXPORT: fails requirements.min_phase_margin" in forced.stderr
 

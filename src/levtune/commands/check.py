@@ -44,6 +44,7 @@ from levtune.commands.check_result import (
     zone_limit,
 )
 from levtune.errors import ConfigError, UnstableDesignError
+from levtune.report.format import loop_break
 
 __all__ = ["ConfigReport", "Result", "check_config", "check_file", "check_paths", "evaluate", "exit_code",
            "headers_dir"]
@@ -238,6 +239,7 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
         return _error_results(exc.with_file(file), file, lines), None
 
     loop = d.closed_loop
+    cut = f"loop cut at {loop_break(d)}"
     out: list[Result] = []
 
     def add(name, label, measured, required, unit, relation, text_measured, text_required):
@@ -255,19 +257,24 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
                       f"stable as run ({timing} sampling; largest |z| {radius:.4f} < 1)",
                       file, lookup_line(lines, design_key)))
     add("min_phase_margin", "phase margin", loop.phase_margin_deg, req.min_phase_margin, "deg", ">=",
-        f"phase margin {deg_text(loop.phase_margin_deg)} as run", deg_text(req.min_phase_margin, "g"))
+        f"phase margin {deg_text(loop.phase_margin_deg)} as run ({cut})", deg_text(req.min_phase_margin, "g"))
     add("min_gain_margin_lower", "lower gain margin", loop.gain_margin_lower_db, req.min_gain_margin_lower,
-        "dB", ">=", f"lower gain margin {db_text(loop.gain_margin_lower_db)} (gain reduction that destabilises)",
+        "dB", ">=", f"lower gain margin {db_text(loop.gain_margin_lower_db)} (gain reduction that destabilises, {cut})",
         db_text(req.min_gain_margin_lower, "g"))
     add("min_gain_margin_upper", "upper gain margin", loop.gain_margin_upper_db, req.min_gain_margin_upper,
-        "dB", ">=", f"upper gain margin {db_text(loop.gain_margin_upper_db)} (gain increase that destabilises)",
+        "dB", ">=", f"upper gain margin {db_text(loop.gain_margin_upper_db)} (gain increase that destabilises, {cut})",
         db_text(req.min_gain_margin_upper, "g"))
     if req.min_delay_margin is not None:
         add("min_delay_margin", "delay margin", loop.delay_margin_s, req.min_delay_margin, "s", ">=",
             f"delay margin {eng_text(loop.delay_margin_s, 's')}", eng_text(req.min_delay_margin, "s"))
     if req.max_peak_sensitivity is not None:
         add("max_peak_sensitivity", "peak sensitivity", loop.peak_sensitivity, req.max_peak_sensitivity, "",
-            "<=", f"peak sensitivity Ms {loop.peak_sensitivity:.3g}", f"{req.max_peak_sensitivity:g}")
+            "<=", f"peak sensitivity Ms {loop.peak_sensitivity:.3g} ({cut})", f"{req.max_peak_sensitivity:g}")
+    if req.max_peak_sensitivity_iso is not None:
+        add("max_peak_sensitivity_iso", "peak sensitivity at the gap sensor", loop.iso_peak_sensitivity,
+            req.max_peak_sensitivity_iso, "", "<=",
+            f"peak sensitivity Ms {loop.iso_peak_sensitivity:.4g} at the gap sensor (ISO 14839-3)",
+            f"{req.max_peak_sensitivity_iso:g}")
     if req.min_disk_margin is not None:
         add("min_disk_margin", "disk margin", loop.disk_margin, req.min_disk_margin, "", ">=",
             f"disk margin α {loop.disk_margin:.3f} as run ({disk_text(loop.disk_margin)})",
@@ -277,7 +284,7 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
         f"voltage reserve {percent(voltage.reserve)} as run ({voltage.text()})", percent(req.min_voltage_reserve))
     zone = loop.iso14839_zone or "D"
     add("max_iso14839_zone", "ISO 14839-3 zone", zone, req.max_iso14839_zone, "", "<=",
-        f"ISO 14839-3 zone {zone} (Ms {loop.peak_sensitivity:.3g})",
+        f"ISO 14839-3 zone {zone} (Ms {loop.iso_peak_sensitivity:.4g} at the gap sensor)",
         f"zone {req.max_iso14839_zone}{zone_limit(req.max_iso14839_zone)}")
     if req.min_damping is not None:
         dom = loop.dominant

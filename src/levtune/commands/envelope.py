@@ -124,12 +124,12 @@ def check_findings(config, design, req) -> list[Finding]:
         required = getattr(req, w.requirement)
         text = texts.get(w.unit, texts[""])
         beside = f"; over the grid with nominal parts {text(grid.value)}" if with_parts != "nominal parts" else ""
-        if w.requirement == "max_peak_sensitivity":
+        if w.requirement == "max_peak_sensitivity_iso":
             zone = iso14839_zone(w.value) if np.isfinite(w.value) else "D"
             allowed = ZONES.index(zone) <= ZONES.index(req.max_iso14839_zone)
             out.append(("max_iso14839_zone", "ISO 14839-3 zone over the envelope", allowed, zone,
                         req.max_iso14839_zone, "", "<=",
-                        f"ISO 14839-3 zone {zone} (Ms {texts[''](w.value)}) at {w.where} (worst of {scope}, "
+                        f"ISO 14839-3 zone {zone} (Ms {texts[''](w.value)} at the gap sensor) at {w.where} (worst of {scope}, "
                         f"{with_parts}{beside}; nominal {result.nominal.iso14839_zone}), required ≤ zone "
                         f"{req.max_iso14839_zone}"))
         if required is None:

@@ -93,7 +93,11 @@ class Requirements(Section):
         DEFAULT_MIN_GAIN_MARGIN, description="gain increase that destabilises (positive) [dB]")
     min_delay_margin: Annotated[float, SI("s", ge=0)] | None = Field(None, description="extra loop delay tolerated [s]")
     max_peak_sensitivity: Annotated[float, Number(gt=0)] | None = Field(
-        None, description="Ms = max |1/(1 + L)| [-]")
+        None, description="Ms = max |1/(1 + L)| with the loop cut where the margins are, at the command "
+        "entering the plant (i_ref, i_comp or v) [-]")
+    max_peak_sensitivity_iso: Annotated[float, Number(gt=0)] | None = Field(None, description=(
+        "Ms of ISO 14839-3: max |(gap measurement + d)/d| for an injection d added to the gap sensor's "
+        "signal, every other path closed [-] (the Ms max_iso14839_zone judges)"))
     min_disk_margin: Annotated[float, Number(ge=0)] | None = Field(None, description=(
         "symmetric disk margin alpha = 1 / max |1/(1 + L) - 1/2| [-] (Seiler et al. 2020): gain "
         "changes of +-20 log10((2 + alpha)/(2 - alpha)) dB together with phase changes of "
@@ -103,7 +107,9 @@ class Requirements(Section):
         "run, after the holding voltage R I_hold: 1 - (/R I_hold/ + peak /v - R I_0/) / V_dc [-] (0.2 = 20 %; "
         "negative: the step needs more than the link)"))
     max_iso14839_zone: Literal["A", "B", "C", "D"] = Field(
-        DEFAULT_MAX_ISO14839_ZONE, description="ISO 14839-3 sensitivity zone (A: Ms < 3, B: < 4, C: < 5)")
+        DEFAULT_MAX_ISO14839_ZONE, description=(
+            "ISO 14839-3 sensitivity zone (A: Ms < 3, B: < 4, C: < 5) of the Ms at the gap sensor "
+            "(max_peak_sensitivity_iso's)"))
     min_damping: Annotated[float, Number(ge=-1, le=1)] | None = Field(None, description=(
         "zeta of the least-damped closed-loop pole pair [-] (never the target oscillator's)"))
     min_bandwidth_separation: Annotated[float, Number(gt=0)] | None = Field(None, description=(

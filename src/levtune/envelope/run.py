@@ -34,7 +34,8 @@ FIGURES = (
     ("gain_margin_lower_db", "lower gain margin", "dB", "min", "min_gain_margin_lower"),
     ("gain_margin_upper_db", "upper gain margin", "dB", "min", "min_gain_margin_upper"),
     ("delay_margin_s", "delay margin", "s", "min", "min_delay_margin"),
-    ("peak_sensitivity", "peak sensitivity Ms", "", "max", "max_peak_sensitivity"),
+    ("peak_sensitivity", "peak sensitivity Ms (loop cut at the command)", "", "max", "max_peak_sensitivity"),
+    ("iso_peak_sensitivity", "Ms at the gap sensor (ISO 14839-3)", "", "max", "max_peak_sensitivity_iso"),
     ("disk_margin", "disk margin α", "", "min", "min_disk_margin"),
     ("zeta", "least damping", "", "min", "min_damping"),
 )
@@ -42,7 +43,8 @@ FIGURES = (
 
 _NOMINAL = {"phase_margin_deg": "phase_margin_deg", "gain_margin_lower_db": "gain_margin_lower_db",
             "gain_margin_upper_db": "gain_margin_upper_db", "delay_margin_s": "delay_margin_s",
-            "peak_sensitivity": "peak_sensitivity", "disk_margin": "disk_margin"}
+            "peak_sensitivity": "peak_sensitivity", "iso_peak_sensitivity": "iso_peak_sensitivity",
+            "disk_margin": "disk_margin"}
 
 
 @dataclass(frozen=True)
@@ -198,6 +200,8 @@ def failures(figures: BatchAnalysis | None, stable: np.ndarray, ops: OperatingPo
         checks.append(("min_delay_margin", figures.delay_margin_s >= req.min_delay_margin))
     if req.max_peak_sensitivity is not None:
         checks.append(("max_peak_sensitivity", figures.peak_sensitivity <= req.max_peak_sensitivity))
+    if req.max_peak_sensitivity_iso is not None:
+        checks.append(("max_peak_sensitivity_iso", figures.iso_peak_sensitivity <= req.max_peak_sensitivity_iso))
     if req.min_disk_margin is not None:
         checks.append(("min_disk_margin", figures.disk_margin >= req.min_disk_margin))
     zone_index = np.array([ZONES.index(z) if z else 3 for z in figures.zone])
@@ -315,9 +319,9 @@ def _empty_figures(n: int) -> BatchAnalysis:
 
 def judged(req: Requirements) -> list[tuple[str, str]]:
     """(figure, "min" or "max") of the FIGURES that [requirements] judges: those whose requirement
-    is set, and Ms, whose ISO 14839-3 zone is always judged."""
+    is set, and the Ms at the gap sensor, whose ISO 14839-3 zone is always judged."""
     return [(figure, kind) for figure, _, _, kind, key in FIGURES
-            if getattr(req, key) is not None or figure == "peak_sensitivity"]
+            if getattr(req, key) is not None or figure == "iso_peak_sensitivity"]
 
 
 def planned_points(config: Config) -> int:

@@ -11,7 +11,7 @@ the poles of the tables are eigenvalues.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -86,6 +86,11 @@ class LoopAnalysis:
     disk_margin_freq: float
     disk_gain_margin_db: float
     disk_phase_margin_deg: float
+    iso_peak_sensitivity: float = float("nan")
+    iso_peak_sensitivity_freq: float = float("nan")
+    """peak_sensitivity (and where [rad/s]): Ms with the loop broken at the break (the command
+    entering the plant), as the margins; iso_peak_sensitivity (and where): ISO 14839-3's Ms,
+    at the gap sensor (``assembly.sensor_break``), whose zone is iso14839_zone."""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -107,6 +112,12 @@ def open_loop(blocks, wiring, break_signal, consumer) -> StateSpace:
     opened = interconnect(blocks, open_wiring, ["brk", *references], [break_signal])
     # the path brk -> break_signal is -L (the consumer reads +i_ref, the loop closes negatively)
     return StateSpace(opened.A, opened.B[:, :1], -opened.C[:1], -opened.D[:1, :1], opened.dt)
+
+
+def with_sensor(model: LoopModel, at_sensor: StateSpace) -> LoopModel:
+    """``model`` with the loop gain broken at the gap sensor (SISO state space, the sign of
+    ``open_loop``; ``assembly.sensor_break``), whose polynomials give the ISO 14839-3 Ms."""
+    return replace(model, polynomials=replace(model.polynomials, sensor=siso_polynomials(at_sensor)))
 
 
 def lti_loop(name, loop: StateSpace, noise_gain=np.nan) -> LoopModel:
@@ -177,9 +188,11 @@ def analyse(model: LoopModel) -> LoopAnalysis:
         gain_margin_upper_db=float(f.gain_margin_upper_db[0]),
         gain_interval=(lower, upper), delay_margin_s=float(f.delay_margin_s[0]),
         peak_sensitivity=ms, peak_sensitivity_freq=float(f.peak_sensitivity_freq[0]),
-        iso14839_zone=iso14839_zone(ms), noise_gain=model.noise_gain,
+        iso14839_zone=iso14839_zone(float(f.iso_peak_sensitivity[0])), noise_gain=model.noise_gain,
         disk_margin=float(f.disk_margin[0]), disk_margin_freq=float(f.disk_margin_freq[0]),
         disk_gain_margin_db=float(f.disk_gain_margin_db[0]), disk_phase_margin_deg=float(f.disk_phase_margin_deg[0]),
+        iso_peak_sensitivity=float(f.iso_peak_sensitivity[0]),
+        iso_peak_sensitivity_freq=float(f.iso_peak_sensitivity_freq[0]),
     )
 
 

@@ -16,7 +16,10 @@
 
 Loops are broken for margins where the controller's command enters the plant: the current
 command (cascade) or the coil voltage (state feedback). The DOB reads the command actually
-applied (behind the break), so its path is part of the loop seen at the break.
+applied (behind the break), so its path is part of the loop seen at the break. The peak
+sensitivity of ISO 14839-3 is the one at the gap sensor instead (``sensor_break``): an injection
+added to the gap measurement every controller reads, every other path (the current the
+zero-current loop, the observer and the state feedback read) closed.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import numpy as np
 
 from levtune.loop import blocks as dsc
 from levtune.loop import cascade
-from levtune.loop.analysis import LoopModel, polynomial_loop, state_space_loop
+from levtune.loop.analysis import LoopModel, open_loop, polynomial_loop, state_space_loop, with_sensor
 from levtune.loop.lti import StateSpace, c2d, frequency_response, interconnect, unit_delay
 
 
@@ -310,6 +313,26 @@ def with_gap_sensor(blocks, wiring, samples: int, age: float | None = None, nois
     return [*blocks, sensor], wiring
 
 
+SENSOR_INJECTION = "iso.in"
+"""The input of the unit block (``sensor_break``) between the gap measurement gap_meas and what
+the controllers read (gap_read = gap_meas + d): where ISO 14839-3 injects."""
+
+
+def sensor_break(blocks, wiring):
+    """(blocks, wiring, signal, consumer) of the loop broken at the gap sensor (ISO 14839-3):
+    the measurement made explicit (``with_gap_sensor`` with no delay where the loop has no sensor
+    block), a unit block SENSOR_INJECTION -> gap_read that every controller reads in its place;
+    the loop is broken where that block reads gap_meas, so that L = -gap_meas/gap_read and
+    S = 1/(1 + L) = (gap_meas + d)/d."""
+    if not any(GAP_SENSOR_INPUT in b.inputs for b in blocks):
+        blocks, wiring = with_gap_sensor(blocks, wiring, 0)
+    wiring = {name: [(gain, "gap_read" if signal == "gap_meas" else signal) for gain, signal in feeds]
+              for name, feeds in wiring.items()}
+    wiring[SENSOR_INJECTION] = [(1.0, "gap_meas")]
+    unit = dsc.static_block([[1.0]], (SENSOR_INJECTION,), ("gap_read",), blocks[0].dt)
+    return [*blocks, unit], wiring, "gap_meas", SENSOR_INJECTION
+
+
 def as_run_blocks(p: LoopParts, gap_noise: str | None = None):
     """Model (c) as blocks and wiring for ``lti.interconnect``: [the plant (the cascade's lifted
     inner loop, input inner.i_cmd; or the ZOH coil, input plant.v), the hold (one sample of
@@ -332,7 +355,8 @@ def _model(p: LoopParts, name: str, discrete: bool, with_observer: bool = True) 
     sensed = any(GAP_SENSOR_INPUT in b.inputs for b in blocks)
     controllers = [b for b in blocks[1:] if "apply.in" not in b.inputs and GAP_SENSOR_INPUT not in b.inputs]
     noise = _noise_gain(controllers, wiring, command, blocks[0].dt, "gap_meas" if sensed else "gap")
-    return state_space_loop(name, blocks, wiring, command, "apply.in", noise)
+    return with_sensor(state_space_loop(name, blocks, wiring, command, "apply.in", noise),
+                       open_loop(*sensor_break(blocks, wiring)))
 
 
 def ideal_model(p: LoopParts) -> LoopModel:

@@ -8,7 +8,14 @@ plant's input u and the broken command); each side becomes polynomials once
 
     char = dP dK - sum_j nK_j nP_j    (det(zI - A) of the loop, u scalar),
 
-with the command wired back to the break inside K (closed) or left open (brk = 0). Any matrix may
+with the command wired back to the break inside K (closed) or left open (brk = 0). The loop broken
+at the gap sensor instead (ISO 14839-3: an injection d added to the gap measurement every
+controller reads, S = (measurement + d)/d) keeps every other path closed; its characteristic
+polynomial drops the gap's term from the same sum,
+
+    char_sensor = dP dK_closed - sum_(j != gap) nK_j nP_j,   1 + L_sensor = char / char_sensor,
+
+(L_sensor(inf) = 0: the path through the plant is strictly proper). Any matrix may
 carry batch axes: plants and controllers broadcast, so a pair of stacks is a batch of loops.
 Polynomials of sampled loops are in the delta variable w = z - 1 (``polynomial``).
 """
@@ -37,6 +44,10 @@ class LoopPolynomials:
     closed_matrix: np.ndarray | None = None
     """The closed loop's state matrix (*batch, n, n) where the loop was built from its parts: its
     eigenvalues are the poles reported (``closed_poles``)."""
+    sensor: "LoopPolynomials | None" = None
+    """The same loops broken at the gap sensor (ISO 14839-3's injection point, module docstring),
+    where that differs from the break; None: the loop has one feedback path (the gap), so the
+    sensitivity at the sensor is the one at the break."""
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
@@ -75,7 +86,12 @@ class LoopPolynomials:
             n = self.closed_matrix.shape[-1]
             matrix = np.broadcast_to(self.closed_matrix, self.batch_shape + (n, n)).reshape(-1, n, n)[index]
         return LoopPolynomials(flat[:, index], self.open.reshape(flat.shape)[:, index],
-                               np.broadcast_to(self.scale, self.batch_shape).reshape(-1)[index], self.dt, matrix)
+                               np.broadcast_to(self.scale, self.batch_shape).reshape(-1)[index], self.dt, matrix,
+                               self.sensor.take(index) if self.sensor is not None else None)
+
+    def at_sensor(self) -> "LoopPolynomials":
+        """The loops broken at the gap sensor (``sensor``, or these loops where that is None)."""
+        return self.sensor if self.sensor is not None else self
 
 
 def split(blocks, wiring, command: str, consumer: str = "apply.in"):
@@ -109,7 +125,8 @@ def pair_polynomials(P: StateSpace, K: StateSpace, closed_only: bool = False) ->
     """The loop of plant P (single input u, strictly proper, outputs y) with controller K (inputs
     [y, brk], outputs [u, command]; ``split``), batch shapes broadcast: the characteristic
     polynomials with the break closed (command fed to brk) and open (brk = 0; with
-    ``closed_only`` left NaN, for a verdict)."""
+    ``closed_only`` left NaN, for a verdict); and, where P has a "gap" output and another one
+    K reads, the loop broken at the gap sensor (``LoopPolynomials.sensor``, module docstring)."""
     shift = np.eye(P.n_states) if P.dt else 0.0
     d_plant, n_plant = poly.transfer(P.A - shift, P.B, P.C, np.zeros(P.C.shape[:-1] + (1,)))
     n_plant = n_plant[..., :, 0]  # (., p): u -> y_j
@@ -124,18 +141,28 @@ def pair_polynomials(P: StateSpace, K: StateSpace, closed_only: bool = False) ->
     opened = (A, B[..., :, :p], C[..., :1, :], D[..., :1, :p])
     matrix = None if closed_only else closed_matrix(P, closed)
     shift_k = np.eye(K.n_states) if K.dt else 0.0
-    chars = []
+    gap = P.outputs.index("gap") if "gap" in P.outputs and p > 1 and not closed_only else None
+    chars, at_sensor = [], None
     for Ak, Bk, Ck, Dk in ((closed,) if closed_only else (closed, opened)):
         d_ctrl, n_ctrl = poly.transfer(Ak - shift_k, Bk, Ck, Dk)
-        char = poly.multiply(d_plant, d_ctrl)
-        for j in range(p):
-            poly.multiply_add(char, n_ctrl[..., 0, j], n_plant[..., j], sign=-1.0)
-        chars.append(char)
+        for skip in ((None, gap) if gap is not None and at_sensor is None else (None,)):
+            # skip = gap: the closed K with the gap's path alone open (the first pass is K closed)
+            char = poly.multiply(d_plant, d_ctrl)
+            for j in range(p):
+                if j != skip:
+                    poly.multiply_add(char, n_ctrl[..., 0, j], n_plant[..., j], sign=-1.0)
+            if skip is None:
+                chars.append(char)
+            else:
+                at_sensor = char
     if closed_only:
         chars.append(np.full_like(chars[0], np.nan))
     # 1 + L(inf): the plant is strictly proper, so L(inf) = -(brk -> command feedthrough)
     scale = 1.0 - d_cmd_brk[..., 0, 0]
-    return LoopPolynomials(chars[0], chars[1], np.asarray(scale), P.dt, matrix)
+    sensor = None
+    if at_sensor is not None:
+        sensor = LoopPolynomials(chars[0], at_sensor, np.ones(chars[0].shape[1:]), P.dt)
+    return LoopPolynomials(chars[0], chars[1], np.asarray(scale), P.dt, matrix, sensor)
 
 
 def closed_matrix(P: StateSpace, K) -> np.ndarray:

@@ -1,7 +1,8 @@
 """The figures of ``analysis.analyse`` for every loop of a batch at once, from its polynomials
 (``batch.LoopPolynomials``): the stability verdict, phase margin and crossover, both gain margins,
-delay margin, peak sensitivity Ms and its ISO 14839-3 zone, and (with ``damping``) the
-least-damped closed-loop pair.
+delay margin, peak sensitivity Ms at the break, the peak sensitivity at the gap sensor
+(ISO 14839-3's injection point, ``LoopPolynomials.sensor``) and its zone, and (with ``damping``)
+the least-damped closed-loop pair.
 
 The return difference is evaluated by Horner's rule in the delta variable,
 1 + L = (1 + L(inf)) char_cl(w)/char_ol(w), on one log grid for the batch. Gain crossovers |L| = 1
@@ -25,7 +26,8 @@ from levtune.loop.frequency import refine_sign_changes
 from levtune.loop.lti import poles_to_s
 
 ISO_14839_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
-"""ISO 14839-3 zone limits of the peak sensitivity Ms (A < 3, B < 4, C < 5, D beyond)."""
+"""ISO 14839-3 zone limits of the peak sensitivity Ms (A < 3, B < 4, C < 5, D beyond), Ms measured
+where the standard injects: added to the gap sensor's signal (``iso_peak_sensitivity``)."""
 
 GAIN_SCAN = (1e-4, 1e4)
 """The loop-gain factors ``analysis.gain_interval`` scans: a stability edge beyond counts as none."""
@@ -42,7 +44,9 @@ INTEGRATOR = 1e-6
 class BatchAnalysis:
     """Per loop (arrays (N,)): stable, and, NaN where unstable (as ``LoopAnalysis``): phase
     margin [deg] and crossover [rad/s], gain margins [dB], gain interval (k_lo, k_hi), delay margin
-    [s], Ms and where [rad/s], zone; zeta and fn [Hz] of the least-damped closed-loop pair
+    [s], Ms and where [rad/s] (all with the loop broken at the break: the command entering the
+    plant), the ISO 14839-3 peak sensitivity (loop broken at the gap sensor, S = (measurement +
+    d)/d) and where [rad/s], and its zone; zeta and fn [Hz] of the least-damped closed-loop pair
     (``analysis.dominant_mode``; NaN without ``damping``) and the spectral radius max |z| of the
     closed loop (NaN without ``damping``); the symmetric disk margin alpha [-] (``disk_margin``),
     where [rad/s], and the gain [dB] and phase [deg] variation it guarantees."""
@@ -65,6 +69,8 @@ class BatchAnalysis:
     disk_margin_freq: np.ndarray
     disk_gain_margin_db: np.ndarray
     disk_phase_margin_deg: np.ndarray
+    iso_peak_sensitivity: np.ndarray
+    iso_peak_sensitivity_freq: np.ndarray
 
 
 class _Gains:
@@ -261,15 +267,23 @@ def analyse_batch(loops: LoopPolynomials, damping: bool = True, chunk: int = 2_0
     disk = (nan.copy(), nan.copy())
     points = np.flatnonzero(stable)
     gains = _Gains(loops)
+    sensor = _Gains(loops.sensor) if loops.sensor is not None else None
+    iso, iso_w = nan.copy(), nan.copy()
     if points.size:
         omega = _frequency_grid(gains, points)
         if figures_kernel.available() if compiled is None else compiled:
             _compiled_figures(gains, points, omega, pm, wc, dm, lower, upper, ms, ms_w, disk)
+            if sensor is not None:
+                iso[points], iso_w[points] = _compiled_peak(sensor, points, omega)
         else:
             per = max(1, chunk // omega.size)
             for start in range(0, points.size, per):
                 block = points[start:start + per]
                 _figures(gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk)
+                if sensor is not None:
+                    iso[block], iso_w[block] = _peak_sensitivity(sensor, block, omega, sensor.grid(block, omega))
+    if sensor is None:  # one feedback path: the sensitivity at the sensor is the one at the break
+        iso, iso_w = ms.copy(), ms_w.copy()
     with np.errstate(divide="ignore"):
         gm_lower = np.where(np.isnan(lower), np.nan, np.where(lower > 0, -20 * np.log10(np.where(lower > 0, lower, 1.0)), np.inf))
         gm_upper = 20 * np.log10(upper)
@@ -279,9 +293,9 @@ def analyse_batch(loops: LoopPolynomials, damping: bool = True, chunk: int = 2_0
         zeta, fn = dominant_modes(poles_to_s(closed, loops.dt))
     else:
         radius, zeta, fn = nan.copy(), nan.copy(), nan.copy()
-    zone = iso14839_zones(ms)
+    zone = iso14839_zones(iso)
     return BatchAnalysis(stable, radius, pm, wc, gm_lower, gm_upper, lower, upper, dm, ms, ms_w, zone, zeta, fn,
-                         disk[0], disk[1], disk_gain_margin_db(disk[0]), disk_phase_margin_deg(disk[0]))
+                         disk[0], disk[1], disk_gain_margin_db(disk[0]), disk_phase_margin_deg(disk[0]), iso, iso_w)
 
 
 def _compiled_figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk) -> None:
@@ -293,6 +307,15 @@ def _compiled_figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms,
     lower[block], upper[block] = out["gain_lower"], out["gain_upper"]
     ms[block], ms_w[block] = out["peak_sensitivity"], out["peak_sensitivity_freq"]
     disk[0][block], disk[1][block] = out["disk_margin"], out["disk_margin_freq"]
+
+
+def _compiled_peak(sensor: _Gains, block, omega) -> tuple[np.ndarray, np.ndarray]:
+    """(Ms, where [rad/s]) of the loops ``block`` broken at the gap sensor, by the C kernel's
+    peak sensitivity (the same golden section as ``_peak_sensitivity``)."""
+    out = figures_kernel.block_figures(sensor.closed[:, block], sensor.open[:, block], sensor.scale[block],
+                                       sensor.integrator[block], sensor.dt, omega, GAIN_SCAN, GOLDEN_STEPS,
+                                       DISK_STEPS)
+    return out["peak_sensitivity"], out["peak_sensitivity_freq"]
 
 
 def _figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, disk) -> None:
@@ -326,7 +349,6 @@ def _figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, di
     k_index, k = index[keep], -1.0 / value.real[keep]
     # z = -1 (Nyquist) when sampled, w = inf when continuous
     ends = [gains.loop_gain(block, np.full(block.size, np.pi / gains.dt)) if gains.dt else gains.at_infinity(block)]
-    integrator = gains.integrator[block]  # L(1) is no number
     ends.append(gains.at_dc(block))  # z = 1
     for end in ends:
         real = np.isfinite(end) & (end.real < 0)
@@ -340,16 +362,23 @@ def _figures(gains: _Gains, block, omega, pm, wc, dm, lower, upper, ms, ms_w, di
     lower[block] = np.where(low[block] < k_lo, 0.0, low[block])
     upper[block] = np.where(high[block] > k_hi, np.inf, high[block])
     # peak sensitivity max |1/(1 + L)|, refined around the grid maximum
+    one_plus_block = gains.on(block)
+    ms[block], ms_w[block] = _peak_sensitivity(gains, block, omega, one_plus)
+    # the symmetric disk margin (alpha, where) of loop.disk_margin on the same grid, L(0) as for Ms
+    disk[0][block], disk[1][block] = disk_margin(lambda w: one_plus_block(w) - 1.0, omega, L, gains.at_dc(block))
+
+
+def _peak_sensitivity(gains: _Gains, block, omega, one_plus) -> tuple[np.ndarray, np.ndarray]:
+    """(Ms, where [rad/s]) of the loops ``block``: Ms = sup |1/(1 + L)| (1 + L of ``gains``, on
+    the grid ``one_plus`` (M, F) at ``omega``), refined around the grid maximum by golden
+    section; 0 rad/s where the supremum is at w = 0 (no integrator: |S| may rise towards it)."""
     s = 1.0 / np.abs(one_plus)
     peak = np.argmax(s, axis=1)
     lo = omega[np.maximum(peak - 1, 0)]
     hi = omega[np.minimum(peak + 1, omega.size - 1)]
     one_plus_block = gains.on(block)
     w_peak, value_peak = _golden_peak(lambda i, x: 1.0 / np.abs(one_plus_block(x)), block, lo, hi)
-    # without an integrator |S| may rise towards w = 0, where the grid ends: the supremum is there
     with np.errstate(divide="ignore", invalid="ignore"):
-        at_dc = np.where(integrator, 0.0, 1.0 / np.abs(1.0 + gains.at_dc(block)))
+        at_dc = np.where(gains.integrator[block], 0.0, 1.0 / np.abs(1.0 + gains.at_dc(block)))
     dc = at_dc > value_peak
-    ms[block], ms_w[block] = np.where(dc, at_dc, value_peak), np.where(dc, 0.0, w_peak)
-    # the symmetric disk margin (alpha, where) of loop.disk_margin on the same grid, L(0) as for Ms
-    disk[0][block], disk[1][block] = disk_margin(lambda w: one_plus_block(w) - 1.0, omega, L, gains.at_dc(block))
+    return np.where(dc, at_dc, value_peak), np.where(dc, 0.0, w_peak)

@@ -52,7 +52,7 @@ def loop_shortfalls(as_run: LoopAnalysis) -> list[str]:
             out.append(f"{side} gain margin {value:.2f} dB (want >= {DEFAULT_MIN_GAIN_MARGIN:g})")
     zone = as_run.iso14839_zone or "D"
     if ZONES.index(zone) > ZONES.index(DEFAULT_MAX_ISO14839_ZONE):
-        out.append(f"peak sensitivity Ms {as_run.peak_sensitivity:.2f}, ISO 14839-3 zone {zone} (want zone "
+        out.append(f"peak sensitivity at the gap sensor Ms {as_run.iso_peak_sensitivity:.2f}, ISO 14839-3 zone {zone} (want zone "
                    f"{DEFAULT_MAX_ISO14839_ZONE}: Ms < {zone_limit(DEFAULT_MAX_ISO14839_ZONE):g})")
     return out
 

@@ -16,6 +16,7 @@ from levtune.report.format import (
     as_run_pole_table,
     cdm_json,
     eng,
+    iso_clause,
     jsonable,
     loop_break,
     loop_figure_rows,
@@ -264,6 +265,6 @@ def design_verdict(d) -> str:
     state = "stable" if a.stable else "UNSTABLE"
     marginal = " but marginal" if a.stable and loop_shortfalls(a) else ""
     return (f"verdict (model (c), as run): {state}{marginal} — phase margin {a.phase_margin_deg:.1f}°, "
-            f"gain margins {a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB, Ms "
-            f"{a.peak_sensitivity:.2f} (ISO 14839-3 zone {a.iso14839_zone}), least-damped ζ "
+            f"gain margins {a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB (loop cut at "
+            f"{loop_break(d)}), {iso_clause(a, loop_break(d))}, least-damped ζ "
             f"{a.dominant.zeta:.3f} at {eng(a.dominant.fn, 'Hz', 3)}")

@@ -20,7 +20,7 @@ FACTOR_COLUMNS = tuple(f"{name}_factor" for name in Tolerances.model_fields)
 CSV_COLUMNS = ("set", "unit", "payload_kg", "gap_setpoint_m", "temperature_degC", *FACTOR_COLUMNS, "zero_current",
                "feasible", "gap_m", "bias_current_A", "mass_kg", "k_i", "k_x", "inductance_H", "resistance_ohm",
                "stable", "spectral_radius", "phase_margin_deg", "crossover_rad_s", "gain_margin_lower_db",
-               "gain_margin_upper_db", "delay_margin_s", "peak_sensitivity", "iso14839_zone", "zeta",
+               "gain_margin_upper_db", "delay_margin_s", "peak_sensitivity", "iso_peak_sensitivity", "iso14839_zone", "zeta",
                "disk_margin", "disk_gain_margin_db", "disk_phase_margin_deg", "meets_requirements", "failure")
 
 TITLES = {"grid": "Worst case over the operating grid, nominal parts (loop as run, model (c))",
@@ -54,14 +54,14 @@ def worst_table(result: EnvelopeResult, which: str = "grid"):
     zone = worst_zone(worst)
     for w in worst:
         table.add_row(w.label, _value(w.value, w.unit), w.where or "no stable point", _value(w.nominal, w.unit))
-        if w.figure == "peak_sensitivity":
-            table.add_row("ISO 14839-3 zone", zone, w.where or "no stable point", result.nominal.iso14839_zone)
+        if w.figure == "iso_peak_sensitivity":
+            table.add_row("ISO 14839-3 zone (at the gap sensor)", zone, w.where or "no stable point", result.nominal.iso14839_zone)
     return table
 
 
 def worst_zone(worst: tuple[Worst, ...]) -> str:
-    """The ISO 14839-3 zone of the worst Ms among ``worst``."""
-    ms = next(w for w in worst if w.figure == "peak_sensitivity").value
+    """The ISO 14839-3 zone of the worst Ms at the gap sensor among ``worst``."""
+    ms = next(w for w in worst if w.figure == "iso_peak_sensitivity").value
     from levtune.loop.figures import iso14839_zone
 
     return iso14839_zone(ms) if not math.isnan(ms) else "n/a"
@@ -111,7 +111,7 @@ def summary_markdown(result: EnvelopeResult) -> str:
         lines.append(f"| {grid.label} | {_value(grid.nominal, grid.unit)} | {_value(grid.value, grid.unit)} | "
                      f"{grid.where} | {_value(parts.value, parts.unit)} | {parts.where} |")
     zones = (result.nominal.iso14839_zone, worst_zone(result.worst), worst_zone(result.worst_with_tolerances))
-    lines.append(f"| ISO 14839-3 zone | {zones[0]} | {zones[1]} | | {zones[2]} | |")
+    lines.append(f"| ISO 14839-3 zone (at the gap sensor) | {zones[0]} | {zones[1]} | | {zones[2]} | |")
     text = "\n".join(lines) + "\n"
     if result.units is not None:
         text += f"\n{yield_line(result)}.\n"
@@ -152,6 +152,7 @@ def as_json(result: EnvelopeResult) -> dict:
                     "gain_margin_upper_db": result.nominal.gain_margin_upper_db,
                     "delay_margin_s": result.nominal.delay_margin_s,
                     "peak_sensitivity": result.nominal.peak_sensitivity,
+                    "iso_peak_sensitivity": result.nominal.iso_peak_sensitivity,
                     "disk_margin": result.nominal.disk_margin,
                     "disk_gain_margin_db": result.nominal.disk_gain_margin_db,
                     "disk_phase_margin_deg": result.nominal.disk_phase_margin_deg,
@@ -190,10 +191,11 @@ def _rows(s: PointSet):
                  ops.plant.k_x[i], ops.plant.inductance[i], ops.plant.resistance[i], bool(s.stable[i])]
         if f is not None:
             cells += [f.spectral_radius[i], f.phase_margin_deg[i], f.crossover[i], f.gain_margin_lower_db[i],
-                      f.gain_margin_upper_db[i], f.delay_margin_s[i], f.peak_sensitivity[i], f.zone[i], f.zeta[i],
+                      f.gain_margin_upper_db[i], f.delay_margin_s[i], f.peak_sensitivity[i],
+                      f.iso_peak_sensitivity[i], f.zone[i], f.zeta[i],
                       f.disk_margin[i], f.disk_gain_margin_db[i], f.disk_phase_margin_deg[i]]
         else:
-            cells += [float("nan")] * 7 + ["", float("nan")] + [float("nan")] * 3
+            cells += [float("nan")] * 8 + ["", float("nan")] + [float("nan")] * 3
         cells += [bool(s.meets[i]), s.failure[i] or (ops.reason[i] if not ops.feasible[i] else "")]
         yield [repr(float(c)) if isinstance(c, (float, np.floating)) else
                ("true" if c is True else "false" if c is False else str(c)) for c in cells]
@@ -223,7 +225,7 @@ def plot(result: EnvelopeResult, path) -> None:
     grid = next((s for s in result.grids if s.name == "gap grid"), result.grids[0])
     shape = grid.shape or (len(grid.points),)
     for ax, figure, label in ((axes[0], "phase_margin_deg", "phase margin [deg]"),
-                              (axes[1], "peak_sensitivity", "Ms [-]")):
+                              (axes[1], "iso_peak_sensitivity", "Ms at the gap sensor [-]")):
         values = np.asarray(getattr(grid.figures, figure), dtype=float).reshape(shape)
         if grid.name == "gap grid":
             hot = int(np.nanargmax(grid.points.temperature.reshape(shape)[0, 0])) if shape[2] > 1 else 0

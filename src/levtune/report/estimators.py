@@ -49,7 +49,8 @@ def estimator_tables(d) -> list:
         w, a = dob.without_dob, d.closed_loop
         t.add_row("as run without → with DOB: PM", f"{w.phase_margin_deg:.1f}° → {a.phase_margin_deg:.1f}°", "")
         t.add_row("  upper gain margin", f"{w.gain_margin_upper_db:.2f} → {a.gain_margin_upper_db:.2f} dB", "")
-        t.add_row("  peak sensitivity Ms", f"{w.peak_sensitivity:.2f} → {a.peak_sensitivity:.2f}", "")
+        t.add_row("  peak sensitivity Ms", f"{w.peak_sensitivity:.2f} → {a.peak_sensitivity:.2f}", "loop cut at i_comp")
+        t.add_row("  Ms at the gap sensor (ISO 14839-3)", f"{w.iso_peak_sensitivity:.2f} → {a.iso_peak_sensitivity:.2f}", "")
         t.add_row("  disk margin α", f"{w.disk_margin:.3f} → {a.disk_margin:.3f}", "")
         t.add_row("  least-damped ζ", f"{w.dominant.zeta:.3f} → {a.dominant.zeta:.3f}", "")
         tables.append(t)

@@ -105,6 +105,19 @@ def loop_break(d) -> str:
     return "v"
 
 
+ISO_POINT = "gap sensor: (gap_meas + d)/d, d added to the gap measurement the controllers read"
+"""Where the ISO 14839-3 sensitivity is taken (``assembly.sensor_break``), as JSON states it."""
+
+
+def iso_clause(a, broken_at: str | None = None) -> str:
+    """"Ms 3.11 at the gap sensor (ISO 14839-3 zone B; 3.07 with the loop cut at i_ref)": the
+    ISO figure, and the one at the break (``broken_at``) beside it where the two differ."""
+    text = f"Ms {a.iso_peak_sensitivity:.2f} at the gap sensor (ISO 14839-3 zone {a.iso14839_zone}"
+    if broken_at is not None and f"{a.peak_sensitivity:.2f}" != f"{a.iso_peak_sensitivity:.2f}":
+        text += f"; {a.peak_sensitivity:.2f} with the loop cut at {broken_at}"
+    return text + ")"
+
+
 def loop_json(analysis, kc_limit, kc_interval, broken_at: str | None = None) -> dict:
     """The closed_loop* object of ``levtune design --json`` (SI units); ``broken_at``: where
     the loop is broken (``loop_break``), shown as loop_broken_at."""
@@ -122,6 +135,10 @@ def loop_json(analysis, kc_limit, kc_interval, broken_at: str | None = None) -> 
         "gain_margin_upper_db": a.gain_margin_upper_db,
         "delay_margin_s": a.delay_margin_s,
         "peak_sensitivity": a.peak_sensitivity,
+        "peak_sensitivity_freq": a.peak_sensitivity_freq,
+        "iso_peak_sensitivity": a.iso_peak_sensitivity,
+        "iso_peak_sensitivity_freq": a.iso_peak_sensitivity_freq,
+        "iso_sensitivity_at": ISO_POINT,
         "iso14839_zone": a.iso14839_zone or None,
         "disk_margin": a.disk_margin,
         "disk_margin_freq": a.disk_margin_freq,
@@ -137,14 +154,19 @@ def loop_json(analysis, kc_limit, kc_interval, broken_at: str | None = None) -> 
 def loop_figure_rows(t, loops, broken_at: str) -> None:
     """The rows of a closed-loop table shared by every design kind, one column per LoopAnalysis
     of ``loops``: stability, least-damped pair, phase, gain and delay margins, Ms, the disk
-    margin with where the loop is broken (``broken_at``, ``loop_break``)."""
+    margin with where the loop is broken (``broken_at``, ``loop_break``) beside each figure taken
+    there; the ISO 14839-3 Ms at the gap sensor, where the standard injects."""
     t.add_row("stable", *("yes" if a.stable else "NO" for a in loops))
     t.add_row("least-damped pair ζ", *(f"{a.dominant.zeta:.3f}" for a in loops))
     t.add_row("  natural / damped freq.", *(f"{eng(a.dominant.fn, 'Hz', 3)} / {eng(a.dominant.fd, 'Hz', 3)}" for a in loops))
-    t.add_row("phase margin", *(f"{a.phase_margin_deg:.1f}° @ {eng(a.crossover / (2 * np.pi), 'Hz', 3)}" for a in loops))
-    t.add_row("gain margin lower / upper", *(f"{a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB" for a in loops))
-    t.add_row("delay margin", *(eng(a.delay_margin_s, "s", 3) for a in loops))
-    t.add_row("peak sensitivity Ms (ISO 14839-3)", *(f"{a.peak_sensitivity:.2f} ({a.iso14839_zone})" for a in loops))
+    t.add_row(f"phase margin, loop cut at {broken_at}", *(f"{a.phase_margin_deg:.1f}° @ {eng(a.crossover / (2 * np.pi), 'Hz', 3)}" for a in loops))
+    t.add_row(f"gain margin lower / upper, cut at {broken_at}", *(f"{a.gain_margin_lower_db:.2f} / {a.gain_margin_upper_db:.2f} dB" for a in loops))
+    t.add_row(f"delay margin, cut at {broken_at}", *(eng(a.delay_margin_s, "s", 3) for a in loops))
+    t.add_row(f"peak sensitivity Ms, loop cut at {broken_at}",
+              *(f"{a.peak_sensitivity:.2f} @ {eng(a.peak_sensitivity_freq / (2 * np.pi), 'Hz', 3)}" for a in loops))
+    t.add_row("Ms at the gap sensor (ISO 14839-3)",
+              *(f"{a.iso_peak_sensitivity:.3f} ({a.iso14839_zone}) @ {eng(a.iso_peak_sensitivity_freq / (2 * np.pi), 'Hz', 3)}"
+                for a in loops))
     t.add_row(f"disk margin α, loop cut at {broken_at}",
               *(f"{a.disk_margin:.3f} @ {eng(a.disk_margin_freq / (2 * np.pi), 'Hz', 3)}" for a in loops))
     t.add_row("  disk gain margin (with phase)", *(f"±{a.disk_gain_margin_db:.2f} dB" for a in loops))
@@ -176,7 +198,8 @@ def cdm_json(info) -> dict | None:
 def brief_json(a) -> dict:
     return {"stable": a.stable, "phase_margin_deg": a.phase_margin_deg,
             "gain_margin_lower_db": a.gain_margin_lower_db, "gain_margin_upper_db": a.gain_margin_upper_db,
-            "peak_sensitivity": a.peak_sensitivity, "iso14839_zone": a.iso14839_zone or None,
+            "peak_sensitivity": a.peak_sensitivity, "iso_peak_sensitivity": a.iso_peak_sensitivity,
+            "iso14839_zone": a.iso14839_zone or None,
             "disk_margin": a.disk_margin, "dominant_zeta": a.dominant.zeta, "dominant_fn": a.dominant.fn}
 
 

@@ -9,6 +9,7 @@ from levtune.report.noise import noise_json, noise_tables
 from levtune.report.format import (
     as_run_pole_table,
     eng,
+    iso_clause,
     jsonable,
     loop_break,
     loop_figure_rows,
@@ -163,5 +164,5 @@ def design_verdict(d) -> str:
     state = "stable" if a.stable else "UNSTABLE"
     marginal = " but marginal" if a.stable and loop_shortfalls(a) else ""
     return (f"verdict (model (c), as run): {state}{marginal} — phase margin {a.phase_margin_deg:.1f}°, "
-            f"Ms {a.peak_sensitivity:.2f} (ISO 14839-3 zone {a.iso14839_zone}), K_c stable in "
+            f"{iso_clause(a, loop_break(d))}, K_c stable in "
             f"[{d.kc_stability_interval[0]:.4g}, {d.kc_stability_interval[1]:.4g}]")

@@ -22,14 +22,15 @@ OBJECTIVE_FIGURE = {"peak_sensitivity": ("peak_sensitivity", "worst-case Ms (min
 
 def limits(config: Config) -> dict[str, float | None]:
     """Each goal's limit: the [requirements] value (or its default), the zone's Ms limit where
-    max_peak_sensitivity is not set, the tune's default bandwidth separation."""
+    max_peak_sensitivity_iso is not set (the zone is that of the Ms at the gap sensor), the tune's
+    default bandwidth separation."""
     from levtune.loop.figures import ISO_14839_ZONES
     from levtune.tuning.judge import DEFAULT_SEPARATION
 
     req = config.requirements or Requirements()
     out: dict[str, float | None] = {key: getattr(req, key) for key, *_ in GOALS}
-    if out["max_peak_sensitivity"] is None:
-        out["max_peak_sensitivity"] = dict(ISO_14839_ZONES).get(req.max_iso14839_zone)
+    if out["max_peak_sensitivity_iso"] is None:
+        out["max_peak_sensitivity_iso"] = dict(ISO_14839_ZONES).get(req.max_iso14839_zone)
     if out["min_bandwidth_separation"] is None:
         out["min_bandwidth_separation"] = DEFAULT_SEPARATION
     return out

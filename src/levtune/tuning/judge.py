@@ -37,7 +37,7 @@ when [requirements] sets no min_bandwidth_separation [-]: the cascade's inner lo
 the outer one's crossover, or the current command is not what the gap loop assumed."""
 
 REQUIREMENT_KEYS = ("unstable", "min_phase_margin", "min_gain_margin_lower", "min_gain_margin_upper",
-                    "min_delay_margin", "max_peak_sensitivity", "max_iso14839_zone", "min_disk_margin",
+                    "min_delay_margin", "max_peak_sensitivity", "max_peak_sensitivity_iso", "max_iso14839_zone", "min_disk_margin",
                     "min_damping", "min_bandwidth_separation", "max_gap_noise", "max_current_noise")
 """The goals a tune judges, in the order shortfalls are reported."""
 
@@ -115,13 +115,16 @@ def _shortfalls(f: BatchAnalysis, req: Requirements, separation: np.ndarray) -> 
             "min_phase_margin": (req.min_phase_margin - f.phase_margin_deg) / max(req.min_phase_margin, 1.0),
             "min_gain_margin_lower": (req.min_gain_margin_lower - f.gain_margin_lower_db) / max(req.min_gain_margin_lower, 1.0),
             "min_gain_margin_upper": (req.min_gain_margin_upper - f.gain_margin_upper_db) / max(req.min_gain_margin_upper, 1.0),
-            "max_iso14839_zone": (f.peak_sensitivity - zone_limit) / zone_limit,
+            "max_iso14839_zone": (f.iso_peak_sensitivity - zone_limit) / zone_limit,
             "min_bandwidth_separation": (_separation_goal(req) - separation) / _separation_goal(req),
         }
         if req.min_delay_margin is not None:
             out["min_delay_margin"] = (req.min_delay_margin - f.delay_margin_s) / req.min_delay_margin
         if req.max_peak_sensitivity is not None:
             out["max_peak_sensitivity"] = (f.peak_sensitivity - req.max_peak_sensitivity) / req.max_peak_sensitivity
+        if req.max_peak_sensitivity_iso is not None:
+            out["max_peak_sensitivity_iso"] = ((f.iso_peak_sensitivity - req.max_peak_sensitivity_iso)
+                                               / req.max_peak_sensitivity_iso)
         if req.min_disk_margin is not None:
             out["min_disk_margin"] = (req.min_disk_margin - f.disk_margin) / max(req.min_disk_margin, 0.05)
         if req.min_damping is not None:
@@ -179,7 +182,8 @@ def bandwidth_separation(stacked: LoopParts, crossover: np.ndarray) -> np.ndarra
 
 
 FIGURES = {"phase_margin_deg": np.fmin, "gain_margin_lower_db": np.fmin, "gain_margin_upper_db": np.fmin,
-           "delay_margin_s": np.fmin, "peak_sensitivity": np.fmax, "disk_margin": np.fmin, "zeta": np.fmin}
+           "delay_margin_s": np.fmin, "peak_sensitivity": np.fmax, "iso_peak_sensitivity": np.fmax,
+           "disk_margin": np.fmin, "zeta": np.fmin}
 """The figures whose worst case a Judgement keeps, with how two cases combine (NaN, unstable,
 ignored)."""
 
@@ -278,10 +282,12 @@ def _concatenated(polys: list[LoopPolynomials]) -> LoopPolynomials:
     if len(polys) == 1:
         return polys[0]
     matrices = [p.closed_matrix for p in polys if p.closed_matrix is not None]
+    sensors = [p.at_sensor() for p in polys]
+    sensor = _concatenated(sensors) if any(p.sensor is not None for p in polys) else None
     return LoopPolynomials(np.concatenate([p.closed for p in polys], axis=1),
                            np.concatenate([p.open for p in polys], axis=1),
                            np.concatenate([np.broadcast_to(p.scale, p.closed.shape[1:]) for p in polys]),
-                           polys[0].dt, np.concatenate(matrices) if len(matrices) == len(polys) else None)
+                           polys[0].dt, np.concatenate(matrices) if len(matrices) == len(polys) else None, sensor)
 
 
 def _sliced(f: BatchAnalysis, start: int, stop: int) -> BatchAnalysis:

@@ -41,6 +41,8 @@ class DelayBound:
         limits = []
         if req.max_peak_sensitivity is not None:
             limits.append(("requirements.max_peak_sensitivity", req.max_peak_sensitivity))
+        if req.max_peak_sensitivity_iso is not None:
+            limits.append(("requirements.max_peak_sensitivity_iso", req.max_peak_sensitivity_iso))
         zone = dict(ISO_14839_ZONES).get(req.max_iso14839_zone)
         if zone is not None:
             limits.append((f"requirements.max_iso14839_zone ({req.max_iso14839_zone}: Ms < {zone:g})", zone))

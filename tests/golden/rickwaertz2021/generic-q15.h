@@ -36,7 +36,7 @@
  * bandwidth 82.4 Hz.
  *
  * WARNINGS:
- * - marginal as run: phase margin 21.1 deg (want >= 30), peak sensitivity Ms 3.07, ISO 14839-3 zone B (want zone A: Ms < 3)
+ * - marginal as run: phase margin 21.1 deg (want >= 30), peak sensitivity at the gap sensor Ms 3.11, ISO 14839-3 zone B (want zone A: Ms < 3)
  */
 #ifndef LEVTUNE_RICKWAERTZ2021_H
 #define LEVTUNE_RICKWAERTZ2021_H
