@@ -40,7 +40,16 @@ TEXT_DAMAGE = ["\ufeff", "[[", "= 1", "a = ", "[actuator]\n", "\x00", "x = 1\nx 
 COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/design.toml"),
             ("export-header", "--output", "{out}/x.h"), ("export-header", "--target", "stm32", "--output", "-"),
             ("check",), ("sweep-kc", "--points", "3"), ("simulate", "--step", "0.05 mm", "--duration", "0.05", "--json"),
-            ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml")]
+            ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml"),
+            ("frf", "{measured}", "--what", "sensitivity", "--json", "--plot", "{out}/frf.png")]
+MEASURED = "frequency_hz,magnitude_db,phase_deg,coherence\n" + "".join(
+    f"{f!r},{-3.0 + 0.02 * i!r},{-1.5 * i!r},{0.5 + 0.01 * i!r}\n" for i, f in enumerate(
+        (1.0, 1.5, 2.2, 3.3, 5.0, 7.5, 11.0, 16.0, 24.0, 36.0, 54.0, 80.0, 120.0, 180.0)))
+"""A valid measured response (canonical CSV, 1 to 180 Hz: below every bundled loop's Nyquist
+frequency) for the commands that read one, and the text ``csv_case`` mutates."""
+CSV_DAMAGE = ["", "nan", "inf", "-1", "abc", "1e999", "1,2", '"', "0", "1e-320", " ", "#", "x" * 200,
+              "frequency_hz", "magnitude [abs]", "phase [turns]", "re", "omega", "coherence", "2", "-0.5", "1.5"]
+"""What a CSV mutation writes into a cell, a header or a whole line."""
 TUNE_BUDGET = "\n[tune]\npopulation = 4\ngenerations = 2\nrounds = 1\n"
 """Appended to a config that ``tune`` fuzzes (unless it has its own [tune]): the contract, not the
 optimum, is under test."""
@@ -146,7 +155,9 @@ def run_case(case: Case, folder: Path) -> Outcome:
     if case.command[0] == "tune" and "[tune]" not in text:
         text += TUNE_BUDGET
     config.write_text(text, encoding="utf-8")
-    args = [a.format(out=out) for a in case.command]
+    measured = folder / "measured.csv"
+    measured.write_text(MEASURED, encoding="utf-8")
+    args = [a.format(out=out, measured=measured) for a in case.command]
     argv = [args[0], str(config), *args[1:]]
     try:
         with watchdog(WATCHDOG_S), CliRunner().isolation() as (out_stream, err, _):
@@ -166,13 +177,84 @@ def run_case(case: Case, folder: Path) -> Outcome:
             named = bool(errors) and all(line.startswith(f"{config}:") for line in errors)
         else:
             errors = [line for line in stderr.strip().splitlines() if line.startswith("error:")]
-            named = len(errors) == 1 and errors[0].startswith(f"error: {config}")
+            # frf: a config whose loop samples too slowly for the measured band names the measurement
+            named = len(errors) == 1 and (errors[0].startswith(f"error: {config}") or (
+                args[0] == "frf" and errors[0].startswith(f"error: {measured}: line ")))
         if not named:
             return Outcome(code, stdout + stderr, "message")
         if any(out.iterdir()):
             return Outcome(code, stderr, "partial file")
     if code == 0 and case.must_refuse:
         return Outcome(code, stderr, "accepted invalid")
+    return Outcome(code, stderr, "")
+
+
+@dataclass(frozen=True)
+class CSVCase:
+    """A measured-response CSV (MEASURED) with one mutation: ``kind`` "cell" (row, column,
+    value), "line" (a line replaced, inserted or deleted), "swap" (two rows exchanged)."""
+
+    kind: str
+    row: int
+    column: int
+    value: str
+
+
+def make_csv_case(rng: random.Random) -> CSVCase:
+    lines = MEASURED.splitlines()
+    return CSVCase(rng.choice(["cell", "cell", "line-replace", "line-insert", "line-delete", "swap"]),
+                   rng.randrange(len(lines)), rng.randrange(4), rng.choice(CSV_DAMAGE))
+
+
+def csv_text(case: CSVCase) -> str:
+    lines = MEASURED.splitlines()
+    row = case.row
+    if case.kind == "cell":
+        cells = lines[row].split(",")
+        cells[case.column] = case.value
+        lines[row] = ",".join(cells)
+    elif case.kind == "line-replace":
+        lines[row] = case.value
+    elif case.kind == "line-insert":
+        lines.insert(row, case.value)
+    elif case.kind == "line-delete":
+        del lines[row]
+    else:
+        other = (row % (len(lines) - 1)) + 1
+        row = max(row, 1)
+        lines[row], lines[other] = lines[other], lines[row]
+    return "\n".join(lines) + "\n"
+
+
+def run_csv_case(case: CSVCase, folder: Path, config: Path = CONFIGS[-1]) -> Outcome:
+    """``levtune frf`` on the mutated CSV: exit 0, or exit 2 with one "error:" line naming the
+    CSV file (or the config), no plot written, never a traceback."""
+    from click.testing import CliRunner
+
+    from levtune import cli
+
+    measured = folder / "measured.csv"
+    measured.write_text(csv_text(case), encoding="utf-8")
+    plot = folder / "out" / "frf.png"
+    plot.parent.mkdir()
+    argv = ["frf", str(config), str(measured), "--what", "sensitivity", "--plot", str(plot)]
+    try:
+        with watchdog(WATCHDOG_S), CliRunner().isolation() as (_, err, _):
+            code = cli.run(argv)
+            sys.stderr.flush()
+            stderr = err.getvalue().decode(errors="replace")
+    except Hang as exc:
+        return Outcome(None, str(exc), "hang")
+    if "internal error:" in stderr or "Traceback" in stderr:
+        return Outcome(code, stderr, "traceback")
+    if code not in (0, 2):
+        return Outcome(code, stderr, f"exit code {code}")
+    if code == 2:
+        errors = [line for line in stderr.strip().splitlines() if line.startswith("error:")]
+        if len(errors) != 1 or not errors[0].startswith(f"error: {measured}: line "):
+            return Outcome(code, stderr, "message")
+        if plot.exists():
+            return Outcome(code, stderr, "partial file")
     return Outcome(code, stderr, "")
 
 

@@ -42,3 +42,15 @@ def test_never_a_number_is_refused_for_every_numeric_key_kind(value, tmp_path):
         folder.mkdir()
         outcome = fuzz.run_case(case, folder)
         assert outcome.code == 2 and not outcome.problem, (path, value, outcome)
+
+
+@pytest.mark.parametrize("examples", slow.examples(20, EXAMPLES))
+def test_mutated_measurements_keep_the_contract(examples, tmp_path_factory):
+    slow.run_examples(_mutated_measurement_keeps_the_contract, examples, {"seed": st.integers(0, 2**32 - 1)},
+                      fixed={"tmp_path_factory": tmp_path_factory})
+
+
+def _mutated_measurement_keeps_the_contract(seed, tmp_path_factory):
+    case = fuzz.make_csv_case(random.Random(seed))
+    outcome = fuzz.run_csv_case(case, tmp_path_factory.mktemp("fuzz-csv"))
+    assert not outcome.problem, (outcome.problem, case, outcome.stderr[-2000:])

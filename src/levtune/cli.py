@@ -199,6 +199,31 @@ def envelope(
 
 
 @app.command()
+def frf(
+    config: Path = CONFIG_ARG,
+    measured: Path = typer.Argument(..., help="measured frequency response (CSV; header e.g. "
+                                    "'frequency_hz,magnitude_db,phase_deg,coherence')", show_default=False),
+    what: str = typer.Option(..., "--what", metavar="sensitivity|loop|plant|current-loop", show_default=False,
+                             help="what was measured: sensitivity (gap sensor + d)/d (ISO 14839-3), loop gain at the "
+                             "gap sensor, plant gap/command, or current loop current/reference (docs/frf.md)"),
+    plot: Optional[str] = typer.Option(None, "--plot", metavar=PATH, help="draw the Bode overlay of measurement and "
+                                       "model to FILE.png or FILE.svg", show_default=False),
+    json: bool = typer.Option(False, "--json", help="print one JSON object instead of tables"),
+    tolerance_db: float = typer.Option(3.0, "--tolerance-db", help="magnitude difference that flags a band [dB]"),
+    tolerance_deg: float = typer.Option(20.0, "--tolerance-deg", help="phase difference that flags a band [deg]"),
+    min_coherence: float = typer.Option(0.6, "--min-coherence", help="coherence below which a point is weighted "
+                                        "down: shown, but it flags no band and sets no measured Ms"),
+) -> None:
+    """Compare a measured frequency response with the loop as run (model (c)) at the measured
+    frequencies: Ms and its ISO 14839-3 zone, the margins of a measured loop gain, the bands where
+    model and measurement differ beyond the tolerances, the low-coherence points."""
+    from levtune.commands import frf as command
+
+    command.run(config, measured, what=what, plot=plot, json=json, tolerance_db=tolerance_db,
+                tolerance_deg=tolerance_deg, min_coherence=min_coherence)
+
+
+@app.command()
 def tune(
     config: Path = CONFIG_ARG,
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False, help=(
