@@ -19,7 +19,6 @@ def _tolerance(value: float, option: str) -> float:
 
 def run(config: Path, measured: Path, *, what: str, plot: str | None, json: bool, tolerance_db: float,
         tolerance_deg: float, min_coherence: float) -> None:
-    from levtune.commands.outputs import data_and_plot
     from levtune.commissioning.frf import WHATS, compare
     from levtune.commissioning.frf_data import read_frf
     from levtune.config import load_config
@@ -31,7 +30,13 @@ def run(config: Path, measured: Path, *, what: str, plot: str | None, json: bool
     _tolerance(tolerance_deg, "--tolerance-deg")
     if not 0.0 <= min_coherence <= 1.0:
         raise ConfigError(f"{min_coherence:g} must lie in [0, 1]", key="--min-coherence")
-    _, plot_path = data_and_plot((None, "--json", "x.json"), plot, "frf.png", inputs=(config, measured))
+    plot_path = None
+    if plot is not None:
+        from levtune.files import check_outputs
+        from levtune.report.plots import plot_format
+
+        (plot_path,) = check_outputs((plot, "--plot", "frf.png"), inputs=(config, measured))
+        plot_format(plot_path)
     data = read_frf(measured)
     cfg = load_config(config)
     with in_file(config):

@@ -23,8 +23,9 @@ CSV_COLUMNS = ("set", "unit", "payload_kg", "gap_setpoint_m", "temperature_degC"
                "gain_margin_upper_db", "delay_margin_s", "peak_sensitivity", "iso_peak_sensitivity", "iso14839_zone", "zeta",
                "disk_margin", "disk_gain_margin_db", "disk_phase_margin_deg", "meets_requirements", "failure")
 
-TITLES = {"grid": "Worst case over the operating grid, nominal parts (loop as run, model (c))",
-          "tolerances": "Worst case including part tolerances (tolerance corners and Monte Carlo units)"}
+CUTS = "margins and the first Ms with the loop cut at the command, the ISO 14839-3 Ms at the gap sensor"
+TITLES = {"grid": f"Worst case over the operating grid, nominal parts (loop as run, model (c); {CUTS})",
+          "tolerances": f"Worst case including part tolerances (tolerance corners and Monte Carlo units; {CUTS})"}
 
 
 def _value(value: float, unit: str) -> str:

@@ -174,6 +174,7 @@ def design_plots(design, path, step: float = 1e-4) -> None:
         at_wc = np.interp(np.log(a.crossover), np.log(omega), phase)
         phase += 360.0 * np.round((-180.0 + a.phase_margin_deg - at_wc) / 360.0)
     sens = np.abs(1.0 / (1.0 + L))
+    sens_iso = np.abs(1.0 / model.polynomials.at_sensor().one_plus_loop_gain(omega)).ravel()
     from levtune.simulation.linear import gap_step
 
     response = gap_step(design, step)
@@ -238,18 +239,27 @@ def design_plots(design, path, step: float = 1e-4) -> None:
         ax_mag.text(0.02, 0.05 + 0.11 * i, text, transform=ax_mag.transAxes, color=colour, fontsize=9,
                     bbox=box)
 
-    ax_s.semilogx(f, sens, color="tab:blue", label="|S| = |1/(1 + L)|")
+    ax_s.semilogx(f, sens, color="tab:blue", label="|S| = |1/(1 + L)|, loop cut at the command")
+    ax_s.semilogx(f, sens_iso, color="tab:orange", linewidth=1.0,
+                  label="|S| at the gap sensor, (y + d)/d (ISO 14839-3)")
+    texts = []
     if np.isfinite(a.peak_sensitivity):
         fs = a.peak_sensitivity_freq / (2 * np.pi)
-        ax_s.plot([fs], [a.peak_sensitivity], "o", color="tab:red")
-        ax_s.axhline(a.peak_sensitivity, color="tab:red", linestyle="--", linewidth=0.8)
-        ax_s.text(0.02, 0.9, f"Ms {a.peak_sensitivity:.2f} @ {fs:.3g} Hz (ISO 14839-3 zone "
-                  f"{a.iso14839_zone})", transform=ax_s.transAxes, color="tab:red", fontsize=9,
+        ax_s.plot([fs], [a.peak_sensitivity], "o", color="tab:blue")
+        texts.append((f"Ms {a.peak_sensitivity:.2f} @ {fs:.3g} Hz (loop cut at the command)", "tab:blue"))
+    if np.isfinite(a.iso_peak_sensitivity):
+        fs = a.iso_peak_sensitivity_freq / (2 * np.pi)
+        ax_s.plot([fs], [a.iso_peak_sensitivity], "o", color="tab:red")
+        ax_s.axhline(a.iso_peak_sensitivity, color="tab:red", linestyle="--", linewidth=0.8)
+        texts.append((f"Ms {a.iso_peak_sensitivity:.2f} @ {fs:.3g} Hz at the gap sensor (ISO 14839-3 zone "
+                      f"{a.iso14839_zone})", "tab:red"))
+    for i, (text, colour) in enumerate(texts):
+        ax_s.text(0.02, 0.9 - 0.14 * i, text, transform=ax_s.transAxes, color=colour, fontsize=9,
                   va="top", bbox=box)
     for limit, zone in ((3.0, "A/B"), (4.0, "B/C")):
         ax_s.axhline(limit, color="0.6", linestyle=":", linewidth=0.8)
         ax_s.text(f[-1], limit, f"zone {zone} ", color="0.4", fontsize=7, ha="right", va="bottom")
-    ax_s.set_ylim(0.0, max(np.nanmax(sens), 4.0) * 1.25)
+    ax_s.set_ylim(0.0, max(np.nanmax(sens), np.nanmax(sens_iso), 4.0) * 1.25)
     ax_s.set_ylabel("|S|  [-]")
     ax_s.set_xlabel("frequency  [Hz]")
     ax_s.legend(loc="lower right", fontsize=8)
