@@ -48,7 +48,8 @@ MEASURED = "frequency_hz,magnitude_db,phase_deg,coherence\n" + "".join(
 """A valid measured response (canonical CSV, 1 to 180 Hz: below every bundled loop's Nyquist
 frequency) for the commands that read one, and the text ``csv_case`` mutates."""
 CSV_DAMAGE = ["", "nan", "inf", "-1", "abc", "1e999", "1,2", '"', "0", "1e-320", " ", "#", "x" * 200,
-              "frequency_hz", "magnitude [abs]", "phase [turns]", "re", "omega", "coherence", "2", "-0.5", "1.5"]
+              "frequency_hz", "magnitude [abs]", "phase [turns]", "re", "omega", "coherence", "2", "-0.5", "1.5",
+              "1e300", "-1e300", "1e-320"]
 """What a CSV mutation writes into a cell, a header or a whole line."""
 TUNE_BUDGET = "\n[tune]\npopulation = 4\ngenerations = 2\nrounds = 1\n"
 """Appended to a config that ``tune`` fuzzes (unless it has its own [tune]): the contract, not the

@@ -157,6 +157,9 @@ BAD = {
     "non-numeric": ("frequency_hz,magnitude_db,phase_deg\n1,0,0\n2,0,abc\n", "line 3, column 3 ('phase_deg'): 'abc' is not a number"),
     "short row": ("frequency_hz,magnitude_db,phase_deg\n1,0,0\n2,0\n", "line 3, column 3: 2 cells, the header has 3 columns"),
     "zero frequency": ("frequency_hz,magnitude_db,phase_deg\n0,0,0\n2,0,0\n", "line 2, column 1 ('frequency_hz'): frequency 0 must be positive"),
+    "magnitude overflow": ("frequency_hz,magnitude_db,phase_deg\n1,0,0\n2,1e300,0\n",
+                           "line 3, column 2 ('magnitude_db'): the magnitude is beyond what float64 carries"),
+    "zero response": ("f,re,im\n1,0,0\n2,1,0\n", "line 2, column 2 ('re'): the response is zero"),
     "coherence above 1": ("frequency_hz,magnitude_db,phase_deg,coherence\n1,0,0,1\n2,0,0,1.5\n",
                           "line 3, column 4 ('coherence'): coherence 1.5 is outside [0, 1]"),
 }

@@ -231,13 +231,18 @@ def bands(frequency_hz, difference_db, difference_deg, flagged) -> tuple[Band, .
 def compare(design, data: FRFData, what: str, tolerance_db: float = DEFAULT_TOLERANCE_DB,
             tolerance_deg: float = DEFAULT_TOLERANCE_DEG, min_coherence: float = DEFAULT_MIN_COHERENCE) -> Comparison:
     """``data`` (the measurement ``what``) against model (c) of ``design`` (module docstring)."""
+    with np.errstate(over="ignore", under="ignore", divide="ignore", invalid="ignore"):
+        return _compare(design, data, what, tolerance_db, tolerance_deg, min_coherence)
+
+
+def _compare(design, data: FRFData, what: str, tolerance_db: float, tolerance_deg: float,
+             min_coherence: float) -> Comparison:
     model = model_response(design, what)
     check_band(data, model)
     omega = 2 * np.pi * data.frequency_hz
     model_at = model.evaluate(omega)
     ratio = data.response / model_at
-    with np.errstate(divide="ignore"):
-        difference_db = 20 * np.log10(np.abs(ratio))
+    difference_db = 20 * np.log10(np.abs(ratio))
     difference_deg = np.degrees(np.angle(ratio))
     coherence = data.coherence if data.coherence is not None else np.ones(data.frequency_hz.size)
     weight = np.minimum(1.0, coherence / min_coherence) if min_coherence > 0 else np.ones(coherence.size)

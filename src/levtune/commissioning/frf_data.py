@@ -213,10 +213,13 @@ def parse_frf(text: str, file: str = "<csv>") -> FRFData:
     _check_rising(frequency, lines, freq_column, file)
     choices = [_frequency_choice(freq_column)]
     if "magnitude" in columns:
-        response, extra = _polar(np.array(values["magnitude"]), np.array(values["phase"]), columns, frequency, lines)
+        response, extra = _polar(np.array(values["magnitude"]), np.array(values["phase"]), columns, frequency, lines,
+                                 file)
         choices += extra
     else:
         response = np.array(values["real"]) + 1j * np.array(values["imag"])
+        with np.errstate(over="ignore"):
+            _check_finite(np.abs(response), columns["real"], lines, file, "response", "beyond what float64 carries")
         choices.append(f"response: real and imaginary parts (columns {columns['real'].index + 1} "
                        f"{columns['real'].header!r}, {columns['imag'].index + 1} {columns['imag'].header!r})")
     coherence = np.array(values["coherence"]) if "coherence" in columns else None
@@ -253,12 +256,30 @@ def _frequency_choice(column: Column) -> str:
     return f"frequency: column {column.index + 1} {column.header!r}, in {column.unit}{assumed} (converted to Hz)"
 
 
-def _polar(magnitude, phase, columns, frequency, lines):
+PHASE_LIMIT = 1e6
+"""Largest |phase| [rad] read (some 160 000 turns): beyond it the phase carries no digits."""
+
+
+def _check_finite(values, column: Column, lines, file: str, what: str, why: str) -> None:
+    """Each value finite and (a magnitude) nonzero: the point's response must be a number that
+    a ratio with the model's can be taken of."""
+    bad = np.flatnonzero(~np.isfinite(values) | ((values == 0) if what != "phase" else False))
+    if bad.size:
+        i = int(bad[0])
+        reason = "is zero: no response to compare" if np.isfinite(values[i]) else f"is {why}"
+        raise _fail(file, int(lines[i]), f"the {what} {reason}", column)
+
+
+def _polar(magnitude, phase, columns, frequency, lines, file):
     """The complex response from magnitude and phase, the phase unwrapped where it jumps, and
     the choice lines."""
     mag, ph = columns["magnitude"], columns["phase"]
-    absolute = magnitude if mag.unit == "abs" else 10.0 ** (magnitude / 20.0)
+    with np.errstate(over="ignore"):
+        absolute = magnitude if mag.unit == "abs" else 10.0 ** (magnitude / 20.0)
     radians = np.radians(phase) if ph.unit == "deg" else phase
+    _check_finite(absolute, mag, lines, file, "magnitude", "beyond what float64 carries")
+    _check_finite(np.where(np.abs(radians) < PHASE_LIMIT, radians, np.inf), ph, lines, file, "phase",
+                  f"beyond ±{PHASE_LIMIT:g} rad")
     jumps = np.flatnonzero(np.abs(np.diff(radians)) > math.pi)
     choices = [f"response: magnitude {'in dB' if mag.unit == 'dB' else 'absolute'} (column {mag.index + 1} "
                f"{mag.header!r}), phase in {'degrees' if ph.unit == 'deg' else 'radians'} (column {ph.index + 1} "
