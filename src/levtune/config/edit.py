@@ -3,6 +3,8 @@ style-preserving TOML library): ``levtune tune -o`` writes the user's own config
 
 from __future__ import annotations
 
+from typing import Any
+
 
 def with_values(text: str, values: dict[str, float], note: str) -> str:
     """``text`` with each "section.key" of ``values`` set (added to its table where the file
@@ -12,11 +14,14 @@ def with_values(text: str, values: dict[str, float], note: str) -> str:
 
     document = tomlkit.parse(text)
     for dotted, value in values.items():
-        section, key = dotted.split(".")
-        table = document.get(section)
-        if table is None:
-            table = tomlkit.table()
-            document[section] = table
+        *sections, key = dotted.split(".")
+        table: Any = document
+        for section in sections:  # nested tables ("actuator.coil.inductance") walked down
+            inner = table.get(section)
+            if inner is None:
+                inner = tomlkit.table()
+                table[section] = inner
+            table = inner
         item = tomlkit.item(float(value))
         old = table.get(key) if key in table else None
         if old is not None and hasattr(old, "trivia"):
