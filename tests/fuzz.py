@@ -41,7 +41,9 @@ COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/des
             ("export-header", "--output", "{out}/x.h"), ("export-header", "--target", "stm32", "--output", "-"),
             ("check",), ("sweep-kc", "--points", "3"), ("simulate", "--step", "0.05 mm", "--duration", "0.05", "--json"),
             ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml"),
-            ("frf", "{measured}", "--what", "sensitivity", "--json", "--plot", "{out}/frf.png")]
+            ("frf", "{measured}", "--what", "sensitivity", "--json", "--plot", "{out}/frf.png"),
+            ("identify", "{measured}", "--what", "sensitivity", "--free", "k_i,k_x", "--json",
+             "--output", "{out}/identified.toml")]
 MEASURED = "frequency_hz,magnitude_db,phase_deg,coherence\n" + "".join(
     f"{f!r},{-3.0 + 0.02 * i!r},{-1.5 * i!r},{0.5 + 0.01 * i!r}\n" for i, f in enumerate(
         (1.0, 1.5, 2.2, 3.3, 5.0, 7.5, 11.0, 16.0, 24.0, 36.0, 54.0, 80.0, 120.0, 180.0)))
