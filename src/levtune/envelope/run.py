@@ -34,8 +34,8 @@ FIGURES = (
     ("gain_margin_lower_db", "lower gain margin", "dB", "min", "min_gain_margin_lower"),
     ("gain_margin_upper_db", "upper gain margin", "dB", "min", "min_gain_margin_upper"),
     ("delay_margin_s", "delay margin", "s", "min", "min_delay_margin"),
-    ("peak_sensitivity", "peak sensitivity Ms (loop cut at the command)", "", "max", "max_peak_sensitivity"),
-    ("iso_peak_sensitivity", "Ms at the gap sensor (ISO 14839-3)", "", "max", "max_peak_sensitivity_iso"),
+    ("peak_sensitivity", "peak sensitivity Ms", "", "max", "max_peak_sensitivity"),
+    ("iso_peak_sensitivity", "Ms at the gap sensor", "", "max", "max_peak_sensitivity_iso"),
     ("disk_margin", "disk margin α", "", "min", "min_disk_margin"),
     ("zeta", "least damping", "", "min", "min_damping"),
 )
@@ -458,7 +458,9 @@ def _worst(sets, nominal: LoopAnalysis):
 
 def _notes(config: Config, grids, corners, units: Units | None, scope: int | None) -> list[str]:
     notes = ["the controller designed at the nominal point is held fixed; at every point the operating "
-             "point is found again from the physics and the loop as run (model (c)) analysed there"]
+             "point is found again from the physics and the loop as run (model (c)) analysed there",
+             "the margins and the peak sensitivity Ms are taken with the loop cut at the command (as levtune design "
+             "takes them), the Ms at the gap sensor and its ISO 14839-3 zone where ISO 14839-3 injects"]
     if config.zero_current is not None and config.envelope is not None and config.envelope.gap is not None:
         notes.append("the zero-current loop moves the gap to where the magnets carry the load, so the gap "
                      "set-point axis is analysed with it switched off (paper 000 Fig. 13 ramps), the payload "

@@ -23,9 +23,8 @@ CSV_COLUMNS = ("set", "unit", "payload_kg", "gap_setpoint_m", "temperature_degC"
                "gain_margin_upper_db", "delay_margin_s", "peak_sensitivity", "iso_peak_sensitivity", "iso14839_zone", "zeta",
                "disk_margin", "disk_gain_margin_db", "disk_phase_margin_deg", "meets_requirements", "failure")
 
-CUTS = "margins and the first Ms with the loop cut at the command, the ISO 14839-3 Ms at the gap sensor"
-TITLES = {"grid": f"Worst case over the operating grid, nominal parts (loop as run, model (c); {CUTS})",
-          "tolerances": f"Worst case including part tolerances (tolerance corners and Monte Carlo units; {CUTS})"}
+TITLES = {"grid": "Worst case over the operating grid, nominal parts (loop as run, model (c))",
+          "tolerances": "Worst case including part tolerances (tolerance corners and Monte Carlo units)"}
 
 
 def _value(value: float, unit: str) -> str:
@@ -56,7 +55,7 @@ def worst_table(result: EnvelopeResult, which: str = "grid"):
     for w in worst:
         table.add_row(w.label, _value(w.value, w.unit), w.where or "no stable point", _value(w.nominal, w.unit))
         if w.figure == "iso_peak_sensitivity":
-            table.add_row("ISO 14839-3 zone (at the gap sensor)", zone, w.where or "no stable point", result.nominal.iso14839_zone)
+            table.add_row("ISO 14839-3 zone", zone, w.where or "no stable point", result.nominal.iso14839_zone)
     return table
 
 
