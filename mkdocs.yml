@@ -30,6 +30,7 @@ nav:
   - "levtune simulate": simulate.md
   - "levtune envelope": envelope.md
   - "levtune tune": tune.md
+  - "levtune frf and identify": frf.md
   - Scaling out: scaling-out.md
   - "levtune export-header and trace": export-header.md
   - Python API: python-api.md

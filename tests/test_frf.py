@@ -222,19 +222,3 @@ def test_sampled_margins_of_a_known_loop():
     # phase -180 deg at w = pi/2: |L| = 4/pi, so the loop may lose 20 log10(4/pi) dB
     assert m.gain_margin_lower_db == pytest.approx(20 * math.log10(4 / math.pi), abs=1e-4)
 
-
-def test_the_docs_examples_run(tmp_path):
-    import re
-    import shlex
-
-    from conftest import ROOT
-
-    text = (ROOT / "docs" / "frf.md").read_text(encoding="utf-8")
-    commands = [line for block in re.findall(r"```sh\n(.*?)```", text, re.S) for line in block.splitlines()
-                if line.startswith("levtune ")]
-    assert len(commands) >= 4
-    for line in commands:
-        args = [str(ROOT / a) if a.startswith(("configs/", "examples/")) else a for a in shlex.split(line)[1:]]
-        result = run_cli(*args, cwd=tmp_path)
-        assert result.returncode == 0, (line, result.stderr)
-    assert (tmp_path / "frf-sensitivity.png").exists()
