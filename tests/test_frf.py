@@ -222,3 +222,32 @@ def test_sampled_margins_of_a_known_loop():
     # phase -180 deg at w = pi/2: |L| = 4/pi, so the loop may lose 20 log10(4/pi) dB
     assert m.gain_margin_lower_db == pytest.approx(20 * math.log10(4 / math.pi), abs=1e-4)
 
+
+
+def test_the_plant_is_what_a_closed_loop_measurement_gives(paper):
+    # closed-loop indirect measurement, built by python-control from levtune's blocks: d added to
+    # the current command, y/u with u the total command = P (the model's plant response)
+    import control
+
+    from levtune.loop import assembly
+
+    blocks, wiring, command = assembly.as_run_blocks(paper.loop_parts)
+    dt = blocks[0].dt
+
+    def name(names):
+        return [n.replace(".", "__") for n in names]
+
+    systems = [control.ss(b.A, b.B, b.C, b.D, dt, inputs=name(b.inputs), outputs=name(b.outputs), name=f"b{i}")
+               for i, b in enumerate(blocks)]
+    for j, (consumer, feeds) in enumerate(wiring.items()):
+        signals = [s for _, s in feeds] + (["d"] if consumer == "apply.in" else [])
+        gains = [g for g, _ in feeds] + ([1.0] if consumer == "apply.in" else [])
+        systems.append(control.ss(np.zeros((0, 0)), np.zeros((0, len(signals))), np.zeros((1, 0)),
+                                  np.array([gains]), dt, inputs=name(signals), outputs=name([consumer]), name=f"w{j}"))
+    closed = control.interconnect(systems, inplist=["d"], outlist=["gap", "apply__in"], check_unused=False)
+    f = np.geomspace(0.2, 490.0, 200)
+    z = np.exp(2j * np.pi * f * dt)
+    response = closed(z)
+    theirs = response[0, 0] / response[1, 0]
+    ours = model_response(paper, "plant").evaluate(2 * np.pi * f)
+    np.testing.assert_allclose(ours, theirs, rtol=1e-9)
