@@ -199,6 +199,29 @@ def envelope(
 
 
 @app.command()
+def schedule(
+    config: Path = CONFIG_ARG,
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units, NaN as null)"),
+    no_simulate: bool = typer.Option(False, "--no-simulate", help="the frozen-point analysis only, without the "
+                                     "ramps and staircases on the nonlinear plant"),
+) -> None:
+    """Design the controllers at the breakpoints of the config's schedule section over the air gap
+    and judge the interpolated controller as run.
+
+    Each breakpoint gets the config's closed-form design at its own operating point (the gap and
+    the holding current there). Prints the gain table with each breakpoint's margins as run, the worst
+    case over the breakpoints and midpoints (the interpolated coefficients, frozen) beside the
+    config's fixed design and the best single fixed design, then the scheduled controller on the
+    nonlinear plant: ramps across the range at max_rate and staircases of stair_step, against the
+    fixed controllers (time clamped, on the end stops, overshoot), and whether the rate is slow
+    enough for the schedule.
+    """
+    from levtune.commands import schedule as command
+
+    command.run(config, json=json, simulate=not no_simulate)
+
+
+@app.command()
 def tune(
     config: Path = CONFIG_ARG,
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False, help=(

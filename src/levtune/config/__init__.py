@@ -35,6 +35,7 @@ from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
 from levtune.config.messages import meant_hint, needs, several, translate
 from levtune.config.requirements import Requirements
+from levtune.config.schedule import Schedule, schedule_problems
 from levtune.config.sensorless import Sensorless, SensorlessInverse, sensorless_problems
 from levtune.config.simulate import Scenario, Simulate, scenario_problems
 from levtune.config.tune import Tune
@@ -43,7 +44,7 @@ from levtune.errors import ConfigError
 __all__ = [
     "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
     "Envelope", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
-    "Observer", "Quantity", "Requirements", "Scenario", "Sensorless", "SensorlessInverse", "Sensors",
+    "Observer", "Quantity", "Requirements", "Scenario", "Schedule", "Sensorless", "SensorlessInverse", "Sensors",
     "Simulate", "Tolerances", "Tune", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
     "required",
@@ -75,6 +76,7 @@ class Config(Section):
     sensorless: Sensorless | None = None
     simulate: Simulate | None = None
     tune: Tune | None = None
+    schedule: Schedule | None = None
 
     @model_validator(mode="after")
     def _one_gap_sample_time(self) -> "Config":
@@ -221,6 +223,7 @@ def consistency_problems(config: Config):
     if r is not None and r.step_gap == 0:
         yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""
     yield from envelope_problems(config)
+    yield from schedule_problems(config)
 
 
 _SECTIONS: dict[str, type[Section]] = {"magnet": Magnet, "inductance": Inductance, "c_core": CCore, "linearized": Linearized}

@@ -21,18 +21,23 @@ f32 = np.float32
 
 
 def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0, estimator=None,
-             progress=None) -> Traces:
+             progress=None, scheduled=None) -> Traces:
     """engine.simulate for a table of one run. estimator: a simulation.sensorless.EstimatorLoop
     (the gap the controllers read is its estimate, the bridge its periods) or None. The plant's
     resistance steps by inp.resistance where given (a drift). progress(samples done): every
-    PROGRESS_EVERY samples and at the end."""
+    PROGRESS_EVERY samples and at the end. scheduled: (controllers by block name, start.Start)
+    run in place of the design's own (a gain schedule, levtune.schedule.controller), each with
+    the design's ``sample``/``arg_names`` interface and already at its start states."""
     assert table.runs == 1
     n_samples, dt = inp.samples, inp.dt
     cfg = design.config
-    begin = start.start(design, inp)
-    ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
-    for name, c in ctrl.items():
-        c.reset(begin.states[name])
+    if scheduled is None:
+        begin = start.start(design, inp)
+        ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
+        for name, c in ctrl.items():
+            c.reset(begin.states[name])
+    else:
+        ctrl, begin = scheduled
     m = linear.oversampling(design)
     cascade = "current" in ctrl
     delay = 0 if estimator is not None else linear.gap_delay(design)  # the estimate is a period late itself

@@ -1,0 +1,144 @@
+"""[schedule]: gain scheduling of the controllers over the air gap.
+
+The controllers are designed at breakpoints across a gap range (each point the config's own
+closed-form design, recomputed at the operating point there) and the MCU interpolates their
+coefficients between the breakpoints with the scheduling variable: the gap set point, or the
+measured gap through a first-order filter. ``levtune schedule`` analyses the table as run at
+every breakpoint and midpoint and simulates the scheduled controller on ramps and staircases.
+"""
+
+# (no postponed annotations: pydantic takes the field types as objects, not strings to evaluate)
+
+from typing import Annotated, Literal
+
+from pydantic import BeforeValidator, Field
+
+from levtune.config.fields import SI, Integer, Positive, Section, refuse_bool
+
+MAX_POINTS = 128
+"""Most breakpoints of a schedule."""
+DEFAULT_RATE = 10e-3
+"""The set-point speed of the ramps the schedule is checked on [m/s] (paper 000 Fig. 13)."""
+DEFAULT_STAIR = 0.1e-3
+"""The step of the staircases the schedule is checked on [m]."""
+
+
+Gap = Annotated[float, SI("m", **Positive)]
+
+
+class Schedule(Section):
+    """[schedule]: the controllers designed at breakpoints over the air gap and interpolated
+    between them by the MCU (``levtune schedule``; ``levtune check`` judges the worst point)."""
+
+    over: Literal["gap"] = Field(
+        "gap", description='the scheduled operating condition: "gap" (the air gap where the loop runs)')
+    variable: Literal["set-point", "measured"] = Field(
+        "set-point", description='what the MCU interpolates with: "set-point" (the gap reference) or '
+        '"measured" (the measured gap through a first-order filter of time constant filter_tau)')
+    filter_tau: Annotated[float, SI("s", **Positive)] | None = Field(
+        None, description='variable "measured": time constant of the filter on the measured gap [s]')
+    points: Annotated[Annotated[int, Integer(ge=2, le=MAX_POINTS)] | list[Gap], BeforeValidator(refuse_bool)] = Field(
+        9, description="the breakpoints: a count spread evenly across gap_range, or a list of gaps [m] in "
+        "increasing order")
+    gap_range: tuple[Gap, Gap] | None = Field(
+        None, description="[min, max] gap a count of points spans [m], within actuator.gap_range; default "
+        "envelope.gap")
+    interpolation: Literal["linear", "nearest"] = Field(
+        "linear", description='between breakpoints: "linear" (first-order hold of every coefficient) or '
+        '"nearest" (the coefficients of the nearest breakpoint, zero-order)')
+    max_rate: Annotated[float, SI("m/s", **Positive)] = Field(
+        DEFAULT_RATE, description="set-point speed of the ramps across the range the schedule is simulated "
+        "on [m/s]")
+    stair_step: Annotated[float, SI("m", **Positive)] = Field(
+        DEFAULT_STAIR, description="step of the set-point staircases across the range the schedule is "
+        "simulated on [m]")
+
+
+def breakpoints(config) -> tuple[float, ...]:
+    """The breakpoint gaps [m] of ``config.schedule`` (a validated config): the list, or the count
+    spread evenly across schedule.gap_range, else envelope.gap."""
+    import numpy as np
+
+    s = config.schedule
+    if isinstance(s.points, list):
+        return tuple(float(g) for g in s.points)
+    low, high = span(config)
+    return tuple(float(g) for g in np.linspace(low, high, s.points))
+
+
+def span(config) -> tuple[float, float]:
+    """The gap range a count of breakpoints spans: schedule.gap_range, else envelope.gap, else
+    the list's first and last point."""
+    s = config.schedule
+    if s.gap_range is not None:
+        return s.gap_range
+    if config.envelope is not None and config.envelope.gap is not None:
+        return config.envelope.gap
+    if isinstance(s.points, list):
+        return s.points[0], s.points[-1]
+    raise ValueError("a count of schedule points needs schedule.gap_range or envelope.gap")
+
+
+def schedule_problems(config):
+    """[schedule] against the rest of the config, as (key, message): a variable the loop has, the
+    points two or more, increasing and inside the gap range, the range given for a count."""
+    s = config.schedule
+    if s is None:
+        return
+    a = config.actuator
+    low, high = a.gap_range
+    if config.zero_power is not None:
+        yield "schedule.over", ("a zero-power loop has no gap set point: it settles where the magnets carry the "
+                                "load, so it has no gap to schedule over; remove [schedule]")
+        return
+    if config.zero_current is not None:
+        yield "schedule.over", ("the zero-current loop moves the gap from the set point to where the magnets "
+                                "carry the load, so the loop does not run at the scheduled gap; remove "
+                                "[zero_current] to schedule over the gap set point")
+    if a.model == "linearized":
+        yield "schedule.over", ('a "linearized" actuator gives k_i and k_x at one gap only: there is nothing '
+                                "to schedule over the gap; give a physical model (hybrid-circuit, "
+                                "inductance-profile, c-core)")
+    if config.gap_loop is None or config.current_loop is None:
+        yield "schedule", "levtune schedules the cascades (a [current_loop] and a [gap_loop]) only"
+    for section in ("observer", "dob", "sensorless"):
+        if getattr(config, section) is not None:
+            yield "schedule", f"levtune does not schedule a loop with [{section}] yet; remove one of the two"
+    if s.variable == "measured" and s.filter_tau is None:
+        yield "schedule.filter_tau", 'variable "measured" needs filter_tau, the time constant of the gap filter'
+    if s.variable != "measured" and s.filter_tau is not None:
+        yield "schedule.filter_tau", 'is read with variable = "measured" only'
+    if s.gap_range is not None:
+        if not s.gap_range[0] < s.gap_range[1]:
+            yield "schedule.gap_range", f"must be [min, max] with min < max, got [{s.gap_range[0]:g}, " \
+                f"{s.gap_range[1]:g}] m"
+        elif not (low <= s.gap_range[0] and s.gap_range[1] <= high):
+            yield "schedule.gap_range", (f"[{s.gap_range[0]:g}, {s.gap_range[1]:g}] m must lie within "
+                                         f"actuator.gap_range [{low:g}, {high:g}] m")
+    if isinstance(s.points, list):
+        yield from _list_problems(s, low, high)
+    elif s.gap_range is None and (config.envelope is None or config.envelope.gap is None):
+        yield "schedule.points", (f"a count of {s.points} points needs the range to spread them over: give "
+                                  "schedule.gap_range (or envelope.gap), or list the gaps")
+    elif config.envelope is not None and config.envelope.gap is not None and s.gap_range is None \
+            and not config.envelope.gap[0] < config.envelope.gap[1]:
+        yield "schedule.points", "envelope.gap is a single gap: give schedule.gap_range to spread the points over"
+
+
+def _list_problems(s, low: float, high: float):
+    points = s.points
+    if len(points) < 2:
+        yield "schedule.points", f"a schedule needs at least 2 points, got {len(points)}"
+        return
+    if len(points) > MAX_POINTS:
+        yield "schedule.points", f"{len(points)} points; levtune schedules at most {MAX_POINTS}"
+    for k in range(1, len(points)):
+        if not points[k] > points[k - 1]:
+            yield "schedule.points", (f"must increase: point {k} ({points[k]:g} m) is not above point {k - 1} "
+                                      f"({points[k - 1]:g} m)")
+            return
+    lo, hi = s.gap_range if s.gap_range is not None else (low, high)
+    where = "schedule.gap_range" if s.gap_range is not None else "actuator.gap_range"
+    outside = [g for g in points if not lo <= g <= hi]
+    if outside:
+        yield "schedule.points", (f"{outside[0]:g} m lies outside {where} [{lo:g}, {hi:g}] m")

@@ -1,0 +1,1 @@
+"""Gain scheduling over the air gap: the table of designs, its frozen-point analysis, the scheduled controller and its simulation."""

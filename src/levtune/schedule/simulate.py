@@ -1,0 +1,221 @@
+"""The schedule while the gap moves: the scheduled controller on the nonlinear plant (``levtune
+simulate``'s engine, its Python-float path with the scheduled blocks in place of the fixed ones)
+on set-point ramps across the whole range at ``[schedule] max_rate`` and on staircases of
+``stair_step``, beside the fixed controllers on the same runs; and the slowness check of the
+scheduling variable against the loop.
+
+Every run starts at rest (``simulation.start``): a ramp or staircase up at the range's low end
+with the coil at the holding current there, one down at the high end. Each stair is held for the
+design's settling time (``simulation.linear.default_duration``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from levtune.config import Config, Scenario, required
+from levtune.config.schedule import span
+from levtune.envelope.point import force_model, holding_current
+from levtune.pipeline.run import design as run_design
+from levtune.schedule.analysis import ScheduleAnalysis
+from levtune.schedule.controller import Schedule, controllers, schedule
+from levtune.schedule.table import point_config
+from levtune.simulation import engine, linear, metrics, plant_table, scalar, scenarios
+from levtune.simulation.scenarios import Inputs
+
+SLOW = 0.1
+"""Largest rate ratio (``rate_ratio``) at which the schedule counts as slow against the loop."""
+OPTIONS = engine.Options(noise=False)
+"""The runs are judged without noise, as ``levtune check`` judges its scenarios."""
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of one controller: its scenario, metrics, and for a staircase the largest
+    overshoot of its stairs (relative to the stair; NaN for a ramp)."""
+
+    controller: str
+    inputs: Inputs
+    metrics: metrics.Metrics
+    stair_overshoot: float
+    traces: object = None
+
+    @property
+    def values(self) -> dict[str, float]:
+        m = self.metrics.run(0)
+        overshoot = m["overshoot"] if math.isnan(self.stair_overshoot) else self.stair_overshoot
+        return {"saturation_time": m["saturation_time"], "contacts": m["contacts"],
+                "time_on_low_stop": m["time_on_low_stop"], "time_on_high_stop": m["time_on_high_stop"],
+                "overshoot": overshoot, "peak_current": m["peak_current"], "settling_time": m["settling_time"]}
+
+
+@dataclass(frozen=True)
+class RateCheck:
+    """rate [m/s]; ratio: rate * max |d ln p / dx| / min crossover (p the unstable pole sqrt(-k_x/m),
+    the crossover of the frozen loops): how far the plant's time scale moves while the loop
+    reacts once; slow: ratio <= SLOW; crossing [s]: the range's traverse at the rate;
+    loop_time [s]: 1 / the smallest crossover."""
+
+    rate: float
+    ratio: float
+    slow: bool
+    crossing: float
+    loop_time: float
+
+
+def rate_ratio(gaps: np.ndarray, pole: np.ndarray, crossover: np.ndarray, rate: float) -> float:
+    """rate * max_k |ln p_(k+1) - ln p_k| / (x_(k+1) - x_k) / min crossover [-]: the relative change
+    of the unstable pole p = sqrt(-k_x/m) [rad/s] over one loop time constant 1/w_c [s] while the
+    gap moves at ``rate`` [m/s] (the slowly-varying condition of gain scheduling, Shamma and
+    Athans 1992: the scheduling variable slow against the loop's dynamics)."""
+    order = np.argsort(gaps)
+    x, ln_p = gaps[order], np.log(pole[order])
+    slope = np.max(np.abs(np.diff(ln_p) / np.diff(x)))
+    return float(rate * slope / np.nanmin(crossover))
+
+
+def rate_check(analysis: ScheduleAnalysis, rate: float) -> RateCheck:
+    f = analysis.frozen
+    pole = np.sqrt(-f.ops.plant.k_x / f.ops.plant.mass)
+    ratio = rate_ratio(f.gap, pole, f.figures.crossover, rate)
+    low, high = float(f.gap.min()), float(f.gap.max())
+    return RateCheck(rate, ratio, ratio <= SLOW, (high - low) / rate, 1.0 / float(np.nanmin(f.figures.crossover)))
+
+
+def base_config(config: Config) -> Config:
+    """The config without [schedule] and [zero_current]: the fixed design at its own gap."""
+    return config.model_copy(update={"schedule": None, "zero_current": None})
+
+
+def at_rest(config: Config, gap: float) -> float:
+    """The holding current at ``gap`` [A]."""
+    weight = config.actuator.mass * config.environment.gravity
+    return float(holding_current(force_model(config), weight, gap))
+
+
+def ramp_inputs(design, config: Config, start: float, end: float, rate: float, settle: float) -> Inputs:
+    """A set-point ramp start -> end [m] at ``rate`` [m/s] from rest at ``start``, then ``settle`` [s]."""
+    dt = linear.fast_dt(design)
+    travel = end - start
+    t_ramp = abs(travel) / rate
+    samples = int(math.ceil((t_ramp + settle) / dt))
+    t = np.arange(samples) * dt
+    gap_ref = start + math.copysign(1.0, travel) * np.clip(t * rate, 0.0, abs(travel))
+    name = f"ramp {start * 1e3:.4g} -> {end * 1e3:.4g} mm at {rate * 1e3:.3g} mm/s"
+    return _inputs(design, config, name, "ramp", gap_ref, start, 0.0, t_ramp, end, travel)
+
+
+def staircase_inputs(design, config: Config, start: float, end: float, step: float, hold: float) -> tuple[Inputs, list]:
+    """Set-point stairs of ``step`` [m] from rest at ``start`` to ``end``, each held ``hold`` [s]
+    (the first after ``hold`` at rest); (inputs, [(sample, target, travel) of each stair])."""
+    dt = linear.fast_dt(design)
+    count = max(int(round(abs(end - start) / step)), 1)
+    signed = (end - start) / count
+    per = int(math.ceil(hold / dt))
+    samples = per * (count + 1)
+    gap_ref = np.full(samples, start)
+    stairs = []
+    for j in range(1, count + 1):
+        gap_ref[j * per:] = start + j * signed
+        stairs.append((j * per, start + j * signed, signed))
+    name = f"staircase {start * 1e3:.4g} -> {end * 1e3:.4g} mm in {abs(signed) * 1e6:.3g} um"
+    inp = _inputs(design, config, name, "staircase", gap_ref, start, per * dt, samples * dt - per * dt, end,
+                  end - start)
+    return inp, stairs
+
+
+def _inputs(design, config, name, kind, gap_ref, start, event, settle_from, target, travel) -> Inputs:
+    n = gap_ref.size
+    low, high = config.actuator.gap_range
+    return Inputs(name=name, kind=kind, dt=linear.fast_dt(design), gap_ref=gap_ref, payload=np.zeros(n),
+                  force=np.zeros(n), start_gap=float(start), start_current=at_rest(config, start), event=event,
+                  settle_from=settle_from, target=float(target), travel=float(travel), stops=(float(low), float(high)))
+
+
+def stair_overshoot(gap: np.ndarray, stairs: list, samples: int) -> float:
+    """The largest overshoot of a staircase's stairs: per stair (sample, target, travel) the
+    largest excursion beyond its target in the direction of travel until the next stair,
+    relative to |travel| [-]."""
+    worst = 0.0
+    bounds = [s for s, _, _ in stairs[1:]] + [samples]
+    for (begin, target, travel), end in zip(stairs, bounds):
+        seg = gap[begin:end]
+        beyond = (seg.max() - target) if travel > 0 else (target - seg.min())
+        worst = max(worst, float(beyond) / abs(travel))
+    return worst
+
+
+def scheduled_run(sched: Schedule, design, table, inp: Inputs, options=OPTIONS):
+    """Traces of the scheduled controller on ``inp`` (the Python-float path of the engine)."""
+    resistance = float(table.resistance[0])
+    ctrl = controllers(sched, inp.start_gap, inp.start_current, resistance)
+    return scalar.simulate(design, table, inp, options, scheduled=ctrl)
+
+
+def fixed_run(design, table, inp: Inputs, options=OPTIONS):
+    return engine.simulate(design, table, inp, options)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The runs: per scenario name, per controller ("scheduled", "fixed <gap>" of the config's
+    design, "fixed <gap>" of the best single breakpoint design) its Run; the rate check; and which breakpoint is the best fixed."""
+
+    runs: dict[str, dict[str, Run]]
+    rate: RateCheck
+    best_fixed_gap: float
+
+
+def scenario_set(config: Config, design) -> list[tuple[Inputs, list | None]]:
+    """The ramps across the range both ways at max_rate and the staircases both ways."""
+    s = required(config.schedule, "schedule")
+    low, high = span(config)
+    settle = linear.default_duration(design)
+    out: list[tuple[Inputs, list | None]] = [
+        (ramp_inputs(design, config, high, low, s.max_rate, settle), None),
+        (ramp_inputs(design, config, low, high, s.max_rate, settle), None)]
+    for a, b in ((low, high), (high, low)):
+        inp, stairs = staircase_inputs(design, config, a, b, s.stair_step, settle)
+        out.append((inp, stairs))
+    return out
+
+
+def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
+    """Every scenario of ``scenario_set`` with the scheduled controller and the two fixed ones."""
+    config = analysis.config
+    s = required(config.schedule, "schedule")
+    sched = schedule(analysis.table, s.interpolation, s.variable, s.filter_tau)
+    base = run_design(base_config(config), reference_models=False, allow_unstable=True)
+    best = run_design(point_config(config, analysis.best_fixed.designed_at), reference_models=False,
+                      allow_unstable=True)
+    table = plant_table.design_table(base)
+    runs: dict[str, dict[str, Run]] = {}
+    nominal, best_at = f"fixed {config.actuator.gap * 1e3:.4g} mm", f"fixed {analysis.best_fixed.designed_at * 1e3:.4g} mm"
+    for inp, stairs in scenario_set(config, base):
+        row = {}
+        for name, traces in (("scheduled", scheduled_run(sched, base, table, inp)),
+                             (nominal, fixed_run(base, table, inp)),
+                             (best_at, fixed_run(best, table, inp))):
+            over = stair_overshoot(traces.gap[0], stairs, inp.samples) if stairs else float("nan")
+            row[name] = Run(name, inp, metrics.measure(traces, inp), over, traces if keep_traces else None)
+        runs[inp.name] = row
+    return Motion(runs, rate_check(analysis, s.max_rate), analysis.best_fixed.designed_at)
+
+
+def config_scenarios(config: Config, analysis: ScheduleAnalysis) -> list[tuple[str, Scenario, Inputs, metrics.Metrics]]:
+    """The config's [[simulate.scenario]] with the scheduled controller: (key, scenario, inputs,
+    metrics) of each (``levtune check`` judges the simulation requirements on them)."""
+    s = required(config.schedule, "schedule")
+    sched = schedule(analysis.table, s.interpolation, s.variable, s.filter_tau)
+    base = run_design(base_config(config), reference_models=False, allow_unstable=True)
+    table = plant_table.design_table(base)
+    out = []
+    for n, scenario in enumerate(config.simulate.scenario if config.simulate is not None else ()):
+        key = f"simulate.scenario.{n}"
+        inp = scenarios.inputs(base, table, scenario, key)
+        traces = scheduled_run(sched, base, table, inp)
+        out.append((key, scenario, inp, metrics.measure(traces, inp)))
+    return out
