@@ -309,7 +309,20 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
         measured = getattr(std, label)
         add(name, f"{label} noise", measured, limit, unit, "<=",
             f"{label} noise std {eng_text(measured, unit)} as run", eng_text(limit, unit))
-    out.extend(simulation_results(d, req, where, add, file))
+    schedule = None
+    if config.schedule is not None:
+        from levtune.commands.schedule import ScheduleCheck
+
+        try:
+            schedule = ScheduleCheck(config)
+        except ConfigError as exc:
+            out.extend(_error_results(exc.with_file(file), file, lines))
+    out.extend(simulation_results(d, req, where, add, file, run=schedule.run if schedule is not None else None))
+    if schedule is not None:  # every requirement at the schedule's worst point, the scenarios off the stops
+        for name, label, ok, measured, required, unit, relation, message in schedule.findings(req):
+            key, line, default = where(name) if name != "schedule" else ("schedule", lookup_line(lines, "schedule"), False)
+            out.append(Result(key, label, "pass" if ok else "fail", measured, required, unit, relation,
+                              default, message, file, line))
     if config.envelope is not None:  # every requirement at the envelope's worst point
         from levtune.commands.envelope import check_findings
 
@@ -322,13 +335,14 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
     return out, d
 
 
-def simulation_results(d, req, where, add, file: str) -> list[Result]:
+def simulation_results(d, req, where, add, file: str, run=None) -> list[Result]:
     """max_overshoot, max_settling_time, lift_off, max_energy on the config's scenarios
-    (commands.simulate.requirement_findings); ``add`` appends the comparisons, the errors come back."""
+    (commands.simulate.requirement_findings, each scenario run by ``run``: with a [schedule],
+    the scheduled controller); ``add`` appends the comparisons, the errors come back."""
     from levtune.commands.simulate import requirement_findings
 
     try:
-        findings = requirement_findings(d, req)
+        findings = requirement_findings(d, req, run=run)
     except ConfigError as exc:
         key = exc.key or "requirements"
         return [Result(key, "simulation", "error", None, None, "", "", False, exc.message, file,

@@ -7,6 +7,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from levtune.errors import ConfigError
 
 
@@ -43,3 +45,94 @@ def run(config_path: Path, *, json: bool = False, simulate: bool = True, console
 
         report.print_report(console or terminal(), analysis, motion)
     return 0
+
+
+Finding = tuple[str, str, bool, object, object, str, str, str]
+"""(requirement name or "schedule", label, passed, measured, required, unit, relation, message)."""
+JUDGED = (("min_phase_margin", "phase_margin_deg", "phase margin", "deg"),
+          ("min_gain_margin_lower", "gain_margin_lower_db", "lower gain margin", "dB"),
+          ("min_gain_margin_upper", "gain_margin_upper_db", "upper gain margin", "dB"),
+          ("min_delay_margin", "delay_margin_s", "delay margin", "s"),
+          ("max_peak_sensitivity", "peak_sensitivity", "peak sensitivity Ms", ""),
+          ("min_disk_margin", "disk_margin", "disk margin", ""),
+          ("min_damping", "zeta", "damping", ""))
+"""The [requirements] keys judged at the schedule's worst frozen point, with their figures."""
+
+
+class ScheduleCheck:
+    """What ``levtune check`` judges of a config with [schedule]: the frozen points (breakpoints
+    and midpoints) stable, every loop requirement at its worst point, the config's
+    [[simulate.scenario]] run with the scheduled controller (``run``, which the simulation
+    requirements use too), and those runs off both end stops."""
+
+    def __init__(self, config):
+        from levtune.schedule.analysis import analyse_schedule
+
+        self.config = config
+        self.analysis = analyse_schedule(config)
+        self._runs: dict[str, tuple] = {}
+
+    def run(self, key: str, scenario):
+        """(inputs, metrics) of ``scenario`` with the scheduled controller (cached by key)."""
+        if key not in self._runs:
+            from levtune.schedule.simulate import scenario_run
+
+            self._runs[key] = scenario_run(self.config, self.analysis, scenario, key)
+        return self._runs[key]
+
+    def findings(self, req) -> list[Finding]:
+        from levtune.envelope.run import ZONES
+
+        f = self.analysis.frozen
+        n, k = f.gap.size, len(self.analysis.table.points)
+        scope = f"{n} schedule points, {k} breakpoints and the midpoints"
+        unstable = ~f.figures.stable
+        out: list[Finding] = []
+        if unstable.any():
+            i = int(np.flatnonzero(unstable)[0])
+            message = f"{int(unstable.sum())} of {scope} not stable as run: first at {_where(f, i)}"
+        else:
+            message = f"all {scope} stable as run"
+        out.append(("schedule", "schedule", not unstable.any(), int(unstable.sum()), 0, "", "equal", message))
+        texts = {"deg": lambda v: f"{v:.1f}°", "dB": lambda v: f"{v:.2f} dB", "s": lambda v: f"{v * 1e3:.4g} ms",
+                 "": lambda v: f"{v:.3g}"}
+        for name, figure, label, unit in JUDGED:
+            required = getattr(req, name)
+            value, i = f.worst(figure)
+            if name == "max_peak_sensitivity":
+                from levtune.loop.figures import iso14839_zone
+
+                zone = iso14839_zone(value) if np.isfinite(value) else "D"
+                allowed = ZONES.index(zone) <= ZONES.index(req.max_iso14839_zone)
+                out.append(("max_iso14839_zone", "ISO 14839-3 zone over the schedule", allowed, zone,
+                            req.max_iso14839_zone, "", "<=", f"ISO 14839-3 zone {zone} (Ms {value:.3g}) at "
+                            f"{_where(f, i)} (worst of {scope}), required ≤ zone {req.max_iso14839_zone}"))
+            if required is None:
+                continue
+            relation = "<=" if name.startswith("max_") else ">="
+            ok = bool(value <= required if relation == "<=" else value >= required) and not np.isnan(value)
+            shown = "n/a (unstable)" if np.isnan(value) else texts[unit](value)
+            out.append((name, f"{label} over the schedule", ok, value, required, unit, relation,
+                        f"{label} {shown} at {_where(f, i)} (worst of {scope}), required "
+                        f"{'≤' if relation == '<=' else '≥'} {texts[unit](required)}"))
+        out.extend(self._stop_findings())
+        return out
+
+    def _stop_findings(self) -> list[Finding]:
+        """The config's scenarios with the scheduled controller: none may touch an end stop."""
+        scenarios = self.config.simulate.scenario if self.config.simulate is not None else []
+        if not scenarios:
+            return []
+        hits, lines = 0, []
+        for n, scenario in enumerate(scenarios):
+            inp, m = self.run(f"simulate.scenario.{n}", scenario)
+            contacts = int(m.contacts[0])
+            hits += contacts > 0
+            lines.append(f"{scenario.label}: {contacts} stop contacts, clamped {m.saturation_time[0] * 1e3:.3g} ms")
+        message = ("scheduled controller on the nonlinear plant: " + "; ".join(lines))
+        return [("schedule", "scheduled scenarios off the end stops", hits == 0, hits, 0, "", "equal", message)]
+
+
+def _where(f, i: int) -> str:
+    kind = "breakpoint" if f.at_breakpoint[i] else "midpoint"
+    return f"gap {f.gap[i] * 1e3:.4g} mm ({kind})"

@@ -264,11 +264,13 @@ REQUIREMENTS = ("max_overshoot", "max_settling_time", "lift_off", "max_energy")
 """The simulation requirements of [requirements]."""
 
 
-def requirement_findings(design, req) -> list[tuple]:
+def requirement_findings(design, req, run=None) -> list[tuple]:
     """Each simulation requirement ``req`` (config.Requirements) sets, evaluated on the config's
     [[simulate.scenario]] (lift_off on a lift-off scenario, the config's or the default one), as
     (name, label, measured, required, unit, relation, measured text, required text); the worst
-    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate."""
+    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate.
+    run(key, scenario) -> (inputs, metrics): how a scenario is run (default: the design's own
+    controllers, engine.simulate without noise; a gain schedule passes its own)."""
     from levtune.config import Scenario
     from levtune.report.format import eng
     from levtune.simulation import engine, metrics, plant_table, scenarios
@@ -284,6 +286,9 @@ def requirement_findings(design, req) -> list[tuple]:
         keyed.append(("requirements.lift_off", Scenario(kind="lift-off")))
     measured = []
     for key, scenario in keyed:
+        if run is not None:
+            measured.append((key, scenario, *run(key, scenario)))
+            continue
         inp = scenarios.inputs(design, table, scenario, key)
         traces = engine.simulate(design, table, inp, engine.Options(noise=False))
         measured.append((key, scenario, inp, metrics.measure(traces, inp)))

@@ -86,9 +86,18 @@ def worst_rows(a: ScheduleAnalysis) -> list[tuple[str, str, str, str, str]]:
     for figure, _ in FIGURES:
         label, unit = LABELS[figure]
         value, i = f.worst(figure)
-        rows.append((label, _value(value, unit), _point(a, i), _value(a.nominal.worst(figure), unit),
-                     _value(a.best_fixed.worst(figure), unit)))
+        rows.append((label, _value(value, unit) if f.figures.stable.all() else "unstable", _point(a, i),
+                     _fixed(a, a.nominal, figure, unit), _fixed(a, a.best_fixed, figure, unit)))
     return rows
+
+
+def _fixed(a: ScheduleAnalysis, fixed, figure: str, unit: str) -> str:
+    """A fixed controller's worst value, or where it is unstable."""
+    unstable = np.flatnonzero(~fixed.figures.stable)
+    if unstable.size:
+        gaps = a.frozen.gap[unstable]
+        return f"unstable {_mm(gaps.min())}" + (f"-{_mm(gaps.max())}" if gaps.size > 1 else "")
+    return _value(fixed.worst(figure), unit)
 
 
 def _point(a: ScheduleAnalysis, i: int) -> str:
@@ -184,7 +193,8 @@ def as_json(a: ScheduleAnalysis, m: Motion | None) -> dict:
                        **{name: getattr(f, name)[i] for name, _ in FIGURES}, "iso14839_zone": f.zone[i]})
     out: dict = {
         "over": s.over, "variable": s.variable, "interpolation": s.interpolation,
-        "breakpoints": [{"gap": p.gap, **{k: v for k, (v, _) in gain_columns(p).items()}} for p in a.table.points],
+        "breakpoints": [{"gap": p.gap, **{_key(k): v for k, (v, _) in gain_columns(p).items()}}
+                        for p in a.table.points],
         "points": points,
         "worst": {name: {"value": a.frozen.worst(name)[0], "gap": a.frozen.gap[a.frozen.worst(name)[1]]}
                   for name, _ in FIGURES},
@@ -198,6 +208,11 @@ def as_json(a: ScheduleAnalysis, m: Motion | None) -> dict:
         out["rate"] = {"rate": m.rate.rate, "ratio": m.rate.ratio, "slow": m.rate.slow, "crossing": m.rate.crossing,
                        "loop_time": m.rate.loop_time}
     return jsonable(out)
+
+
+def _key(label: str) -> str:
+    """The JSON key of a gain column: "I_0" -> "bias_current", "current K_P" -> "current_kp"."""
+    return "bias_current" if label == "I_0" else label.lower().replace(" ", "_")
 
 
 def write_json(out, a: ScheduleAnalysis, m: Motion | None) -> None:

@@ -205,17 +205,12 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
     return Motion(runs, rate_check(analysis, s.max_rate), analysis.best_fixed.designed_at)
 
 
-def config_scenarios(config: Config, analysis: ScheduleAnalysis) -> list[tuple[str, Scenario, Inputs, metrics.Metrics]]:
-    """The config's [[simulate.scenario]] with the scheduled controller: (key, scenario, inputs,
-    metrics) of each (``levtune check`` judges the simulation requirements on them)."""
+def scenario_run(config: Config, analysis: ScheduleAnalysis, scenario: Scenario, key: str):
+    """(inputs, metrics) of one [[simulate.scenario]] with the scheduled controller, sampled as
+    ``levtune simulate`` samples it for the config's own design (``scenarios.inputs``)."""
     s = required(config.schedule, "schedule")
     sched = schedule(analysis.table, s.interpolation, s.variable, s.filter_tau)
     base = run_design(base_config(config), reference_models=False, allow_unstable=True)
     table = plant_table.design_table(base)
-    out = []
-    for n, scenario in enumerate(config.simulate.scenario if config.simulate is not None else ()):
-        key = f"simulate.scenario.{n}"
-        inp = scenarios.inputs(base, table, scenario, key)
-        traces = scheduled_run(sched, base, table, inp)
-        out.append((key, scenario, inp, metrics.measure(traces, inp)))
-    return out
+    inp = scenarios.inputs(base, table, scenario, key)
+    return inp, metrics.measure(scheduled_run(sched, base, table, inp), inp)
