@@ -65,7 +65,7 @@ class ScheduleCheck:
     [[simulate.scenario]] run with the scheduled controller (``run``, which the simulation
     requirements use too), and those runs off both end stops."""
 
-    def __init__(self, config):
+    def __init__(self, config) -> None:
         from levtune.schedule.analysis import analyse_schedule
 
         self.config = config

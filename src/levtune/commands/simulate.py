@@ -287,7 +287,8 @@ def requirement_findings(design, req, run=None) -> list[tuple]:
     measured = []
     for key, scenario in keyed:
         if run is not None:
-            measured.append((key, scenario, *run(key, scenario)))
+            inp, measure = run(key, scenario)
+            measured.append((key, scenario, inp, measure))
             continue
         inp = scenarios.inputs(design, table, scenario, key)
         traces = engine.simulate(design, table, inp, engine.Options(noise=False))
