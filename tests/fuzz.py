@@ -40,7 +40,8 @@ TEXT_DAMAGE = ["\ufeff", "[[", "= 1", "a = ", "[actuator]\n", "\x00", "x = 1\nx 
 COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/design.toml"),
             ("export-header", "--output", "{out}/x.h"), ("export-header", "--target", "stm32", "--output", "-"),
             ("check",), ("sweep-kc", "--points", "3"), ("simulate", "--step", "0.05 mm", "--duration", "0.05", "--json"),
-            ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml")]
+            ("envelope", "--json"), ("tune", "--json", "--output", "{out}/tuned.toml"),
+            ("schedule", "--json", "--no-simulate")]
 TUNE_BUDGET = "\n[tune]\npopulation = 4\ngenerations = 2\nrounds = 1\n"
 """Appended to a config that ``tune`` fuzzes (unless it has its own [tune]): the contract, not the
 optimum, is under test."""
@@ -75,8 +76,13 @@ def leaves(data, prefix=()):
             yield (*prefix, key), value
 
 
-def make_case(rng: random.Random) -> Case:
-    config = rng.choice(CONFIGS)
+SCHEDULED = [c for c in CONFIGS if "\n[schedule]" in c.read_text(encoding="utf-8")]
+"""The bundled configs with a [schedule]: the ones ``schedule`` fuzzes (the others it refuses
+for the missing section, one line, before reading anything else)."""
+
+
+def make_case(rng: random.Random, command: tuple[str, ...] | None = None) -> Case:
+    config = rng.choice(SCHEDULED if command is not None and command[0] == "schedule" else CONFIGS)
     data = tomllib.loads(config.read_text(encoding="utf-8"))
     items = list(leaves(data))
     path, value = rng.choice(items)
@@ -86,7 +92,7 @@ def make_case(rng: random.Random) -> Case:
     new = {"delete": None, "extreme": rng.choice(EXTREME), "unit": rng.choice(UNIT_STRINGS),
            "never-a-number": rng.choice(NEVER_A_NUMBER), "unknown-key": rng.choice(EXTREME),
            "text": rng.choice(TEXT_DAMAGE)}[kind]
-    return Case(config, path, kind, new, rng.choice(COMMANDS))
+    return Case(config, path, kind, new, command if command is not None else rng.choice(COMMANDS))
 
 
 def config_text(case: Case) -> str:

@@ -26,8 +26,7 @@ def test_mutated_configs_keep_the_contract(command, examples, tmp_path_factory):
 
 
 def _mutated_configs_keep_the_contract(command, seed, tmp_path_factory):
-    case = fuzz.make_case(random.Random(seed))
-    case = fuzz.Case(case.config, case.path, case.kind, case.value, command)
+    case = fuzz.make_case(random.Random(seed), command)
     outcome = fuzz.run_case(case, tmp_path_factory.mktemp("fuzz"))
     assert not outcome.problem, (outcome.problem, case, outcome.stderr[-2000:])
 

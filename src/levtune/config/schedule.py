@@ -9,11 +9,12 @@ every breakpoint and midpoint and simulates the scheduled controller on ramps an
 
 # (no postponed annotations: pydantic takes the field types as objects, not strings to evaluate)
 
-from typing import Annotated, Literal
+import math
+from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field
 
-from levtune.config.fields import SI, Integer, Positive, Section, refuse_bool
+from levtune.config.fields import SI, Positive, Section, refuse_bool, si_value
 
 MAX_POINTS = 128
 """Most breakpoints of a schedule."""
@@ -24,6 +25,25 @@ DEFAULT_STAIR = 0.1e-3
 
 
 Gap = Annotated[float, SI("m", **Positive)]
+
+
+def _points(value: Any) -> Any:
+    """schedule.points: a count (an integer 2..MAX_POINTS) or a list of gaps, each a number [m] or
+    a string with a unit, positive and finite (the list's order and range: schedule_problems)."""
+    refuse_bool(value)
+    if isinstance(value, int):
+        if not 2 <= value <= MAX_POINTS:
+            raise ValueError(f"a count of points must be 2 to {MAX_POINTS}, got {value}")
+        return value
+    if isinstance(value, list):
+        out = []
+        for k, item in enumerate(value):
+            gap = si_value(item, "m", positive=True)
+            if isinstance(gap, bool) or not isinstance(gap, (int, float)) or not math.isfinite(gap) or not gap > 0:
+                raise ValueError(f"point {k} ({item!r}) is no positive gap in m")
+            out.append(float(gap))
+        return out
+    raise ValueError(f"give a count of points or a list of gaps [m], got {value!r}")
 
 
 class Schedule(Section):
@@ -37,8 +57,8 @@ class Schedule(Section):
         '"measured" (the measured gap through a first-order filter of time constant filter_tau)')
     filter_tau: Annotated[float, SI("s", **Positive)] | None = Field(
         None, description='variable "measured": time constant of the filter on the measured gap [s]')
-    points: Annotated[Annotated[int, Integer(ge=2, le=MAX_POINTS)] | list[Gap], BeforeValidator(refuse_bool)] = Field(
-        9, description="the breakpoints: a count spread evenly across gap_range, or a list of gaps [m] in "
+    points: Annotated[int | list[float], BeforeValidator(_points, json_schema_input_type=int | list[float | str])] = Field(
+        9, json_schema_extra={"unit": "m"}, description="the breakpoints: a count spread evenly across gap_range, or a list of gaps [m] in "
         "increasing order")
     gap_range: tuple[Gap, Gap] | None = Field(
         None, description="[min, max] gap a count of points spans [m], within actuator.gap_range; default "
