@@ -719,6 +719,8 @@ def test_key_lines_of_every_bundled_config_match_tomllib():
         for key, value in data.items():
             if isinstance(value, dict):
                 yield from leaves(value, prefix + (key,))
+            elif isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+                yield from leaves(value[0], prefix + (key,))  # an array of tables: key_lines names its first
             else:
                 yield prefix + (key,)
 

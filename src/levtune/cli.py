@@ -427,6 +427,8 @@ def simulate(
     scheduler: Optional[str] = typer.Option(
         None, "--scheduler", metavar="ADDRESS", envvar="LEVTUNE_SCHEDULER", show_envvar=False, show_default=False,
         help="dask.distributed scheduler, e.g. tcp://10.0.0.5:8786; default: in-process; env LEVTUNE_SCHEDULER"),
+    fixed: bool = typer.Option(False, "--fixed", help="with \\[schedule]: run the config's own fixed design instead "
+                               "of the scheduled controller"),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
     nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
@@ -435,7 +437,7 @@ def simulate(
 
     command.run(config, step=step, ramp=ramp, payload=payload, force=force, lift_off=lift_off, duration=duration,
                 resistance_step=resistance_step, pwm=pwm.value, noise=not no_noise, seed=seed, monte_carlo=monte_carlo, json=json, csv=csv,
-                decimate=decimate, plot=plot, engine=engine.value, scheduler=scheduler)
+                decimate=decimate, plot=plot, engine=engine.value, scheduler=scheduler, fixed=fixed)
 
 
 def _reflowed(doc: str | None) -> str | None:

@@ -121,19 +121,43 @@ def simulate(config, given=(), options=None, design=None, resistance_step=None, 
     table = plant_table.design_table(d)
     planned = [(scenario, scenarios.inputs(d, table, scenario, key))
                for key, scenario in scenarios_of(config, list(given), resistance_step)]
+    scheduled = _scheduled(config, options)
     runs = []
     for scenario, inp in planned:
         progress = None if stages is None else stages.stage(
             f"simulating {inp.name}", inp.samples, engine.expected_seconds(d, table, inp, options))
-        traces = engine.simulate(d, table, inp, options, progress=progress)
+        if scheduled is not None:
+            from levtune.schedule.simulate import scheduled_run
+
+            traces = scheduled_run(scheduled, d, table, inp, options, progress=progress)
+        else:
+            traces = engine.simulate(d, table, inp, options, progress=progress)
         runs.append(Run(inp, traces, metrics.measure(traces, inp), scenario))
     notes = tuple(table.notes)
+    if scheduled is not None:
+        s = config.schedule
+        notes += (f"the scheduled controller runs ([schedule]: {len(scheduled.gaps)} breakpoints "
+                  f"{scheduled.gaps[0] * 1e3:.4g} to {scheduled.gaps[-1] * 1e3:.4g} mm, {s.interpolation} in the "
+                  f"{s.variable}); levtune schedule compares it with the fixed controllers",)
     op = d.operating_point
     if not op.is_equilibrium or abs(op.force - op.weight) > 1e-9 * op.weight:
         notes += (f"the operating point is not an exact force balance (F - m g = {op.force - op.weight:.3g} N at "
                   f"x0 = {op.gap * 1e3:.4g} mm, I_0 = {op.bias_current:.4g} A): the runs start there with the "
                   "controllers at rest, and the integrators take the difference up",)
     return Result(d, table, tuple(runs), options, notes + sensorless_notes(d, options))
+
+
+def _scheduled(config, options):
+    """The scheduled controller with a [schedule] (None without): it runs in Python floats (the
+    engine's scalar path), not in the compiled kernel (ConfigError naming --engine)."""
+    if config.schedule is None:
+        return None
+    if options.engine == "kernel":
+        raise ConfigError("the scheduled controller runs in Python floats, not in the compiled kernel: use "
+                          "--engine auto", key="--engine")
+    from levtune.schedule.simulate import scheduled_controller
+
+    return scheduled_controller(config)
 
 
 def sensorless_notes(design, options) -> tuple[str, ...]:
@@ -250,13 +274,19 @@ class StepCurrent:
 def step_current(design, step_gap: float) -> StepCurrent:
     """The gap step of ``requirements.step_gap`` (default 0.1 mm) on the nonlinear plant as run
     (simulation.engine without noise, the default duration of simulation.linear, a release from
-    equilibrium for zero power)."""
+    equilibrium for zero power); with [schedule] the scheduled controller runs it."""
     from levtune.config import Scenario
     from levtune.simulation import engine, plant_table, scenarios
 
     table = plant_table.design_table(design)
     inp = scenarios.inputs(design, table, Scenario(kind="step", step=step_gap), "requirements.step_gap")
-    traces = engine.simulate(design, table, inp, engine.Options(noise=False))
+    scheduled = _scheduled(design.config, engine.Options(noise=False))
+    if scheduled is not None:
+        from levtune.schedule.simulate import scheduled_run
+
+        traces = scheduled_run(scheduled, design, table, inp, engine.Options(noise=False))
+    else:
+        traces = engine.simulate(design, table, inp, engine.Options(noise=False))
     return StepCurrent(traces.current[0], traces.command[0], traces.voltage[0], traces.contact[0], traces.dt)
 
 
@@ -364,11 +394,12 @@ def _percent(value) -> str:
 def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off=False, duration=None,
         resistance_step=None, pwm: str = "averaged", noise: bool = True, seed: int = 0, monte_carlo: int | None = None,
         json: bool = False, csv: str | None = None, decimate: int = 1, plot: str | None = None, engine: str = "auto",
-        progress: bool | None = None, scheduler: str | None = None) -> None:
+        progress: bool | None = None, scheduler: str | None = None, fixed: bool = False) -> None:
     """``levtune simulate CONFIG``: run the scenarios (and a Monte Carlo batch, its chunks on the
     dask.distributed cluster at ``scheduler`` when given), print the metrics, write the traces
     (every ``decimate``-th sample) and the plot; a progress bar on stderr for the long stages
-    (``progress``: None where stderr is a terminal, see :class:`Stages`)."""
+    (``progress``: None where stderr is a terminal, see :class:`Stages`). With [schedule] the
+    scheduled controller runs, unless ``fixed`` (the config's own design)."""
     from levtune.chunks import check_scheduler
     from levtune.commands.console import console, echo, note
     from levtune.config import load_config
@@ -384,6 +415,11 @@ def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off
     given = cli_scenarios(step, ramp, payload, force, lift_off, duration)
     scheduler = check_scheduler(scheduler) if monte_carlo is not None else None
     cfg = load_config(config_path)
+    if fixed:
+        cfg = cfg.model_copy(update={"schedule": None})
+    if monte_carlo is not None and cfg.schedule is not None:
+        raise ConfigError("--monte-carlo runs the variants with the fixed controllers of the design; a config "
+                          "with [schedule] runs its scheduled controller one run at a time", key="--monte-carlo")
     options = Options(pwm=pwm, noise=noise, seed=seed, engine=engine)
     with Stages(progress) as stages:
         with in_file(config_path):

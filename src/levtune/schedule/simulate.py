@@ -22,7 +22,7 @@ from levtune.envelope.point import force_model, holding_current
 from levtune.pipeline.run import design as run_design
 from levtune.schedule.analysis import ScheduleAnalysis
 from levtune.schedule.controller import Schedule, controllers, schedule
-from levtune.schedule.table import point_config
+from levtune.schedule.table import GainTable, gain_table, point_config
 from levtune.simulation import engine, linear, metrics, plant_table, scalar, scenarios
 from levtune.simulation.scenarios import Inputs
 
@@ -148,11 +148,12 @@ def stair_overshoot(gap: np.ndarray, stairs: list, samples: int) -> float:
     return worst
 
 
-def scheduled_run(sched: Schedule, design, table, inp: Inputs, options=OPTIONS):
-    """Traces of the scheduled controller on ``inp`` (the Python-float path of the engine)."""
+def scheduled_run(sched: Schedule, design, table, inp: Inputs, options=OPTIONS, progress=None):
+    """Traces of the scheduled controller on ``inp`` (the Python-float path of the engine),
+    at rest at the run's start (``controller.controllers``)."""
     resistance = float(table.resistance[0])
     ctrl = controllers(sched, inp.start_gap, inp.start_current, resistance)
-    return scalar.simulate(design, table, inp, options, scheduled=ctrl)
+    return scalar.simulate(design, table, inp, options, scheduled=ctrl, progress=progress)
 
 
 def fixed_run(design, table, inp: Inputs, options=OPTIONS):
@@ -205,11 +206,16 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
     return Motion(runs, rate_check(analysis, s.max_rate), analysis.best_fixed.designed_at)
 
 
+def scheduled_controller(config: Config, table: GainTable | None = None) -> Schedule:
+    """The scheduled controller of ``config.schedule`` (its gain table designed unless given)."""
+    s = required(config.schedule, "schedule")
+    return schedule(table if table is not None else gain_table(config), s.interpolation, s.variable, s.filter_tau)
+
+
 def scenario_run(config: Config, analysis: ScheduleAnalysis, scenario: Scenario, key: str):
     """(inputs, metrics) of one [[simulate.scenario]] with the scheduled controller, sampled as
     ``levtune simulate`` samples it for the config's own design (``scenarios.inputs``)."""
-    s = required(config.schedule, "schedule")
-    sched = schedule(analysis.table, s.interpolation, s.variable, s.filter_tau)
+    sched = scheduled_controller(config, analysis.table)
     base = run_design(base_config(config), reference_models=False, allow_unstable=True)
     table = plant_table.design_table(base)
     inp = scenarios.inputs(base, table, scenario, key)
