@@ -306,3 +306,26 @@ def test_measured_variable_runs_with_its_filter(tmp_path):
     traces = scheduled_run(s, base, table, inp)
     assert not traces.contact.any()
     assert abs(traces.gap[0, -1] - 0.9e-3) < 5e-6
+
+
+def test_trim_false_holds_the_trims_at_the_configs_gap(paper):
+    s = schedule(paper.table, trim=False)
+    full = schedule(paper.table)
+    for name, sb in s.blocks.items():
+        assert np.all(sb.trim == sb.trim[0])
+        at_x0 = frozen_block(full, name, paper.table.x0).outputs[0].offset
+        assert sb.trim[0, 0] == pytest.approx(at_x0, rel=1e-12, abs=1e-12)
+        assert np.array_equal(sb.C, full.blocks[name].C)
+
+
+def test_simulate_runs_the_scheduled_controller_unless_fixed():
+    args = ("simulate", str(PAPER), "--ramp", "1.1 mm", "0.8 mm", "10 mm/s", "--json")
+    scheduled = json.loads(run_cli(*args).stdout)
+    fixed = json.loads(run_cli(*args, "--fixed").stdout)
+    metrics_of = [r["scenarios"][0]["metrics"] for r in (scheduled, fixed)]
+    assert metrics_of[0]["contacts"] == 0 and metrics_of[1]["contacts"] >= 1
+    assert scheduled["engine"] == "python-scheduled" and fixed["engine"] != "python-scheduled"
+    result = run_cli("simulate", str(PAPER), "--monte-carlo", "3")
+    assert result.returncode == 2 and "--monte-carlo" in result.stderr
+    result = run_cli("simulate", str(PAPER), "--engine", "kernel")
+    assert result.returncode == 2 and "--engine" in result.stderr

@@ -66,6 +66,10 @@ class Schedule(Section):
     interpolation: Literal["linear", "nearest"] = Field(
         "linear", description='between breakpoints: "linear" (first-order hold of every coefficient) or '
         '"nearest" (the coefficients of the nearest breakpoint, zero-order)')
+    trim: bool = Field(
+        True, description="schedule the operating-point trims with the gains (the holding current on the gap "
+        "controller's output, R times it on the coil voltage); false: the trims held at their value at "
+        "actuator.gap, the gains scheduled alone")
     max_rate: Annotated[float, SI("m/s", **Positive)] = Field(
         DEFAULT_RATE, description="set-point speed of the ramps across the range the schedule is simulated "
         "on [m/s]")

@@ -122,8 +122,9 @@ def _about(block: Block, x0: float, i0: float) -> Block:
 
 
 def schedule(table: GainTable, interpolation: str = "linear", variable: str = "set-point",
-             filter_tau: float | None = None) -> Schedule:
-    """The scheduled controller of ``table`` (module docstring)."""
+             filter_tau: float | None = None, trim: bool = True) -> Schedule:
+    """The scheduled controller of ``table`` (module docstring); ``trim`` False holds every trim at
+    its (linear) value at the table's x0, so that the gains alone are scheduled."""
     names = list(table.points[0].blocks)
     blocks = {}
     for name in names:
@@ -139,7 +140,17 @@ def schedule(table: GainTable, interpolation: str = "linear", variable: str = "s
         blocks[name] = ScheduledBlock(first, A, B, C, D, trims)
     dt = table.points[0].loop.dt
     a = f32(1.0) if filter_tau is None else f32(-math.expm1(-dt / filter_tau))
-    return Schedule(table.gaps, blocks, interpolation, variable, a)
+    out = Schedule(table.gaps, blocks, interpolation, variable, a)
+    if trim:
+        return out
+    held = {name: replace(b, trim=np.broadcast_to(_linear_at(out.gaps, b.trim, table.x0), b.trim.shape).copy())
+            for name, b in blocks.items()}
+    return replace(out, blocks=held)
+
+
+def _linear_at(gaps: np.ndarray, values: np.ndarray, x: float) -> np.ndarray:
+    """``values`` (K, n) linearly interpolated at ``x`` [m] (held at the ends)."""
+    return np.array([np.interp(x, gaps, values[:, j]) for j in range(values.shape[1])])
 
 
 def interval(sched: Schedule, sigma) -> tuple[int, np.float32]:

@@ -188,7 +188,7 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
     """Every scenario of ``scenario_set`` with the scheduled controller and the two fixed ones."""
     config = analysis.config
     s = required(config.schedule, "schedule")
-    sched = schedule(analysis.table, s.interpolation, s.variable, s.filter_tau)
+    sched = scheduled_controller(config, analysis.table)
     base = run_design(base_config(config), reference_models=False, allow_unstable=True)
     best = run_design(point_config(config, analysis.best_fixed.designed_at), reference_models=False,
                       allow_unstable=True)
@@ -209,7 +209,8 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
 def scheduled_controller(config: Config, table: GainTable | None = None) -> Schedule:
     """The scheduled controller of ``config.schedule`` (its gain table designed unless given)."""
     s = required(config.schedule, "schedule")
-    return schedule(table if table is not None else gain_table(config), s.interpolation, s.variable, s.filter_tau)
+    return schedule(table if table is not None else gain_table(config), s.interpolation, s.variable, s.filter_tau,
+                    s.trim)
 
 
 def scenario_run(config: Config, analysis: ScheduleAnalysis, scenario: Scenario, key: str):

@@ -145,7 +145,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
                   gap_meas=out["gap_meas"][None], i_meas=out["i_meas"][None], command=out["command"][None],
                   voltage=out["voltage"][None], energy=out["energy"][None], saturated=saturated[None],
                   contact=contact[None], gap_ref=inp.gap_ref, payload=inp.payload, force=inp.force,
-                  engine="numpy" if estimator is None and drift is None else "python")
+                  engine="python-scheduled" if scheduled is not None else
+                  ("numpy" if estimator is None and drift is None else "python"))
 
 
 def end_stops(gap: float, vel: float, low: float, high: float) -> tuple[float, float]:
