@@ -1,5 +1,6 @@
 """Golden outputs of the bundled configs: ``design --json``, the design tables (stdout and
-stderr) and every header (all targets, float and q15/q31), produced in-process by the CLI.
+stderr) and every header (all targets, float and q15/q31; a config with [schedule]: its
+scheduled header, generic float32), produced in-process by the CLI.
 
 ``python tests/golden_outputs.py`` rewrites tests/golden/ from the current code; commit a change
 to a golden file together with the change that causes it, and say why. It leaves a design.json
@@ -108,8 +109,9 @@ def outputs(config: Path) -> dict[str, str]:
     code, stdout, stderr = invoke("design", config, "--json")
     assert code == 0, stderr
     out["design.json"] = stdout
-    for target in TARGETS:
-        for fixed in FIXED:
+    scheduled = "\n[schedule]" in (ROOT / config).read_text(encoding="utf-8")
+    for target in TARGETS[:1] if scheduled else TARGETS:  # a schedule's header: generic float32 only
+        for fixed in FIXED[:1] if scheduled else FIXED:
             args = ["export-header", config, "--target", target, "-o", "-"]
             if fixed:
                 args += ["--fixed", fixed]

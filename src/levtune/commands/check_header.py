@@ -47,7 +47,9 @@ def header_result(design, file: str, headers: Path, failing: tuple[tuple[str, st
         return Result("header", "header", "fail", shown if actual is not None else None, name, "", "equal", False,
                       f"header {shown}: levtune export-header {file}{options} refuses this config, which fails "
                       f"{keys}; meet the requirements, or export with --force (the header records it)", shown, 1)
-    expected = hdr.render(design, config_name=source.name, settings=settings, failing=failing).text
+    from levtune.commands.schedule import render_header
+
+    expected = render_header(design, config_name=source.name, settings=settings, failing=failing).text
     if actual is None:
         return Result("header", "header", "fail", None, name, "", "equal", False,
                       f"header {shown} is missing; {fix}", shown, 1)

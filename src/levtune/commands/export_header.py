@@ -33,7 +33,9 @@ def run(config: Path, *, target: str | None, output: str | None, prefix: str | N
                                        timer_clock=timer_clock, force=force)
         d = header.design_for_export(cfg, force)
         failing = export_failures(cfg, str(config), d)
-        result = header.render(d, config_name=config.name, settings=settings, failing=failing)
+        from levtune.commands.schedule import render_header
+
+        result = render_header(d, config_name=config.name, settings=settings, failing=failing)
     if output == STDOUT:
         echo(result.text, nl=False)
     else:

@@ -136,3 +136,25 @@ class ScheduleCheck:
 def _where(f, i: int) -> str:
     kind = "breakpoint" if f.at_breakpoint[i] else "midpoint"
     return f"gap {f.gap[i] * 1e3:.4g} mm ({kind})"
+
+
+def render_header(design, *, config_name: str, settings, failing: tuple[tuple[str, str], ...] = ()):
+    """The header ``levtune export-header`` writes (and ``check --headers`` compares): with
+    [schedule] the scheduled controller's (``schedule.header``; refused, unless --force, for a
+    config that fails a requirement, as the fixed header is), else ``firmware.header.render``."""
+    from levtune.firmware import header
+
+    config = design.config
+    if config.schedule is None:
+        return header.render(design, config_name=config_name, settings=settings, failing=failing)
+    from levtune.schedule import header as scheduled
+    from levtune.schedule.simulate import scheduled_controller
+
+    scheduled.check_settings(settings)
+    warnings: list[str] = []
+    if failing:
+        if not settings.force:
+            raise ConfigError(header.refusal_message(failing), key=failing[0][0])
+        warnings += [f"FORCED EXPORT: fails {key}: {finding}" for key, finding in failing]
+    return scheduled.render(scheduled_controller(config), config, config_name=config_name, settings=settings,
+                            warnings=tuple(warnings), forced=bool(failing))

@@ -25,6 +25,14 @@ def run(config: Path, *, loop: str, input: Path, output: str | None) -> None:
         columns = sensorless.parse_trace_csv(read_text(input), str(input))
         with in_file(input):
             result = sensorless.trace(plan, columns)
+    elif cfg.schedule is not None and loop in ("gap", "current"):
+        from levtune.schedule import controller as scheduled
+        from levtune.schedule.simulate import scheduled_controller
+
+        with in_file(config):
+            sched = scheduled_controller(cfg)
+        columns = reference.parse_trace_csv(read_text(input), scheduled.trace_block(sched, loop), str(input))
+        result = scheduled.trace(sched, loop, columns, cfg.drive.dc_link)
     else:
         with in_file(config):
             block = controllers.block_for_loop(header.design_for_export(cfg), loop)

@@ -196,23 +196,28 @@ def frozen_block(sched: Schedule, name: str, sigma: float) -> Block:
 
 class Scheduler:
     """The scheduling variable and the current coefficients of every block, updated at each
-    gap-loop sample (the gap block's ``sample`` calls :meth:`update`)."""
+    gap-loop sample (the gap block's ``sample`` calls :meth:`update`; ``levtune trace`` gives
+    the variable itself, :meth:`at`)."""
 
     def __init__(self, sched: Schedule, start_gap: float):
         self.sched = sched
         self.tables = {name: b.coefficients32() for name, b in sched.blocks.items()}
-        self.sigma = f32(start_gap)
-        self.update(f32(start_gap), f32(start_gap), filtered=False)
+        self.at(f32(start_gap))
 
-    def update(self, gap_ref, gap_meas, filtered: bool = True) -> None:
+    def update(self, gap_ref, gap_meas) -> None:
+        """The variable of this gap sample: the reference, or the filter's next value
+        s = s + a (gap_meas - s) in float32."""
         s = self.sched
         if s.variable == "measured":
-            if filtered:
-                self.sigma = f32(self.sigma + s.filter_coefficient * (f32(gap_meas) - self.sigma))
+            self.at(f32(self.sigma + s.filter_coefficient * (f32(gap_meas) - self.sigma)))
         else:
-            self.sigma = f32(gap_ref)
-        k, w = interval(s, self.sigma)
-        nearest = s.interpolation == "nearest"
+            self.at(f32(gap_ref))
+
+    def at(self, sigma) -> None:
+        """The coefficients at the float32 variable ``sigma`` (``interval``, ``interpolate``)."""
+        self.sigma = f32(sigma)
+        k, w = interval(self.sched, self.sigma)
+        nearest = self.sched.interpolation == "nearest"
         self.k, self.w = k, w
         self.values = {name: {m: interpolate(t[m], k, w, nearest) for m in t} for name, t in self.tables.items()}
 
@@ -246,10 +251,21 @@ class ScheduledController:
         self.x = [f32(0.0)] * self.block.n_states if states is None else [f32(v) for v in states]
 
     def sample(self, *args) -> tuple[list, bool]:
-        """One sample: absolute arguments -> (outputs, whether one was clamped)."""
+        """One sample: absolute arguments -> (outputs, whether one was clamped); the gap block
+        updates the scheduling variable first."""
         values = [f32(a) for a in args]
         if self.name == "gap":
             self.scheduler.update(values[0], values[1])
+        return self.evaluate(values)
+
+    def sample_at(self, sigma, *args) -> tuple[list, bool]:
+        """One sample with the scheduling variable given (``levtune trace``: the value the firmware
+        passes to the schedule lookup)."""
+        self.scheduler.at(sigma)
+        return self.evaluate([f32(a) for a in args])
+
+    def evaluate(self, values: list) -> tuple[list, bool]:
+        """The block's difference equations with the scheduler's current coefficients."""
         c = self.scheduler.values[self.name]
         s = []
         for plus, minus, offset in self._signals:
@@ -309,3 +325,34 @@ def controllers(sched: Schedule, start_gap: float, start_current: float,
     return out, Start(states, f32(start_current), f32(resistance * start_current))
 
 
+
+
+SIGMA = ("sigma", "m")
+"""The extra input column of a scheduled block's trace: the value passed to the lookup."""
+
+
+def trace_block(sched: Schedule, name: str) -> Block:
+    """Block ``name`` as ``levtune trace`` reads it: its arguments and the scheduling variable."""
+    block = sched.blocks[name].block
+    return replace(block, args=block.args + (SIGMA,))
+
+
+def trace(sched: Schedule, name: str, columns: dict[str, np.ndarray], dc_link: float | None = None,
+          states=None) -> dict[str, np.ndarray]:
+    """The scheduled block ``name`` on input columns (its arguments and ``sigma``), from zero
+    states (the header's init) or ``states``: the output columns in float32 (the current loop's
+    with its duty cycle, as ``firmware.reference.trace``)."""
+    from levtune.firmware.reference import duty_from_voltage
+
+    block = sched.blocks[name].block
+    data = [np.asarray(columns[a], dtype=np.float32) for a in block.arg_names]
+    sigma = np.asarray(columns[SIGMA[0]], dtype=np.float32)
+    scheduler = Scheduler(sched, float(sigma[0]) if sigma.size else float(sched.gaps[0]))
+    ctrl = ScheduledController(sched, name, scheduler, states)
+    out = np.empty((sigma.size, len(block.outputs)), dtype=np.float32)
+    for n in range(sigma.size):
+        out[n] = ctrl.sample_at(sigma[n], *(d[n] for d in data))[0]
+    result = {o.name: out[:, i] for i, o in enumerate(block.outputs)}
+    if name == "current" and dc_link is not None:
+        result["duty"] = duty_from_voltage(out[:, 0], dc_link)
+    return result
