@@ -39,8 +39,7 @@ def check_settings(settings: Settings) -> None:
 def used_terms(sb: ScheduledBlock) -> dict[str, list[tuple[int, int]]]:
     """Per matrix, the (row, column) entries nonzero at some breakpoint: the terms the step
     function evaluates (``ScheduledController``'s)."""
-    return {m: [tuple(int(v) for v in ij) for ij in np.argwhere(np.any(getattr(sb, m) != 0, axis=0))]
-            for m in "ABCD"}
+    return {m: [(int(i), int(j)) for i, j in np.argwhere(np.any(getattr(sb, m) != 0, axis=0))] for m in "ABCD"}
 
 
 def render(sched: Schedule, config, *, config_name: str, settings: Settings, version: str | None = None,
