@@ -329,3 +329,13 @@ def test_simulate_runs_the_scheduled_controller_unless_fixed():
     assert result.returncode == 2 and "--monte-carlo" in result.stderr
     result = run_cli("simulate", str(PAPER), "--engine", "kernel")
     assert result.returncode == 2 and "--engine" in result.stderr
+
+
+def test_check_says_when_a_rate_is_too_fast_for_the_schedule(tmp_path):
+    text = PAPER.read_text(encoding="utf-8").replace('max_rate = "10 mm/s"', 'max_rate = "200 mm/s"')
+    path = tmp_path / "fast.toml"
+    path.write_text(text, encoding="utf-8")
+    result = run_cli("check", str(path))
+    assert result.returncode == 1
+    assert re.search(r"schedule: TOO FAST for the schedule \(ratio above 0\.1\): schedule\.max_rate 200 mm/s: 0\.29",
+                     result.stdout)

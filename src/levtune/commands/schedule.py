@@ -116,7 +116,25 @@ class ScheduleCheck:
                         f"{label} {shown} at {_where(f, i)} (worst of {scope}), required "
                         f"{'≤' if relation == '<=' else '≥'} {texts[unit](required)}"))
         out.extend(self._stop_findings())
+        out.extend(self._rate_findings())
         return out
+
+    def _rate_findings(self) -> list[Finding]:
+        """Each ramp of [[simulate.scenario]] and max_rate slow against the loop (``rate_check``):
+        faster, the frozen-point analysis no longer covers the moving schedule."""
+        from levtune.schedule.simulate import SLOW, rate_check
+
+        s = self.config.schedule
+        scenarios = self.config.simulate.scenario if self.config.simulate is not None else []
+        rates = [("schedule.max_rate", s.max_rate)] + [(sc.label, sc.rate) for sc in scenarios
+                                                         if sc.kind == "ramp" and sc.rate is not None]
+        checks = [(name, rate_check(self.analysis, rate)) for name, rate in rates]
+        fast = [(name, r) for name, r in checks if not r.slow]
+        worst = max((r for _, r in checks), key=lambda r: r.ratio)
+        text = "; ".join(f"{name} {r.rate * 1e3:.3g} mm/s: {r.ratio:.3g}" for name, r in checks)
+        message = (f"scheduling variable slow against the loop (rate x max |d ln p/dx| / crossover <= {SLOW:g}): "
+                   f"{text}" if not fast else f"TOO FAST for the schedule (ratio above {SLOW:g}): {text}")
+        return [("schedule", "scheduling rate", not fast, worst.ratio, SLOW, "", "<=", message)]
 
     def _stop_findings(self) -> list[Finding]:
         """The config's scenarios with the scheduled controller: none may touch an end stop."""

@@ -89,6 +89,9 @@ def _design(config: Config, *, reference_models: bool, allow_unstable: bool) -> 
     voltage = headroom.voltage_headroom(config, loop, op, as_run, zc.pole_estimate if zc is not None else None)
     warnings += filter(None, [headroom.headroom_warning(voltage)])
     notes += verdicts.observer_notes(config, kind)
+    if config.schedule is not None:
+        notes.append("this is the design at the config's own gap; the MCU runs the [schedule] over the gap "
+                     "(levtune schedule analyses it, export-header writes it)")
     notes += sensor_notes(config, loop)
     if zp is not None and zp.ke_override:
         notes.append(f"zero_power.ke = {zp.ke:g} V/(A s) applied (override); the Sec. 5.3 formula "

@@ -49,7 +49,8 @@ def _mm(gap: float) -> str:
 def title(a: ScheduleAnalysis) -> str:
     s = required(a.config.schedule, "schedule")
     return (f"levtune schedule: {a.config.actuator.name} over the {s.over} ({s.variable}, {s.interpolation}, "
-            f"{len(a.table.points)} breakpoints {_mm(a.table.gaps[0])} to {_mm(a.table.gaps[-1])})")
+            f"{len(a.table.points)} breakpoints {_mm(a.table.gaps[0])} to {_mm(a.table.gaps[-1])}, trims "
+            f"{'scheduled' if s.trim else 'held at actuator.gap'})")
 
 
 SCALE = {"s": (1e3, "ms"), "A": (1.0, "A"), "A/m": (1.0, "A/m"), "A s/m": (1.0, "A s/m"), "V/A": (1.0, "V/A")}
