@@ -126,3 +126,56 @@ def test_check_headers_compares_the_scheduled_header(tmp_path):
     assert run_cli("check", str(PAPER), "--headers", str(folder)).returncode == 0
     (folder / "rickwaertz2021-scheduled.h").write_text("stale\n", encoding="utf-8")
     assert run_cli("check", str(PAPER), "--headers", str(folder)).returncode == 1
+
+
+def _variant(tmp_path, old: str, new: str):
+    from levtune.config import parse_config
+
+    text = PAPER.read_text(encoding="utf-8").replace(old, new)
+    path = tmp_path / "variant.toml"
+    path.write_text(text, encoding="utf-8")
+    return path, parse_config(text)
+
+
+def test_nearest_header_is_the_reference_bit_for_bit(tmp_path):
+    missing = pil.target_missing("host")
+    if missing:
+        pytest.skip(missing)
+    path, config = _variant(tmp_path, 'variable = "set-point"', 'variable = "set-point"\ninterpolation = "nearest"')
+    sched = scheduled_controller(config)
+    text = scheduled_header.render(sched, config, config_name=path.name, settings=settings_for(config)).text
+    assert "nearest breakpoint" in text
+    columns = crossing_inputs(sched.gaps, np.random.default_rng(11))
+    n = columns["sigma"].size
+    for name in ("gap", "current"):
+        args = sched.blocks[name].block.arg_names
+        expected = trace(sched, name, columns)[sched.blocks[name].block.outputs[0].name]
+        got = pil.parse_float32_lines(pil.build_and_run("host", {"scheduled.h": text}, driver(name, n, columns, args),
+                                                        tmp_path / name))[:, 0]
+        assert got.view(np.uint32).tolist() == expected.view(np.uint32).tolist(), name
+
+
+def test_measured_variable_filter_in_the_header_is_the_simulations(tmp_path):
+    from levtune.schedule.controller import ScheduledController, Scheduler
+
+    missing = pil.target_missing("host")
+    if missing:
+        pytest.skip(missing)
+    path, config = _variant(tmp_path, 'variable = "set-point"', 'variable = "measured"\nfilter_tau = "5 ms"')
+    sched = scheduled_controller(config)
+    text = scheduled_header.render(sched, config, config_name=path.name, settings=settings_for(config)).text
+    columns = crossing_inputs(sched.gaps, np.random.default_rng(5))
+    start = np.float32(columns["gap_meas"][0])
+    ctrl = ScheduledController(sched, "gap", Scheduler(sched, float(start)))
+    expected = np.array([ctrl.sample(r, m)[0][0] for r, m in zip(columns["gap_ref"], columns["gap_meas"])],
+                        dtype=np.float32)
+    n = columns["sigma"].size
+    arrays = "".join(pil.c_float_array(f"in_{c}", columns[c]) for c in ("gap_ref", "gap_meas"))
+    main = (f'#include "pil_io.h"\n#include "scheduled.h"\n{arrays}'
+            f"int main(void)\n{{\n    {PREFIX}gap_state s;\n    size_t k;\n    float sigma = in_gap_meas[0];\n"
+            f"    {PREFIX}gap_init(&s);\n    for (k = 0; k < {n}; ++k) {{\n"
+            f"        {PREFIX}schedule_at_t at = {PREFIX}schedule_at({PREFIX}schedule_filter(&sigma, in_gap_meas[k]));\n"
+            f"        float out[1];\n        out[0] = {PREFIX}gap_step(&s, at, in_gap_ref[k], in_gap_meas[k]);\n"
+            "        pil_emit(out, 1);\n    }\n    return 0;\n}\n")
+    got = pil.parse_float32_lines(pil.build_and_run("host", {"scheduled.h": text}, main, tmp_path / "measured"))[:, 0]
+    assert got.view(np.uint32).tolist() == expected.view(np.uint32).tolist()
