@@ -29,6 +29,8 @@ def _value(value: float, unit: str) -> str:
         return "n/a"
     if unit == "deg":
         return f"{value:.2f}°"
+    if unit == "deg1":
+        return f"{value:.1f}°"
     if unit == "dB":
         return f"{value:.2f} dB"
     if unit == "%":
@@ -65,19 +67,24 @@ def gain_table(a: ScheduleAnalysis):
     table = Table(title="Gain table: the closed-form design at each breakpoint, as run (model (c))")
     rows = [gain_columns(p) for p in a.table.points]
     varying = [name for name in rows[0] if len({r[name][0] for r in rows}) > 1]
-    table.add_column("gap [mm]", justify="right")
+    table.add_column("gap mm", justify="right")
     for name in varying:
         factor, unit = SCALE.get(rows[0][name][1], (1.0, rows[0][name][1]))
-        table.add_column(f"{name} [{unit}]", justify="right")
-    for name in ("PM", "GM lo/hi [dB]", "Ms", "ζ"):
+        table.add_column(f"{name} {unit}", justify="right")
+    for name in ("PM", "GM dB", "Ms", "ζ"):
         table.add_column(name, justify="right")
     f = a.frozen.figures
     for k, (p, row) in enumerate(zip(a.table.points, rows)):
-        gains = [f"{row[name][0] * SCALE.get(row[name][1], (1.0, ''))[0]:.4g}" for name in varying]
-        table.add_row(f"{p.gap * 1e3:.4g}", *gains, _value(f.phase_margin_deg[k], "deg"),
-                      f"{f.gain_margin_lower_db[k]:.2f}/{f.gain_margin_upper_db[k]:.2f}",
-                      f"{f.peak_sensitivity[k]:.3f} {f.zone[k]}", f"{f.zeta[k]:.3f}")
+        gains = [_gain(row[name][0] * SCALE.get(row[name][1], (1.0, ""))[0]) for name in varying]
+        table.add_row(f"{p.gap * 1e3:.4g}", *gains, _value(f.phase_margin_deg[k], "deg1"),
+                      f"{f.gain_margin_lower_db[k]:.1f}/{f.gain_margin_upper_db[k]:.1f}",
+                      f"{f.peak_sensitivity[k]:.2f}{f.zone[k]}", f"{f.zeta[k]:.3f}")
     return table, [name for name in rows[0] if name not in varying]
+
+
+def _gain(value: float) -> str:
+    """A gain in a table cell: four significant digits, without an exponent up to 10^6."""
+    return f"{value:.0f}" if 1e4 <= abs(value) < 1e6 else f"{value:.4g}"
 
 
 def worst_rows(a: ScheduleAnalysis) -> list[tuple[str, str, str, str, str]]:
@@ -193,7 +200,8 @@ def as_json(a: ScheduleAnalysis, m: Motion | None) -> dict:
                        "lower": int(a.frozen.lower[i]), "weight": a.frozen.weight[i], "stable": bool(f.stable[i]),
                        **{name: getattr(f, name)[i] for name, _ in FIGURES}, "iso14839_zone": f.zone[i]})
     out: dict = {
-        "over": s.over, "variable": s.variable, "interpolation": s.interpolation,
+        "over": s.over, "variable": s.variable, "interpolation": s.interpolation, "trim": s.trim,
+        "filter_tau": s.filter_tau,
         "breakpoints": [{"gap": p.gap, **{_key(k): v for k, (v, _) in gain_columns(p).items()}}
                         for p in a.table.points],
         "points": points,
