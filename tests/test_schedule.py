@@ -339,3 +339,33 @@ def test_check_says_when_a_rate_is_too_fast_for_the_schedule(tmp_path):
     assert result.returncode == 1
     assert re.search(r"schedule: TOO FAST for the schedule \(ratio above 0\.1\): schedule\.max_rate 200 mm/s: 0\.29",
                      result.stdout)
+
+
+TUNE_BUDGET = "\n[tune]\npopulation = 8\ngenerations = 8\nrounds = 1\n"
+
+
+def _tuned_config(smoothness: float):
+    text = re.sub(r"^points = 11 .*$", "points = 3", PAPER.read_text(encoding="utf-8"), flags=re.M)
+    text = text.replace('variable = "set-point"', f'variable = "set-point"\nsmoothness = {smoothness!r}')
+    return parse_config(text + TUNE_BUDGET)
+
+
+def _roughness(table) -> float:
+    total = 0.0
+    for a, b in zip(table.tuned[:-1], table.tuned[1:]):
+        total += sum(np.log(b.values[k] / a.values[k]) ** 2 for k in a.values)
+    return total
+
+
+def test_tune_schedule_each_point_and_the_smoothness_penalty_holds_neighbours_together():
+    loose, tight = analyse_schedule(_tuned_config(0.0)), analyse_schedule(_tuned_config(100.0))
+    for a in (loose, tight):
+        assert len(a.table.tuned) == 3 and all(t.values and not t.note for t in a.table.tuned)
+        # a tuned breakpoint is levtune design of its config with the tuned values
+        point = a.table.points[1]
+        d = design(point.config)
+        assert a.frozen.figures.phase_margin_deg[1] == pytest.approx(d.closed_loop.phase_margin_deg, rel=1e-9)
+        assert point.config.gap_loop.kc == a.table.tuned[1].values["gap_loop.kc"]
+    assert _roughness(tight.table) < _roughness(loose.table)
+    closed = analyse_schedule(load_config(PAPER))
+    assert loose.frozen.worst("phase_margin_deg")[0] > closed.frozen.worst("phase_margin_deg")[0] + 5

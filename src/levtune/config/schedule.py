@@ -14,7 +14,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BeforeValidator, Field
 
-from levtune.config.fields import SI, Positive, Section, refuse_bool, si_value
+from levtune.config.fields import SI, Number, Positive, Section, refuse_bool, si_value
 
 MAX_POINTS = 128
 """Most breakpoints of a schedule."""
@@ -70,6 +70,9 @@ class Schedule(Section):
         True, description="schedule the operating-point trims with the gains (the holding current on the gap "
         "controller's output, R times it on the coil voltage); false: the trims held at their value at "
         "actuator.gap, the gains scheduled alone")
+    smoothness: Annotated[float, Number(ge=0, le=1e6)] = Field(
+        1.0, description="with [tune]: weight of the smoothness penalty between neighbouring breakpoints, "
+        "added to the objective: smoothness * sum (ln v - ln v_previous)^2 over the free keys [-]")
     max_rate: Annotated[float, SI("m/s", **Positive)] = Field(
         DEFAULT_RATE, description="set-point speed of the ramps across the range the schedule is simulated "
         "on [m/s]")

@@ -64,7 +64,10 @@ def gain_table(a: ScheduleAnalysis):
     same value, e.g. the applied current PI), and the margins as run there (model (c))."""
     from rich.table import Table
 
-    table = Table(title="Gain table: the closed-form design at each breakpoint, as run (model (c))")
+    s = required(a.config.schedule, "schedule")
+    how = (f"tuned at each breakpoint, smoothness {s.smoothness:g}" if a.table.tuned else
+           "the closed-form design at each breakpoint")
+    table = Table(title=f"Gain table: {how}, as run (model (c))")
     rows = [gain_columns(p) for p in a.table.points]
     varying = [name for name in rows[0] if len({r[name][0] for r in rows}) > 1]
     table.add_column("gap mm", justify="right")
@@ -186,6 +189,7 @@ def notes(a: ScheduleAnalysis, m: Motion | None) -> list[str]:
     out = [f"the best single fixed controller is the design at {_mm(a.best_fixed.designed_at)} (the largest "
            "worst-case phase margin over the points); the config's own design is at "
            f"{_mm(a.nominal.designed_at)}"]
+    out += [f"{_mm(t.gap)}: {t.note}" for t in a.table.tuned if t.note]
     if m is None:
         out.append("simulation skipped (--no-simulate)")
     return out

@@ -62,11 +62,13 @@ class Breakpoint:
 @dataclass(frozen=True)
 class GainTable:
     """The breakpoints in increasing gap, and the operating point (x0 [m], I_0 [A]) the blocks'
-    inputs are taken about (the config's own)."""
+    inputs are taken about (the config's own); tuned: with [tune], each breakpoint's tuned
+    values (``schedule.tune.TunedPoint``), else empty (the closed-form design everywhere)."""
 
     points: tuple[Breakpoint, ...]
     x0: float
     i0: float
+    tuned: tuple = ()
 
     @property
     def gaps(self) -> np.ndarray:
@@ -114,9 +116,14 @@ def gap_law(loop: LoopParts) -> StateSpace:
     return next(b for b in blocks if b.inputs[0].split(".")[0] in ("pid", "pd"))
 
 
-def breakpoint(config: Config, gap: float) -> Breakpoint:
-    """The design at one breakpoint, its gap law in the scheduled realisation."""
+def breakpoint(config: Config, gap: float, values: dict[str, float] | None = None) -> Breakpoint:
+    """The design at one breakpoint (with ``values``: those config keys set, a tuned breakpoint),
+    its gap law in the scheduled realisation."""
     cfg = point_config(config, gap)
+    if values:
+        from levtune.tuning.parameters import with_values
+
+        cfg = with_values(cfg, values)
     try:
         parts = assemble(cfg)
     except ConfigError as exc:
@@ -129,9 +136,16 @@ def breakpoint(config: Config, gap: float) -> Breakpoint:
 def gain_table(config: Config) -> GainTable:
     """Every breakpoint of ``config.schedule`` designed (module docstring)."""
     a = config.actuator
-    points = tuple(breakpoint(config, g) for g in breakpoints(config))
+    tuned: tuple = ()
+    if config.tune is not None:
+        from levtune.schedule.tune import tuned_points
+
+        tuned = tuple(tuned_points(config))
+        points = tuple(breakpoint(config, t.gap, t.values) for t in tuned)
+    else:
+        points = tuple(breakpoint(config, g) for g in breakpoints(config))
     i0 = a.bias_current if a.bias_current is not None else points[0].parts.op.bias_current
-    return GainTable(points, float(a.gap), float(i0))
+    return GainTable(points, float(a.gap), float(i0), tuned)
 
 
 def fixed_loop(config: Config) -> LoopParts:

@@ -88,8 +88,11 @@ Progress = Callable[[int, int, float], None]
 """progress(generations done, generations planned, best feasible objective so far or NaN)."""
 
 
-def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> TuneResult:
-    """Search the free parameters of ``config`` (module docstring)."""
+def tune(config: Config, seed: int = 0, progress: Progress | None = None,
+         penalty: Callable[[dict[str, float]], float] | None = None) -> TuneResult:
+    """Search the free parameters of ``config`` (module docstring). ``penalty(values)``: a soft
+    term added to the objective of every feasible candidate ({key: value}; a gain schedule's
+    smoothness between neighbouring breakpoints), never traded against a requirement."""
     settings = config.tune if config.tune is not None else Tune()
     parts = assemble(config)
     params, choices = free_parameters(config, parts)
@@ -104,7 +107,7 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
     done = [0]
     runs = []
     for option in options:
-        runs.append(_run(config, option, params, sets, settings, req, seed, progress, done, planned))
+        runs.append(_run(config, option, params, sets, settings, req, seed, progress, done, planned, penalty))
     ranked = [r for r in runs if r.after is not None]
     best = min(ranked, key=lambda r: (r.after.violation, r.after.objective)) if ranked else None  # type: ignore[union-attr]
     return TuneResult(runs, params, settings.objective, bound, "", best)
@@ -123,7 +126,7 @@ def _grid_shapes(config: Config) -> dict[str, tuple[int, ...]]:
     return {name: shape for name, _, _, _, shape in grid_sets(config)} if config.envelope is not None else {}
 
 
-def _run(config, option, params, sets, settings, req, seed, progress, done, planned) -> TuneRun:
+def _run(config, option, params, sets, settings, req, seed, progress, done, planned, penalty=None) -> TuneRun:
     base = with_values(config, option)
     try:
         assemble(base)
@@ -147,7 +150,10 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
 
     def fitness(X, where):
         j = judged(X, where)
-        return np.where(j.violation == 0.0, j.objective, PENALTY + j.violation)
+        objective = j.objective
+        if penalty is not None:
+            objective = objective + np.array([penalty(point_values(params, x)) for x in X])
+        return np.where(j.violation == 0.0, objective, PENALTY + j.violation)
 
     x0 = np.array([p.unit(p.start) for p in params])
     before = replace(_candidate(judged_configs([base], full), 0, x0, params),
