@@ -22,7 +22,7 @@ from levtune.envelope.point import force_model, holding_current
 from levtune.pipeline.run import design as run_design
 from levtune.schedule.analysis import ScheduleAnalysis
 from levtune.schedule.controller import Schedule, controllers, schedule
-from levtune.schedule.table import GainTable, gain_table, point_config
+from levtune.schedule.table import GainTable, gain_table
 from levtune.simulation import engine, linear, metrics, plant_table, scalar, scenarios
 from levtune.simulation.scenarios import Inputs
 
@@ -190,7 +190,7 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
     s = required(config.schedule, "schedule")
     sched = scheduled_controller(config, analysis.table)
     base = run_design(base_config(config), reference_models=False, allow_unstable=True)
-    best = run_design(point_config(config, analysis.best_fixed.designed_at), reference_models=False,
+    best = run_design(analysis.table.points[analysis.best_fixed_index].config, reference_models=False,
                       allow_unstable=True)
     table = plant_table.design_table(base)
     runs: dict[str, dict[str, Run]] = {}

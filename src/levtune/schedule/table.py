@@ -23,7 +23,6 @@ import numpy as np
 
 from levtune.config import Config, required
 from levtune.config.schedule import breakpoints
-from levtune.envelope.point import EnvelopePoint, InfeasiblePoint, perturbed_config
 from levtune.errors import ConfigError
 from levtune.firmware import controllers
 from levtune.firmware.reference import Block
@@ -31,6 +30,7 @@ from levtune.loop import assembly
 from levtune.loop.assembly import LoopParts
 from levtune.loop.lti import StateSpace
 from levtune.pipeline.parts import DesignedParts, assemble
+from levtune.schedule.points import point_config
 from levtune.plant.operating_point import OperatingPoint
 
 
@@ -73,17 +73,6 @@ class GainTable:
     @property
     def gaps(self) -> np.ndarray:
         return np.array([p.gap for p in self.points])
-
-
-def point_config(config: Config, gap: float, key: str = "schedule.points") -> Config:
-    """The config of the breakpoint at ``gap`` [m]: actuator.gap = gap, bias_current the holding
-    current there, [zero_current] and [schedule] left out (``levtune design`` of it is that
-    point's design). ConfigError naming ``key`` where the actuator cannot hold the load."""
-    try:
-        moved = perturbed_config(config, EnvelopePoint(gap=float(gap)))
-    except InfeasiblePoint as exc:
-        raise ConfigError(f"the breakpoint at {gap * 1e3:.4g} mm: {exc.message}", key=key) from None
-    return moved.model_copy(update={"schedule": None, "envelope": None, "simulate": None})
 
 
 def integrator_scaling(law: StateSpace) -> np.ndarray:

@@ -44,7 +44,7 @@ def smoothness_penalty(previous: dict[str, float], weight: float):
 
 def tuned_points(config: Config, seed: int = 0) -> list[TunedPoint]:
     """Every breakpoint of ``config.schedule`` tuned (module docstring)."""
-    from levtune.schedule.table import point_config
+    from levtune.schedule.points import point_config
     from levtune.tuning.search import tune
 
     s = required(config.schedule, "schedule")
