@@ -1,42 +1,16 @@
-"""docs/scheduling.md stays runnable: every ``levtune`` line of its sh blocks runs (exit 0) from the
-repository root, and the figures it quotes are the runs'."""
+"""The figures docs/scheduling.md quotes are the runs' (tests/test_docs.py runs its examples)."""
 
 from __future__ import annotations
 
 import json
-import re
-import shlex
 
 import pytest
 
-import slow
 from conftest import ROOT, run_cli
 
 DOC = (ROOT / "docs" / "scheduling.md").read_text(encoding="utf-8")
 
-
-def commands() -> list[list[str]]:
-    out = []
-    for block in re.findall(r"```sh\n(.*?)```", DOC, re.S):
-        for line in block.splitlines():
-            line = line.split("  #")[0].strip()
-            if line.startswith("levtune "):
-                out.append(shlex.split(line)[1:])
-    return out
-
-
-FAST = [c for c in commands() if "--no-simulate" in c or c[0] == "simulate"]
-
-
-def test_the_page_has_runnable_examples():
-    assert len(commands()) >= 6 and FAST
-
-
-@pytest.mark.parametrize("args", slow.split(commands(), FAST, ids=" ".join))
-def test_every_sh_example_runs(args, monkeypatch):
-    monkeypatch.chdir(ROOT)
-    result = run_cli(*args)
-    assert result.returncode == 0, (args, result.stderr)
+pytestmark = pytest.mark.numeric
 
 
 def test_quoted_frozen_figures_are_the_runs(monkeypatch):

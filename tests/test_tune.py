@@ -42,11 +42,31 @@ def test_paper_tune_meets_the_requirements_and_check_passes(tmp_path):
     assert data["after"]["worst"]["peak_sensitivity"] < 0.8 * data["before"]["worst"]["peak_sensitivity"]
     check = run_cli("check", out)
     assert check.returncode == 0, check.stdout + check.stderr
+    assert data["check"]["passed"] and data["check"]["failures"] == []
+    assert data["check"]["checks"] == len(json.loads(run_cli("check", out, "--format", "json").stdout)[0]["results"])
     # what tune judged is what design of the written config prints
     design = json.loads(run_cli("design", out, "--json").stdout)
     loop = design["closed_loop"]
     assert loop["peak_sensitivity"] == pytest.approx(data["after"]["worst"]["peak_sensitivity"], rel=1e-9)
     assert loop["phase_margin_deg"] == pytest.approx(data["after"]["worst"]["phase_margin_deg"], rel=1e-9)
+
+
+def test_a_time_domain_requirement_check_fails_ends_the_tune_with_exit_1_and_names_it(tmp_path):
+    """The search meets the frequency-domain goals; levtune check on the tuned config then runs
+    the [[simulate.scenario]] step on the nonlinear plant, whose 0.1 % overshoot limit no PID of
+    this loop meets: tune says so, naming the key, and exits 1 (the config is still written)."""
+    marker = "step_gap = 0.1e-3"
+    text = PAPER.replace(marker, "max_overshoot = 0.001\n" + marker, 1)
+    text += '\n[[simulate.scenario]]\nkind = "step"\nstep = "0.1 mm"\nduration = "0.2 s"\n' + QUICK
+    result, out = _tuned(tmp_path, text)
+    assert result.returncode == 1, result.stderr
+    data = json.loads(result.stdout)
+    assert data["feasible"] and not data["check"]["passed"]
+    assert [f["key"] for f in data["check"]["failures"]] == ["requirements.max_overshoot"]
+    assert out.exists() and run_cli("check", out).returncode == 1
+    table = run_cli("tune", tmp_path / "in.toml")
+    assert table.returncode == 1
+    assert "levtune check fails the tuned config" in table.stdout and "requirements.max_overshoot" in table.stdout
 
 
 def test_the_written_config_keeps_its_comments_and_notes_the_old_values(tmp_path):
@@ -181,7 +201,7 @@ def test_thesis_configs_tune_and_pass_check(tmp_path, name):
     assert run_cli("check", out).returncode == 0
 
 
-README_TABLE = {  # config: (before PM, before Ms, tuned PM, tuned Ms) as the README's thesis table prints them
+TUNE_TABLE = {  # config: (before PM, before Ms, tuned PM, tuned Ms) as the thesis table of docs/tune.md prints them
     "ahmed2016-pd": (8.2, 7.39, 15.6, 3.98),
     "ahmed2016-observer-dob": (13.1, 6.11, 18.6, 3.21),
     "ahmed2016-sensorless": (11.4, 8.21, 15.1, 3.85),
@@ -192,19 +212,19 @@ README_TABLE = {  # config: (before PM, before Ms, tuned PM, tuned Ms) as the RE
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", README_TABLE)
-def test_the_readme_tune_figures(name):
-    """The README's before/after figures of `levtune tune CONFIG` at the nominal point: before is
+@pytest.mark.parametrize("name", TUNE_TABLE)
+def test_the_documented_tune_figures(name):
+    """docs/tune.md's before/after figures of `levtune tune CONFIG` at the nominal point: before is
     design's (to the printed digits); after is a search result, deterministic in the seed but
     steered by the CPU's last digits, so it holds to 5 % (and the tuned design is feasible)."""
     import re
 
-    from conftest import ROOT
+    from conftest import docs_page
 
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    before_pm, before_ms, after_pm, after_ms = README_TABLE[name]
+    page = docs_page("tune.md")
+    before_pm, before_ms, after_pm, after_ms = TUNE_TABLE[name]
     if name != "rickwaertz2021":
-        row = next(line for line in readme.splitlines() if line.startswith(f"| `{name}` |"))
+        row = next(line for line in page.splitlines() if line.startswith(f"| `{name}` |"))
         assert re.findall(r"PM ([\d.]+)°, Ms ([\d.]+)", row)[:2] == [(f"{before_pm}", f"{before_ms}"),
                                                                (f"{after_pm}", f"{after_ms}")]
     result = tune(parse_config((CONFIGS / f"{name}.toml").read_text(encoding="utf-8")), seed=0)

@@ -30,6 +30,7 @@ from levtune.config.actuator import (
 )
 from levtune.config.echo import shown
 from levtune.config.envelope import Envelope, Tolerances, envelope_problems
+from levtune.config.excitation import Excitation, excitation_problems
 from levtune.config.fields import SI, Positive, Quantity, Section
 from levtune.config.firmware import CurrentSensor, Export, GapSensor, Sensors
 from levtune.config.loops import DOB, CurrentLoop, GapLoop, Observer, ZeroCurrent, ZeroPower, timing_problems
@@ -43,7 +44,7 @@ from levtune.errors import ConfigError
 
 __all__ = [
     "Actuator", "CCore", "Coil", "Config", "CurrentLoop", "CurrentSensor", "DOB", "Drive",
-    "Envelope", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
+    "Envelope", "Excitation", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
     "Observer", "Quantity", "Requirements", "Scenario", "Schedule", "Sensorless", "SensorlessInverse", "Sensors",
     "Simulate", "Tolerances", "Tune", "ZeroCurrent", "ZeroPower",
     "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
@@ -76,6 +77,7 @@ class Config(Section):
     sensorless: Sensorless | None = None
     simulate: Simulate | None = None
     tune: Tune | None = None
+    excitation: Excitation | None = None
     schedule: Schedule | None = None
 
     @model_validator(mode="after")
@@ -223,6 +225,7 @@ def consistency_problems(config: Config):
     if r is not None and r.step_gap == 0:
         yield "requirements.step_gap", "must not be 0: give the gap step to simulate, e.g. \"0.1 mm\""
     yield from envelope_problems(config)
+    yield from excitation_problems(config)
     yield from schedule_problems(config)
 
 
