@@ -369,3 +369,13 @@ def test_tune_schedule_each_point_and_the_smoothness_penalty_holds_neighbours_to
     assert _roughness(tight.table) < _roughness(loose.table)
     closed = analyse_schedule(load_config(PAPER))
     assert loose.frozen.worst("phase_margin_deg")[0] > closed.frozen.worst("phase_margin_deg")[0] + 5
+
+
+@pytest.mark.parametrize("export, key", [('target = "stm32"', "export.target"), ('fixed = "q15"', "export.fixed")])
+def test_a_schedule_refuses_an_export_it_cannot_write(export, key, tmp_path):
+    path = tmp_path / "export.toml"
+    path.write_text(PAPER.read_text(encoding="utf-8") + f"\n[export]\n{export}\n", encoding="utf-8")
+    result = run_cli("export-header", str(path), "-o", str(tmp_path / "x.h"))
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert result.returncode == 2 and len(lines) == 1 and key in lines[0], lines
+    assert not (tmp_path / "x.h").exists()

@@ -131,6 +131,12 @@ def schedule_problems(config):
     for section in ("observer", "dob", "sensorless"):
         if getattr(config, section) is not None:
             yield "schedule", f"levtune does not schedule a loop with [{section}] yet; remove one of the two"
+    ex = config.export
+    if ex is not None and ex.target not in (None, "generic"):
+        yield "export.target", (f"a [schedule] exports the generic float32 header only (the {ex.target} vendor forms "
+                                "hold fixed coefficients)")
+    if ex is not None and ex.fixed is not None:
+        yield "export.fixed", "a [schedule] exports the float32 header only (no fixed-point variant interpolates yet)"
     if s.variable == "measured" and s.filter_tau is None:
         yield "schedule.filter_tau", 'variable "measured" needs filter_tau, the time constant of the gap filter'
     if s.variable != "measured" and s.filter_tau is not None:
