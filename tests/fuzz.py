@@ -48,7 +48,8 @@ COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/des
             ("simulate", "--excite", "--output", "{out}/measured.csv", "--json"),
             ("frf", "{measured}", "--what", "sensitivity", "--json", "--plot", "{out}/frf.png"),
             ("identify", "{measured}", "--what", "sensitivity", "--free", "k_i,k_x", "--json",
-             "--output", "{out}/identified.toml")]
+             "--output", "{out}/identified.toml"),
+            ("schedule", "--json", "--no-simulate")]
 EXCITE_BUDGET = {"settle_time": "0.05 s", "periods": 1, "measure_time": "0.5 s"}
 """The keys of [excitation] that ``simulate --excite`` fuzzes with when they are still at the
 example's values (a short measurement: the contract, not the FRF, is under test)."""
@@ -95,8 +96,13 @@ def leaves(data, prefix=()):
             yield (*prefix, key), value
 
 
-def make_case(rng: random.Random) -> Case:
-    config = rng.choice(MUTATED)
+SCHEDULED = [c for c in MUTATED if "\n[schedule]" in c.read_text(encoding="utf-8")]
+"""The configs with a [schedule]: the ones ``schedule`` fuzzes (the others it refuses for the
+missing section, one line, before reading anything else)."""
+
+
+def make_case(rng: random.Random, command: tuple[str, ...] | None = None) -> Case:
+    config = rng.choice(SCHEDULED if command is not None and command[0] == "schedule" else MUTATED)
     data = tomllib.loads(config.read_text(encoding="utf-8"))
     items = list(leaves(data))
     path, value = rng.choice(items)
@@ -106,7 +112,7 @@ def make_case(rng: random.Random) -> Case:
     new = {"delete": None, "extreme": rng.choice(EXTREME), "unit": rng.choice(UNIT_STRINGS),
            "never-a-number": rng.choice(NEVER_A_NUMBER), "unknown-key": rng.choice(EXTREME),
            "text": rng.choice(TEXT_DAMAGE)}[kind]
-    return Case(config, path, kind, new, rng.choice(COMMANDS))
+    return Case(config, path, kind, new, command if command is not None else rng.choice(COMMANDS))
 
 
 def config_text(case: Case) -> str:

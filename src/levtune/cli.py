@@ -248,6 +248,29 @@ def identify(
 
 
 @app.command()
+def schedule(
+    config: Path = CONFIG_ARG,
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units, NaN as null)"),
+    no_simulate: bool = typer.Option(False, "--no-simulate", help="the frozen-point analysis only, without the "
+                                     "ramps and staircases on the nonlinear plant"),
+) -> None:
+    """Design the controllers at the breakpoints of the config's schedule section over the air gap
+    and judge the interpolated controller as run.
+
+    Each breakpoint gets the config's closed-form design at its own operating point (the gap and
+    the holding current there). Prints the gain table with each breakpoint's margins as run, the worst
+    case over the breakpoints and midpoints (the interpolated coefficients, frozen) beside the
+    config's fixed design and the best single fixed design, then the scheduled controller on the
+    nonlinear plant: ramps across the range at max_rate and staircases of stair_step, against the
+    fixed controllers (time clamped, on the end stops, overshoot), and whether the rate is slow
+    enough for the schedule.
+    """
+    from levtune.commands import schedule as command
+
+    command.run(config, json=json, simulate=not no_simulate)
+
+
+@app.command()
 def tune(
     config: Path = CONFIG_ARG,
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False, help=(
@@ -459,6 +482,8 @@ def simulate(
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="with --excite: write the "
                                          "measured FRF as CSV (frequency_hz, magnitude_db, phase_deg, coherence)",
                                          show_default=False),
+    fixed: bool = typer.Option(False, "--fixed", help="with \\[schedule]: run the config's own fixed design instead "
+                               "of the scheduled controller"),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
     nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
@@ -470,7 +495,7 @@ def simulate(
                  "--force": force is not None, "--lift-off": lift_off, "--duration": duration is not None,
                  "--resistance-step": resistance_step is not None, "--monte-carlo": monte_carlo is not None,
                  "--csv": csv is not None, "--decimate": decimate != 1, "--plot": plot is not None,
-                 "--scheduler": scheduler is not None}
+                 "--scheduler": scheduler is not None, "--fixed": fixed}
         measure.check_options(excite, output, given)
         measure.run(config, output=output, pwm=pwm.value, noise=not no_noise, seed=seed, json=json,
                     engine=engine.value)
@@ -479,7 +504,7 @@ def simulate(
 
     command.run(config, step=step, ramp=ramp, payload=payload, force=force, lift_off=lift_off, duration=duration,
                 resistance_step=resistance_step, pwm=pwm.value, noise=not no_noise, seed=seed, monte_carlo=monte_carlo, json=json, csv=csv,
-                decimate=decimate, plot=plot, engine=engine.value, scheduler=scheduler)
+                decimate=decimate, plot=plot, engine=engine.value, scheduler=scheduler, fixed=fixed)
 
 
 def _reflowed(doc: str | None) -> str | None:

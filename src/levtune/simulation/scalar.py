@@ -21,19 +21,24 @@ f32 = np.float32
 
 
 def simulate(design, table, inp, options: Options = Options(), *, first_run: int = 0, estimator=None,
-             progress=None) -> Traces:
+             progress=None, scheduled=None) -> Traces:
     """engine.simulate for a table of one run. estimator: a simulation.sensorless.EstimatorLoop
     (the gap the controllers read is its estimate, the bridge its periods) or None. The plant's
     resistance steps by inp.resistance where given (a drift); inp.excitation is added at
-    inp.injection where given. progress(samples done): every
-    PROGRESS_EVERY samples and at the end."""
+    inp.injection where given. progress(samples done): every PROGRESS_EVERY samples and at the
+    end. scheduled: (controllers by block name, start.Start) run in place of the design's own (a
+    gain schedule, levtune.schedule.controller), each with the design's ``sample``/``arg_names``
+    interface and already at its start states."""
     assert table.runs == 1
     n_samples, dt = inp.samples, inp.dt
     cfg = design.config
-    begin = start.start(design, inp)
-    ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
-    for name, c in ctrl.items():
-        c.reset(begin.states[name])
+    if scheduled is None:
+        begin = start.start(design, inp)
+        ctrl = {name: reference.Controller(b) for name, b in controllers.blocks(design).items()}
+        for name, c in ctrl.items():
+            c.reset(begin.states[name])
+    else:
+        ctrl, begin = scheduled
     m = linear.oversampling(design)
     cascade = "current" in ctrl
     delay = 0 if estimator is not None else linear.gap_delay(design)  # the estimate is a period late itself
@@ -147,7 +152,8 @@ def simulate(design, table, inp, options: Options = Options(), *, first_run: int
                   gap_meas=out["gap_meas"][None], i_meas=out["i_meas"][None], command=out["command"][None],
                   voltage=out["voltage"][None], energy=out["energy"][None], saturated=saturated[None],
                   contact=contact[None], gap_ref=inp.gap_ref, payload=inp.payload, force=inp.force,
-                  engine="numpy" if estimator is None and drift is None and excitation is None else "python")
+                  engine="python-scheduled" if scheduled is not None else
+                  ("numpy" if estimator is None and drift is None and excitation is None else "python"))
 
 
 def end_stops(gap: float, vel: float, low: float, high: float) -> tuple[float, float]:
