@@ -12,6 +12,7 @@
 #include <math.h>
 
 #define MAX_STEPS 80
+#define NEWTON_STEPS 4
 #define MAX_DEGREE 64
 #define EPS 2.220446049250313e-16
 #define REAL_ROOT 1e-12 /* an imaginary part this small (relative) is rounding: a real root */
@@ -33,6 +34,12 @@ static cplx quotient(cplx a, cplx b) {  /* Smith's method */
     return r;
 }
 
+/* Whether a correction is below SETTLE of the root it moved to (squared magnitudes). */
+static int settled_after(cplx offset, cplx root) {
+    return offset.re * offset.re + offset.im * offset.im
+        <= SETTLE * SETTLE * (root.re * root.re + root.im * root.im);
+}
+
 /* Aberth-Ehrlich on the monic polynomial c[0..n] (c[0] = 1) from the roots r: 1 when settled.
  * A root is settled after the correction at a point where |p| is within the rounding of its
  * evaluation (a root of a polynomial within a few eps of c: backward stable), or after a
@@ -45,13 +52,14 @@ static int aberth(const double *c, int n, cplx *r) {
         for (int j = 0; j < n; ++j) {
             if (settled[j]) continue;
             cplx p = {c[0], 0.0}, dp = {0.0, 0.0};
-            double size = hypot(r[j].re, r[j].im), bound = fabs(c[0]);
+            double size2 = r[j].re * r[j].re + r[j].im * r[j].im, size = sqrt(size2), bound = fabs(c[0]);
             for (int k = 1; k <= n; ++k) {
                 dp = mul(dp, r[j]); dp.re += p.re; dp.im += p.im;
                 p = mul(p, r[j]); p.re += c[k];
                 bound = bound * size + fabs(c[k]);
             }
-            int rounding = hypot(p.re, p.im) <= 8.0 * EPS * bound;
+            double limit = 8.0 * EPS * bound;
+            int rounding = p.re * p.re + p.im * p.im <= limit * limit;
             if (p.re == 0.0 && p.im == 0.0) { settled[j] = 1; --open; continue; }
             cplx newton = quotient(p, dp), sum = {0.0, 0.0};
             for (int k = 0; k < n; ++k) {
@@ -63,10 +71,50 @@ static int aberth(const double *c, int n, cplx *r) {
             cplx offset = quotient(newton, den);
             if (!isfinite(offset.re) || !isfinite(offset.im)) return 0;
             r[j].re -= offset.re; r[j].im -= offset.im;
-            if (rounding || hypot(offset.re, offset.im) <= SETTLE * hypot(r[j].re, r[j].im)) { settled[j] = 1; --open; }
+            if (rounding || settled_after(offset, r[j])) { settled[j] = 1; --open; }
         }
     }
     return open == 0;
+}
+
+/* The smallest squared distance between two of the roots r (inf for fewer than two). */
+static double closest_pair(int n, const cplx *r) {
+    double best = INFINITY;
+    for (int j = 0; j < n; ++j)
+        for (int k = j + 1; k < n; ++k) {
+            double dr = r[j].re - r[k].re, di = r[j].im - r[k].im;
+            best = fmin(best, dr * dr + di * di);
+        }
+    return best;
+}
+
+/* Newton's iteration on each root alone from the prediction (no coupling: no divisions by the
+ * roots' differences), for a path whose steps are small against the roots' separation: 1 when
+ * every root settled (as in aberth) and the roots stayed at least half as far apart as the
+ * closest pair of the previous polynomial (no two converged onto one root), else 0 and the
+ * caller runs aberth. */
+static int newton(const double *c, int n, cplx *r, double separation) {  /* separation squared */
+    for (int j = 0; j < n; ++j) {
+        int done = 0;
+        for (int step = 0; step < NEWTON_STEPS && !done; ++step) {
+            cplx p = {c[0], 0.0}, dp = {0.0, 0.0};
+            double size2 = r[j].re * r[j].re + r[j].im * r[j].im, size = sqrt(size2), bound = fabs(c[0]);
+            for (int k = 1; k <= n; ++k) {
+                dp = mul(dp, r[j]); dp.re += p.re; dp.im += p.im;
+                p = mul(p, r[j]); p.re += c[k];
+                bound = bound * size + fabs(c[k]);
+            }
+            if (p.re == 0.0 && p.im == 0.0) { done = 1; break; }
+            double limit = 8.0 * EPS * bound;
+            int rounding = p.re * p.re + p.im * p.im <= limit * limit;
+            cplx offset = quotient(p, dp);
+            if (!isfinite(offset.re) || !isfinite(offset.im)) return 0;
+            r[j].re -= offset.re; r[j].im -= offset.im;
+            done = rounding || settled_after(offset, r[j]);
+        }
+        if (!done) return 0;
+    }
+    return closest_pair(n, r) >= 0.25 * separation;  /* squared: half the distance */
 }
 
 /* The roots of a real polynomial as conjugate pairs and real roots: an imaginary part below
@@ -75,14 +123,17 @@ static int aberth(const double *c, int n, cplx *r) {
 static void conjugate_pairs(int n, cplx *r) {
     unsigned char paired[MAX_DEGREE] = {0};
     for (int j = 0; j < n; ++j)
-        if (fabs(r[j].im) <= REAL_ROOT * hypot(r[j].re, r[j].im)) { r[j].im = 0.0; paired[j] = 1; }
+        if (r[j].im * r[j].im <= REAL_ROOT * REAL_ROOT * (r[j].re * r[j].re + r[j].im * r[j].im)) {
+            r[j].im = 0.0;
+            paired[j] = 1;
+        }
     for (int j = 0; j < n; ++j) {
         if (paired[j] || r[j].im < 0) continue;
         int best = -1;
         double distance = INFINITY;
         for (int k = 0; k < n; ++k) {
             if (paired[k] || k == j || r[k].im > 0) continue;
-            double d = hypot(r[k].re - r[j].re, r[k].im + r[j].im);
+            double dr = r[k].re - r[j].re, di = r[k].im + r[j].im, d = dr * dr + di * di;
             if (d < distance) { distance = d; best = k; }
         }
         if (best < 0) continue;
@@ -115,9 +166,14 @@ int levtune_roots_along(int count, long stride, int n, const double *c, const do
             guess[j].re = 2.0 * r[j].re - last[j].re; guess[j].im = 2.0 * r[j].im - last[j].im;
             last[j] = r[j];
         }
-        if (!aberth(row, n, guess)) {
-            for (int j = 0; j < n; ++j) guess[j] = last[j];  /* no prediction */
-            if (!aberth(row, n, guess)) return i;
+        cplx predicted[MAX_DEGREE];
+        for (int j = 0; j < n; ++j) predicted[j] = guess[j];
+        if (!newton(row, n, guess, closest_pair(n, r))) {
+            for (int j = 0; j < n; ++j) guess[j] = predicted[j];
+            if (!aberth(row, n, guess)) {
+                for (int j = 0; j < n; ++j) guess[j] = last[j];  /* no prediction */
+                if (!aberth(row, n, guess)) return i;
+            }
         }
         for (int j = 0; j < n; ++j) r[j] = guess[j];
         conjugate_pairs(n, guess);  /* reported; the path goes on from the iterates */

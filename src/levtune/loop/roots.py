@@ -13,7 +13,7 @@ import numpy as np
 
 from levtune import compiled
 
-FLAGS = ("-O2", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c99")
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c99")
 
 
 def companion_roots(c: np.ndarray) -> np.ndarray:
