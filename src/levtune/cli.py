@@ -459,11 +459,14 @@ def simulate(
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="with --excite: write the "
                                          "measured FRF as CSV (frequency_hz, magnitude_db, phase_deg, coherence)",
                                          show_default=False),
+    plant: Optional[Path] = typer.Option(None, "--plant", metavar="PLANT.toml", show_default=False,
+                                         help="with --excite: run CONFIG's controllers on the actuator of PLANT.toml "
+                                         "(a rig whose physics differ from the config's)"),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
     nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
     Monte Carlo batches over \\[envelope]; the \\[excitation] measurement (--excite)."""
-    if excite or output is not None:
+    if excite or output is not None or plant is not None:
         from levtune.commands import excite as measure
 
         given = {"--step": step is not None, "--ramp": ramp is not None, "--payload": payload is not None,
@@ -471,9 +474,9 @@ def simulate(
                  "--resistance-step": resistance_step is not None, "--monte-carlo": monte_carlo is not None,
                  "--csv": csv is not None, "--decimate": decimate != 1, "--plot": plot is not None,
                  "--scheduler": scheduler is not None}
-        measure.check_options(excite, output, given)
+        measure.check_options(excite, output, given, plant)
         measure.run(config, output=output, pwm=pwm.value, noise=not no_noise, seed=seed, json=json,
-                    engine=engine.value)
+                    engine=engine.value, plant=plant)
         return
     from levtune.commands import simulate as command
 

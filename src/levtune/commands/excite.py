@@ -70,10 +70,12 @@ CONFLICTS = ("--step", "--ramp", "--payload", "--force", "--lift-off", "--durati
              "--monte-carlo", "--csv", "--decimate", "--plot", "--scheduler")
 
 
-def check_options(excite: bool, output: str | None, given: dict[str, bool]) -> None:
-    """ConfigError naming the option: -o without --excite, --excite with a scenario option."""
+def check_options(excite: bool, output: str | None, given: dict[str, bool], plant: Path | None = None) -> None:
+    """ConfigError naming the option: -o or --plant without --excite, --excite with a scenario option."""
     if output is not None and not excite:
         raise ConfigError("writes the FRF that --excite measures: give --excite with it", key="--output")
+    if plant is not None and not excite:
+        raise ConfigError("names the actuator --excite measures: give --excite with it", key="--plant")
     if excite:
         for option in CONFLICTS:
             if given.get(option):
@@ -81,8 +83,9 @@ def check_options(excite: bool, output: str | None, given: dict[str, bool]) -> N
                                   "--excite", key=option)
 
 
-def excite(config, options, progress=None) -> Excited:
-    """Design ``config``, run its [excitation] measurement, and model (c)'s response beside it."""
+def excite(config, options, progress=None, plant=None) -> Excited:
+    """Design ``config``, run its [excitation] measurement (on the actuator of the Config
+    ``plant`` under ``config``'s controllers, where given), and model (c)'s response beside it."""
     from levtune.config import required
     from levtune.loop.excitation import injection_loop, measured_quantity
     from levtune.pipeline.run import design
@@ -92,7 +95,12 @@ def excite(config, options, progress=None) -> Excited:
         raise ConfigError("the config has no [excitation] section for --excite: add one with signal, f_min, f_max "
                           "and amplitude (docs/excitation.md)", key="excitation")
     d = design(config)
-    measurement = sx.measure(d, options, progress)
+    table = None
+    if plant is not None:
+        from levtune.simulation.plant_table import design_table
+
+        table = design_table(d, plant)
+    measurement = sx.measure(d, options, progress, table)
     loop = injection_loop(required(d.loop_parts, "gap_loop"), config.excitation.injection)
     return Excited(d, measurement, measured_quantity(loop, 2 * np.pi * measurement.frf.frequency))
 
@@ -149,7 +157,7 @@ def tables(x: Excited) -> list:
 
 
 def run(config_path: Path, *, output: str | None, pwm: str = "averaged", noise: bool = True, seed: int = 0,
-        json: bool = False, engine: str = "auto", progress: bool | None = None) -> None:
+        json: bool = False, engine: str = "auto", progress: bool | None = None, plant: Path | None = None) -> None:
     """``levtune simulate CONFIG --excite``: measure, print the comparison, write the FRF CSV."""
     from levtune.commands.console import console, echo, note, warn
     from levtune.commands.simulate import Stages
@@ -160,14 +168,17 @@ def run(config_path: Path, *, output: str | None, pwm: str = "averaged", noise: 
     from levtune.simulation.traces import Options
 
     out_path = None if output is None else check_output_path(output, "--output", example="measured.csv",
-                                                             inputs=(config_path,))
+                                                             inputs=(config_path,) + ((plant,) if plant else ()))
     cfg = load_config(config_path)
+    plant_cfg = None if plant is None else load_config(plant)
     options = Options(pwm=pwm, noise=noise, seed=seed, engine=engine)
     with Stages(progress) as stages:
         with in_file(config_path):
             samples = 0 if cfg.excitation is None else _fast_samples(cfg)
             bar = stages.stage("simulating the excitation", samples, samples * 4e-5)
-            x = excite(cfg, options, bar)
+            x = excite(cfg, options, bar, plant_cfg)
+    if plant is not None:
+        note(f"measured on the actuator of {plant} under the controllers designed from {config_path}")
     if out_path is not None:
         write_atomic(out_path, sx.frf_csv(x.measurement.frf))
     if json:

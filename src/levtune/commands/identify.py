@@ -9,13 +9,37 @@ from pathlib import Path
 from levtune.commands.console import console, echo, note
 from levtune.errors import ConfigError, in_file
 
-CONFIG_KEYS = {"mass": ("actuator.mass",), "inductance": ("actuator.coil.inductance",),
+CONFIG_KEYS = {"mass": ("actuator.mass",), "inductance": ("actuator.coil.inductance", "actuator.linearized.inductance"),
                "resistance": ("actuator.coil.resistance",), "k_i": ("actuator.linearized.k_i",),
                "k_x": ("actuator.linearized.k_x",)}
-"""Where -o writes an identified value: only a key the config already sets (k_i and k_x are
-config values only in a "linearized" actuator; elsewhere the magnetic circuit derives them). The
-gap delay (sensors.gap.delay takes whole samples only) and the sensor gain factors are reported,
-not written."""
+"""Where -o writes an identified value: only a key the config already sets. k_i and k_x are
+config values only in a "linearized" actuator; where a magnetic circuit derives them, -o writes
+the actuator as [actuator.linearized] (``linearized_corrections``). The gap delay
+(sensors.gap.delay takes whole samples only) and the sensor gain factors are reported, not
+written."""
+COEFFICIENTS = ("k_i", "k_x")
+
+
+def linearized_corrections(text: str, design, result, note: str) -> str | None:
+    """The config text with its magnetic circuit replaced by the identified linearised
+    coefficients (``config.edit.as_linearized``), where k_i or k_x was identified on an actuator
+    whose circuit derives them; None otherwise.
+
+    Why this form: the loop sees k_i, k_x and L0 only; the circuit has no pair of keys that moves
+    k_i and k_x independently without also moving the operating point (remanence, magnet
+    thickness and turns each change both, and the zero-current gap), so a corrected circuit would
+    be one of many fits, not a measurement. The linearised block states what was measured; the
+    circuit's values stay in the file as comments."""
+    from levtune.config.edit import as_linearized, magnet_current
+
+    found = {e.name: e.value for e in result.estimates}
+    op = design.operating_point
+    if design.config.actuator.model == "linearized" or not set(COEFFICIENTS) & set(found):
+        return None
+    k_i, k_x = found.get("k_i", op.k_i), found.get("k_x", op.k_x)
+    outer = design.config.zero_current is not None or design.config.zero_power is not None
+    magnet = magnet_current(op.weight, k_i, op.bias_current) if outer else 0.0
+    return as_linearized(text, k_i, k_x, found.get("inductance", op.inductance), magnet, note)
 
 
 def _has(data: dict, dotted: str) -> bool:
@@ -50,11 +74,18 @@ def run(config: Path, measured: Path, *, what: str, free: str | None, output: st
     if data.coherence is not None and min_coherence > 0:
         weight = np.minimum(1.0, data.coherence / min_coherence)
     with in_file(config):
-        result = identify(design(cfg, reference_models=False), data, what, names, weight)
+        d = design(cfg, reference_models=False)
+        result = identify(d, data, what, names, weight)
     written, skipped = {}, []
-    present = tomllib.loads(text)
+    note_text = f"identified by levtune identify from {measured.name}"
+    converted = linearized_corrections(text, d, result, note_text)
+    base = text if converted is None else converted
+    present = tomllib.loads(base)
     for e in result.estimates:
         key = next((k for k in CONFIG_KEYS.get(e.name, ()) if _has(present, k)), None)
+        if converted is not None and e.name in COEFFICIENTS + ("inductance",):
+            written[f"actuator.linearized.{e.name}"] = e.value  # written by as_linearized
+            continue
         if key is None:
             skipped.append(e.name)
         else:
@@ -70,7 +101,8 @@ def run(config: Path, measured: Path, *, what: str, free: str | None, output: st
     if out_path is not None:
         from levtune.config.edit import with_values
 
-        write_atomic(out_path, with_values(text, written, f"identified by levtune identify from {measured.name}"))
+        rest = {k: v for k, v in written.items() if converted is None or not k.startswith("actuator.linearized.")}
+        write_atomic(out_path, with_values(base, rest, note_text))
         echo(f"wrote {out_path}", err=True)
         if skipped:
             note(f"not written to {out_path}: {', '.join(skipped)} (no config key of this config sets them; "

@@ -33,3 +33,49 @@ def with_values(text: str, values: dict[str, float], note: str) -> str:
             item.comment(f"{note} (the design's value before)")
         table[key] = item
     return tomlkit.dumps(document)
+
+
+MODEL_SECTIONS = ("magnet", "inductance", "c_core")
+"""The [actuator.*] sections of the magnetic-circuit models, which [actuator.linearized] replaces."""
+
+
+def magnet_current(weight: float, k_i: float, bias_current: float) -> float:
+    """The magnet's equivalent current i_m [A] of a force quadratic in the total ampere-turns,
+    F = c (i + i_m)^2: k_i = dF/di = 2 F / (i + i_m), so at the force balance F = weight [N],
+    i_m = 2 weight / k_i - I_0 (thesis Eq. 2.6 with the magnet as a current, ERRATA 001-6)."""
+    return 2.0 * weight / k_i - bias_current
+
+
+def as_linearized(text: str, k_i: float, k_x: float, inductance: float, magnet: float, note: str) -> str:
+    """``text`` with its actuator described by its linearised coefficients instead of a magnetic
+    circuit: actuator.model = "linearized", an [actuator.linearized] table of k_i [N/A], k_x [N/m],
+    L0 [H] and (``magnet`` > 0, an actuator with magnets) magnet_current [A]; the circuit's
+    section and actuator.coil.inductance removed, each removed value kept as a comment under the
+    new table ("note; was [actuator.magnet] remanence = 0.87")."""
+    import tomlkit
+
+    document = tomlkit.parse(text)
+    actuator: Any = document["actuator"]
+    removed = []
+    for section in MODEL_SECTIONS:
+        if section in actuator:
+            removed += [f"[actuator.{section}] {k} = {v.as_string().strip()}" for k, v in actuator[section].items()]
+            del actuator[section]
+    coil = actuator.get("coil")
+    if coil is not None and "inductance" in coil:
+        removed.append(f"[actuator.coil] inductance = {coil['inductance'].as_string().strip()}")
+        del coil["inductance"]
+    old_model = actuator.get("model")
+    actuator["model"] = "linearized"
+    actuator["model"].comment(f"{note}, was {old_model.as_string().strip() if old_model is not None else 'unset'}")
+    table = tomlkit.table()
+    table.add(tomlkit.comment(f"{note}: the coefficients the loop sees, in place of the magnetic circuit"))
+    for key, value in (("k_i", k_i), ("k_x", k_x), ("inductance", inductance)):
+        table[key] = float(value)
+    if magnet > 0:
+        table["magnet_current"] = float(magnet)
+        table["magnet_current"].comment("A, i_m = 2 m g / k_i - I_0 (config.edit.magnet_current)")
+    for line in removed:
+        table.add(tomlkit.comment(f"was {line}"))
+    actuator["linearized"] = table
+    return tomlkit.dumps(document)

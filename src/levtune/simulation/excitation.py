@@ -134,14 +134,18 @@ def chirp_frf(u: np.ndarray, y: np.ndarray, s: Chirp) -> FRF:
     return FRF(f[band], s_uy[band] / s_uu[band], coherence[band])
 
 
-def measure(design, options: engine.Options, progress=None) -> Measurement:
-    """Run the config's [excitation] on the nonlinear plant of ``design`` and estimate the FRF."""
+def measure(design, options: engine.Options, progress=None, table=None) -> Measurement:
+    """Run the config's [excitation] on the nonlinear plant of ``design`` and estimate the FRF.
+
+    table: the plant run (``plant_table.PlantTable``; default the design's own): another
+    actuator under ``design``'s controllers, as a rig whose physics differ from the config's."""
     from levtune.firmware.excitation import signal_of_config
     from levtune.simulation import plant_table
 
     cfg = design.config
     signal = signal_of_config(cfg)
-    table = plant_table.design_table(design)
+    if table is None:
+        table = plant_table.design_table(design)
     inp = inputs(design, signal, cfg.excitation.injection)
     traces = engine.simulate(design, table, inp, options, progress=progress)
     start = signal.settle_samples
