@@ -67,7 +67,8 @@ def test_cli_writes_the_keys_the_config_has(paper, tmp_path):
     assert result.returncode == 0, result.stderr
     data = json.loads(result.stdout)
     assert data["config_keys"]["actuator.mass"] == pytest.approx(5.83, rel=1e-6)
-    assert data["not_written"] == ["k_i"]
+    assert data["not_written"] == []  # k_i of the magnetic circuit: as [actuator.linearized]
+    assert data["config_keys"]["actuator.linearized.k_i"] == pytest.approx(paper.operating_point.k_i, rel=1e-6)
     text = out.read_text()
     assert "mass = 5.83" in text and "# identified by levtune identify from s.csv, was 5.3; kg" in text
     assert load_config(out).actuator.mass == pytest.approx(5.83, rel=1e-6)

@@ -1,0 +1,138 @@
+"""Round trip: ``simulate --excite`` on a rig whose plant differs from the config's (k_x -20 %,
+k_i +10 %, 150 us more gap delay), then ``identify`` from the original config recovers each
+parameter within its reported 95 % interval; the Ms of a simulated ISO 14839-3 measurement is
+model (c)'s.
+
+The rig: the config's controllers (``design``) on the actuator ``config.edit.as_linearized``
+writes with the perturbed k_i and k_x (the linear plant, so that "k_x -20 %" means exactly that
+on a magnetic-circuit actuator too), and the extra delay as the controllers' gap read
+``LoopParts.gap_age`` samples late, linear between gap samples (``simulation.linear.LateGap``):
+what the simulator runs between samples. A true 150 us delay of a continuous gap is not what
+it simulates (``sensors.gap.delay`` takes whole samples); the interpolated read is the one
+identify's model fits, equal to a true delay to second order in omega T in magnitude.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from conftest import CONFIGS, ROOT
+
+from levtune.commissioning.frf_data import parse_frf
+from levtune.commissioning.identify import identify
+from levtune.config import load_config, parse_config
+from levtune.config.edit import as_linearized, magnet_current
+from levtune.pipeline.run import design
+from levtune.simulation import excitation as sx
+from levtune.simulation import plant_table
+from levtune.simulation.traces import Options
+
+pytestmark = pytest.mark.numeric
+
+K_I, K_X, DELAY = 1.10, 0.80, 150e-6
+"""The rig against the config: k_i +10 %, k_x -20 %, 150 us more gap delay [s]."""
+THESIS_EXCITATION = """
+[excitation]
+signal = "multisine"
+injection = "gap_sensor"
+f_min = "2 Hz"
+f_max = "200 Hz"
+amplitude = "20 um"
+lines = 20
+settle_time = "1 s"
+periods = 2
+"""
+
+
+def rig_text(text: str, d) -> str:
+    """The config ``text`` with its actuator the perturbed linear plant of the design ``d``."""
+    op = d.operating_point
+    k_i = K_I * op.k_i
+    outer = d.config.zero_current is not None or d.config.zero_power is not None
+    return as_linearized(text, k_i, K_X * op.k_x, op.inductance,
+                         magnet_current(op.weight, k_i, op.bias_current) if outer else 0.0, "the rig")
+
+
+def measure_rig(text: str, name: str):
+    """(design of the config, the measured FRF data) of the rig of ``text``."""
+    d = design(parse_config(text, file=name), reference_models=False)
+    table = plant_table.design_table(d, parse_config(rig_text(text, d), file="rig.toml"))
+    parts = d.loop_parts
+    base = parts.gap_age if parts.gap_age is not None else float(parts.gap_delay)
+    late = replace(d, loop_parts=replace(parts, gap_age=base + DELAY / parts.dt))
+    m = sx.measure(late, Options(noise=False), table=table)
+    return d, parse_frf(sx.frf_csv(m.frf), "measured.csv")
+
+
+def truth(d) -> dict[str, float]:
+    op = d.operating_point
+    return {"k_i": K_I * op.k_i, "k_x": K_X * op.k_x, "delay": DELAY}
+
+
+PAPER = (ROOT / "examples" / "rickwaertz2021-excite.toml").read_text()
+THESIS = (CONFIGS / "ahmed2016-pd.toml").read_text() + THESIS_EXCITATION
+OUTSIDE = {"paper": (), "thesis-pd": ("delay",)}
+"""Parameters whose truth lies outside the (noise-free, hence narrow) interval: on the thesis
+PD at 2 ms the delay comes out 149.90 us against [149.87, 149.94] us. The simulated rig's own
+deterministic errors (float32 gap reads of 20 um at 8 mm, 0.5 nm steps; RK4 at one step per
+2 ms sample: 16 substeps halve the offset) are not the white residual the Gauss-Newton interval
+assumes; they are held to 0.1 % instead."""
+
+
+@pytest.mark.parametrize("text, name", [pytest.param(PAPER, "paper", id="paper"),
+                                        pytest.param(THESIS, "thesis-pd", id="thesis-pd")])
+def test_the_rig_is_recovered_within_the_intervals(text, name):
+    d, data = measure_rig(text, name)
+    r = identify(d, data, "sensitivity", ("k_i", "k_x", "delay"))
+    true = truth(d)
+    for e in r.estimates:
+        if e.name not in OUTSIDE[name]:
+            assert e.low <= true[e.name] <= e.high, (name, e, true[e.name])
+        assert e.value == pytest.approx(true[e.name], rel=1e-3)
+    assert r.rms_after < 1e-3 * r.rms_before
+    assert not r.unidentifiable
+
+
+MS_EXCITATION = {"f_min": '"1 Hz"', "lines": "200"}
+"""The paper's example measurement with 200 lines from 1 Hz (on the whole-hertz harmonics of a
+1 s period, 37 Hz beside model (c)'s 37.21 Hz peak)."""
+
+
+def test_the_simulated_iso_measurement_gives_the_design_s_ms():
+    from levtune.commissioning.frf import compare
+
+    text = PAPER
+    for key, value in MS_EXCITATION.items():
+        text = "\n".join(f"{key} = {value}" if line.startswith(f"{key} = ") else line for line in text.splitlines())
+    d = design(parse_config(text, file="ms.toml"))
+    m = sx.measure(d, Options(noise=False))
+    c = compare(d, parse_frf(sx.frf_csv(m.frf), "ms.csv"), "sensitivity")
+    assert d.closed_loop.iso_peak_sensitivity == pytest.approx(3.112, abs=5e-4)
+    assert c.measured_ms.value == pytest.approx(d.closed_loop.iso_peak_sensitivity, rel=0.01)
+
+
+def test_o_writes_a_magnetic_circuit_s_identified_k_i_k_x_as_linearized(tmp_path):
+    import math
+
+    from conftest import PAPER_CONFIG, run_cli
+
+    from levtune.commissioning.frf_data import write_frf
+    from levtune.commissioning.identify import _model
+
+    d = design(load_config(PAPER_CONFIG), reference_models=False)
+    f = np.geomspace(0.5, 450.0, 60)
+    h = _model(d.loop_parts, ("k_i", "k_x"), "sensitivity", 2 * np.pi * f)(np.array([[math.log(K_I), math.log(K_X)]]))
+    write_frf(tmp_path / "s.csv", f, h[0])
+    out = tmp_path / "identified.toml"
+    r = run_cli("identify", PAPER_CONFIG, tmp_path / "s.csv", "--what", "sensitivity", "--free", "k_i,k_x", "-o", out)
+    assert r.returncode == 0, r.stderr
+    text = out.read_text()
+    assert 'model = "linearized" # identified by levtune identify from s.csv, was "hybrid-circuit"' in text
+    assert "# was [actuator.magnet] remanence = 0.87" in text
+    cfg = load_config(out)
+    assert cfg.actuator.linearized.k_i == pytest.approx(K_I * d.operating_point.k_i, rel=1e-6)
+    assert cfg.actuator.linearized.k_x == pytest.approx(K_X * d.operating_point.k_x, rel=1e-6)
+    again = design(cfg, reference_models=False)  # the identified config designs
+    assert again.operating_point.k_i == pytest.approx(cfg.actuator.linearized.k_i)
