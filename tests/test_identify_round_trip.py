@@ -15,6 +15,7 @@ identify's model fits, equal to a true delay to second order in omega T in magni
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -55,6 +56,7 @@ def rig_text(text: str, d) -> str:
                          magnet_current(op.weight, k_i, op.bias_current) if outer else 0.0, "the rig")
 
 
+@lru_cache(maxsize=4)
 def measure_rig(text: str, name: str):
     """(design of the config, the measured FRF data) of the rig of ``text``."""
     d = design(parse_config(text, file=name), reference_models=False)
@@ -71,7 +73,11 @@ def truth(d) -> dict[str, float]:
     return {"k_i": K_I * op.k_i, "k_x": K_X * op.k_x, "delay": DELAY}
 
 
-PAPER = (ROOT / "examples" / "rickwaertz2021-excite.toml").read_text()
+PAPER = (ROOT / "examples" / "rickwaertz2021-excite.toml").read_text().replace('settle_time = "2.5 s"',
+                                                                               'settle_time = "6 s"')
+"""The paper's example measurement settled 6 s (12 time constants of the zero-current loop's
+0.48 s mode) instead of 2.5 s: the start transient left in the lowest lines is then 1e-5 of
+the response instead of 2e-4, below what the fits resolve."""
 THESIS = (CONFIGS / "ahmed2016-pd.toml").read_text() + THESIS_EXCITATION
 OUTSIDE = {"paper": (), "thesis-pd": ("delay",)}
 """Parameters whose truth lies outside the (noise-free, hence narrow) interval: on the thesis

@@ -64,6 +64,8 @@ class Identification:
     rms_after: float
     points: int
     status: str
+    covariance: np.ndarray | None = None
+    """of the fitted x (ln(p/p0); the delay in samples), s^2 (J^T J)^+, in ``estimates``' order"""
 
 
 def free_parameters(text: str | None) -> tuple[str, ...]:
@@ -161,7 +163,30 @@ def identify(design, data: FRFData, what: str, free: tuple[str, ...] = DEFAULT_F
             low, high = min(low, high), max(low, high)
         estimates.append(Estimate(name, nominal, float(value), float(low), float(high)))
     return Identification(what, tuple(estimates), unidentifiable(J, free), float(np.sqrt(np.mean(r0 ** 2))),
-                          float(np.sqrt(np.mean(r ** 2))), int(omega.size), str(fit.message))
+                          float(np.sqrt(np.mean(r ** 2))), int(omega.size), str(fit.message), cov)
+
+
+PLANT_FIELDS = ("mass", "k_i", "k_x", "inductance", "resistance")
+"""The free parameters that are fields of ``LoopParts`` (and of its ``CascadeGains``)."""
+
+
+def identified_loop(parts, estimates):
+    """``parts`` (loop.assembly.LoopParts) with the identified values of ``estimates``: the plant
+    fields (``PLANT_FIELDS``, in the cascade's gains too) and the delay as ``gap_age``; the loop
+    an independent tool can rebuild from levtune's blocks. ValueError for a sensor gain factor,
+    which no LoopParts field carries."""
+    found = {e.name: e.value for e in estimates}
+    odd = sorted(set(found) - set(PLANT_FIELDS) - {"delay"})
+    if odd:
+        raise ValueError(f"{', '.join(odd)}: no LoopParts field carries a sensor gain factor")
+    plant = {k: v for k, v in found.items() if k in PLANT_FIELDS}
+    changes: dict = dict(plant)
+    if parts.cascade is not None and plant:
+        changes["cascade"] = replace(parts.cascade, **plant)
+    if found.get("delay"):
+        base = parts.gap_age if parts.gap_age is not None else float(parts.gap_delay)
+        changes["gap_age"] = base + found["delay"] / parts.dt
+    return replace(parts, **changes)
 
 
 def unidentifiable(J: np.ndarray, names) -> tuple[tuple[float, dict[str, float]], ...]:
@@ -179,5 +204,5 @@ def unidentifiable(J: np.ndarray, names) -> tuple[tuple[float, dict[str, float]]
     return tuple(out)
 
 
-__all__ = ["DEFAULT_FREE", "Estimate", "Identification", "PARAMETERS", "WHATS", "free_parameters", "identify",
-           "unidentifiable"]
+__all__ = ["DEFAULT_FREE", "Estimate", "Identification", "PARAMETERS", "PLANT_FIELDS", "WHATS", "free_parameters",
+           "identified_loop", "identify", "unidentifiable"]
