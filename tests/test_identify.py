@@ -81,3 +81,43 @@ def test_bad_free_parameters_exit_2(tmp_path, args, message):
     measured.write_text("frequency_hz,magnitude_db,phase_deg\n1,0,0\n2,0,0\n")
     result = run_cli("identify", PAPER_CONFIG, measured, "--what", "sensitivity", *args)
     assert result.returncode == 2 and message in result.stderr
+
+
+def synthetic_of(d, names, x, what, f):
+    h = _model(d.loop_parts, names, what, 2 * np.pi * f)(np.array([x]))[0]
+    return parse_frf(frf_text(f, h), "m.csv")
+
+
+def test_the_nominal_plant_and_current_loop_models_are_frfs():
+    from levtune.commissioning.frf import model_response
+
+    d = design(load_config(PAPER_CONFIG), reference_models=False)
+    for what, f in (("plant", F), ("current-loop", np.geomspace(1.0, 9e3, 50))):
+        nominal = model_response(d, what).evaluate(2 * np.pi * f)
+        np.testing.assert_allclose(_model(d.loop_parts, ("k_i",), what, 2 * np.pi * f)(np.zeros((1, 1)))[0], nominal,
+                                   rtol=1e-12)
+
+
+@pytest.mark.parametrize("what, names, x, f", [
+    ("plant", ("k_i", "k_x", "delay"), [math.log(1.1), math.log(0.8), 0.15], F),
+    ("plant", ("mass", "gap_sensor"), [math.log(1.05), math.log(0.9)], F),
+    ("current-loop", ("inductance", "resistance"), [math.log(1.2), math.log(0.9)], np.geomspace(1.0, 9e3, 60)),
+])
+def test_plant_and_current_loop_measurements_are_identified(paper, what, names, x, f):
+    r = identify(paper, synthetic_of(paper, names, x, what, f), what, names)
+    for e, v in zip(r.estimates, x):
+        true = v * 1e-3 if e.name == "delay" else e.nominal * math.exp(v)
+        assert e.value == pytest.approx(true, rel=1e-6)
+        assert e.low <= e.value <= e.high
+    assert r.rms_after < 1e-8 < r.rms_before
+
+
+@pytest.mark.parametrize("what, free, message", [
+    ("current-loop", "delay", "--free: a current-loop measurement does not determine 'delay'"),
+    ("plant", "current_sensor", "--free: a plant measurement does not determine 'current_sensor'"),
+])
+def test_what_a_measurement_cannot_determine_is_refused(tmp_path, what, free, message):
+    measured = tmp_path / "s.csv"
+    measured.write_text("frequency_hz,magnitude_db,phase_deg\n1,0,0\n2,0,0\n")
+    result = run_cli("identify", PAPER_CONFIG, measured, "--what", what, "--free", free)
+    assert result.returncode == 2 and message in result.stderr, result.stderr

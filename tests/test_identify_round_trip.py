@@ -142,3 +142,18 @@ def test_o_writes_a_magnetic_circuit_s_identified_k_i_k_x_as_linearized(tmp_path
     assert cfg.actuator.linearized.k_x == pytest.approx(K_X * d.operating_point.k_x, rel=1e-6)
     again = design(cfg, reference_models=False)  # the identified config designs
     assert again.operating_point.k_i == pytest.approx(cfg.actuator.linearized.k_i)
+
+
+@pytest.mark.slow
+def test_a_plant_measured_at_the_current_command_identifies_the_rig():
+    # k_i 12.136 [12.126, 12.145] N/A (true 12.125), k_x -40.73 [-40.78, -40.67] kN/m (-40.68),
+    # delay 151.3 [150.5, 152.2] us (150): within 1 %, not all inside the intervals. Above
+    # ~200 Hz the response is nanometres of gap, tens of the float32 reading's 0.13 nm steps
+    # at 1.1 mm (docs/excitation.md), an error the white-residual interval does not hold.
+    text = PAPER.replace('injection = "gap_sensor"', 'injection = "current_command"').replace(
+        'amplitude = "5 um"', 'amplitude = "0.02 A"')
+    d, data = measure_rig(text, "paper-plant")
+    r = identify(d, data, "plant", ("k_i", "k_x", "delay"))
+    true = truth(d)
+    for e in r.estimates:
+        assert e.value == pytest.approx(true[e.name], rel=0.01), e

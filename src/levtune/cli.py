@@ -226,13 +226,14 @@ def frf(
 @app.command()
 def identify(
     config: Path = CONFIG_ARG,
-    measured: Path = typer.Argument(..., help="measured sensitivity or loop gain (CSV, as levtune frf reads it)",
+    measured: Path = typer.Argument(..., help="measured frequency response (CSV, as levtune frf reads it)",
                                     show_default=False),
-    what: str = typer.Option(..., "--what", metavar="sensitivity|loop", show_default=False,
+    what: str = typer.Option(..., "--what", metavar="sensitivity|loop|plant|current-loop", show_default=False,
                              help="what was measured (docs/frf.md)"),
     free: Optional[str] = typer.Option(None, "--free", metavar="k_i,k_x,...", show_default=False,
                                        help="the parameters to fit: mass, k_i, k_x, inductance, resistance, "
-                                       "gap_sensor, current_sensor, delay (default k_i,k_x,delay)"),
+                                       "gap_sensor, current_sensor, delay (default k_i,k_x,delay; current-loop: "
+                                       "inductance,resistance)"),
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False,
                                          help="write the config with the identified values it has keys for"),
     json: bool = typer.Option(False, "--json", help="print one JSON object instead of tables"),
@@ -240,8 +241,8 @@ def identify(
                                         "down (weight coherence / this)"),
 ) -> None:
     """Fit plant parameters (k_i, k_x, mass, coil L and R, sensor gains, extra gap delay) of the
-    loop as run to a measured sensitivity or loop gain by weighted nonlinear least squares, with
-    95 % intervals and the combinations the data cannot separate."""
+    loop as run to a measured sensitivity, loop gain, plant or current loop by weighted nonlinear
+    least squares, with 95 % intervals and the combinations the data cannot separate."""
     from levtune.commands import identify as command
 
     command.run(config, measured, what=what, free=free, output=output, json=json, min_coherence=min_coherence)

@@ -63,7 +63,7 @@ def run(config: Path, measured: Path, *, what: str, free: str | None, output: st
     from levtune.files import check_outputs, read_text, write_atomic
     from levtune.pipeline.run import design
 
-    names = free_parameters(free)
+    names = free_parameters(free, what)
     if not 0.0 <= min_coherence <= 1.0:
         raise ConfigError(f"{min_coherence:g} must lie in [0, 1]", key="--min-coherence")
     (out_path,) = check_outputs((output, "--output", "identified.toml"), inputs=(config, measured))

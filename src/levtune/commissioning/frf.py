@@ -122,10 +122,6 @@ def _sensor_polynomials(loop_parts):
 
 def model_response(design, what: str) -> ModelResponse:
     """The model (c) response ``what`` (module docstring) of ``design`` (pipeline.results.Design)."""
-    from levtune.loop.analysis import open_loop
-    from levtune.loop.assembly import as_run_blocks, with_gap_sensor, GAP_SENSOR_INPUT
-    from levtune.loop.lti import frequency_response_function
-
     parts = design.loop_parts
     if what in ("sensitivity", "loop"):
         polys = _sensor_polynomials(parts)
@@ -134,6 +130,19 @@ def model_response(design, what: str) -> ModelResponse:
                                  "(ISO 14839-3)", polys.dt, lambda w: 1.0 / polys.one_plus_loop_gain(w).ravel())
         return ModelResponse(what, "L = -(gap measurement)/(measurement + d), d added to the gap sensor's signal "
                              "(S = 1/(1 + L))", polys.dt, lambda w: polys.one_plus_loop_gain(w).ravel() - 1.0)
+    if what in ("plant", "current-loop"):
+        return parts_response(parts, what, design.kind)
+    raise ConfigError(f"--what {what!r}: expected one of {', '.join(WHATS)}", key="--what")
+
+
+def parts_response(parts, what: str, kind: str = "") -> ModelResponse:
+    """The model (c) response "plant" or "current-loop" (module docstring) of the loop
+    ``parts`` (loop.assembly.LoopParts) alone; ``kind`` names the design in the refusal of a
+    current loop where there is none."""
+    from levtune.loop.analysis import open_loop
+    from levtune.loop.assembly import as_run_blocks, with_gap_sensor, GAP_SENSOR_INPUT
+    from levtune.loop.lti import frequency_response_function
+
     if what == "plant":
         blocks, wiring, command = as_run_blocks(parts)
         if not any(GAP_SENSOR_INPUT in b.inputs for b in blocks):
@@ -147,13 +156,13 @@ def model_response(design, what: str) -> ModelResponse:
         from levtune.loop.cascade import inner_loop_discrete
 
         if parts.cascade is None:
-            raise ConfigError(f"--what current-loop: this {design.kind} design has no current loop (its "
+            raise ConfigError(f"--what current-loop: this {kind} design has no current loop (its "
                               "controller commands the coil voltage)", key="--what")
         inner = inner_loop_discrete(parts.cascade)
         response = frequency_response_function(inner, output=1)
         return ModelResponse(what, "coil current over current reference of the current loop (at its sample time)",
                              inner.dt, response)
-    raise ConfigError(f"--what {what!r}: expected one of {', '.join(WHATS)}", key="--what")
+    raise ConfigError(f"--what {what!r}: expected plant or current-loop", key="--what")
 
 
 def check_band(data: FRFData, model: ModelResponse) -> None:
@@ -278,4 +287,4 @@ def sensor_margins(design) -> Margins:
 
 __all__ = ["Band", "Comparison", "DEFAULT_MIN_COHERENCE", "DEFAULT_TOLERANCE_DB", "DEFAULT_TOLERANCE_DEG",
            "Margins", "ModelResponse", "Peak", "WHATS", "bands", "check_band", "compare", "model_response",
-           "peak", "sampled_margins", "sensor_margins"]
+           "parts_response", "peak", "sampled_margins", "sensor_margins"]

@@ -31,8 +31,22 @@ from levtune.errors import ConfigError
 PARAMETERS = ("mass", "k_i", "k_x", "inductance", "resistance", "gap_sensor", "current_sensor", "delay")
 """What ``--free`` may name."""
 DEFAULT_FREE = ("k_i", "k_x", "delay")
-WHATS = ("sensitivity", "loop")
-"""The measurements identify fits (the ones model (c) gives as polynomials in the batch engine)."""
+WHATS = ("sensitivity", "loop", "plant", "current-loop")
+"""The measurements identify fits: the sensitivity and loop gain at the gap sensor (model (c)'s
+polynomials in the batch engine), the plant at the command and the current loop
+(``frf.parts_response`` of the loop with the parameters changed)."""
+DETERMINES = {
+    "sensitivity": PARAMETERS, "loop": PARAMETERS,
+    "plant": ("mass", "k_i", "k_x", "inductance", "resistance", "gap_sensor", "delay"),
+    "current-loop": ("mass", "k_i", "k_x", "inductance", "resistance"),
+}
+"""What each measurement can determine. The plant y/u holds no controller but the current loop's
+PI (the current sensor's gain factor is no LoopParts field there); the current loop's response
+i/i_ref holds neither sensor's gain nor the gap delay, and mass, k_i and k_x only through the
+motional voltage k_i x' (weakly: they come out with wide intervals)."""
+DEFAULT_FREE_OF = {"sensitivity": DEFAULT_FREE, "loop": DEFAULT_FREE, "plant": DEFAULT_FREE,
+                   "current-loop": ("inductance", "resistance")}
+"""The default ``--free`` of each measurement."""
 IDENTIFIABLE_RTOL = 1e-2
 """A singular value of the Jacobian (in x, relative units) below this share of the largest marks
 a poorly determined combination of the free parameters (unidentifiable as it tends to 0)."""
@@ -68,12 +82,18 @@ class Identification:
     """of the fitted x (ln(p/p0); the delay in samples), s^2 (J^T J)^+, in ``estimates``' order"""
 
 
-def free_parameters(text: str | None) -> tuple[str, ...]:
-    """The names of ``--free`` ("k_i,k_x,delay"), each known and given once."""
-    names = tuple(n.strip() for n in text.split(",")) if text else DEFAULT_FREE
+def free_parameters(text: str | None, what: str = "sensitivity") -> tuple[str, ...]:
+    """The names of ``--free`` ("k_i,k_x,delay"), each known, given once and one that the
+    measurement ``what`` determines (``DETERMINES``; default ``DEFAULT_FREE_OF``)."""
+    if what not in WHATS:
+        raise ConfigError(f"--what {what!r}: identify fits {', '.join(WHATS)}", key="--what")
+    names = tuple(n.strip() for n in text.split(",")) if text else DEFAULT_FREE_OF[what]
     for name in names:
         if name not in PARAMETERS:
             raise ConfigError(f"unknown parameter {name!r}; free parameters: {', '.join(PARAMETERS)}", key="--free")
+        if name not in DETERMINES[what]:
+            raise ConfigError(f"a {what} measurement does not determine {name!r}; it determines "
+                              f"{', '.join(DETERMINES[what])}", key="--free")
     if len(set(names)) != len(names):
         raise ConfigError("names a parameter twice", key="--free")
     return names
@@ -87,10 +107,34 @@ def _nominal(parts, name: str) -> float:
     return float(getattr(parts, name))
 
 
+def _values(parts, names, x) -> dict[str, float]:
+    """The parameters of one row x (module docstring's x) by name, SI (the delay in s)."""
+    return {name: float(v * parts.dt if name == "delay" else _nominal(parts, name) * np.exp(v))
+            for name, v in zip(names, x)}
+
+
+def _parts_model(parts, names, what: str, omega: np.ndarray):
+    """``_model`` of a plant or current-loop measurement: ``frf.parts_response`` of the loop
+    with each row's parameters (``identified_loop``), the plant's times the gap sensor's gain."""
+    from levtune.commissioning.frf import parts_response
+
+    def respond(x: np.ndarray) -> np.ndarray:
+        out = np.empty((x.shape[0], omega.size), dtype=complex)
+        for row, values in enumerate(x):
+            p = _values(parts, names, values)
+            gain = p.pop("gap_sensor", 1.0)
+            out[row] = gain * parts_response(identified_loop(parts, p), what).evaluate(omega)
+        return out
+
+    return respond
+
+
 def _model(parts, names, what: str, omega: np.ndarray):
     """x (P, n) -> the model's responses (P, N) at ``omega`` with the parameters of each row."""
     from levtune.loop.batch import PlantBatch, loop_polynomials
 
+    if what in ("plant", "current-loop"):
+        return _parts_model(parts, names, what, omega)
     nominal = {n: _nominal(parts, n) for n in PARAMETERS}
     base_age = parts.gap_age if parts.gap_age is not None else float(parts.gap_delay)
 
@@ -117,9 +161,11 @@ def identify(design, data: FRFData, what: str, free: tuple[str, ...] = DEFAULT_F
     ``weight`` per point (None: 1)."""
     from scipy.optimize import least_squares  # type: ignore[import-untyped]
 
-    if what not in WHATS:
-        raise ConfigError(f"--what {what!r}: identify fits {' or '.join(WHATS)}", key="--what")
+    from levtune.commissioning.frf import check_band, model_response
+
+    free_parameters(",".join(free), what)  # each one the measurement determines
     parts = design.loop_parts
+    check_band(data, model_response(design, what))
     omega = 2 * np.pi * data.frequency_hz
     respond = _model(parts, free, what, omega)
     x0 = np.zeros(len(free))
@@ -171,11 +217,11 @@ PLANT_FIELDS = ("mass", "k_i", "k_x", "inductance", "resistance")
 
 
 def identified_loop(parts, estimates):
-    """``parts`` (loop.assembly.LoopParts) with the identified values of ``estimates``: the plant
-    fields (``PLANT_FIELDS``, in the cascade's gains too) and the delay as ``gap_age``; the loop
-    an independent tool can rebuild from levtune's blocks. ValueError for a sensor gain factor,
-    which no LoopParts field carries."""
-    found = {e.name: e.value for e in estimates}
+    """``parts`` (loop.assembly.LoopParts) with the identified values of ``estimates`` (Estimates,
+    or a dict name -> value): the plant fields (``PLANT_FIELDS``, in the cascade's gains too) and
+    the delay as ``gap_age``; the loop an independent tool can rebuild from levtune's blocks.
+    ValueError for a sensor gain factor, which no LoopParts field carries."""
+    found = dict(estimates) if isinstance(estimates, dict) else {e.name: e.value for e in estimates}
     odd = sorted(set(found) - set(PLANT_FIELDS) - {"delay"})
     if odd:
         raise ValueError(f"{', '.join(odd)}: no LoopParts field carries a sensor gain factor")
