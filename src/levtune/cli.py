@@ -228,8 +228,10 @@ def identify(
     config: Path = CONFIG_ARG,
     measured: Path = typer.Argument(..., help="measured frequency response (CSV, as levtune frf reads it)",
                                     show_default=False),
-    what: str = typer.Option(..., "--what", metavar="sensitivity|loop|plant|current-loop", show_default=False,
-                             help="what was measured (docs/frf.md)"),
+    what: Optional[str] = typer.Option(None, "--what", metavar="sensitivity|loop|plant|current-loop",
+                                       show_default=False, help="what was measured (docs/frf.md); or --log"),
+    log: bool = typer.Option(False, "--log", help="MEASURED is a logged time response (time, gap_ref or "
+                             "injection, gap, current), fitted by simulating the loop as run"),
     free: Optional[str] = typer.Option(None, "--free", metavar="k_i,k_x,...", show_default=False,
                                        help="the parameters to fit: mass, k_i, k_x, inductance, resistance, "
                                        "gap_sensor, current_sensor, delay (default k_i,k_x,delay; current-loop: "
@@ -245,7 +247,8 @@ def identify(
     least squares, with 95 % intervals and the combinations the data cannot separate."""
     from levtune.commands import identify as command
 
-    command.run(config, measured, what=what, free=free, output=output, json=json, min_coherence=min_coherence)
+    command.run(config, measured, what=what, free=free, output=output, json=json, min_coherence=min_coherence,
+                log=log)
 
 
 @app.command()

@@ -51,31 +51,58 @@ def _has(data: dict, dotted: str) -> bool:
     return True
 
 
-def run(config: Path, measured: Path, *, what: str, free: str | None, output: str | None, json: bool,
-        min_coherence: float) -> None:
+def log_free(text: str | None) -> tuple[str, ...]:
+    """``--free`` of a log fit: the names known (``identify.free_parameters``) and each one a log
+    determines (``log_identify.LOG_PARAMETERS``)."""
+    from levtune.commissioning.identify import free_parameters
+    from levtune.commissioning.log_identify import LOG_PARAMETERS
+
+    names = free_parameters(text)
+    for name in names:
+        if name not in LOG_PARAMETERS:
+            raise ConfigError(f"a log fit does not determine {name!r} (a sensor gain factor); it fits "
+                              f"{', '.join(LOG_PARAMETERS)}", key="--free")
+    return names
+
+
+def run(config: Path, measured: Path, *, what: str | None, free: str | None, output: str | None, json: bool,
+        min_coherence: float, log: bool = False) -> None:
     import tomllib
 
     import numpy as np
 
-    from levtune.commissioning.frf_data import read_frf
+    from levtune.commissioning.frf_data import FRFData, read_frf
     from levtune.commissioning.identify import free_parameters, identify
     from levtune.config import load_config
     from levtune.files import check_outputs, read_text, write_atomic
     from levtune.pipeline.run import design
 
-    names = free_parameters(free, what)
+    if log and what is not None:
+        raise ConfigError("a log is a time response: give --log or --what, not both", key="--what")
+    if not log and what is None:
+        raise ConfigError("what was measured: sensitivity, loop, plant or current-loop (or --log for a logged time "
+                          "response)", key="--what")
+    names = free_parameters(free, what) if what is not None else log_free(free)
     if not 0.0 <= min_coherence <= 1.0:
         raise ConfigError(f"{min_coherence:g} must lie in [0, 1]", key="--min-coherence")
     (out_path,) = check_outputs((output, "--output", "identified.toml"), inputs=(config, measured))
-    data = read_frf(measured)
+    from levtune.commissioning.log_data import LogData, read_log
+
+    data: LogData | FRFData = read_log(measured) if log else read_frf(measured)
     text = read_text(config)
     cfg = load_config(config)
-    weight = None
-    if data.coherence is not None and min_coherence > 0:
-        weight = np.minimum(1.0, data.coherence / min_coherence)
     with in_file(config):
         d = design(cfg, reference_models=False)
-        result = identify(d, data, what, names, weight)
+        if isinstance(data, LogData):
+            from levtune.commissioning.log_identify import identify_log
+
+            result = identify_log(d, data, names)
+        else:
+            assert what is not None
+            weight = None
+            if data.coherence is not None and min_coherence > 0:
+                weight = np.minimum(1.0, data.coherence / min_coherence)
+            result = identify(d, data, what, names, weight)
     written, skipped = {}, []
     note_text = f"identified by levtune identify from {measured.name}"
     converted = linearized_corrections(text, d, result, note_text)

@@ -110,15 +110,16 @@ def _with_drift(scenario, resistance_step):
         raise ConfigError(first["msg"].removeprefix("Value error, "), key="--resistance-step") from None
 
 
-def simulate(config, given=(), options=None, design=None, resistance_step=None, stages=None) -> Result:
+def simulate(config, given=(), options=None, design=None, resistance_step=None, stages=None, table=None) -> Result:
     """Design ``config`` and run each scenario (see scenarios_of) on its nonlinear plant; stages:
-    a :class:`Stages` progress bar (None: none)."""
+    a :class:`Stages` progress bar (None: none); table: the plant run (plant_table.PlantTable;
+    default the design's own), another actuator under the design's controllers."""
     from levtune.pipeline.run import design as run_design
     from levtune.simulation import engine, metrics, plant_table, scenarios
 
     options = options or engine.Options()
     d = design if design is not None else run_design(config, reference_models=False)
-    table = plant_table.design_table(d)
+    table = plant_table.design_table(d) if table is None else table
     planned = [(scenario, scenarios.inputs(d, table, scenario, key))
                for key, scenario in scenarios_of(config, list(given), resistance_step)]
     runs = []

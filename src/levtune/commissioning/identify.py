@@ -159,8 +159,6 @@ def identify(design, data: FRFData, what: str, free: tuple[str, ...] = DEFAULT_F
              weight: np.ndarray | None = None) -> Identification:
     """Fit the parameters ``free`` of ``design``'s plant to ``data`` (module docstring);
     ``weight`` per point (None: 1)."""
-    from scipy.optimize import least_squares  # type: ignore[import-untyped]
-
     from levtune.commissioning.frf import check_band, model_response
 
     free_parameters(",".join(free), what)  # each one the measurement determines
@@ -182,19 +180,32 @@ def identify(design, data: FRFData, what: str, free: tuple[str, ...] = DEFAULT_F
 
     def residual(x):
         error = w * (data.response - respond(np.asarray(x)[None, :])[0]) / scale
-        out = np.concatenate([error.real, error.imag])
+        return np.concatenate([error.real, error.imag])
+
+    return fit(residual, parts, free, what, int(omega.size))
+
+
+def fit(residual, parts, free: tuple[str, ...], what: str, points: int) -> Identification:
+    """Minimise ``residual`` (x -> real vector) over the free parameters' x (module docstring:
+    bounds ln 20 either way, the delay 0 to 10 samples, started half a sample in), with the 95 %
+    intervals and the unidentifiable combinations; ``parts`` gives the nominal values."""
+    from scipy.optimize import least_squares  # type: ignore[import-untyped]
+
+    def safe(x):
+        out = residual(x)
         return np.where(np.isfinite(out), out, 1e10)  # a plant float64 cannot carry: far from any fit
 
+    x0 = np.zeros(len(free))
     lower = np.array([0.0 if n == "delay" else -np.log(20.0) for n in free])
     upper = np.array([10.0 if n == "delay" else np.log(20.0) for n in free])
     # the delay starts half a sample in: on its bound, the reflective trust region's scaling
     # (Coleman and Li) would hold it there
     start = np.where(np.array(free) == "delay", 0.5, x0)
     with np.errstate(all="ignore"):
-        fit = least_squares(residual, start, bounds=(lower, upper), x_scale=1.0, method="trf")
-        r0 = residual(x0)
-    r = fit.fun
-    J = fit.jac
+        solution = least_squares(safe, start, bounds=(lower, upper), x_scale=1.0, method="trf")
+        r0 = safe(x0)
+    r = solution.fun
+    J = solution.jac
     dof = max(r.size - len(free), 1)
     s2 = float(r @ r) / dof
     cov = s2 * np.linalg.pinv(J.T @ J)
@@ -202,14 +213,15 @@ def identify(design, data: FRFData, what: str, free: tuple[str, ...] = DEFAULT_F
     estimates = []
     for i, name in enumerate(free):
         nominal = _nominal(parts, name)
+        x, h = solution.x[i], half[i]
         if name == "delay":
-            value, low, high = (v * parts.dt for v in (fit.x[i], fit.x[i] - half[i], fit.x[i] + half[i]))
+            value, low, high = (v * parts.dt for v in (x, x - h, x + h))
         else:
-            value, low, high = (nominal * np.exp(v) for v in (fit.x[i], fit.x[i] - half[i], fit.x[i] + half[i]))
+            value, low, high = (nominal * np.exp(v) for v in (x, x - h, x + h))
             low, high = min(low, high), max(low, high)
         estimates.append(Estimate(name, nominal, float(value), float(low), float(high)))
     return Identification(what, tuple(estimates), unidentifiable(J, free), float(np.sqrt(np.mean(r0 ** 2))),
-                          float(np.sqrt(np.mean(r ** 2))), int(omega.size), str(fit.message), cov)
+                          float(np.sqrt(np.mean(r ** 2))), points, str(solution.message), cov)
 
 
 PLANT_FIELDS = ("mass", "k_i", "k_x", "inductance", "resistance")
@@ -235,6 +247,7 @@ def identified_loop(parts, estimates):
     return replace(parts, **changes)
 
 
+
 def unidentifiable(J: np.ndarray, names) -> tuple[tuple[float, dict[str, float]], ...]:
     """The directions of the parameters (x) that the residual cannot see: right singular vectors
     of J whose singular value is below IDENTIFIABLE_RTOL of the largest, as (ratio, {name:
@@ -250,5 +263,5 @@ def unidentifiable(J: np.ndarray, names) -> tuple[tuple[float, dict[str, float]]
     return tuple(out)
 
 
-__all__ = ["DEFAULT_FREE", "Estimate", "Identification", "PARAMETERS", "PLANT_FIELDS", "WHATS", "free_parameters",
+__all__ = ["DEFAULT_FREE", "fit", "Estimate", "Identification", "PARAMETERS", "PLANT_FIELDS", "WHATS", "free_parameters",
            "identified_loop", "identify", "unidentifiable"]
