@@ -48,7 +48,9 @@ COMMANDS = [("design",), ("design", "--json"), ("design", "--output", "{out}/des
             ("simulate", "--excite", "--output", "{out}/measured.csv", "--json"),
             ("frf", "{measured}", "--what", "sensitivity", "--json", "--plot", "{out}/frf.png"),
             ("identify", "{measured}", "--what", "sensitivity", "--free", "k_i,k_x", "--json",
-             "--output", "{out}/identified.toml")]
+             "--output", "{out}/identified.toml"),
+            ("identify", "{log}", "--log", "--free", "k_i,k_x", "--json", "--output", "{out}/identified.toml"),
+            ("simulate", "--excite", "--plant", "{config}", "--output", "{out}/measured.csv", "--json")]
 EXCITE_BUDGET = {"settle_time": "0.05 s", "periods": 1, "measure_time": "0.5 s"}
 """The keys of [excitation] that ``simulate --excite`` fuzzes with when they are still at the
 example's values (a short measurement: the contract, not the FRF, is under test)."""
@@ -57,6 +59,11 @@ MEASURED = "frequency_hz,magnitude_db,phase_deg,coherence\n" + "".join(
         (1.0, 1.5, 2.2, 3.3, 5.0, 7.5, 11.0, 16.0, 24.0, 36.0, 54.0, 80.0, 120.0, 180.0)))
 """A valid measured response (canonical CSV, 1 to 180 Hz: below every bundled loop's Nyquist
 frequency) for the commands that read one, and the text ``csv_case`` mutates."""
+LOG = "t,gap_ref,gap_meas,current\n" + "".join(
+    f"{k * 5e-5!r},{1.15e-3 if k else 1.1e-3!r},{1.1e-3 + 5e-5 * (1 - 0.97 ** k)!r},{0.3 * k * 0.96 ** k!r}\n"
+    for k in range(400))
+"""A valid logged set-point step (50 us rows for 20 ms: a whole fraction of every bundled gap
+loop's sample time) for ``identify --log``, and the text ``csv_case`` mutates with ``log``."""
 CSV_DAMAGE = ["", "nan", "inf", "-1", "abc", "1e999", "1,2", '"', "0", "1e-320", " ", "#", "x" * 200,
               "frequency_hz", "magnitude [abs]", "phase [turns]", "re", "omega", "coherence", "2", "-0.5", "1.5",
               "1e300", "-1e300", "1e-320"]
@@ -191,7 +198,9 @@ def run_case(case: Case, folder: Path) -> Outcome:
     config.write_text(text, encoding="utf-8")
     measured = folder / "measured.csv"
     measured.write_text(MEASURED, encoding="utf-8")
-    args = [a.format(out=out, measured=measured) for a in case.command]
+    log = folder / "log.csv"
+    log.write_text(LOG, encoding="utf-8")
+    args = [a.format(out=out, measured=measured, log=log, config=config) for a in case.command]
     argv = [args[0], str(config), *args[1:]]
     try:
         with watchdog(WATCHDOG_S), CliRunner().isolation() as (out_stream, err, _):
@@ -213,7 +222,8 @@ def run_case(case: Case, folder: Path) -> Outcome:
             errors = [line for line in stderr.strip().splitlines() if line.startswith("error:")]
             # frf: a config whose loop samples too slowly for the measured band names the measurement
             named = len(errors) == 1 and (errors[0].startswith(f"error: {config}") or (
-                args[0] == "frf" and errors[0].startswith(f"error: {measured}: line ")))
+                args[0] == "frf" and errors[0].startswith(f"error: {measured}: line ")) or (
+                "--log" in args and errors[0].startswith(f"error: {log}: line ")))
         if not named:
             return Outcome(code, stdout + stderr, "message")
         if any(out.iterdir()):
@@ -232,16 +242,22 @@ class CSVCase:
     row: int
     column: int
     value: str
+    log: bool = False
+    """a logged time response (LOG, ``identify --log``) instead of MEASURED"""
 
 
-def make_csv_case(rng: random.Random) -> CSVCase:
-    lines = MEASURED.splitlines()
+def make_csv_case(rng: random.Random, log: bool = False) -> CSVCase:
+    lines = (LOG if log else MEASURED).splitlines()
     return CSVCase(rng.choice(["cell", "cell", "line-replace", "line-insert", "line-delete", "swap"]),
-                   rng.randrange(len(lines)), rng.randrange(4), rng.choice(CSV_DAMAGE))
+                   rng.randrange(len(lines)), rng.randrange(4), rng.choice(CSV_DAMAGE + LOG_DAMAGE * log), log)
+
+
+LOG_DAMAGE = ["time [h]", "gap_ref", "injection", "gap [mm]", "i", "current [kA]", "t", "1e-4"]
+"""What a log mutation writes beside CSV_DAMAGE."""
 
 
 def csv_text(case: CSVCase) -> str:
-    lines = MEASURED.splitlines()
+    lines = (LOG if case.log else MEASURED).splitlines()
     row = case.row
     if case.kind == "cell":
         cells = lines[row].split(",")
@@ -269,9 +285,10 @@ def run_csv_case(case: CSVCase, folder: Path, config: Path = CONFIGS[-1]) -> Out
 
     measured = folder / "measured.csv"
     measured.write_text(csv_text(case), encoding="utf-8")
-    plot = folder / "out" / "frf.png"
+    plot = folder / "out" / ("identified.toml" if case.log else "frf.png")
     plot.parent.mkdir()
-    argv = ["frf", str(config), str(measured), "--what", "sensitivity", "--plot", str(plot)]
+    argv = (["identify", str(config), str(measured), "--log", "--free", "k_i,k_x", "-o", str(plot)] if case.log
+            else ["frf", str(config), str(measured), "--what", "sensitivity", "--plot", str(plot)])
     try:
         with watchdog(WATCHDOG_S), CliRunner().isolation() as (_, err, _):
             code = cli.run(argv)

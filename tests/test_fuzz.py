@@ -50,6 +50,18 @@ def test_mutated_measurements_keep_the_contract(examples, tmp_path_factory):
                       fixed={"tmp_path_factory": tmp_path_factory})
 
 
+@pytest.mark.parametrize("examples", slow.examples(10, EXAMPLES))
+def test_mutated_logs_keep_the_contract(examples, tmp_path_factory):
+    slow.run_examples(_mutated_log_keeps_the_contract, examples, {"seed": st.integers(0, 2**32 - 1)},
+                      fixed={"tmp_path_factory": tmp_path_factory})
+
+
+def _mutated_log_keeps_the_contract(seed, tmp_path_factory):
+    case = fuzz.make_csv_case(random.Random(seed), log=True)
+    outcome = fuzz.run_csv_case(case, tmp_path_factory.mktemp("fuzz-log"))
+    assert not outcome.problem, (outcome.problem, case, outcome.stderr[-2000:])
+
+
 def _mutated_measurement_keeps_the_contract(seed, tmp_path_factory):
     case = fuzz.make_csv_case(random.Random(seed))
     outcome = fuzz.run_csv_case(case, tmp_path_factory.mktemp("fuzz-csv"))
