@@ -464,7 +464,7 @@ def simulate(
                                          "measured FRF as CSV (frequency_hz, magnitude_db, phase_deg, coherence)",
                                          show_default=False),
     plant: Optional[Path] = typer.Option(None, "--plant", metavar="PLANT.toml", show_default=False,
-                                         help="with --excite: run CONFIG's controllers on the actuator of PLANT.toml "
+                                         help="with --excite: run CONFIG's controllers on the \\[actuator] of PLANT.toml "
                                          "(a rig whose physics differ from the config's)"),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the

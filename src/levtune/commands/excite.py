@@ -170,7 +170,13 @@ def run(config_path: Path, *, output: str | None, pwm: str = "averaged", noise: 
     out_path = None if output is None else check_output_path(output, "--output", example="measured.csv",
                                                              inputs=(config_path,) + ((plant,) if plant else ()))
     cfg = load_config(config_path)
-    plant_cfg = None if plant is None else load_config(plant)
+    plant_cfg = None
+    if plant is not None:
+        from levtune.config import with_actuator
+        from levtune.files import read_text
+
+        plant_cfg = with_actuator(read_text(config_path), read_text(plant), file=str(config_path),
+                                  plant_file=str(plant))
     options = Options(pwm=pwm, noise=noise, seed=seed, engine=engine)
     with Stages(progress) as stages:
         with in_file(config_path):

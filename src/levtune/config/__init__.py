@@ -146,7 +146,24 @@ def parse_config(text: str, *, file: str = "<config>") -> Config:
             len(text.encode("utf-8", "surrogatepass")) > CONFIG_SIZE_LIMIT):
         raise ConfigError(f"is larger than {CONFIG_SIZE_LIMIT >> 20} MiB, the most levtune reads "
                           "from a config", file=file)
-    data = _toml(text, file)
+    return _validated(_toml(text, file), file)
+
+
+def with_actuator(config_text: str, plant_text: str, *, file: str = "<config>", plant_file: str = "<plant>") -> Config:
+    """The config of ``config_text`` with the [actuator] table (and its sub-tables) of
+    ``plant_text`` in place of its own: another actuator under the same loop sections (the rig
+    of ``levtune simulate --excite --plant``). The plant file's other tables are ignored; a
+    mistake in its actuator is a ConfigError naming ``plant_file``."""
+    data = _toml(config_text.removeprefix("\ufeff"), file)
+    plant = _toml(plant_text.removeprefix("\ufeff"), plant_file)
+    if not isinstance(plant.get("actuator"), dict):
+        raise ConfigError("has no [actuator] table to run in place of the config's", file=plant_file, key="actuator")
+    data["actuator"] = plant["actuator"]
+    return _validated(data, plant_file)
+
+
+def _validated(data: dict[str, Any], file: str) -> Config:
+    """The Config of the TOML data ``data`` of ``file``, checked (ConfigError naming the file)."""
     try:
         config = Config.model_validate(data)
     except ValidationError as exc:

@@ -77,5 +77,6 @@ def as_linearized(text: str, k_i: float, k_x: float, inductance: float, magnet: 
         table["magnet_current"].comment("A, i_m = 2 m g / k_i - I_0 (config.edit.magnet_current)")
     for line in removed:
         table.add(tomlkit.comment(f"was {line}"))
+    table.add(tomlkit.nl())
     actuator["linearized"] = table
     return tomlkit.dumps(document)
