@@ -157,3 +157,20 @@ def test_a_plant_measured_at_the_current_command_identifies_the_rig():
     true = truth(d)
     for e in r.estimates:
         assert e.value == pytest.approx(true[e.name], rel=0.01), e
+
+
+@pytest.mark.parametrize("args, plant, message", [
+    (("--step", "0.1 mm"), "[actuator]\nmass = 1\n", "error: --plant: names the actuator --excite measures"),
+    (("--excite",), "[drive]\ndc_link = 1\n", "rig.toml: actuator: has no [actuator] table"),
+    (("--excite",), "[actuator]\nmass = -1\n", "rig.toml"),
+])
+def test_bad_plants_exit_2_and_write_nothing(tmp_path, args, plant, message):
+    from conftest import run_cli
+
+    (tmp_path / "rig.toml").write_text(plant)
+    out = tmp_path / "m.csv"
+    extra = ("-o", out) if "--excite" in args else ()
+    r = run_cli("simulate", ROOT / "examples" / "rickwaertz2021-excite.toml", *args, "--plant", tmp_path / "rig.toml",
+                *extra)
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+    assert not out.exists()
