@@ -1,6 +1,8 @@
-"""``levtune identify``: the plant parameters behind a measured sensitivity or loop gain
-(``commissioning.identify``), the controllers held as designed; tables or JSON, and with -o the
-config with the identified values that it has keys for (comments kept, ``config.edit``)."""
+"""``levtune identify``: the plant parameters behind a measured frequency response (sensitivity,
+loop gain, plant, current loop: ``commissioning.identify``) or a logged time response (``--log``:
+``commissioning.log_identify``), the controllers held as designed; tables or JSON, and with -o the
+config with the identified values (comments kept, ``config.edit``; k_i and k_x of a magnetic
+circuit as [actuator.linearized], ``linearized_corrections``)."""
 
 from __future__ import annotations
 

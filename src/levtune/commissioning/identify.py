@@ -1,6 +1,12 @@
 """The plant behind a measured frequency response: weighted nonlinear least squares on the
 complex response of model (c), the controllers held as designed (``levtune identify``).
 
+Measurements (``WHATS``): the sensitivity and the loop gain at the gap sensor (the batch
+engine's polynomials of model (c) with the trial plant), the plant y/u at the command and the
+current loop i/i_ref (``frf.parts_response`` of the loop with the trial values,
+``identified_loop``); each frees what it determines (``DETERMINES``). A logged time response is
+fitted by ``log_identify`` with the same solver and intervals (``fit``).
+
 Free parameters (``PARAMETERS``) change the plant the designed controllers run on
 (``loop.batch.PlantBatch``: moving mass, k_i, k_x, coil L and R, which set the current loop's
 bandwidth, the gap and current sensors' gain factors, which scale the gap loop's and the current
