@@ -184,14 +184,25 @@ def identify(design, data: FRFData, what: str, free: tuple[str, ...] = DEFAULT_F
         raise ConfigError(f"{omega.size} points cannot fix {len(free)} parameters (two numbers per point)",
                           file=data.file)
 
-    def residual(x):
-        error = w * (data.response - respond(np.asarray(x)[None, :])[0]) / scale
-        return np.concatenate([error.real, error.imag])
+    def residual_over(scale):
+        def residual(x):
+            error = w * (data.response - respond(np.asarray(x)[None, :])[0]) / scale
+            return np.concatenate([error.real, error.imag])
+        return residual
 
-    return fit(residual, parts, free, what, int(omega.size))
+    first = fit(residual_over(scale), parts, free, what, int(omega.size))
+    # relative to the fitted model's magnitude (one reweighting): relative errors of the
+    # measurement then weigh alike wherever the plant differs from the nominal one
+    x1 = np.array([e.value / parts.dt if e.name == "delay" else np.log(e.value / e.nominal) for e in first.estimates])
+    with np.errstate(all="ignore"):
+        fitted = np.abs(respond(x1[None, :])[0])
+    if not np.all(np.isfinite(fitted) & (fitted > 0)):
+        return first
+    second = fit(residual_over(fitted), parts, free, what, int(omega.size), start=x1)
+    return replace(second, rms_before=first.rms_before)
 
 
-def fit(residual, parts, free: tuple[str, ...], what: str, points: int) -> Identification:
+def fit(residual, parts, free: tuple[str, ...], what: str, points: int, start=None) -> Identification:
     """Minimise ``residual`` (x -> real vector) over the free parameters' x (module docstring:
     bounds ln 20 either way, the delay 0 to 10 samples, started half a sample in), with the 95 %
     intervals and the unidentifiable combinations; ``parts`` gives the nominal values."""
@@ -206,7 +217,10 @@ def fit(residual, parts, free: tuple[str, ...], what: str, points: int) -> Ident
     upper = np.array([10.0 if n == "delay" else np.log(20.0) for n in free])
     # the delay starts half a sample in: on its bound, the reflective trust region's scaling
     # (Coleman and Li) would hold it there
-    start = np.where(np.array(free) == "delay", 0.5, x0)
+    if start is None:
+        start = np.where(np.array(free) == "delay", 0.5, x0)
+    else:
+        start = np.clip(start, lower, upper)
     with np.errstate(all="ignore"):
         solution = least_squares(safe, start, bounds=(lower, upper), x_scale=1.0, method="trf")
         r0 = safe(x0)
