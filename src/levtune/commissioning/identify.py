@@ -16,7 +16,12 @@ delay as x = extra delay / T [samples] >= 0.
 
 The residual of point i is w_i (H_i - M_i(x)) / |M_i(x0)|, real and imaginary parts (relative to
 the nominal model, so that every frequency counts alike; w_i the coherence weight of
-``frf.compare``), minimised by scipy.optimize.least_squares (trust region reflective). The
+``frf.compare``), minimised by scipy.optimize.least_squares (trust region reflective); then once
+more from that solution x1 relative to |M_i(x1)|, the fitted model (iteratively reweighted least
+squares, one pass): a measurement's relative errors then weigh alike where the plant differs much
+from the nominal one (near a moved resonance |M(x0)| and |M(x1)| differ severalfold), and the
+intervals below hold (without it, 20 noisy synthetic fits of the thesis PD rig gave the delay's
+errors 3.2 times the spread its intervals claimed). The rms before is relative to the nominal. The
 confidence intervals are those of the linearisation at the solution: covariance
 s^2 (J^T J)^+ with s^2 = |r|^2 / (2N - n) (Gauss-Newton, e.g. Seber & Wild, Nonlinear Regression,
 Sec. 5.1), 95 % as 1.96 standard deviations in x. A direction of x along which the residual does
