@@ -105,3 +105,13 @@ def test_bad_log_exits_2_and_writes_nothing(tmp_path):
                      "--log", "-o", out)
     assert result.returncode == 2 and not out.exists()
     assert result.stderr.strip().count("\n") == 0 and "line 3, column 3 ('gap')" in result.stderr
+
+
+def test_a_log_the_model_cannot_explain_is_called_a_poor_fit(tmp_path):
+    # the paper config's own nonlinear step: it starts off balance (0 A where the magnets need
+    # -40 mA) and 0.05 mm is 4.5 % of the gap: k_i -9 %, k_x -22 %, 5.7 % left unexplained
+    log = tmp_path / "step.csv"
+    assert run_cli("simulate", PAPER_CONFIG, "--step", "0.05 mm", "--csv", log).returncode == 0
+    result = run_cli("identify", PAPER_CONFIG, log, "--log", "--free", "k_i,k_x")
+    assert result.returncode == 0, result.stderr
+    assert "poor fit: 5.71 % of the response is left unexplained (rms)" in result.stdout

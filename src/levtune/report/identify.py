@@ -5,6 +5,9 @@ from __future__ import annotations
 
 from levtune.report.format import eng, jsonable
 
+POOR_FIT = 0.05
+"""An rms relative residual after the fit above which the report says the model does not explain
+the measurement (5 %: well above a measurement's noise at coherence 0.99)."""
 UNITS = {"mass": "kg", "k_i": "N/A", "k_x": "N/m", "inductance": "H", "resistance": "Ω", "gap_sensor": "",
          "current_sensor": "", "delay": "s"}
 
@@ -35,6 +38,11 @@ def print_report(console, data, r) -> None:
     console.print(t)
     console.print(f"relative residual (rms, {r.points} points): {r.rms_before:.4g} at the nominal plant, "
                   f"{r.rms_after:.4g} identified ({r.status})", soft_wrap=True, highlight=False, markup=False)
+    if r.rms_after > POOR_FIT:
+        console.print(f"poor fit: {100 * r.rms_after:.3g} % of the response is left unexplained (rms): the "
+                      "identified values describe no plant of this model well; look for an operating point other "
+                      "than the config's, a large signal, a transient at the start, or a parameter not freed",
+                      soft_wrap=True, highlight=False, markup=False)
     for ratio, weights in r.unidentifiable:
         console.print(f"poorly determined: {combination_text(weights)} (singular value {ratio:.2g} of the "
                       "largest): the measurement barely constrains this combination, so the intervals above are "
@@ -49,5 +57,6 @@ def as_json(data, r, written: dict, skipped: list) -> dict:
         "poorly_determined": [{"singular_value_ratio": ratio, "combination": weights}
                               for ratio, weights in r.unidentifiable],
         "rms_residual_nominal": r.rms_before, "rms_residual_identified": r.rms_after, "solver": r.status,
+        "poor_fit": r.rms_after > POOR_FIT,
         "config_keys": written, "not_written": skipped,
     })
