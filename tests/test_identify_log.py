@@ -115,3 +115,33 @@ def test_a_log_the_model_cannot_explain_is_called_a_poor_fit(tmp_path):
     result = run_cli("identify", PAPER_CONFIG, log, "--log", "--free", "k_i,k_x")
     assert result.returncode == 0, result.stderr
     assert "poor fit: 5.71 % of the response is left unexplained (rms)" in result.stdout
+
+
+def test_the_replay_is_python_controls_forced_response():
+    # the identified loop of the paper rig's log, rebuilt by python-control's interconnect from
+    # levtune's blocks, driven by the logged set point: the replay's gap and current to 1e-9
+    import control
+    from test_iso_sensitivity import _name
+
+    from levtune.commissioning.identify import identified_loop
+    from levtune.commissioning.log_identify import deviations
+    from levtune.loop import assembly
+
+    d = design(parse_config(PAPER, file="config.toml"), reference_models=False)
+    data = parse_log(rig_log(PAPER), "log.csv")
+    r = identify_log(d, data, ("k_i", "k_x", "delay"))
+    loop = identified_loop(d.loop_parts, r.estimates)
+    u, _ = deviations(data, round(loop.dt / data.step))
+    ours = replay(closed_loop(loop, "reference"), u)
+    blocks, wiring, _ = assembly.as_run_blocks(loop)
+    dt = blocks[0].dt
+    systems = [control.ss(b.A, b.B, b.C, b.D, dt, inputs=_name(b.inputs), outputs=_name(b.outputs), name=f"b{i}")
+               for i, b in enumerate(blocks)]
+    for j, (name, feeds) in enumerate(wiring.items()):
+        systems.append(control.ss(np.zeros((0, 0)), np.zeros((0, len(feeds))), np.zeros((1, 0)),
+                                  np.array([[g for g, _ in feeds]]), dt, inputs=_name([s for _, s in feeds]),
+                                  outputs=_name([name]), name=f"w{j}"))
+    closed = control.interconnect(systems, inplist=["gap_ref"], outlist=["gap_meas", "current"], check_unused=False)
+    theirs = np.asarray(control.forced_response(closed, T=np.arange(u.size) * dt, U=u).outputs)
+    for mine, other in zip(ours, theirs):  # gap [m], current [A]
+        np.testing.assert_allclose(mine, other, rtol=1e-9, atol=1e-9 * float(np.abs(other).max()))
