@@ -40,7 +40,8 @@ def linearized_corrections(text: str, design, result, note: str) -> str | None:
         return None
     k_i, k_x = found.get("k_i", op.k_i), found.get("k_x", op.k_x)
     outer = design.config.zero_current is not None or design.config.zero_power is not None
-    magnet = magnet_current(op.weight, k_i, op.bias_current) if outer else 0.0
+    weight = op.weight * found.get("mass", op.mass) / op.mass  # the identified mass's, where identified
+    magnet = magnet_current(weight, k_i, op.bias_current) if outer else 0.0
     return as_linearized(text, k_i, k_x, found.get("inductance", op.inductance), magnet, note)
 
 
