@@ -226,13 +226,16 @@ def frf(
 @app.command()
 def identify(
     config: Path = CONFIG_ARG,
-    measured: Path = typer.Argument(..., help="measured sensitivity or loop gain (CSV, as levtune frf reads it)",
+    measured: Path = typer.Argument(..., help="measured frequency response (CSV, as levtune frf reads it)",
                                     show_default=False),
-    what: str = typer.Option(..., "--what", metavar="sensitivity|loop", show_default=False,
-                             help="what was measured (docs/frf.md)"),
+    what: Optional[str] = typer.Option(None, "--what", metavar="sensitivity|loop|plant|current-loop",
+                                       show_default=False, help="what was measured (docs/frf.md); or --log"),
+    log: bool = typer.Option(False, "--log", help="MEASURED is a logged time response (time, gap_ref or "
+                             "injection, gap, current), fitted by simulating the loop as run"),
     free: Optional[str] = typer.Option(None, "--free", metavar="k_i,k_x,...", show_default=False,
                                        help="the parameters to fit: mass, k_i, k_x, inductance, resistance, "
-                                       "gap_sensor, current_sensor, delay (default k_i,k_x,delay)"),
+                                       "gap_sensor, current_sensor, delay (default k_i,k_x,delay; current-loop: "
+                                       "inductance,resistance)"),
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False,
                                          help="write the config with the identified values it has keys for"),
     json: bool = typer.Option(False, "--json", help="print one JSON object instead of tables"),
@@ -240,11 +243,12 @@ def identify(
                                         "down (weight coherence / this)"),
 ) -> None:
     """Fit plant parameters (k_i, k_x, mass, coil L and R, sensor gains, extra gap delay) of the
-    loop as run to a measured sensitivity or loop gain by weighted nonlinear least squares, with
-    95 % intervals and the combinations the data cannot separate."""
+    loop as run to a measured sensitivity, loop gain, plant or current loop by weighted nonlinear
+    least squares, with 95 % intervals and the combinations the data cannot separate."""
     from levtune.commands import identify as command
 
-    command.run(config, measured, what=what, free=free, output=output, json=json, min_coherence=min_coherence)
+    command.run(config, measured, what=what, free=free, output=output, json=json, min_coherence=min_coherence,
+                log=log)
 
 
 @app.command()
@@ -484,11 +488,14 @@ def simulate(
                                          show_default=False),
     fixed: bool = typer.Option(False, "--fixed", help="with \\[schedule]: run the config's own fixed design instead "
                                "of the scheduled controller"),
+    plant: Optional[Path] = typer.Option(None, "--plant", metavar="PLANT.toml", show_default=False,
+                                         help="with --excite: run CONFIG's controllers on the \\[actuator] of PLANT.toml "
+                                         "(a rig whose physics differ from the config's)"),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
     nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
     Monte Carlo batches over \\[envelope]; the \\[excitation] measurement (--excite)."""
-    if excite or output is not None:
+    if excite or output is not None or plant is not None:
         from levtune.commands import excite as measure
 
         given = {"--step": step is not None, "--ramp": ramp is not None, "--payload": payload is not None,
@@ -496,9 +503,9 @@ def simulate(
                  "--resistance-step": resistance_step is not None, "--monte-carlo": monte_carlo is not None,
                  "--csv": csv is not None, "--decimate": decimate != 1, "--plot": plot is not None,
                  "--scheduler": scheduler is not None, "--fixed": fixed}
-        measure.check_options(excite, output, given)
+        measure.check_options(excite, output, given, plant)
         measure.run(config, output=output, pwm=pwm.value, noise=not no_noise, seed=seed, json=json,
-                    engine=engine.value)
+                    engine=engine.value, plant=plant)
         return
     from levtune.commands import simulate as command
 
