@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, run_cli
+from slow import split
 from levtune.config import parse_config
 from levtune.pipeline.parts import assemble
 from levtune.tuning import judge as jd
@@ -51,22 +52,71 @@ def test_paper_tune_meets_the_requirements_and_check_passes(tmp_path):
     assert loop["phase_margin_deg"] == pytest.approx(data["after"]["worst"]["phase_margin_deg"], rel=1e-9)
 
 
-def test_a_time_domain_requirement_check_fails_ends_the_tune_with_exit_1_and_names_it(tmp_path):
-    """The search meets the frequency-domain goals; levtune check on the tuned config then runs
-    the [[simulate.scenario]] step on the nonlinear plant, whose 0.1 % overshoot limit no PID of
-    this loop meets: tune says so, naming the key, and exits 1 (the config is still written)."""
-    marker = "step_gap = 0.1e-3"
-    text = PAPER.replace(marker, "max_overshoot = 0.001\n" + marker, 1)
-    text += '\n[[simulate.scenario]]\nkind = "step"\nstep = "0.1 mm"\nduration = "0.2 s"\n' + QUICK
+STEP_SCENARIO = '\n[[simulate.scenario]]\nkind = "step"\nstep = "0.1 mm"\nduration = "0.2 s"\n'
+
+
+def _requirement(text: str, line: str) -> str:
+    """The paper config with ``line`` added to its [requirements] (a key it sets already replaced)."""
+    import re
+
+    key = line.split("=")[0].strip()
+    text = re.sub(rf"(?m)^{key} *=.*$", "", text)
+    return text.replace("step_gap = 0.1e-3", line + "\nstep_gap = 0.1e-3", 1)
+
+
+def test_an_unreachable_time_domain_goal_is_searched_for_then_named_with_exit_1(tmp_path):
+    """max_overshoot is a goal of the search (the time-domain rounds lower the step's overshoot
+    on the nonlinear plant from the frequency-domain optimum's), but 0.1 % is out of reach of
+    this loop: tune ends infeasible with max_overshoot binding, and check on the written best
+    compromise fails that key alone."""
+    text = _requirement(PAPER, "max_overshoot = 0.001") + STEP_SCENARIO + QUICK
     result, out = _tuned(tmp_path, text)
     assert result.returncode == 1, result.stderr
     data = json.loads(result.stdout)
-    assert data["feasible"] and not data["check"]["passed"]
+    assert not data["feasible"] and data["after"]["binding"] == "max_overshoot"
+    assert data["runs"][0]["time_domain_rounds"] >= 1
+    assert data["after"]["time_domain"]["overshoot"] < data["before"]["time_domain"]["overshoot"]
     assert [f["key"] for f in data["check"]["failures"]] == ["requirements.max_overshoot"]
     assert out.exists() and run_cli("check", out).returncode == 1
     table = run_cli("tune", tmp_path / "in.toml")
     assert table.returncode == 1
-    assert "levtune check fails the tuned config" in table.stdout and "requirements.max_overshoot" in table.stdout
+    assert "binding: max_overshoot" in table.stdout and "levtune check fails the tuned config" in table.stdout
+
+
+@pytest.mark.parametrize("case", split(
+    [('max_step_current = "1.05 A"', "step_current"), ("min_voltage_reserve = 0.96", "voltage_reserve")],
+    fast=[('max_step_current = "1.05 A"', "step_current")]))
+def test_a_time_domain_goal_the_frequency_optimum_misses_is_met_by_the_search(tmp_path, case):
+    """The frequency-domain optimum of the paper loop takes 1.10 A on the 0.1 mm step of the
+    nonlinear plant and leaves a 95.8 % voltage reserve; asking 1.05 A (or a 96 % reserve), the
+    time-domain rounds find a design that meets it and every frequency-domain goal, and levtune
+    check passes it."""
+    line, measured = case
+    result, out = _tuned(tmp_path, _requirement(PAPER, line) + QUICK)
+    assert result.returncode == 0, result.stdout + result.stderr
+    data = json.loads(result.stdout)
+    assert data["feasible"] and data["check"]["passed"] and data["runs"][0]["time_domain_rounds"] >= 1
+    limit = parse_config(out.read_text(encoding="utf-8")).requirements
+    if measured == "step_current":
+        assert data["after"]["time_domain"]["step_current"] <= limit.max_step_current
+    else:
+        assert data["after"]["time_domain"]["voltage_reserve"] >= limit.min_voltage_reserve
+    assert run_cli("check", out).returncode == 0
+
+
+@pytest.mark.parametrize("line", ['max_step_current = "1.2 A"', 'max_step_current = "1.5 A"',
+                                  "min_voltage_reserve = 0.96", "max_overshoot = 0.5"])
+def test_the_time_domain_verdict_is_checks(line):
+    """judge_time_domain fails a goal exactly where levtune check fails it (the paper design)."""
+    from levtune.commands.check import check_config
+    from levtune.tuning.timedomain import judge_time_domain
+
+    config = parse_config(_requirement(PAPER, line) + STEP_SCENARIO)
+    key = line.split("=")[0].strip()
+    failing = {r.key.removeprefix("requirements.") for r in check_config(config) if r.status != "pass"}
+    td = judge_time_domain(config)
+    assert (td.shortfall[key] > 0) == (key in failing)
+    assert {k for k, v in td.shortfall.items() if v > 0} <= failing | {"step_gap"}
 
 
 def test_the_written_config_keeps_its_comments_and_notes_the_old_values(tmp_path):

@@ -324,8 +324,8 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
 
 def simulation_results(d, req, where, add, file: str) -> list[Result]:
     """max_overshoot, max_settling_time, lift_off, max_energy on the config's scenarios
-    (commands.simulate.requirement_findings); ``add`` appends the comparisons, the errors come back."""
-    from levtune.commands.simulate import requirement_findings
+    (simulation.requirements.requirement_findings); ``add`` appends the comparisons, the errors come back."""
+    from levtune.simulation.requirements import requirement_findings
 
     try:
         findings = requirement_findings(d, req)
@@ -346,8 +346,8 @@ def _not_applicable(where: tuple[str, int, bool], file: str, name: str, reason: 
 
 def step_response(d, step_gap: float):
     """The gap step of the step-current check on the nonlinear plant as run, over the default
-    duration (commands.simulate.step_current: the compiled kernel, a few ms)."""
-    from levtune.commands.simulate import step_current
+    duration (simulation.requirements.step_current: the compiled kernel, a few ms)."""
+    from levtune.simulation.requirements import step_current
 
     return step_current(d, step_gap)
 
@@ -366,24 +366,13 @@ def step_current_result(d, req, where: tuple[str, int, bool], file: str) -> Resu
     import numpy as np
 
     from levtune.simulation.linear import has_gap_reference
+    from levtune.simulation.requirements import step_events, step_limits
 
     key, line, _ = where
-    low, high = d.config.drive.current_limits
-    if req.max_step_current is not None:
-        low, high = max(low, -req.max_step_current), min(high, req.max_step_current)
+    low, high = step_limits(d.config, req)
     response = step_response(d, req.step_gap)
     i_min, i_max = float(response.current.min()), float(response.current.max())
-    clamp_low, clamp_high = d.config.drive.current_limits
-    tol = 1e-6 * max(abs(clamp_low), abs(clamp_high))
-    dc_link = d.config.drive.dc_link
-    command = np.where(np.isfinite(response.i_ref), response.i_ref, 0.5 * (clamp_low + clamp_high))
-    events = [  # (what, the samples where it holds)
-        (f"the coil voltage reached ±drive.dc_link ({eng_text(dc_link, 'V', 3)})",
-         np.abs(response.voltage) >= dc_link * (1 - 1e-6)),
-        ("the current reference hit drive.current_limits (saturated)",
-         (command >= clamp_high - tol) | (command <= clamp_low + tol)),
-        ("the carrier touched an end stop of actuator.gap_range", np.asarray(response.contact, dtype=bool)),
-    ]
+    events = step_events(response, d.config)
     found = [(float(np.argmax(held)) * response.dt, float(np.count_nonzero(held)) * response.dt, what)
              for what, held in events if held.any()]
     causes = [f"{what} at {eng_text(at, 's', 3)} (for {eng_text(span, 's', 3)})" for at, span, what in found]

@@ -10,6 +10,12 @@ from typing import Any
 from levtune.errors import ConfigError
 from levtune.commands.options import cli_value
 from levtune.commands.outputs import data_and_plot
+from levtune.simulation.requirements import (  # noqa: F401  (check and the tests read them here too)
+    REQUIREMENTS,
+    StepCurrent,
+    requirement_findings,
+    step_current,
+)
 
 
 @dataclass(frozen=True)
@@ -234,125 +240,12 @@ def with_monte_carlo(result: Result, n: int, seed: int, progress: bool = False, 
     return replace(result, batch=found)
 
 
-@dataclass(frozen=True)
-class StepCurrent:
-    """A simulated gap step, one entry per fast sample of ``dt`` [s] (``levtune check``'s step
-    check): the coil current [A], the current command [A] (NaN for the voltage-output loops), the
-    voltage command [V] and whether the carrier is on an end stop."""
-
-    current: Any
-    i_ref: Any
-    voltage: Any
-    contact: Any
-    dt: float
-
-
-def step_current(design, step_gap: float) -> StepCurrent:
-    """The gap step of ``requirements.step_gap`` (default 0.1 mm) on the nonlinear plant as run
-    (simulation.engine without noise, the default duration of simulation.linear, a release from
-    equilibrium for zero power)."""
-    from levtune.config import Scenario
-    from levtune.simulation import engine, plant_table, scenarios
-
-    table = plant_table.design_table(design)
-    inp = scenarios.inputs(design, table, Scenario(kind="step", step=step_gap), "requirements.step_gap")
-    traces = engine.simulate(design, table, inp, engine.Options(noise=False))
-    return StepCurrent(traces.current[0], traces.command[0], traces.voltage[0], traces.contact[0], traces.dt)
-
-
-REQUIREMENTS = ("max_overshoot", "max_settling_time", "lift_off", "max_energy")
-"""The simulation requirements of [requirements]."""
-
-
-def requirement_findings(design, req) -> list[tuple]:
-    """Each simulation requirement ``req`` (config.Requirements) sets, evaluated on the config's
-    [[simulate.scenario]] (lift_off on a lift-off scenario, the config's or the default one), as
-    (name, label, measured, required, unit, relation, measured text, required text); the worst
-    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate."""
-    from levtune.config import Scenario
-    from levtune.report.format import eng
-    from levtune.simulation import engine, metrics, plant_table, scenarios
-
-    wanted = [name for name in REQUIREMENTS if getattr(req, name) not in (None, False)]
-    if not wanted:
-        return []
-    config = design.config
-    given = list(config.simulate.scenario) if config.simulate is not None else []
-    table = plant_table.design_table(design)
-    keyed = [(f"simulate.scenario.{n}", s) for n, s in enumerate(given)]
-    if req.lift_off and not any(s.kind == "lift-off" for s in given):
-        keyed.append(("requirements.lift_off", Scenario(kind="lift-off")))
-    measured = []
-    for key, scenario in keyed:
-        inp = scenarios.inputs(design, table, scenario, key)
-        traces = engine.simulate(design, table, inp, engine.Options(noise=False))
-        measured.append((key, scenario, inp, metrics.measure(traces, inp)))
-    out = []
-    for name in wanted:
-        pool = [(k, s, i, m) for k, s, i, m in measured if name != "lift_off" or s.kind == "lift-off"]
-        if name == "max_overshoot":
-            pool = [p for p in pool if p[2].travel]
-        if not pool:
-            raise ConfigError(f"needs a [[simulate.scenario]] to evaluate it on (a set-point change for "
-                              f"{name})" if name == "max_overshoot" else "needs a [[simulate.scenario]] to "
-                              "evaluate it on", key=f"requirements.{name}")
-        out.append(_finding(name, req, pool, eng))
-    return out
-
-
-def _finding(name, req, pool, eng):
-    import math
-
-    def worst(field, default=math.inf):
-        """(value, label, key, hit a stop) of the worst scenario; one that hit an end stop is the
-        worst (its overshoot and settling time are invalid, metrics.ON_STOP_INVALID)."""
-        values = [(float(getattr(m, field)[0]), s.label, k, field in m.invalid(0)) for k, s, _, m in pool]
-        return max(values, key=lambda v: math.inf if v[3] else (default if math.isnan(v[0]) else v[0]))
-
-    if name == "max_overshoot":
-        value, label, _, on_stop = worst("overshoot")
-        text = (f"overshoot at least {_percent(value)} ({label}: the carrier hit an end stop, which caps it)"
-                if on_stop else f"overshoot {_percent(value)} ({label}, nonlinear plant as run)")
-        return (name, "overshoot", math.inf if on_stop else value, req.max_overshoot, "", "<=", text,
-                _percent(req.max_overshoot))
-    if name == "max_settling_time":
-        value, label, _, on_stop = worst("settling_time")
-        value = math.inf if math.isnan(value) or on_stop else value
-        text = (f"2 % settling time invalid ({label}: the carrier hit an end stop)" if on_stop
-                else f"2 % settling time {eng(value, 's')} ({label})")
-        return (name, "settling time", value, req.max_settling_time, "s", "<=", text, eng(req.max_settling_time, "s"))
-    if name == "max_energy":
-        value, label, _, _ = worst("energy")
-        return (name, "energy", value, req.max_energy, "J", "<=", f"energy drawn {eng(value, 'J')} ({label})",
-                eng(req.max_energy, "J"))
-    # lift_off: every lift-off reaches the set point within max_settling_time (default: its run)
-    # and touches no end stop once it has settled
-    failures = []
-    for _, s, inp, m in pool:
-        settle = float(m.settling_time[0])
-        limit = req.max_settling_time if req.max_settling_time is not None else inp.duration - inp.settle_from
-        last = float(m.last_contact[0])
-        if math.isnan(settle) or settle > limit:
-            failures.append(f"{s.label}: not settled within {eng(limit, 's')}")
-        elif not math.isnan(last) and last > inp.settle_from + settle:
-            failures.append(f"{s.label}: on an end stop at {eng(last, 's')}, after settling")
-    ok = not failures
-    text = "lifts off and settles at the set point" if ok else "; ".join(failures)
-    return (name, "lift-off", ok, True, "", "equal", text, "true")
-
-
 def check_decimate(decimate: int, csv_path) -> None:
     """ConfigError naming --decimate unless it is 1 or more and there is a --csv to thin."""
     if decimate < 1:
         raise ConfigError(f"{decimate}: give a whole number of samples, 1 (every sample) or more", key="--decimate")
     if decimate != 1 and csv_path is None:
         raise ConfigError("thins the CSV of the traces: give --csv FILE with it", key="--decimate")
-
-
-def _percent(value) -> str:
-    import math
-
-    return "n/a" if math.isnan(value) else f"{100 * value:.3g} %"
 
 
 def run(config_path, *, step=None, ramp=None, payload=None, force=None, lift_off=False, duration=None,

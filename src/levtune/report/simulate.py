@@ -122,7 +122,7 @@ def row_scale(values, unit: str) -> tuple[float, str, int]:
 
 def prefixed(exponent: int, unit: str) -> str:
     """The unit with the SI prefix of 10^exponent (a multiple of 3): prefixed(-6, "m") -> "µm"."""
-    from levtune.report.format import _PREFIXES
+    from levtune.engineering import _PREFIXES
 
     return _PREFIXES[exponent] + unit
 

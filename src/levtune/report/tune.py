@@ -15,6 +15,16 @@ GOALS = tuple((key, figure, label, unit, kind) for figure, label, unit, kind, ke
     ("min_bandwidth_separation", "bandwidth_separation", "bandwidth separation", "", "min"),)
 """(requirement key, worst-case figure, label, unit, "min" (figure >= limit) or "max"): the
 envelope's judged figures (``envelope.run.FIGURES``) and the bandwidth separation a tune demands."""
+TIME_GOALS = (
+    ("min_voltage_reserve", "voltage_reserve", "voltage reserve (step, nonlinear plant)", "%", "min"),
+    ("max_step_current", "step_current", "gap step peak |i| (nonlinear plant)", "A", "max"),
+    ("max_overshoot", "overshoot", "overshoot ([[simulate.scenario]])", "%", "max"),
+    ("max_settling_time", "settling_time", "2 % settling time ([[simulate.scenario]])", "s", "max"),
+    ("max_energy", "energy", "energy ([[simulate.scenario]])", "J", "max"),
+    ("lift_off", "lift_off", "lift-off settles", "", "min"),
+)
+"""The time-domain goals (tuning.timedomain) as rows: (requirement key, TimeDomain.measured key,
+label, unit, kind); a row shows where its figure was measured."""
 OBJECTIVE_FIGURE = {"peak_sensitivity": ("peak_sensitivity", "worst-case Ms (minimised)"),
                     "phase_margin": ("phase_margin_deg", "worst-case phase margin (maximised)"),
                     "disk_margin": ("disk_margin", "worst-case disk margin (maximised)")}
@@ -32,16 +42,28 @@ def limits(config: Config) -> dict[str, float | None]:
         out["max_peak_sensitivity"] = dict(ISO_14839_ZONES).get(req.max_iso14839_zone)
     if out["min_bandwidth_separation"] is None:
         out["min_bandwidth_separation"] = DEFAULT_SEPARATION
+    from levtune.simulation.requirements import step_limits
+    from levtune.tuning.timedomain import reserve_goal
+
+    out["min_voltage_reserve"] = reserve_goal(req)
+    out["max_step_current"] = max(abs(v) for v in step_limits(config, req))
+    for key in ("max_overshoot", "max_settling_time", "max_energy"):
+        out[key] = getattr(req, key)
+    out["lift_off"] = 1.0 if req.lift_off else None
     return out
 
 
-def _text(value: float, unit: str) -> str:
+def _text(value: float | None, unit: str) -> str:
     if value is None or not math.isfinite(value):
         return "-" if value is None or math.isnan(value) else ("inf" if value > 0 else "-inf")
     if unit == "s":
         return f"{value * 1e3:.3g} ms"
     if unit in ("deg", "dB"):
         return f"{value:.1f} {unit}"
+    if unit == "%":
+        return f"{100 * value:.3g} %"
+    if unit in ("A", "J"):
+        return f"{value:.3g} {unit}"
     return f"{value:.3g}"
 
 
@@ -91,6 +113,19 @@ def print_tables(console, config: Config, result: TuneResult, checked=None) -> N
                       _text(run.before.worst.get(figure, math.nan), unit), _text(after, unit),
                       f"{100 * _margin(after, limit, kind):+.0f} %" if limit is not None and math.isfinite(_margin(after, limit, kind)) else "",
                       "active" if active and limit is not None else "")
+    for key, figure, label, unit, kind in TIME_GOALS:
+        limit = lim[key]
+        after = run.after.measured.get(figure, math.nan)
+        if figure not in run.after.measured:
+            continue
+        short = max(run.after.shortfall.get(k, 0.0) for k in ((key, "step_gap") if figure == "step_current" else (key,)))
+        margin = _margin(after, limit, kind)
+        sign = ">=" if kind == "min" else "<="
+        shown = (lambda v: "yes" if v == 1.0 else "no") if key == "lift_off" else (lambda v: _text(v, unit))
+        goals.add_row(label, "required" if key == "lift_off" else f"{sign} {_text(limit, unit)}",
+                      shown(run.before.measured.get(figure, math.nan)), shown(after),
+                      f"{100 * margin:+.0f} %" if key != "lift_off" and math.isfinite(margin) else "",
+                      "missed" if short > 0 else ("active" if math.isfinite(margin) and abs(margin) < 0.02 else ""))
     console.print(goals)
     figure, label = OBJECTIVE_FIGURE[result.objective]
     console.print(f"objective: {label}: {_text(run.before.worst[figure], '')} -> {_text(run.after.worst[figure], '')}")
@@ -147,7 +182,9 @@ def _candidate_json(c: Candidate | None):
     if c is None:
         return None
     return {"values": c.values, "feasible": c.feasible, "violation": c.violation, "binding": c.binding or None,
-            "objective": c.objective, "worst": c.worst, "yield": None if math.isnan(c.yield_share) else c.yield_share}
+            "objective": c.objective, "worst": c.worst, "time_domain": c.measured,
+            "shortfall": {k: v for k, v in c.shortfall.items() if v > 0},
+            "yield": None if math.isnan(c.yield_share) else c.yield_share}
 
 
 def as_json(config: Config, result: TuneResult, checked=None) -> dict:
@@ -170,7 +207,8 @@ def as_json(config: Config, result: TuneResult, checked=None) -> dict:
         "after": _candidate_json(run.after) if run else None,
         "sample_times": run.sample_times if run else None,
         "runs": [{"sample_times": r.sample_times, "refused": r.refused or None, "loops": r.loops,
-                  "added_points": r.added_points, "after": _candidate_json(r.after),
+                  "added_points": r.added_points, "time_domain_rounds": r.time_domain_rounds,
+                  "after": _candidate_json(r.after),
                   "history": [list(h) for h in r.history]} for r in result.runs],
     })
 
@@ -189,35 +227,67 @@ def clean(value):
 
 
 def plot(config: Config, result: TuneResult, path) -> None:
-    """The best feasible objective per generation, and |S| of the nominal loop before and after."""
+    """The search per generation (the best feasible objective; the best candidate's violation,
+    marked by the requirement binding it: the worst constraint), and of the nominal loop as run
+    before and after: |S| and the Bode plot of L (magnitude and phase)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    run = result.best
+    assert run is not None and run.before is not None and run.after is not None
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8))
+    (ax_obj, ax_s), (ax_mag, ax_phase) = axes
+    _plot_history(ax_obj, run.history, OBJECTIVE_FIGURE[result.objective][1])
+    for label, w, gain in _loop_gains(config, run):
+        f = w / (2 * np.pi)
+        ax_s.semilogx(f, 20 * np.log10(np.abs(1.0 / (1.0 + gain))), label=label)
+        ax_mag.semilogx(f, 20 * np.log10(np.abs(gain)), label=label)
+        ax_phase.semilogx(f, np.degrees(np.unwrap(np.angle(gain))), label=label)
+    for ax, ylabel in ((ax_s, "|S| [dB]"), (ax_mag, "|L| [dB]"), (ax_phase, "arg L [deg]")):
+        ax.set_xlabel("frequency [Hz]")
+        ax.set_ylabel(ylabel + " (nominal, as run)")
+        ax.legend()
+        ax.grid(True, which="both", alpha=0.3)
+    ax_mag.axhline(0.0, color="k", lw=0.5)
+    ax_phase.axhline(-180.0, color="k", lw=0.5)
+    fig.tight_layout()
+    fig.savefig(str(path))
+    plt.close(fig)
+
+
+def _plot_history(ax, history, title: str) -> None:
+    """Objective and violation per generation on two axes; the violation's points coloured by
+    the requirement that binds the best candidate of that generation."""
+    ax.set_xlabel("generation")
+    ax.set_title(title)
+    if not history:
+        return
+    gens = np.array([h[0] for h in history], dtype=float)
+    ax.plot(gens, [h[1] for h in history], color="C0", label="best feasible objective")
+    ax.set_ylabel("objective")
+    ax2 = ax.twinx()
+    ax2.set_ylabel("violation of the best (worst constraint)")
+    violation = np.array([h[2] for h in history], dtype=float)
+    bindings = [h[3] if len(h) > 3 else "" for h in history]
+    for n, name in enumerate(dict.fromkeys(b for b in bindings if b)):
+        at = np.array([b == name for b in bindings])
+        ax2.plot(gens[at], violation[at], "o", ms=3, color=f"C{n + 1}", label=name)
+    if any(bindings):
+        ax2.legend(loc="upper right", fontsize="small")
+    ax.legend(loc="upper left", fontsize="small")
+
+
+def _loop_gains(config: Config, run: TuneRun):
+    """(label, w [rad/s], L(e^{jw dt})) of the nominal loop as run before and after, up to Nyquist."""
     from levtune.loop import assembly
     from levtune.pipeline.parts import assemble
     from levtune.tuning.parameters import with_values
 
-    run = result.best
-    assert run is not None and run.before is not None and run.after is not None
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-    history = np.array(run.history, dtype=float) if run.history else np.zeros((0, 3))
-    if history.size:
-        ax1.plot(history[:, 0], history[:, 1], label="best feasible objective")
-        ax1.plot(history[:, 0], history[:, 2], label="least violation")
-        ax1.legend()
-    ax1.set_xlabel("generation")
-    ax1.set_title(OBJECTIVE_FIGURE[result.objective][1])
+    assert run.after is not None
     for label, values in (("before", None), ("after", {**run.sample_times, **run.after.values})):
         c = config if values is None else with_values(config, values)
         model = assembly.as_run_model(assemble(c).loop)
         w = np.geomspace(0.5, np.pi / model.dt * 0.999, 800)
-        ax2.semilogx(w / (2 * np.pi), 20 * np.log10(np.abs(1.0 / (1.0 + model.loop_gain(w)))), label=label)
-    ax2.set_xlabel("frequency [Hz]")
-    ax2.set_ylabel("|S| [dB] (nominal, as run)")
-    ax2.legend()
-    ax2.grid(True, which="both", alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(str(path))
-    plt.close(fig)
+        yield label, w, model.loop_gain(w)

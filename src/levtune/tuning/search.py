@@ -24,6 +24,7 @@ from levtune.config import Config, Requirements, Tune
 from levtune.errors import ConfigError
 from levtune.pipeline.parts import assemble
 from levtune.tuning import judge as jd
+from levtune.tuning.timedomain import TimeDomain, judge_time_domain
 from levtune.tuning.limits import DelayBound, delay_bound
 from levtune.tuning.parameters import Parameter, free_parameters, point_values, sample_time_options, with_values
 
@@ -35,8 +36,10 @@ PENALTY = 1e4
 class Candidate:
     """One design: its unit-box point and key values, and how it fares on the whole grid (or the
     nominal point): violation, objective, the binding requirement, the worst case of each figure
-    and each requirement's worst shortfall; yield: the share of fresh Monte Carlo samples that meet
-    every requirement (NaN without samples)."""
+    and each requirement's worst shortfall (the time-domain goals' too, tuning.timedomain, whose
+    shortfalls add to the violation); yield: the share of fresh Monte Carlo samples that meet
+    every frequency-domain requirement (NaN without samples); measured: the time-domain figures
+    (TimeDomain.measured)."""
 
     x: tuple[float, ...]
     values: dict[str, float]
@@ -46,6 +49,7 @@ class Candidate:
     worst: dict[str, float]
     shortfall: dict[str, float]
     yield_share: float = float("nan")
+    measured: dict[str, float] = field(default_factory=dict)
 
     @property
     def feasible(self) -> bool:
@@ -56,15 +60,17 @@ class Candidate:
 class TuneRun:
     """The tune at one combination of sample times: before (the closed-form design) and after,
     the best fitness per generation (history: (generation, best feasible objective or NaN, best
-    violation)), the candidate loops judged, and the envelope points added to the search."""
+    violation, the requirement binding the best candidate or '')), the candidate loops judged,
+    the envelope points added to the search and the time-domain rounds run."""
 
     sample_times: dict[str, float]
     before: Candidate | None
     after: Candidate | None
-    history: list[tuple[int, float, float]]
+    history: list[tuple[int, float, float, str]]
     loops: int
     added_points: int
     refused: str = ""
+    time_domain_rounds: int = 0
 
 
 @dataclass(frozen=True)
@@ -145,14 +151,36 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
         values = written_values if exact else point_values
         return judged_configs([with_values(base, {**option, **values(params, x)}) for x in X], where)
 
-    def fitness(X, where):
+    td_cache: dict[tuple[float, ...], TimeDomain] = {}
+
+    def time_domain(x, exact=False) -> TimeDomain:
+        """The time-domain verdict of the design at x (each point judged once)."""
+        key = (exact, *np.round(np.asarray(x, float), 12))
+        if key not in td_cache:
+            values = (written_values if exact else point_values)(params, x)
+            td_cache[key] = judge_time_domain(with_values(base, {**option, **values}))
+        return td_cache[key]
+
+    def fitness(X, where, with_time_domain=False):
+        """(fitness, binding requirement) of each row of X: the objective where every goal
+        holds, else PENALTY + the violation; with the time-domain goals, those of the
+        frequency-feasible candidates (the others rank below them all, at 2 PENALTY)."""
         j = judged(X, where)
-        return np.where(j.violation == 0.0, j.objective, PENALTY + j.violation)
+        f = np.where(j.violation == 0.0, j.objective, PENALTY + j.violation)
+        binding = j.binding.copy()
+        if with_time_domain:
+            f = np.where(j.violation == 0.0, f, PENALTY + f)
+            for i in np.flatnonzero(j.violation == 0.0):
+                td = time_domain(X[i])
+                if td.violation > 0:
+                    f[i], binding[i] = PENALTY + td.violation, td.binding
+        return f, binding
 
     x0 = np.array([p.unit(p.start) for p in params])
-    before = replace(_candidate(judged_configs([base], full), 0, x0, params),
-                     values={p.key: p.start for p in params})  # the closed-form design as configured
-    history: list[tuple[int, float, float]] = []
+    before = _with_time_domain(replace(_candidate(judged_configs([base], full), 0, x0, params),
+                                       values={p.key: p.start for p in params}),  # the closed-form design
+                               judge_time_domain(base))
+    history: list[tuple[int, float, float, str]] = []
     x_best = x0
     added = 0
     generation = 0
@@ -170,12 +198,46 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
             break
         active[name] = np.append(active[name], index)
         added += 1
+    rounds = 0
+    while rounds < TIME_DOMAIN_ROUNDS:
+        check = judged(x_best[None, :], full)
+        if check.violation[0] > 0.0:  # a time-domain round left the searched points' grid
+            name, index = check.worst_set[0], int(check.worst_index[0])
+            if rounds == 0 or name not in active or index in active[name]:
+                break
+            active[name] = np.append(active[name], index)
+            added += 1
+        elif time_domain(x_best).violation == 0.0:
+            break
+        # the frequency-domain optimum misses a time-domain goal: search again from it with the
+        # time-domain goals judged on every frequency-feasible candidate
+        rounds += 1
+        x_best, generation = _cma(lambda X, where: fitness(X, where, True), x_best, active, settings,
+                                  seed + 200 + rounds, history, generation, progress, done, planned,
+                                  sigma=TIME_DOMAIN_SIGMA, generations=max(5, settings.generations // 2))
     after = _written(judged, full, params, x_best)
+    after = _with_time_domain(after, time_domain(np.array(after.x), exact=True))
     samples = jd.samples_set(base, (config.envelope.seed if config.envelope else 0) + 1 + seed)
     if samples is not None and req.min_yield is not None:
         before = _with_yield(before, base, option, params, samples)
         after = _with_yield(after, base, option, params, samples)
-    return TuneRun(option, before, after, history, loops_judged[0], added)
+    return TuneRun(option, before, after, history, loops_judged[0], added, time_domain_rounds=rounds)
+
+
+TIME_DOMAIN_ROUNDS = 3
+"""Rounds of the search with the time-domain goals judged (each from the best so far)."""
+TIME_DOMAIN_SIGMA = 0.15
+"""Step size of a time-domain round, as a share of each parameter's (log) range: wider than the
+polish, since the time-domain optimum may lie some way from the frequency-domain one."""
+
+
+def _with_time_domain(c: Candidate, td: TimeDomain) -> Candidate:
+    """``c`` with its time-domain verdict: the shortfalls added to its violation (the binding
+    requirement the time-domain one where that is the larger), the figures measured."""
+    violation = c.violation + td.violation
+    binding = c.binding if c.violation >= td.violation and c.binding else td.binding
+    return replace(c, violation=violation, binding=binding if violation > 0 else "",
+                   shortfall={**c.shortfall, **td.shortfall}, measured=td.measured)
 
 
 WRITTEN_DIGITS = (4, 5, 6, 8, 12, 17)
@@ -240,18 +302,19 @@ def _cma(fitness, x_start, active, settings: Tune, seed: int, history, generatio
     options = {"popsize": settings.population, "seed": int(seed) + 1, "bounds": [0.0, 1.0],
                "maxiter": generations or settings.generations, "verbose": -9, "tolfun": 1e-10, "tolx": 1e-8}
     es = cma.CMAEvolutionStrategy(list(np.asarray(x_start, float)), sigma, options)
-    best_x, best_f = np.asarray(x_start, float), float(fitness(np.asarray(x_start, float)[None, :], active)[0])
+    f0, b0 = fitness(np.asarray(x_start, float)[None, :], active)
+    best_x, best_f, best_b = np.asarray(x_start, float), float(f0[0]), str(b0[0])
     while not es.stop():
         X = np.clip(np.array(es.ask()), 0.0, 1.0)
-        f = fitness(X, active)
+        f, b = fitness(X, active)
         es.tell(list(X), list(f))
         i = int(np.argmin(f))
         if f[i] < best_f:
-            best_x, best_f = X[i], float(f[i])
+            best_x, best_f, best_b = X[i], float(f[i]), str(b[i])
         generation += 1
         done[0] += 1
-        feasible_best = best_f if best_f < PENALTY else float("nan")
-        history.append((generation, feasible_best, max(best_f - PENALTY, 0.0) if best_f >= PENALTY else 0.0))
+        history.append(_history_row(generation, best_f, best_b))
+        feasible_best = history[-1][1]
         if progress is not None:
             progress(done[0], planned, feasible_best)
     return best_x, generation
@@ -263,22 +326,32 @@ def _zoom(fitness, x_start, active, settings: Tune, history, generation, progres
     of evenly spaced points in one batch on an interval of half-width ``sigma`` (times 3, the
     unit box at the first round's 0.3) around the best so far, then halves the interval."""
     best_x = np.asarray(x_start, float)
-    best_f = float(fitness(best_x[None, :], active)[0])
+    f0, b0 = fitness(best_x[None, :], active)
+    best_f, best_b = float(f0[0]), str(b0[0])
     width = min(1.0, 3.0 * sigma)
     for _ in range(generations or settings.generations):
         u = np.clip(best_x[0] + np.linspace(-width, width, settings.population), 0.0, 1.0)
-        f = fitness(u[:, None], active)
+        f, b = fitness(u[:, None], active)
         i = int(np.argmin(f))
         if f[i] < best_f:
-            best_x, best_f = np.array([u[i]]), float(f[i])
+            best_x, best_f, best_b = np.array([u[i]]), float(f[i]), str(b[i])
         width *= 0.5
         generation += 1
         done[0] += 1
-        feasible_best = best_f if best_f < PENALTY else float("nan")
-        history.append((generation, feasible_best, max(best_f - PENALTY, 0.0)))
+        history.append(_history_row(generation, best_f, best_b))
+        feasible_best = history[-1][1]
         if progress is not None:
             progress(done[0], planned, feasible_best)
     return best_x, generation
+
+
+def _history_row(generation: int, best_f: float, binding: str) -> tuple[int, float, float, str]:
+    """(generation, best feasible objective or NaN, the best's violation, what binds it): the
+    fitness read back (PENALTY + violation, 2 PENALTY + violation in a time-domain round for a
+    candidate that misses a frequency-domain goal)."""
+    if best_f < PENALTY:
+        return generation, best_f, 0.0, ""
+    return generation, float("nan"), float(best_f - PENALTY * (2 if best_f >= 2 * PENALTY else 1)), binding
 
 
 POLISH_SIGMA = 0.05
