@@ -284,3 +284,34 @@ def test_the_documented_tune_figures(name):
     assert after.feasible
     assert after.worst["phase_margin_deg"] == pytest.approx(after_pm, rel=0.05)
     assert after.worst["peak_sensitivity"] == pytest.approx(after_ms, rel=0.05)
+
+
+def test_the_disturbance_objective_lowers_the_iae_of_a_load_step(tmp_path):
+    """objective = "disturbance_rejection": the IAE of the gap after a step force of 10 % of the
+    weight at the nominal point, minimised with every requirement held; check passes the result."""
+    result, out = _tuned(tmp_path, PAPER + QUICK.replace("[tune]\n", '[tune]\nobjective = "disturbance_rejection"\n'))
+    assert result.returncode == 0, result.stdout + result.stderr
+    data = json.loads(result.stdout)
+    before, after = data["before"]["worst"]["disturbance_iae"], data["after"]["worst"]["disturbance_iae"]
+    assert data["objective"] == "disturbance_rejection" and after < 0.7 * before
+    assert data["after"]["objective"] == pytest.approx(after, rel=1e-12)
+    assert run_cli("check", out).returncode == 0
+
+
+def test_the_gap_noise_objective_lowers_the_gap_noise(tmp_path):
+    """objective = "gap_noise" on the sensorless config (the estimate's noise from its current
+    noise): the gap's noise std as check computes it falls."""
+    text = (CONFIGS / "ahmed2016-sensorless.toml").read_text(encoding="utf-8")
+    result, out = _tuned(tmp_path, text + QUICK.replace("[tune]\n", '[tune]\nobjective = "gap_noise"\n'))
+    assert result.returncode == 0, result.stdout + result.stderr
+    data = json.loads(result.stdout)
+    before, after = data["before"]["worst"]["gap_noise_std"], data["after"]["worst"]["gap_noise_std"]
+    assert after < before
+    design = json.loads(run_cli("design", out, "--json").stdout)
+    assert design["noise"]["as_run"]["gap"] == pytest.approx(after, rel=1e-9)
+
+
+def test_the_gap_noise_objective_without_sensor_noise_is_refused_naming_the_key(tmp_path):
+    result, out = _tuned(tmp_path, PAPER + '\n[tune]\nobjective = "gap_noise"\n')
+    assert result.returncode == 2 and "tune.objective" in result.stderr and "sensors.gap.noise" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not out.exists() and result.stdout == ""

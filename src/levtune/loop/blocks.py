@@ -25,6 +25,14 @@ def coil_plant(mass, k_i, k_x, inductance, resistance) -> StateSpace:
               inputs=("plant.v",), outputs=("gap", "current"))
 
 
+def with_force(coil: StateSpace, mass, name: str) -> StateSpace:
+    """``coil_plant`` with a second input ``name``: an external force F [N] on the carrier,
+    positive towards a wider gap (a load, as gravity): m dx'' = -k_x dx - k_i di + F."""
+    B = np.hstack([np.asarray(coil.B, dtype=float), [[0.0], [1.0 / mass], [0.0]]])
+    D = np.zeros((coil.C.shape[0], 2))
+    return StateSpace(coil.A, B, coil.C, D, coil.dt, (*coil.inputs, name), coil.outputs)
+
+
 def pi_block(kp, ki, name, out) -> StateSpace:
     """PI u = kp e + ki/s e with e = ref - meas; inputs (name.ref, name.meas), output ``out``.
 

@@ -68,18 +68,20 @@ def inner_loop_continuous(g: CascadeGains):
     )
 
 
-def inner_loop_discrete(g: CascadeGains, outputs=("gap", "current")):
+def inner_loop_discrete(g: CascadeGains, outputs=("gap", "current"), force: str | None = None):
     """Current loop with mechanics at the current-loop rate: ZOH plant, discrete PI, one sample
-    of computation delay on the voltage. Input inner.i_cmd, outputs ``outputs`` (gap, current,
-    and v, the PI's voltage command, if asked). States: the plant's (dx, dx', di) first."""
-    plant = c2d(dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance), g.current_dt)
+    of computation delay on the voltage. Input inner.i_cmd (and, named ``force``, an external
+    force on the carrier: blocks.with_force), outputs ``outputs`` (gap, current, and v, the PI's
+    voltage command, if asked). States: the plant's (dx, dx', di) first."""
+    coil = dsc.coil_plant(g.mass, g.k_i, g.k_x, g.inductance, g.resistance)
+    plant = c2d(coil if force is None else dsc.with_force(coil, g.mass, force), g.current_dt)
     pi = current_pi(g, g.current_kp, g.current_tn)
     delay = unit_delay(g.current_dt, ("delay_v.in",), ("v_applied",))
     return interconnect(
         [plant, pi, delay],
         {"plant.v": [(1.0, "v_applied")], "delay_v.in": [(1.0, "v")], "pi.meas": [(1.0, "current")],
          "pi.ref": [(1.0, "inner.i_cmd")]},
-        ["inner.i_cmd"], list(outputs),
+        ["inner.i_cmd"] + ([force] if force is not None else []), list(outputs),
     )
 
 
@@ -89,11 +91,13 @@ def current_pi(g: CascadeGains, kp: float, tn: float):
     return dsc.discretize(dsc.pi_block(kp, kp / tn, "pi", "v"), g.current_dt, g.current_method)
 
 
-def inner_loop_lifted(g: CascadeGains):
+def inner_loop_lifted(g: CascadeGains, force: str | None = None):
     """``inner_loop_discrete`` seen at the gap-loop sample time, its command held over each
-    gap sample (lti.lift). Input inner.i_cmd, outputs gap, current."""
+    gap sample (lti.lift; a force held too: exact for a step force). Input inner.i_cmd (and
+    ``force``), outputs gap, current."""
     factor = round(g.gap_dt / g.current_dt)
-    return lift(inner_loop_discrete(g), factor).named(("inner.i_cmd",), ("gap", "current"))
+    inputs = ("inner.i_cmd",) + ((force,) if force is not None else ())
+    return lift(inner_loop_discrete(g, force=force), factor).named(inputs, ("gap", "current"))
 
 
 @dataclass(frozen=True)

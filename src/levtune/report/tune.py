@@ -27,7 +27,11 @@ TIME_GOALS = (
 label, unit, kind); a row shows where its figure was measured."""
 OBJECTIVE_FIGURE = {"peak_sensitivity": ("peak_sensitivity", "worst-case Ms (minimised)"),
                     "phase_margin": ("phase_margin_deg", "worst-case phase margin (maximised)"),
-                    "disk_margin": ("disk_margin", "worst-case disk margin (maximised)")}
+                    "disk_margin": ("disk_margin", "worst-case disk margin (maximised)"),
+                    "disturbance_rejection": ("disturbance_iae", "IAE of the gap after a step force of 10 % of "
+                                              "the weight, nominal point [m s] (minimised)"),
+                    "gap_noise": ("gap_noise_std", "gap noise std from [sensors] noise, nominal point [m] "
+                                  "(minimised)")}
 
 
 def limits(config: Config) -> dict[str, float | None]:

@@ -161,11 +161,66 @@ def _separation_goal(req: Requirements) -> float:
     return req.min_bandwidth_separation if req.min_bandwidth_separation is not None else DEFAULT_SEPARATION
 
 
+NOMINAL_OBJECTIVES = {"disturbance_rejection": "disturbance_iae", "gap_noise": "gap_noise_std"}
+"""The objectives judged at the nominal point alone (a time response, a noise covariance), with
+the Judgement.worst figure that holds them."""
+
+
 def _objective(f: BatchAnalysis, objective: str) -> np.ndarray:
-    """The objective at each loop, smaller better; inf where unstable."""
+    """The objective at each loop, smaller better; inf where unstable (0 at a stable loop for the
+    NOMINAL_OBJECTIVES, which ``nominal_objective`` judges)."""
     value = {"peak_sensitivity": f.peak_sensitivity, "phase_margin": -f.phase_margin_deg,
-             "disk_margin": -f.disk_margin}[objective]
+             "disk_margin": -f.disk_margin}.get(objective, np.zeros(f.stable.shape))
     return np.where(f.stable & np.isfinite(value), value, np.inf)
+
+
+@dataclass(frozen=True)
+class ObjectiveSettings:
+    """What a nominal objective needs beyond the loops: the load step [N] and the samples of
+    the disturbance response (``disturbance_settings``)."""
+
+    force: float = 0.0
+    samples: int = 0
+
+
+def disturbance_settings(config: Config) -> ObjectiveSettings:
+    """The disturbance objective's step force (loop.disturbance.load_step: 10 % of the weight)
+    and horizon: the default duration of levtune check's gap step (pipeline.step.default_duration)
+    of ``config``'s closed-form design, fixed for every candidate so that their IAEs compare."""
+    from levtune.loop.disturbance import load_step
+    from levtune.pipeline import step
+    from levtune.pipeline.run import design
+
+    d = design(config, reference_models=False, allow_unstable=True)
+    loop = d.loop_parts
+    assert loop is not None  # every Design carries its loop_parts
+    zero_current = d.zero_current.pole_estimate if d.zero_current is not None else None
+    duration = step.default_duration(d.closed_loop.poles, zero_current, loop.dt)
+    return ObjectiveSettings(load_step(loop.mass), max(int(np.ceil(duration / loop.dt)), 1))
+
+
+def nominal_objective(config: Config, loops: list, objective: str, stable: np.ndarray,
+                      settings: ObjectiveSettings) -> np.ndarray:
+    """The NOMINAL_OBJECTIVES of each (designed, nominal) candidate; inf where unstable:
+    disturbance_rejection, the IAE [m s] of the gap after the load step (loop.disturbance,
+    batched); gap_noise, the gap's noise std [m] from [sensors] noise (pipeline.noise, a
+    discrete Lyapunov equation per candidate)."""
+    out = np.full(len(loops), np.inf)
+    index = np.flatnonzero(stable)
+    if objective == "disturbance_rejection":
+        from levtune.loop.disturbance import force_model, force_step_iae
+
+        out[index] = force_step_iae([force_model(loops[i]) for i in index], settings.force, settings.samples)
+    else:
+        from levtune.loop.noise import noise_std
+        from levtune.pipeline.noise import noise_sigmas
+
+        from levtune.pipeline.parts import assemble
+
+        gap, current = noise_sigmas(config, assemble(config).op)  # the plant's: one for every candidate
+        for i in index:
+            out[i] = float(noise_std(loops[i], gap or 0.0, current or 0.0).gap)
+    return np.where(np.isfinite(out), out, np.inf)
 
 
 def bandwidth_separation(stacked: LoopParts, crossover: np.ndarray) -> np.ndarray:
@@ -185,10 +240,11 @@ ignored)."""
 
 
 def judge(config: Config, loops: list[LoopParts | None], sets: list[PointSet], active: dict[str, np.ndarray],
-          objective: str, damping: bool) -> Judgement:
+          objective: str, damping: bool, settings: ObjectiveSettings | None = None) -> Judgement:
     """Judge the candidates ``loops`` at the points ``active[set name]`` (indices into the set's
     points; the nominal set's [0]) of ``sets`` (module docstring). The bandwidth separation is
-    judged at the nominal point, as ``levtune check`` judges it."""
+    judged at the nominal point, as ``levtune check`` judges it, and so are the
+    NOMINAL_OBJECTIVES (``settings``: theirs; default ``disturbance_settings(config)``)."""
     req = config.requirements or Requirements()
     count = len(loops)
     violation = np.full(count, NO_DESIGN)
@@ -197,6 +253,8 @@ def judge(config: Config, loops: list[LoopParts | None], sets: list[PointSet], a
     worst_set = np.full(count, "", dtype=object)
     worst_index = np.zeros(count, dtype=int)
     worst = {name: np.full(count, np.nan) for name in (*FIGURES, "bandwidth_separation")}
+    if objective in NOMINAL_OBJECTIVES:
+        worst[NOMINAL_OBJECTIVES[objective]] = np.full(count, np.nan)
     shortfall = {k: np.zeros(count) for k in REQUIREMENT_KEYS}
     sel = np.array([i for i, loop in enumerate(loops) if loop is not None], dtype=int)
     if sel.size:
@@ -213,6 +271,12 @@ def judge(config: Config, loops: list[LoopParts | None], sets: list[PointSet], a
         short = _shortfalls(f, req, separation)
         if s.points is None:
             short.update(_noise_shortfalls(config, [loops[i] for i in sel], req, f.stable))
+            if objective in NOMINAL_OBJECTIVES:
+                if settings is None and objective == "disturbance_rejection":
+                    settings = disturbance_settings(config)
+                nominal = nominal_objective(config, [loops[i] for i in sel], objective, f.stable,
+                                            settings or ObjectiveSettings())
+                worst[NOMINAL_OBJECTIVES[objective]][sel] = nominal
         keys = list(short)
         table = np.stack([short[k].reshape(n, m) for k in keys])  # (keys, n, m)
         total = table.sum(axis=0)
@@ -234,6 +298,10 @@ def judge(config: Config, loops: list[LoopParts | None], sets: list[PointSet], a
             shortfall[k][sel] = np.maximum(shortfall[k][sel], table[keys.index(k)].max(axis=1))
         for name, combine in FIGURES.items():
             worst[name][sel] = combine(worst[name][sel], combine.reduce(getattr(f, name).reshape(n, m), axis=1))
+    if objective in NOMINAL_OBJECTIVES and sel.size:
+        nominal = worst[NOMINAL_OBJECTIVES[objective]][sel]
+        objective_value[sel] = np.where(np.isfinite(objective_value[sel]), np.nan_to_num(nominal, nan=np.inf),
+                                        objective_value[sel])
     return Judgement(violation, objective_value, binding, worst_set, worst_index, worst, shortfall)
 
 

@@ -100,6 +100,7 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
     parts = assemble(config)
     params, choices = free_parameters(config, parts)
     req = config.requirements or Requirements()
+    _check_objective(config, settings.objective)
     bound = delay_bound(config, parts)
     proof = bound.refutes(req) if bound is not None else ""
     if proof:
@@ -114,6 +115,19 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
     ranked = [r for r in runs if r.after is not None]
     best = min(ranked, key=lambda r: (r.after.violation, r.after.objective)) if ranked else None  # type: ignore[union-attr]
     return TuneResult(runs, params, settings.objective, bound, "", best)
+
+
+def _check_objective(config: Config, objective: str) -> None:
+    """ConfigError naming tune.objective when the config lacks what the objective measures:
+    gap_noise needs a noise sigma in [sensors]."""
+    if objective != "gap_noise":
+        return
+    from levtune.pipeline.noise import noise_sigmas
+
+    gap, current = noise_sigmas(config, assemble(config).op)
+    if not gap and not current:
+        raise ConfigError("\"gap_noise\" minimises the gap noise the measurement noise causes: give "
+                          "sensors.gap.noise or sensors.current.noise", key="tune.objective")
 
 
 def _corners(s: jd.PointSet, shape: tuple[int, ...]) -> np.ndarray:
@@ -143,9 +157,12 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
     damping = req.min_damping is not None
     loops_judged = [0]
 
+    objective_settings = (jd.disturbance_settings(base) if settings.objective == "disturbance_rejection"
+                          else jd.ObjectiveSettings())
+
     def judged_configs(configs, where):
         loops_judged[0] += len(configs) * sum(len(v) for v in where.values())
-        return jd.judge(base, jd.designs(configs), sets, where, settings.objective, damping)
+        return jd.judge(base, jd.designs(configs), sets, where, settings.objective, damping, objective_settings)
 
     def judged(X, where, exact=False):
         values = written_values if exact else point_values
