@@ -315,3 +315,47 @@ def test_the_gap_noise_objective_without_sensor_noise_is_refused_naming_the_key(
     result, out = _tuned(tmp_path, PAPER + '\n[tune]\nobjective = "gap_noise"\n')
     assert result.returncode == 2 and "tune.objective" in result.stderr and "sensors.gap.noise" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and not out.exists() and result.stdout == ""
+
+
+def test_a_requirement_below_bodes_sensitivity_integral_is_refused_with_the_number(tmp_path):
+    """At 10 ms gap sampling the paper plant's unstable pole lies at |z| = 2.63 (the current loop
+    lifted to the gap-loop rate; e^(p dt) = 2.66 for the mechanics alone): Bode's integral, over
+    the finite band of a sampled loop, gives every stabilising controller Ms >= 2.63, where the
+    delay bound gives 1.67. With the current loop not tuned (the plant's pole fixed) Ms <= 2.2 is
+    refused before any search; with it tuned the bound is shown, not taken as a proof."""
+    text = PAPER.replace("sample_time = 1e-3                # s (Table 2)", "sample_time = 10e-3")
+    text = text.replace("max_peak_sensitivity = 3.1 ", "max_peak_sensitivity = 2.2 ")
+    gap_only = '[tune.bounds]\n"gap_loop.kc" = [2.5, 8.0]\n"gap_loop.tn_over_tv" = [3.0, 40.0]\n'
+    result, out = _tuned(tmp_path, text + QUICK + gap_only)
+    assert result.returncode == 1
+    data = json.loads(result.stdout)
+    bound = data["sensitivity_bound"]
+    assert bound["proof"] and bound["min_peak_sensitivity"] == pytest.approx(2.629, rel=1e-3)
+    assert bound["sample_time"] == pytest.approx(10e-3)
+    assert data["delay_bound"]["min_peak_sensitivity"] < 2.2 < bound["min_peak_sensitivity"]
+    assert "Ms >= prod |z_i| = 2.629" in data["proof"] and "Sung & Hara" in data["proof"]
+    assert data["runs"] == [] and not out.exists()
+    from levtune.tuning.limits import sensitivity_integral_bound
+
+    config = parse_config(text)
+    free = sensitivity_integral_bound(assemble(config).loop, proof=False)
+    assert free.refutes(config.requirements) == ""
+
+
+def test_bodes_bound_is_the_product_of_the_unstable_open_loop_poles():
+    """The plant's unstable poles as run are the open loop's (its characteristic polynomial), and
+    the tuned paper loop's sensitivity over the band keeps the integral: (dt/pi) int ln|S| dw =
+    ln prod |z_i| (Sung & Hara 1988), to the quadrature's accuracy."""
+    from levtune.loop import assembly, batch
+    from levtune.tuning.limits import sensitivity_integral_bound
+
+    loop = assemble(parse_config((CONFIGS / "rickwaertz2021-tuned.toml").read_text(encoding="utf-8"))).loop
+    bound = sensitivity_integral_bound(loop, proof=True)
+    polys = batch.loop_polynomials(loop)
+    z = np.roots(np.asarray(polys.open, dtype=float).ravel()) + 1.0
+    assert np.prod(np.abs(z[np.abs(z) > 1 + 1e-6])) == pytest.approx(bound.peak_sensitivity, rel=1e-9)
+    model = assembly.as_run_model(loop)
+    w = np.linspace(0.0, np.pi / model.dt, 400001)
+    log_s = -np.log(np.abs(1.0 + model.loop_gain(w[1:])))
+    integral = np.trapezoid(np.concatenate([[log_s[0]], log_s]), w) * model.dt / np.pi
+    assert integral == pytest.approx(np.log(bound.peak_sensitivity), abs=2e-3)

@@ -170,7 +170,11 @@ def options_hint(result: TuneResult) -> str:
     hints = ["a faster gap sample time ([tune.bounds] \"gap_loop.sample_time\" = [...] offers periods)",
              "wider [tune.bounds]", "the observer ([observer]) or a shorter derivative filter"]
     if result.bound is not None:
-        hints.append(f"(the delay bound alone allows Ms down to {result.bound.peak_sensitivity + 1:.3g})")
+        hints.append(f"(the delay bound alone allows Ms down to {result.bound.peak_sensitivity:.3g})")
+    b = result.sensitivity_bound
+    if b is not None:
+        hints.append(f"(Bode's sensitivity integral: Ms >= {b.peak_sensitivity:.3g} at {b.dt * 1e3:g} ms"
+                     + ("" if b.proof else ", for the current loop as configured") + ")")
     return "Options: " + "; ".join(hints)
 
 
@@ -205,6 +209,10 @@ def as_json(config: Config, result: TuneResult, checked=None) -> dict:
         "proof": result.proof or None,
         "delay_bound": None if result.bound is None else {"pole": result.bound.pole, "delay": result.bound.delay,
                                                           "min_peak_sensitivity": result.bound.peak_sensitivity},
+        "sensitivity_bound": None if result.sensitivity_bound is None else {
+            "unstable_poles_abs": [abs(z) for z in result.sensitivity_bound.poles],
+            "sample_time": result.sensitivity_bound.dt, "proof": result.sensitivity_bound.proof,
+            "min_peak_sensitivity": result.sensitivity_bound.peak_sensitivity},
         "parameters": [{"key": p.key, "low": p.low, "high": p.high} for p in result.parameters],
         "limits": limits(config),
         "before": _candidate_json(run.before) if run else None,

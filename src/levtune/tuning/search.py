@@ -25,7 +25,7 @@ from levtune.errors import ConfigError
 from levtune.pipeline.parts import assemble
 from levtune.tuning import judge as jd
 from levtune.tuning.timedomain import TimeDomain, judge_time_domain
-from levtune.tuning.limits import DelayBound, delay_bound
+from levtune.tuning.limits import DelayBound, SensitivityIntegralBound, delay_bound, sensitivity_integral_bound
 from levtune.tuning.parameters import Parameter, free_parameters, point_values, sample_time_options, with_values
 
 PENALTY = 1e4
@@ -76,7 +76,8 @@ class TuneRun:
 @dataclass(frozen=True)
 class TuneResult:
     """Every run, the best (feasible first, then by objective), the free parameters, the
-    objective's name and, where the physics forbids the goal, the bound that proves it."""
+    objective's name, the bounds the physics puts on Ms (the delay's; Bode's sensitivity
+    integral at the fastest offered sample time) and, where one forbids the goal, why."""
 
     runs: list[TuneRun]
     parameters: list[Parameter]
@@ -84,6 +85,7 @@ class TuneResult:
     bound: DelayBound | None
     proof: str = ""
     best: TuneRun | None = field(default=None)
+    sensitivity_bound: SensitivityIntegralBound | None = None
 
     @property
     def feasible(self) -> bool:
@@ -102,11 +104,12 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
     req = config.requirements or Requirements()
     _check_objective(config, settings.objective)
     bound = delay_bound(config, parts)
-    proof = bound.refutes(req) if bound is not None else ""
-    if proof:
-        return TuneResult([], params, settings.objective, bound, proof)
-    sets = jd.point_sets(config)
     options = sample_time_options(choices)
+    bode = _sensitivity_bound(config, parts, params, options[-1])
+    proof = (bound.refutes(req) if bound is not None else "") or (bode.refutes(req) if bode is not None else "")
+    if proof:
+        return TuneResult([], params, settings.objective, bound, proof, sensitivity_bound=bode)
+    sets = jd.point_sets(config)
     planned = len(options) * settings.rounds * (settings.generations + max(5, settings.generations // 4))
     done = [0]
     runs = []
@@ -114,7 +117,20 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
         runs.append(_run(config, option, params, sets, settings, req, seed, progress, done, planned))
     ranked = [r for r in runs if r.after is not None]
     best = min(ranked, key=lambda r: (r.after.violation, r.after.objective)) if ranked else None  # type: ignore[union-attr]
-    return TuneResult(runs, params, settings.objective, bound, "", best)
+    return TuneResult(runs, params, settings.objective, bound, "", best, bode)
+
+
+def _sensitivity_bound(config: Config, parts, params: list[Parameter], fastest: dict[str, float]):
+    """Bode's sensitivity-integral bound at the fastest offered sample times (the lowest bound
+    of any option; the configured ones when that design is refused), a proof for every candidate
+    unless a free parameter moves the plant's unstable pole (a cascade's current-loop keys)."""
+    moves = parts.loop.cascade is not None and any(p.key.startswith("current_loop.") for p in params) or any(
+        k.startswith("current_loop.") for k in fastest)
+    try:
+        loop = assemble(with_values(config, fastest)).loop if fastest else parts.loop
+    except ConfigError:
+        loop = parts.loop
+    return sensitivity_integral_bound(loop, proof=not moves)
 
 
 def _check_objective(config: Config, objective: str) -> None:
