@@ -177,6 +177,34 @@ def test_a_merely_very_hard_requirement_ends_with_the_best_compromise(tmp_path):
     text_out = run_cli("tune", tmp_path / "in.toml")
     assert "no design within the bounds meets every requirement" in text_out.stdout
     assert "binding: min_phase_margin" in text_out.stdout
+    # each structural option re-tuned from the best compromise, and what it gives
+    options = {o["option"]: o for o in data["options"]}
+    assert list(options) == ["faster gap sample time", "observer", "shorter derivative filter", "bounds x2"]
+    assert options["faster gap sample time"]["change"] == "gap_loop.sample_time = 0.5 ms"
+    assert options["observer"]["change"].startswith("[observer] tau = ")
+    for o in options.values():
+        assert o["refused"] is None and o["after"]["binding"] == "min_phase_margin"
+    assert options["bounds x2"]["after"]["violation"] <= data["after"]["violation"] * (1 + 1e-6)
+    assert "structural options" in text_out.stdout and "[tune.bounds]" in text_out.stdout
+
+
+def test_a_structural_option_that_cannot_be_made_says_why(tmp_path):
+    """A gap noise of 10 um is out of reach of the sensorless loop at 2 ms: at 1 ms (its current
+    loop halved too, to keep a whole number of current samples per gap sample) the noise falls
+    most; it has an observer already, and its CDM PD no derivative-filter key."""
+    text = (CONFIGS / "ahmed2016-sensorless.toml").read_text(encoding="utf-8")
+    text = text.replace('max_gap_noise = "50 um"', 'max_gap_noise = "10 um"')
+    result, _ = _tuned(tmp_path, text + QUICK)
+    assert result.returncode == 1
+    data = json.loads(result.stdout)
+    options = {o["option"]: o for o in data["options"]}
+    faster = options["faster gap sample time"]
+    assert faster["change"] == "gap_loop.sample_time = 1 ms, current_loop.sample_time = 1 ms"
+    assert faster["after"]["binding"] == "max_gap_noise"
+    assert faster["after"]["violation"] < 0.5 * data["after"]["violation"]
+    assert options["observer"]["refused"] == "observer: the config has an [observer] already"
+    assert options["shorter derivative filter"]["refused"].startswith("gap_loop.derivative_filter_n: ")
+    assert options["bounds x2"]["after"]["binding"] is not None
 
 
 @pytest.mark.parametrize("bounds, key, words", [

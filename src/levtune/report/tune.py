@@ -82,10 +82,11 @@ def _margin(value: float, limit: float | None, kind: str) -> float:
 
 def print_tables(console, config: Config, result: TuneResult, checked=None) -> None:
     """The before/after tables; ``checked``: levtune check's results on the tuned config."""
+    from rich.markup import escape
     from rich.table import Table
 
     if result.proof:
-        console.print(f"[red]no controller can meet the requirements:[/red] {result.proof}")
+        console.print(f"[red]no controller can meet the requirements:[/red] {escape(result.proof)}")
         return
     run = result.best
     if run is None:
@@ -153,7 +154,9 @@ def print_tables(console, config: Config, result: TuneResult, checked=None) -> N
     else:
         console.print(f"[red]no design within the bounds meets every requirement[/red]: the best compromise is "
                       f"shown; binding: {run.after.binding} ({run.loops} candidate loops judged). "
-                      + options_hint(result))
+                      + escape(options_hint(result)))
+        if result.options:
+            console.print(options_table(result, run, figure))
     if checked is not None:
         failing = [r for r in checked if r.status != "pass"]
         if not failing:
@@ -163,6 +166,27 @@ def print_tables(console, config: Config, result: TuneResult, checked=None) -> N
             console.print(f"[red]levtune check fails the tuned config[/red] on {len(failing)} of {len(checked)} checks:")
             for r in failing:
                 console.print(f"  {r.key}: {r.message}", markup=False, highlight=False)
+
+
+def options_table(result: TuneResult, run: TuneRun, figure: str):
+    """Each structural option's short re-tune (tuning.options) beside the best compromise."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    table = Table(title="structural options (each a short re-tune from the best compromise)", title_justify="left")
+    for col in ("option", "change", "feasible", "binding", "violation", "objective"):
+        table.add_column(col)
+    assert run.after is not None
+    table.add_row("(as tuned)", "", "no", run.after.binding, f"{run.after.violation:.3g}",
+                  _text(run.after.worst.get(figure, math.nan), ""))
+    for o in result.options:
+        after = o.run.after if o.run is not None else None
+        if after is None:
+            table.add_row(o.name, escape(o.change), "n/a", escape(o.refused), "", "")
+        else:
+            table.add_row(o.name, escape(o.change), "yes" if after.feasible else "no", after.binding or "-",
+                          f"{after.violation:.3g}", _text(after.worst.get(figure, math.nan), ""))
+    return table
 
 
 def options_hint(result: TuneResult) -> str:
@@ -218,6 +242,8 @@ def as_json(config: Config, result: TuneResult, checked=None) -> dict:
         "before": _candidate_json(run.before) if run else None,
         "after": _candidate_json(run.after) if run else None,
         "sample_times": run.sample_times if run else None,
+        "options": [{"option": o.name, "change": o.change or None, "refused": o.refused or None,
+                     "after": _candidate_json(o.run.after) if o.run is not None else None} for o in result.options],
         "runs": [{"sample_times": r.sample_times, "refused": r.refused or None, "loops": r.loops,
                   "added_points": r.added_points, "time_domain_rounds": r.time_domain_rounds,
                   "after": _candidate_json(r.after),

@@ -83,7 +83,7 @@ def _section_has(config: Config, key: str) -> bool:
     return True
 
 
-def _read(config: Config, key: str, value: Any, where: str) -> float:
+def read_value(config: Config, key: str, value: Any, where: str) -> float:
     """``value`` read as the config reads ``key`` (units, range), else ConfigError at ``where``."""
     section_name, field = key.split(".")
     section = getattr(config, section_name)
@@ -142,7 +142,7 @@ def free_parameters(config: Config, parts) -> tuple[list[Parameter], list[tuple[
                                   key=where)
             if bounds is None or len(bounds) < 1:
                 raise ConfigError("give the offered sample periods, e.g. [\"1 ms\", \"500 us\"]", key=where)
-            periods = tuple(sorted({_read(config, key, v, where) for v in bounds}, reverse=True))
+            periods = tuple(sorted({read_value(config, key, v, where) for v in bounds}, reverse=True))
             choices.append((key, periods))
             continue
         if key not in TUNABLE:
@@ -156,11 +156,11 @@ def free_parameters(config: Config, parts) -> tuple[list[Parameter], list[tuple[
             below, above = DEFAULT_SPAN.get(key, (3.0, 3.0))
             low = KC_FLOOR if below is None else start / float(below)
             high = start * above
-            low, high = _read(config, key, low, where), _read(config, key, high, where)
+            low, high = read_value(config, key, low, where), read_value(config, key, high, where)
         else:
             if len(bounds) != 2:
                 raise ConfigError(f"give [low, high], got {len(bounds)} value(s)", key=where)
-            low, high = (_read(config, key, v, where) for v in bounds)
+            low, high = (read_value(config, key, v, where) for v in bounds)
             if not low < high:
                 raise ConfigError(f"the bounds must rise: low {low:g} is not below high {high:g}", key=where)
             if low <= 0:

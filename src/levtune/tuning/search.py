@@ -86,6 +86,9 @@ class TuneResult:
     proof: str = ""
     best: TuneRun | None = field(default=None)
     sensitivity_bound: SensitivityIntegralBound | None = None
+    options: list = field(default_factory=list)
+    """When no design in the bounds meets the goals: each structural option's short re-tune
+    (tuning.options.OptionRun)."""
 
     @property
     def feasible(self) -> bool:
@@ -117,7 +120,21 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
         runs.append(_run(config, option, params, sets, settings, req, seed, progress, done, planned))
     ranked = [r for r in runs if r.after is not None]
     best = min(ranked, key=lambda r: (r.after.violation, r.after.objective)) if ranked else None  # type: ignore[union-attr]
-    return TuneResult(runs, params, settings.objective, bound, "", best, bode)
+    result = TuneResult(runs, params, settings.objective, bound, "", best, bode)
+    if best is not None and not result.feasible:
+        from levtune.tuning.options import study
+
+        result = replace(result, options=study(config, result, seed))
+    return result
+
+
+def run_once(config: Config, option: dict[str, float], params: list[Parameter], settings: Tune, seed: int,
+             start: dict[str, float] | None = None) -> TuneRun:
+    """One tune run of ``config`` at the sample times ``option`` over ``params`` with the budget
+    of ``settings`` (no progress shown), its search started at the key values ``start`` (the
+    closed-form design's where not given): what tuning.options re-runs each option with."""
+    req = config.requirements or Requirements()
+    return _run(config, option, params, jd.point_sets(config), settings, req, seed, None, [0], 0, start)
 
 
 def _sensitivity_bound(config: Config, parts, params: list[Parameter], fastest: dict[str, float]):
@@ -159,7 +176,7 @@ def _grid_shapes(config: Config) -> dict[str, tuple[int, ...]]:
     return {name: shape for name, _, _, _, shape in grid_sets(config)} if config.envelope is not None else {}
 
 
-def _run(config, option, params, sets, settings, req, seed, progress, done, planned) -> TuneRun:
+def _run(config, option, params, sets, settings, req, seed, progress, done, planned, start=None) -> TuneRun:
     base = with_values(config, option)
     try:
         assemble(base)
@@ -214,7 +231,8 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
                                        values={p.key: p.start for p in params}),  # the closed-form design
                                judge_time_domain(base))
     history: list[tuple[int, float, float, str]] = []
-    x_best = x0
+    x_best = x0 if not start else np.array([p.unit(min(max(start.get(p.key, p.start), p.low), p.high))
+                                            for p in params])  # a re-tune from an earlier best
     added = 0
     generation = 0
     for round_ in range(settings.rounds):
