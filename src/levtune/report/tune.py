@@ -246,6 +246,7 @@ def as_json(config: Config, result: TuneResult, checked=None) -> dict:
                      "after": _candidate_json(o.run.after) if o.run is not None else None} for o in result.options],
         "runs": [{"sample_times": r.sample_times, "refused": r.refused or None, "loops": r.loops,
                   "added_points": r.added_points, "time_domain_rounds": r.time_domain_rounds,
+                  "envelope_rounds": r.envelope_rounds, "monte_carlo_rounds": r.monte_carlo_rounds,
                   "after": _candidate_json(r.after),
                   "history": [list(h) for h in r.history]} for r in result.runs],
     })

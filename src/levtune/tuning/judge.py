@@ -371,5 +371,28 @@ def meets(config: Config, loop: LoopParts, s: PointSet) -> np.ndarray:
     return out
 
 
-__all__ = ["DEFAULT_SEPARATION", "Judgement", "PointSet", "REQUIREMENT_KEYS", "designs", "judge", "point_sets",
+FAILING_PER_SET = 6
+"""How many of a tolerance-corner or Monte Carlo unit set's failing points an envelope round adds
+to the search (spread over the set's failing ones)."""
+
+
+def envelope_failures(config: Config) -> list[tuple[PointSet, np.ndarray]]:
+    """The points of ``levtune check``'s envelope evaluation (envelope.run.run_envelope: the
+    tolerance corners at the grids' worst points and the Monte Carlo units) where ``config``'s
+    design can hold the load but misses a requirement, as (the set, up to FAILING_PER_SET of its
+    failing indices); the grids themselves are the search's own sets already."""
+    from levtune.envelope.run import run_envelope
+
+    result = run_envelope(config)
+    sets = list(result.corners) + (list(result.units.sets) if result.units is not None else [])
+    out = []
+    for s in sets:
+        bad = np.flatnonzero(s.feasible & ~s.meets)
+        if bad.size:
+            pick = bad[np.unique(np.linspace(0, bad.size - 1, min(bad.size, FAILING_PER_SET)).astype(int))]
+            out.append((PointSet(s.name, s.points, s.ops), pick))
+    return out
+
+
+__all__ = ["DEFAULT_SEPARATION", "envelope_failures", "Judgement", "PointSet", "REQUIREMENT_KEYS", "designs", "judge", "point_sets",
            "meets", "samples_set"]

@@ -24,7 +24,7 @@ from levtune.config import Config, Requirements, Tune
 from levtune.errors import ConfigError
 from levtune.pipeline.parts import assemble
 from levtune.tuning import judge as jd
-from levtune.tuning.timedomain import TimeDomain, judge_time_domain
+from levtune.tuning.timedomain import TimeDomain, judge_time_domain, monte_carlo
 from levtune.tuning.limits import DelayBound, SensitivityIntegralBound, delay_bound, sensitivity_integral_bound
 from levtune.tuning.parameters import Parameter, free_parameters, point_values, sample_time_options, with_values
 
@@ -71,6 +71,8 @@ class TuneRun:
     added_points: int
     refused: str = ""
     time_domain_rounds: int = 0
+    envelope_rounds: int = 0
+    monte_carlo_rounds: int = 0
 
 
 @dataclass(frozen=True)
@@ -183,6 +185,7 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
     except ConfigError as exc:
         return TuneRun(option, None, None, [], 0, 0, refused=f"{exc.key}: {exc.message}")
     shapes = _grid_shapes(config)
+    sets = list(sets)  # an envelope round adds its own
     active = {"nominal": np.array([0])}
     for s in sets[1:]:
         active[s.name] = _corners(s, shapes[s.name])
@@ -202,13 +205,14 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
         return judged_configs([with_values(base, {**option, **values(params, x)}) for x in X], where)
 
     td_cache: dict[tuple[float, ...], TimeDomain] = {}
+    backoff: dict[str, float] = {}
 
     def time_domain(x, exact=False) -> TimeDomain:
-        """The time-domain verdict of the design at x (each point judged once)."""
+        """The time-domain verdict of the design at x (each point judged once per back-off)."""
         key = (exact, *np.round(np.asarray(x, float), 12))
         if key not in td_cache:
             values = (written_values if exact else point_values)(params, x)
-            td_cache[key] = judge_time_domain(with_values(base, {**option, **values}))
+            td_cache[key] = judge_time_domain(with_values(base, {**option, **values}), backoff)
         return td_cache[key]
 
     def fitness(X, where, with_time_domain=False):
@@ -249,37 +253,87 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
             break
         active[name] = np.append(active[name], index)
         added += 1
-    rounds = 0
-    while rounds < TIME_DOMAIN_ROUNDS:
+    rounds = env_rounds = mc_rounds = 0
+    for _ in range(TIME_DOMAIN_ROUNDS + ENVELOPE_ROUNDS + MONTE_CARLO_ROUNDS):
+        # the goals the frequency-domain search does not see: the time-domain ones, check's
+        # envelope (tolerance corners, Monte Carlo units) and simulate --monte-carlo's yield; each
+        # round searches from the best so far with the time-domain goals judged on every
+        # frequency-feasible candidate
         check = judged(x_best[None, :], full)
-        if check.violation[0] > 0.0:  # a time-domain round left the searched points' grid
+        if check.violation[0] > 0.0:  # a round left the searched points' grid
             name, index = check.worst_set[0], int(check.worst_index[0])
-            if rounds == 0 or name not in active or index in active[name]:
+            if rounds + env_rounds == 0 or name not in active or index in active[name]:
                 break
             active[name] = np.append(active[name], index)
             added += 1
-        elif time_domain(x_best).violation == 0.0:
-            break
-        # the frequency-domain optimum misses a time-domain goal: search again from it with the
-        # time-domain goals judged on every frequency-feasible candidate
-        rounds += 1
+        elif time_domain(x_best).violation > 0.0:
+            if rounds == TIME_DOMAIN_ROUNDS + mc_rounds:
+                break
+            rounds += 1
+        else:
+            tuned = with_values(base, {**option, **point_values(params, x_best)})
+            failing = (jd.envelope_failures(tuned) if config.envelope is not None and env_rounds < ENVELOPE_ROUNDS
+                       else [])
+            if not failing:
+                # simulate --monte-carlo's yield of the simulation requirements: where it falls
+                # short, search again with each limit backed off by the units' spread beyond the
+                # nominal design (judge_time_domain's backoff)
+                mc = monte_carlo(tuned, seed) if mc_rounds < MONTE_CARLO_ROUNDS else None
+                if mc is None or mc.passed >= req.min_yield:
+                    break
+                for k, v in mc.backoff.items():
+                    backoff[k] = max(MONTE_CARLO_GROWTH * backoff.get(k, 0.0), v)
+                td_cache.clear()
+                mc_rounds += 1
+            for failing_set, picked in failing:
+                if failing_set.name not in full:
+                    sets.append(failing_set)
+                    full[failing_set.name] = failing_set.feasible
+                active[failing_set.name] = np.union1d(active.get(failing_set.name, np.array([], dtype=int)),
+                                                      picked)
+            env_rounds += 1
         x_best, generation = _cma(lambda X, where: fitness(X, where, True), x_best, active, settings,
-                                  seed + 200 + rounds, history, generation, progress, done, planned,
-                                  sigma=TIME_DOMAIN_SIGMA, generations=max(5, settings.generations // 2))
+                                  seed + 200 + rounds + 10 * env_rounds + 100 * mc_rounds + added, history,
+                                  generation, progress,
+                                  done, planned, sigma=TIME_DOMAIN_SIGMA, generations=max(5, settings.generations // 2))
     after = _written(judged, full, params, x_best)
+    backoff.clear()  # the written design is judged against the limits themselves
+    td_cache.clear()
     after = _with_time_domain(after, time_domain(np.array(after.x), exact=True))
+    mc_after = monte_carlo(with_values(base, {**option, **written_values(params, after.x)}), seed)
+    if mc_after is not None:
+        after = _with_simulated_yield(after, mc_after.passed, req.min_yield)
     samples = jd.samples_set(base, (config.envelope.seed if config.envelope else 0) + 1 + seed)
     if samples is not None and req.min_yield is not None:
-        before = _with_yield(before, base, option, params, samples)
-        after = _with_yield(after, base, option, params, samples)
-    return TuneRun(option, before, after, history, loops_judged[0], added, time_domain_rounds=rounds)
+        before = _with_yield(before, base, option, params, samples, req.min_yield)
+        after = _with_yield(after, base, option, params, samples, req.min_yield)
+    return TuneRun(option, before, after, history, loops_judged[0], added, time_domain_rounds=rounds,
+                   envelope_rounds=env_rounds, monte_carlo_rounds=mc_rounds)
 
 
+MONTE_CARLO_ROUNDS = 2
+"""Rounds of backing the simulation requirements off by the Monte Carlo units' spread."""
+MONTE_CARLO_GROWTH = 1.25
+"""How much a back-off grows when the design it was found for still misses min_yield."""
+ENVELOPE_ROUNDS = 3
+"""Rounds of adding the tolerance corners and Monte Carlo units that levtune check's envelope
+evaluation finds failing (tuning.judge.envelope_failures) and searching again."""
 TIME_DOMAIN_ROUNDS = 3
 """Rounds of the search with the time-domain goals judged (each from the best so far)."""
 TIME_DOMAIN_SIGMA = 0.15
 """Step size of a time-domain round, as a share of each parameter's (log) range: wider than the
 polish, since the time-domain optimum may lie some way from the frequency-domain one."""
+
+
+def _with_simulated_yield(c: Candidate, passed: float, min_yield: float) -> Candidate:
+    """``c`` with simulate --monte-carlo's share of units meeting the simulation requirements
+    (measured "monte_carlo_passed"), a goal: its shortfall below min_yield adds to the violation
+    (under "min_yield_simulated")."""
+    short = max(min_yield - passed, 0.0) / min_yield
+    binding = c.binding if c.binding and c.violation >= short else ("min_yield_simulated" if short > 0 else c.binding)
+    return replace(c, violation=c.violation + short, binding=binding,
+                   shortfall={**c.shortfall, "min_yield_simulated": short},
+                   measured={**c.measured, "monte_carlo_passed": passed})
 
 
 def _with_time_domain(c: Candidate, td: TimeDomain) -> Candidate:
@@ -330,13 +384,17 @@ def _candidate(j: jd.Judgement, i: int, x, params) -> Candidate:
                      {k: float(v[i]) for k, v in j.shortfall.items()})
 
 
-def _with_yield(c: Candidate, base: Config, option, params, samples: jd.PointSet) -> Candidate:
+def _with_yield(c: Candidate, base: Config, option, params, samples: jd.PointSet, min_yield: float) -> Candidate:
     """``c`` with the share of the fresh samples at which it meets every requirement (the
-    samples the actuator cannot hold count as misses)."""
+    samples the actuator cannot hold count as misses), a goal: its shortfall below ``min_yield``
+    (as a share of it) adds to the violation."""
     loop = jd.designs([with_values(base, {**option, **c.values})])[0]  # the values as written
-    if loop is None:
-        return replace(c, yield_share=0.0)
-    return replace(c, yield_share=float(jd.meets(base, loop, samples).mean()))
+    share = 0.0 if loop is None else float(jd.meets(base, loop, samples).mean())
+    short = max(min_yield - share, 0.0) / min_yield
+    violation = c.violation + short
+    binding = c.binding if c.binding and c.violation >= short else ("min_yield" if short > 0 else c.binding)
+    return replace(c, yield_share=share, violation=violation, binding=binding,
+                   shortfall={**c.shortfall, "min_yield": short})
 
 
 def _cma(fitness, x_start, active, settings: Tune, seed: int, history, generation, progress, done, planned,

@@ -62,10 +62,61 @@ def _over(measured: float, limit: float) -> float:
     return max((measured - limit) / limit, 0.0)
 
 
-def judge_time_domain(config: Config) -> TimeDomain:
+MONTE_CARLO_UNITS = 200
+"""Units of the Monte Carlo batch a tune measures the simulation requirements' yield on (as
+``levtune simulate --monte-carlo`` runs it: the first [[simulate.scenario]], default options)."""
+MONTE_CARLO_FIELDS = {"max_overshoot": "overshoot", "max_settling_time": "settling_time", "max_energy": "energy"}
+"""The simulation requirements ``simulate --monte-carlo`` counts, and the metric each limits."""
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """simulate --monte-carlo's verdict on a design: the share of units meeting the simulation
+    requirements (passed), and per requirement the back-off: how far the min_yield quantile of
+    the units' metric lies beyond the nominal design's [the metric's unit]."""
+
+    passed: float
+    backoff: dict[str, float]
+
+
+def monte_carlo(config: Config, seed: int = 0) -> MonteCarlo | None:
+    """The Monte Carlo batch of ``levtune simulate --monte-carlo`` (simulation.batch.run over
+    [envelope]'s tolerances, the first scenario, the sensor noise on) on ``config``'s design;
+    None when there is nothing for it to count (no min_yield, [envelope], scenario or simulation
+    requirement among MONTE_CARLO_FIELDS)."""
+    req = config.requirements or Requirements()
+    scenarios = list(config.simulate.scenario) if config.simulate is not None else []
+    wanted = [k for k in MONTE_CARLO_FIELDS if getattr(req, k) is not None]
+    if req.min_yield is None or config.envelope is None or not scenarios or not wanted:
+        return None
+    import numpy as np
+
+    from levtune.pipeline.run import design
+    from levtune.simulation import batch
+    from levtune.simulation.traces import Options
+
+    d = design(config, reference_models=False)
+    found = batch.run(d, scenarios[0], MONTE_CARLO_UNITS, seed, Options(), key="simulate.scenario.0",
+                      requirements=req)
+    nominal = batch.run(d, scenarios[0], 1, seed, Options(noise=False), key="simulate.scenario.0")
+    backoff = {}
+    for key in wanted:
+        values = np.nan_to_num(np.asarray(getattr(found.metrics, MONTE_CARLO_FIELDS[key]), dtype=float), nan=np.inf)
+        if key != "max_energy":
+            values = np.where(np.asarray(found.metrics.hit_stop, dtype=bool), np.inf, values)
+        ordered = np.sort(values)  # the min_yield quantile, an upper one (inf where runs failed)
+        quantile = float(ordered[min(int(math.ceil(req.min_yield * ordered.size)) - 1, ordered.size - 1)]) \
+            if ordered.size else math.inf
+        centre = float(np.asarray(getattr(nominal.metrics, MONTE_CARLO_FIELDS[key]), dtype=float).ravel()[0])
+        backoff[key] = max(quantile - centre, 0.0) if math.isfinite(quantile) else math.inf
+    return MonteCarlo(float(found.passed or 0.0), backoff)
+
+
+def judge_time_domain(config: Config, backoff: dict[str, float] | None = None) -> TimeDomain:
     """The time-domain goals of ``config`` (module docstring) on its design as run (the design
-    ``levtune check`` evaluates: pipeline.run.design without the idealised models). A config the
-    pipeline refuses, or whose loop is unstable as run, gets UNSTABLE under "unstable". A
+    ``levtune check`` evaluates: pipeline.run.design without the idealised models), the limits
+    of the simulation requirements lowered by ``backoff`` (MonteCarlo.backoff: so that min_yield
+    of the Monte Carlo units meet the limit itself). A config the pipeline refuses, or whose loop is unstable as run, gets UNSTABLE under "unstable". A
     requirement with nothing to be evaluated on (max_overshoot without a set-point change
     scenario) raises the ConfigError ``levtune check`` reports."""
     from levtune.pipeline.headroom import design_headroom
@@ -98,8 +149,9 @@ def judge_time_domain(config: Config) -> TimeDomain:
             shortfall[name] = 0.0 if value else 1.0
         else:
             measured[name.removeprefix("max_")] = float(value)
-            shortfall[name] = _over(float(value), float(required))
+            limit = float(required) - (backoff or {}).get(name, 0.0)
+            shortfall[name] = _over(float(value), limit) if limit > 0 else UNSTABLE
     return TimeDomain(shortfall, measured)
 
 
-__all__ = ["RESERVE_FLOOR", "TIME_DOMAIN_KEYS", "TimeDomain", "judge_time_domain", "reserve_goal"]
+__all__ = ["MonteCarlo", "monte_carlo", "RESERVE_FLOOR", "TIME_DOMAIN_KEYS", "TimeDomain", "judge_time_domain", "reserve_goal"]
