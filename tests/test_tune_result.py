@@ -61,7 +61,13 @@ def tuned(tmp_path_factory, request):
     return get
 
 
-@pytest.mark.parametrize("name", split(ENVELOPES, fast=["rickwaertz2021"]))
+AT_THEIR_LIMITS = ("ahmed2016-state-feedback", "ahmed2016-zero-power")
+"""Configs whose [requirements] record their nominal design's own margins (and whose gains come
+from one CDM tau, their one free key): no design meets them over any envelope, so tune ends with
+exit 1 and says which requirement binds, as check then does."""
+
+
+@pytest.mark.parametrize("name", split([n for n in ENVELOPES if n not in AT_THEIR_LIMITS], fast=["rickwaertz2021"]))
 def test_the_tuned_config_passes_check_with_its_envelope(tuned, name):
     result, out = tuned(name)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr
@@ -71,6 +77,16 @@ def test_the_tuned_config_passes_check_with_its_envelope(tuned, name):
     assert check.returncode == 0, check.stdout
     keys = {r["key"] for r in json.loads(check.stdout)[0]["results"]}
     assert {"envelope", "requirements.min_yield"} <= keys
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", AT_THEIR_LIMITS)
+def test_requirements_at_the_nominal_limits_end_infeasible_over_an_envelope(tuned, name):
+    result, out = tuned(name)
+    assert result.returncode == 1
+    data = json.loads(result.stdout)
+    assert not data["feasible"] and data["after"]["binding"] and not data["check"]["passed"]
+    assert run_cli("check", out).returncode == 1
 
 
 def test_the_tuned_config_meets_min_yield_in_simulate_monte_carlo(tuned):
