@@ -372,19 +372,22 @@ def meets(config: Config, loop: LoopParts, s: PointSet) -> np.ndarray:
 
 
 FAILING_PER_SET = 6
-"""How many of a tolerance-corner or Monte Carlo unit set's failing points an envelope round adds
-to the search (spread over the set's failing ones)."""
+"""How many of a tolerance-corner set's failing points an envelope round adds to the search
+(spread over the set's failing ones)."""
 
 
 def envelope_failures(config: Config) -> list[tuple[PointSet, np.ndarray]]:
-    """The points of ``levtune check``'s envelope evaluation (envelope.run.run_envelope: the
-    tolerance corners at the grids' worst points and the Monte Carlo units) where ``config``'s
-    design can hold the load but misses a requirement, as (the set, up to FAILING_PER_SET of its
-    failing indices); the grids themselves are the search's own sets already."""
+    """The tolerance corners of ``levtune check``'s envelope evaluation (envelope.run.run_envelope:
+    the corners at the grids' worst points) where ``config``'s design can hold the load but
+    misses a requirement, as (the set, up to FAILING_PER_SET of its failing indices). The grids
+    are the search's own sets already; the Monte Carlo units are left out (check asks a share of
+    them, min_yield, which the yield on fresh samples stands for; judging each would take most of
+    the evaluation's time)."""
     from levtune.envelope.run import run_envelope
 
-    result = run_envelope(config)
-    sets = list(result.corners) + (list(result.units.sets) if result.units is not None else [])
+    assert config.envelope is not None
+    without_units = config.model_copy(update={"envelope": config.envelope.model_copy(update={"samples": 0})})
+    sets = list(run_envelope(without_units).corners)
     out = []
     for s in sets:
         bad = np.flatnonzero(s.feasible & ~s.meets)

@@ -406,8 +406,7 @@ def _cma(fitness, x_start, active, settings: Tune, seed: int, history, generatio
     if np.size(x_start) == 1:
         return _zoom(fitness, x_start, active, settings, history, generation, progress, done, planned,
                      sigma, generations)
-    import cma
-
+    cma = cma_library()
     options = {"popsize": settings.population, "seed": int(seed) + 1, "bounds": [0.0, 1.0],
                "maxiter": generations or settings.generations, "verbose": -9, "tolfun": 1e-10, "tolx": 1e-8}
     es = cma.CMAEvolutionStrategy(list(np.asarray(x_start, float)), sigma, options)
@@ -427,6 +426,35 @@ def _cma(fitness, x_start, active, settings: Tune, seed: int, history, generatio
         if progress is not None:
             progress(done[0], planned, feasible_best)
     return best_x, generation
+
+
+CMA_OPTIONAL = ("scipy.stats", "matplotlib", "matplotlib.pyplot")
+"""Modules the cma package imports at load time only for what a tune does not use (scipy.stats
+for its surrogate models' Kendall tau, with a fallback of its own; matplotlib for its plots),
+together ~2.5 s of a 3 s import here: most of a short tune's whole-process time."""
+
+
+def cma_library():
+    """The cma package, imported with CMA_OPTIONAL unavailable while it loads (a None entry in
+    sys.modules makes an import raise ImportError, which cma catches) where they are not
+    imported yet; afterwards they import as usual (the plot of --plot, the tests' scipy)."""
+    import sys
+    import warnings
+
+    if "cma" in sys.modules:
+        return sys.modules["cma"]
+    blocked = [name for name in CMA_OPTIONAL if name not in sys.modules]
+    for name in blocked:
+        sys.modules[name] = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # cma.s: "Could not import matplotlib.pyplot"
+            import cma
+    finally:
+        for name in blocked:
+            if sys.modules.get(name, 0) is None:
+                del sys.modules[name]
+    return cma
 
 
 def _zoom(fitness, x_start, active, settings: Tune, history, generation, progress, done, planned,
