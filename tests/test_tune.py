@@ -387,3 +387,30 @@ def test_bodes_bound_is_the_product_of_the_unstable_open_loop_poles():
     log_s = -np.log(np.abs(1.0 + model.loop_gain(w[1:])))
     integral = np.trapezoid(np.concatenate([[log_s[0]], log_s]), w) * model.dt / np.pi
     assert integral == pytest.approx(np.log(bound.peak_sensitivity), abs=2e-3)
+
+
+def test_the_plot_shows_the_search_and_the_loop_before_and_after(tmp_path, monkeypatch):
+    """--plot: four panels (the search per generation with the worst constraint, |S|, |L| and
+    arg L before and after); the history records what binds the best of each generation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from levtune.report import tune as report
+
+    config = parse_config(PAPER.replace('min_phase_margin = "20 deg"', 'min_phase_margin = "55 deg"') + QUICK)
+    result = tune(config, seed=0)
+    bindings = {h[3] for h in result.best.history}
+    assert "min_phase_margin" in bindings and all(len(h) == 4 for h in result.best.history)
+    figures = []
+    monkeypatch.setattr(plt, "close", lambda fig: figures.append(fig))
+    path = tmp_path / "tune.png"
+    report.plot(config, result, path)
+    assert path.stat().st_size > 10_000
+    (fig,) = figures
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert any("|S|" in label for label in labels) and any("|L|" in label for label in labels)
+    assert any("arg L" in label for label in labels) and any("worst constraint" in label for label in labels)
+    legends = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    assert "min_phase_margin" in legends and "before" in legends and "after" in legends
