@@ -199,6 +199,78 @@ def envelope(
 
 
 @app.command()
+def frf(
+    config: Path = CONFIG_ARG,
+    measured: Path = typer.Argument(..., help="measured frequency response (CSV; header e.g. "
+                                    "'frequency_hz,magnitude_db,phase_deg,coherence')", show_default=False),
+    what: str = typer.Option(..., "--what", metavar="sensitivity|loop|plant|current-loop", show_default=False,
+                             help="what was measured: sensitivity (gap sensor + d)/d (ISO 14839-3), loop gain at the "
+                             "gap sensor, plant gap/command, or current loop current/reference (docs/frf.md)"),
+    plot: Optional[str] = typer.Option(None, "--plot", metavar=PATH, help="draw the Bode overlay of measurement and "
+                                       "model to FILE.png or FILE.svg", show_default=False),
+    json: bool = typer.Option(False, "--json", help="print one JSON object instead of tables"),
+    tolerance_db: float = typer.Option(3.0, "--tolerance-db", help="magnitude difference that flags a band [dB]"),
+    tolerance_deg: float = typer.Option(20.0, "--tolerance-deg", help="phase difference that flags a band [deg]"),
+    min_coherence: float = typer.Option(0.6, "--min-coherence", help="coherence below which a point is weighted "
+                                        "down: shown, but it flags no band and sets no measured Ms"),
+) -> None:
+    """Compare a measured frequency response with the loop as run (model (c)) at the measured
+    frequencies: Ms and its ISO 14839-3 zone, the margins of a measured loop gain, the bands where
+    model and measurement differ beyond the tolerances, the low-coherence points."""
+    from levtune.commands import frf as command
+
+    command.run(config, measured, what=what, plot=plot, json=json, tolerance_db=tolerance_db,
+                tolerance_deg=tolerance_deg, min_coherence=min_coherence)
+
+
+@app.command()
+def identify(
+    config: Path = CONFIG_ARG,
+    measured: Path = typer.Argument(..., help="measured sensitivity or loop gain (CSV, as levtune frf reads it)",
+                                    show_default=False),
+    what: str = typer.Option(..., "--what", metavar="sensitivity|loop", show_default=False,
+                             help="what was measured (docs/frf.md)"),
+    free: Optional[str] = typer.Option(None, "--free", metavar="k_i,k_x,...", show_default=False,
+                                       help="the parameters to fit: mass, k_i, k_x, inductance, resistance, "
+                                       "gap_sensor, current_sensor, delay (default k_i,k_x,delay)"),
+    output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False,
+                                         help="write the config with the identified values it has keys for"),
+    json: bool = typer.Option(False, "--json", help="print one JSON object instead of tables"),
+    min_coherence: float = typer.Option(0.6, "--min-coherence", help="coherence below which a point is weighted "
+                                        "down (weight coherence / this)"),
+) -> None:
+    """Fit plant parameters (k_i, k_x, mass, coil L and R, sensor gains, extra gap delay) of the
+    loop as run to a measured sensitivity or loop gain by weighted nonlinear least squares, with
+    95 % intervals and the combinations the data cannot separate."""
+    from levtune.commands import identify as command
+
+    command.run(config, measured, what=what, free=free, output=output, json=json, min_coherence=min_coherence)
+
+
+@app.command()
+def schedule(
+    config: Path = CONFIG_ARG,
+    json: bool = typer.Option(False, "--json", help="print one JSON object (SI units, NaN as null)"),
+    no_simulate: bool = typer.Option(False, "--no-simulate", help="the frozen-point analysis only, without the "
+                                     "ramps and staircases on the nonlinear plant"),
+) -> None:
+    """Design the controllers at the breakpoints of the config's schedule section over the air gap
+    and judge the interpolated controller as run.
+
+    Each breakpoint gets the config's closed-form design at its own operating point (the gap and
+    the holding current there). Prints the gain table with each breakpoint's margins as run, the worst
+    case over the breakpoints and midpoints (the interpolated coefficients, frozen) beside the
+    config's fixed design and the best single fixed design, then the scheduled controller on the
+    nonlinear plant: ramps across the range at max_rate and staircases of stair_step, against the
+    fixed controllers (time clamped, on the end stops, overshoot), and whether the rate is slow
+    enough for the schedule.
+    """
+    from levtune.commands import schedule as command
+
+    command.run(config, json=json, simulate=not no_simulate)
+
+
+@app.command()
 def tune(
     config: Path = CONFIG_ARG,
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, show_default=False, help=(
@@ -410,6 +482,8 @@ def simulate(
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="with --excite: write the "
                                          "measured FRF as CSV (frequency_hz, magnitude_db, phase_deg, coherence)",
                                          show_default=False),
+    fixed: bool = typer.Option(False, "--fixed", help="with \\[schedule]: run the config's own fixed design instead "
+                               "of the scheduled controller"),
 ) -> None:
     """Simulate the loop as it runs (the exported float32 controllers, sensors, H-bridge) on the
     nonlinear plant: set-point steps and ramps, payload, force, lift-off; metrics, traces, plots;
@@ -421,7 +495,7 @@ def simulate(
                  "--force": force is not None, "--lift-off": lift_off, "--duration": duration is not None,
                  "--resistance-step": resistance_step is not None, "--monte-carlo": monte_carlo is not None,
                  "--csv": csv is not None, "--decimate": decimate != 1, "--plot": plot is not None,
-                 "--scheduler": scheduler is not None}
+                 "--scheduler": scheduler is not None, "--fixed": fixed}
         measure.check_options(excite, output, given)
         measure.run(config, output=output, pwm=pwm.value, noise=not no_noise, seed=seed, json=json,
                     engine=engine.value)
@@ -430,7 +504,7 @@ def simulate(
 
     command.run(config, step=step, ramp=ramp, payload=payload, force=force, lift_off=lift_off, duration=duration,
                 resistance_step=resistance_step, pwm=pwm.value, noise=not no_noise, seed=seed, monte_carlo=monte_carlo, json=json, csv=csv,
-                decimate=decimate, plot=plot, engine=engine.value, scheduler=scheduler)
+                decimate=decimate, plot=plot, engine=engine.value, scheduler=scheduler, fixed=fixed)
 
 
 def _reflowed(doc: str | None) -> str | None:

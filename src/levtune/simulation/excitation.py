@@ -153,9 +153,9 @@ def measure(design, options: engine.Options, progress=None) -> Measurement:
 
 
 def frf_csv(frf: FRF) -> str:
-    """The canonical FRF CSV (``levtune frf`` reads it): frequency_hz, magnitude_db, phase_deg
-    (unwrapped), coherence, one row per frequency, ascending, 9 significant digits."""
-    rows = ["frequency_hz,magnitude_db,phase_deg,coherence"]
-    for f, m, p, c in zip(frf.frequency, frf.magnitude_db, frf.phase_deg, frf.coherence):
-        rows.append(f"{f:.9g},{m:.9g},{p:.9g},{c:.9g}")
-    return "\n".join(rows) + "\n"
+    """The canonical FRF CSV that ``levtune frf`` reads (commissioning.frf_data.frf_text):
+    frequency_hz, magnitude_db, phase_deg (unwrapped), coherence, ascending."""
+    from levtune.commissioning.frf_data import frf_text
+
+    response = 10.0 ** (np.asarray(frf.magnitude_db) / 20.0) * np.exp(1j * np.radians(frf.phase_deg))
+    return frf_text(frf.frequency, response, np.clip(frf.coherence, 0.0, 1.0))

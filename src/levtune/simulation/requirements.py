@@ -29,16 +29,18 @@ class StepCurrent:
     dt: float
 
 
-def step_current(design, step_gap: float) -> StepCurrent:
+def step_current(design, step_gap: float, run=None) -> StepCurrent:
     """The gap step of ``requirements.step_gap`` (default 0.1 mm) on the nonlinear plant as run
     (simulation.engine without noise, the default duration of simulation.linear, a release from
-    equilibrium for zero power)."""
+    equilibrium for zero power); run(table, inputs) -> traces: how it is run (default the
+    design's own controllers, engine.simulate; a gain schedule passes its own)."""
     from levtune.config import Scenario
     from levtune.simulation import engine, plant_table, scenarios
 
     table = plant_table.design_table(design)
     inp = scenarios.inputs(design, table, Scenario(kind="step", step=step_gap), "requirements.step_gap")
-    traces = engine.simulate(design, table, inp, engine.Options(noise=False))
+    traces = (run(table, inp) if run is not None
+              else engine.simulate(design, table, inp, engine.Options(noise=False)))
     return StepCurrent(traces.current[0], traces.command[0], traces.voltage[0], traces.contact[0], traces.dt)
 
 
@@ -85,11 +87,13 @@ REQUIREMENTS = ("max_overshoot", "max_settling_time", "lift_off", "max_energy")
 """The simulation requirements of [requirements]."""
 
 
-def requirement_findings(design, req) -> list[tuple]:
+def requirement_findings(design, req, run=None) -> list[tuple]:
     """Each simulation requirement ``req`` (config.Requirements) sets, evaluated on the config's
     [[simulate.scenario]] (lift_off on a lift-off scenario, the config's or the default one), as
     (name, label, measured, required, unit, relation, measured text, required text); the worst
-    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate."""
+    scenario decides. ConfigError (naming the requirement) when there is nothing to evaluate.
+    run(key, scenario) -> (inputs, metrics): how a scenario is run (default: the design's own
+    controllers, engine.simulate without noise; a gain schedule passes its own)."""
     from levtune.config import Scenario
     from levtune.engineering import eng
     from levtune.simulation import engine, metrics, plant_table, scenarios
@@ -105,6 +109,10 @@ def requirement_findings(design, req) -> list[tuple]:
         keyed.append(("requirements.lift_off", Scenario(kind="lift-off")))
     measured = []
     for key, scenario in keyed:
+        if run is not None:
+            inp, measure = run(key, scenario)
+            measured.append((key, scenario, inp, measure))
+            continue
         inp = scenarios.inputs(design, table, scenario, key)
         traces = engine.simulate(design, table, inp, engine.Options(noise=False))
         measured.append((key, scenario, inp, metrics.measure(traces, inp)))

@@ -101,8 +101,11 @@ Progress = Callable[[int, int, float], None]
 """progress(generations done, generations planned, best feasible objective so far or NaN)."""
 
 
-def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> TuneResult:
-    """Search the free parameters of ``config`` (module docstring)."""
+def tune(config: Config, seed: int = 0, progress: Progress | None = None,
+         penalty: Callable[[dict[str, float]], float] | None = None) -> TuneResult:
+    """Search the free parameters of ``config`` (module docstring). ``penalty(values)``: a soft
+    term added to the objective of every feasible candidate ({key: value}; a gain schedule's
+    smoothness between neighbouring breakpoints), never traded against a requirement."""
     settings = config.tune if config.tune is not None else Tune()
     parts = assemble(config)
     params, choices = free_parameters(config, parts)
@@ -119,7 +122,7 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None) -> Tun
     done = [0]
     runs = []
     for option in options:
-        runs.append(_run(config, option, params, sets, settings, req, seed, progress, done, planned))
+        runs.append(_run(config, option, params, sets, settings, req, seed, progress, done, planned, penalty))
     ranked = [r for r in runs if r.after is not None]
     best = min(ranked, key=lambda r: (r.after.violation, r.after.objective)) if ranked else None  # type: ignore[union-attr]
     result = TuneResult(runs, params, settings.objective, bound, "", best, bode)
@@ -136,7 +139,7 @@ def run_once(config: Config, option: dict[str, float], params: list[Parameter], 
     of ``settings`` (no progress shown), its search started at the key values ``start`` (the
     closed-form design's where not given): what tuning.options re-runs each option with."""
     req = config.requirements or Requirements()
-    return _run(config, option, params, jd.point_sets(config), settings, req, seed, None, [0], 0, start)
+    return _run(config, option, params, jd.point_sets(config), settings, req, seed, None, [0], 0, start=start)
 
 
 def _sensitivity_bound(config: Config, parts, params: list[Parameter], fastest: dict[str, float]):
@@ -178,7 +181,8 @@ def _grid_shapes(config: Config) -> dict[str, tuple[int, ...]]:
     return {name: shape for name, _, _, _, shape in grid_sets(config)} if config.envelope is not None else {}
 
 
-def _run(config, option, params, sets, settings, req, seed, progress, done, planned, start=None) -> TuneRun:
+def _run(config, option, params, sets, settings, req, seed, progress, done, planned, penalty=None,
+         start=None) -> TuneRun:
     base = with_values(config, option)
     try:
         assemble(base)
@@ -220,7 +224,10 @@ def _run(config, option, params, sets, settings, req, seed, progress, done, plan
         holds, else PENALTY + the violation; with the time-domain goals, those of the
         frequency-feasible candidates (the others rank below them all, at 2 PENALTY)."""
         j = judged(X, where)
-        f = np.where(j.violation == 0.0, j.objective, PENALTY + j.violation)
+        objective = j.objective
+        if penalty is not None:
+            objective = objective + np.array([penalty(point_values(params, x)) for x in X])
+        f = np.where(j.violation == 0.0, objective, PENALTY + j.violation)
         binding = j.binding.copy()
         if with_time_domain:
             f = np.where(j.violation == 0.0, f, PENALTY + f)

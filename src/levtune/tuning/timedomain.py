@@ -112,13 +112,29 @@ def monte_carlo(config: Config, seed: int = 0) -> MonteCarlo | None:
     return MonteCarlo(float(found.passed or 0.0), backoff)
 
 
+def _findings(d, req: Requirements, requirement_findings) -> list[tuple]:
+    """simulation.requirements.requirement_findings of the requirements that have a scenario to
+    run on: one without (max_overshoot with no set-point change) is left out of the goals, and
+    left to levtune check at the end, which reports it (a gain schedule's breakpoints, tuned
+    one by one, have no scenarios of their own)."""
+    for _ in range(len(MONTE_CARLO_FIELDS) + 1):
+        try:
+            return requirement_findings(d, req)
+        except ConfigError as exc:
+            name = exc.key.removeprefix("requirements.")
+            if name not in type(req).model_fields or getattr(req, name) in (None, False):
+                raise
+            req = req.model_copy(update={name: None})
+    return []
+
+
 def judge_time_domain(config: Config, backoff: dict[str, float] | None = None) -> TimeDomain:
     """The time-domain goals of ``config`` (module docstring) on its design as run (the design
     ``levtune check`` evaluates: pipeline.run.design without the idealised models), the limits
     of the simulation requirements lowered by ``backoff`` (MonteCarlo.backoff: so that min_yield
-    of the Monte Carlo units meet the limit itself). A config the pipeline refuses, or whose loop is unstable as run, gets UNSTABLE under "unstable". A
-    requirement with nothing to be evaluated on (max_overshoot without a set-point change
-    scenario) raises the ConfigError ``levtune check`` reports."""
+    of the Monte Carlo units meet the limit itself). A config the pipeline refuses, or whose
+    loop is unstable as run, gets UNSTABLE under "unstable"; a requirement with nothing to be
+    evaluated on is left out (``_findings``)."""
     from levtune.pipeline.headroom import design_headroom
     from levtune.pipeline.run import design
     from levtune.simulation.requirements import requirement_findings, step_current, step_shortfall
@@ -128,9 +144,7 @@ def judge_time_domain(config: Config, backoff: dict[str, float] | None = None) -
         d = design(config, reference_models=False)
     except UnstableDesignError:
         return TimeDomain({"unstable": UNSTABLE})
-    except ConfigError as exc:
-        if exc.key.startswith("requirements."):
-            raise
+    except ConfigError:
         return TimeDomain({"unstable": UNSTABLE})
     shortfall: dict[str, float] = {}
     measured: dict[str, float] = {}
@@ -143,7 +157,7 @@ def judge_time_domain(config: Config, backoff: dict[str, float] | None = None) -
     measured["step_current"] = float(max(abs(response.current.min()), abs(response.current.max())))
     step_key = "max_step_current" if req.max_step_current is not None else "step_gap"
     shortfall[step_key] = step_shortfall(response, d.config, req)
-    for name, _, value, required, _, relation, _, _ in requirement_findings(d, req):
+    for name, _, value, required, _, relation, _, _ in _findings(d, req, requirement_findings):
         if relation == "equal":  # lift_off: it lifts off and settles, or not
             measured[name.removeprefix("max_")] = 1.0 if value else 0.0
             shortfall[name] = 0.0 if value else 1.0
