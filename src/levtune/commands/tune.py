@@ -1,11 +1,11 @@
 """``levtune tune``: search the config's free parameters so that every requirement holds as run
-over the envelope, then optimise the objective (tuning.search); print the before/after tables,
-write the tuned config (its comments and layout kept), JSON or a plot. The tuned config as
-written then meets ``levtune check``'s own evaluation (commands.check.evaluate: the step current,
-the [[simulate.scenario]] runs and the voltage reserve on the nonlinear plant, the envelope with
-its Monte Carlo units), so the gate it will meet next is part of the report. Exit 0 when every
-requirement holds there too, 1 when no design within the bounds meets them (the best compromise
-shown) or check fails the tuned one, 2 for bad input, nothing written."""
+over the envelope, the time-domain ones on the nonlinear plant included, then optimise the
+objective (tuning.search); print the before/after tables, write the tuned config (its comments
+and layout kept), JSON or a plot. The tuned config as written is then judged by ``levtune
+check``'s own evaluation (commands.check.evaluate), so the gate it will meet next is part of the
+report. Exit 0 when every requirement holds there too, 1 when no design within the bounds meets
+them (the best compromise and each structural option shown) or check fails the tuned one, 2 for
+bad input, nothing written."""
 
 from __future__ import annotations
 

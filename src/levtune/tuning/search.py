@@ -7,9 +7,14 @@ the engine) over the unit box of the free parameters, starting at the closed-for
 Nelder-Mead polish of the best (scipy). Robust over the envelope as systune does it (Apkarian,
 Gahinet & Buhr, "Multi-model, multi-objective tuning of fixed-structure controllers", ECC 2014):
 search on the nominal point and the envelope grid's corners, judge the result on the whole grid,
-add its worst point and search again until the grid holds; then the yield on fresh Monte Carlo
-samples. Ranking is feasibility first (violation, then objective): requirements are never
-traded against the objective. Deterministic in the seed.
+add its worst point and search again until the grid holds. Then the goals the frequency-domain
+search does not see, each with rounds that search again from the best with them judged: the
+time-domain ones (tuning.timedomain, on every frequency-feasible candidate of those rounds),
+levtune check's tolerance corners (tuning.judge.envelope_failures) and simulate --monte-carlo's
+yield of the simulation requirements (their limits backed off by the units' spread); and the
+yield on fresh Monte Carlo samples. Ranking is feasibility first (violation, then objective):
+requirements are never traded against the objective. When no design meets them, each
+structural option is re-tuned (tuning.options). Deterministic in the seed.
 """
 
 from __future__ import annotations
