@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, run_cli
+from slow import split
 from levtune.config import parse_config
 from levtune.pipeline.parts import assemble
 from levtune.tuning import judge as jd
@@ -51,22 +52,71 @@ def test_paper_tune_meets_the_requirements_and_check_passes(tmp_path):
     assert loop["phase_margin_deg"] == pytest.approx(data["after"]["worst"]["phase_margin_deg"], rel=1e-9)
 
 
-def test_a_time_domain_requirement_check_fails_ends_the_tune_with_exit_1_and_names_it(tmp_path):
-    """The search meets the frequency-domain goals; levtune check on the tuned config then runs
-    the [[simulate.scenario]] step on the nonlinear plant, whose 0.1 % overshoot limit no PID of
-    this loop meets: tune says so, naming the key, and exits 1 (the config is still written)."""
-    marker = "step_gap = 0.1e-3"
-    text = PAPER.replace(marker, "max_overshoot = 0.001\n" + marker, 1)
-    text += '\n[[simulate.scenario]]\nkind = "step"\nstep = "0.1 mm"\nduration = "0.2 s"\n' + QUICK
+STEP_SCENARIO = '\n[[simulate.scenario]]\nkind = "step"\nstep = "0.1 mm"\nduration = "0.2 s"\n'
+
+
+def _requirement(text: str, line: str) -> str:
+    """The paper config with ``line`` added to its [requirements] (a key it sets already replaced)."""
+    import re
+
+    key = line.split("=")[0].strip()
+    text = re.sub(rf"(?m)^{key} *=.*$", "", text)
+    return text.replace("step_gap = 0.1e-3", line + "\nstep_gap = 0.1e-3", 1)
+
+
+def test_an_unreachable_time_domain_goal_is_searched_for_then_named_with_exit_1(tmp_path):
+    """max_overshoot is a goal of the search (the time-domain rounds lower the step's overshoot
+    on the nonlinear plant from the frequency-domain optimum's), but 0.1 % is out of reach of
+    this loop: tune ends infeasible with max_overshoot binding, and check on the written best
+    compromise fails that key alone."""
+    text = _requirement(PAPER, "max_overshoot = 0.001") + STEP_SCENARIO + QUICK
     result, out = _tuned(tmp_path, text)
     assert result.returncode == 1, result.stderr
     data = json.loads(result.stdout)
-    assert data["feasible"] and not data["check"]["passed"]
+    assert not data["feasible"] and data["after"]["binding"] == "max_overshoot"
+    assert data["runs"][0]["time_domain_rounds"] >= 1
+    assert data["after"]["time_domain"]["overshoot"] < data["before"]["time_domain"]["overshoot"]
     assert [f["key"] for f in data["check"]["failures"]] == ["requirements.max_overshoot"]
     assert out.exists() and run_cli("check", out).returncode == 1
     table = run_cli("tune", tmp_path / "in.toml")
     assert table.returncode == 1
-    assert "levtune check fails the tuned config" in table.stdout and "requirements.max_overshoot" in table.stdout
+    assert "binding: max_overshoot" in table.stdout and "levtune check fails the tuned config" in table.stdout
+
+
+@pytest.mark.parametrize("case", split(
+    [('max_step_current = "1.05 A"', "step_current"), ("min_voltage_reserve = 0.96", "voltage_reserve")],
+    fast=[('max_step_current = "1.05 A"', "step_current")]))
+def test_a_time_domain_goal_the_frequency_optimum_misses_is_met_by_the_search(tmp_path, case):
+    """The frequency-domain optimum of the paper loop takes 1.10 A on the 0.1 mm step of the
+    nonlinear plant and leaves a 95.8 % voltage reserve; asking 1.05 A (or a 96 % reserve), the
+    time-domain rounds find a design that meets it and every frequency-domain goal, and levtune
+    check passes it."""
+    line, measured = case
+    result, out = _tuned(tmp_path, _requirement(PAPER, line) + QUICK)
+    assert result.returncode == 0, result.stdout + result.stderr
+    data = json.loads(result.stdout)
+    assert data["feasible"] and data["check"]["passed"] and data["runs"][0]["time_domain_rounds"] >= 1
+    limit = parse_config(out.read_text(encoding="utf-8")).requirements
+    if measured == "step_current":
+        assert data["after"]["time_domain"]["step_current"] <= limit.max_step_current
+    else:
+        assert data["after"]["time_domain"]["voltage_reserve"] >= limit.min_voltage_reserve
+    assert run_cli("check", out).returncode == 0
+
+
+@pytest.mark.parametrize("line", ['max_step_current = "1.2 A"', 'max_step_current = "1.5 A"',
+                                  "min_voltage_reserve = 0.96", "max_overshoot = 0.5"])
+def test_the_time_domain_verdict_is_checks(line):
+    """judge_time_domain fails a goal exactly where levtune check fails it (the paper design)."""
+    from levtune.commands.check import check_config
+    from levtune.tuning.timedomain import judge_time_domain
+
+    config = parse_config(_requirement(PAPER, line) + STEP_SCENARIO)
+    key = line.split("=")[0].strip()
+    failing = {r.key.removeprefix("requirements.") for r in check_config(config) if r.status != "pass"}
+    td = judge_time_domain(config)
+    assert (td.shortfall[key] > 0) == (key in failing)
+    assert {k for k, v in td.shortfall.items() if v > 0} <= failing | {"step_gap"}
 
 
 def test_the_written_config_keeps_its_comments_and_notes_the_old_values(tmp_path):
@@ -127,6 +177,34 @@ def test_a_merely_very_hard_requirement_ends_with_the_best_compromise(tmp_path):
     text_out = run_cli("tune", tmp_path / "in.toml")
     assert "no design within the bounds meets every requirement" in text_out.stdout
     assert "binding: min_phase_margin" in text_out.stdout
+    # each structural option re-tuned from the best compromise, and what it gives
+    options = {o["option"]: o for o in data["options"]}
+    assert list(options) == ["faster gap sample time", "observer", "shorter derivative filter", "bounds x2"]
+    assert options["faster gap sample time"]["change"] == "gap_loop.sample_time = 0.5 ms"
+    assert options["observer"]["change"].startswith("[observer] tau = ")
+    for o in options.values():
+        assert o["refused"] is None and o["after"]["binding"] == "min_phase_margin"
+    assert options["bounds x2"]["after"]["violation"] <= data["after"]["violation"] * (1 + 1e-6)
+    assert "structural options" in text_out.stdout and "[tune.bounds]" in text_out.stdout
+
+
+def test_a_structural_option_that_cannot_be_made_says_why(tmp_path):
+    """A gap noise of 10 um is out of reach of the sensorless loop at 2 ms: at 1 ms (its current
+    loop halved too, to keep a whole number of current samples per gap sample) the noise falls
+    most; it has an observer already, and its CDM PD no derivative-filter key."""
+    text = (CONFIGS / "ahmed2016-sensorless.toml").read_text(encoding="utf-8")
+    text = text.replace('max_gap_noise = "50 um"', 'max_gap_noise = "10 um"')
+    result, _ = _tuned(tmp_path, text + QUICK)
+    assert result.returncode == 1
+    data = json.loads(result.stdout)
+    options = {o["option"]: o for o in data["options"]}
+    faster = options["faster gap sample time"]
+    assert faster["change"] == "gap_loop.sample_time = 1 ms, current_loop.sample_time = 1 ms"
+    assert faster["after"]["binding"] == "max_gap_noise"
+    assert faster["after"]["violation"] < 0.5 * data["after"]["violation"]
+    assert options["observer"]["refused"] == "observer: the config has an [observer] already"
+    assert options["shorter derivative filter"]["refused"].startswith("gap_loop.derivative_filter_n: ")
+    assert options["bounds x2"]["after"]["binding"] is not None
 
 
 @pytest.mark.parametrize("bounds, key, words", [
@@ -234,3 +312,105 @@ def test_the_documented_tune_figures(name):
     assert after.feasible
     assert after.worst["phase_margin_deg"] == pytest.approx(after_pm, rel=0.05)
     assert after.worst["peak_sensitivity"] == pytest.approx(after_ms, rel=0.05)
+
+
+def test_the_disturbance_objective_lowers_the_iae_of_a_load_step(tmp_path):
+    """objective = "disturbance_rejection": the IAE of the gap after a step force of 10 % of the
+    weight at the nominal point, minimised with every requirement held; check passes the result."""
+    result, out = _tuned(tmp_path, PAPER + QUICK.replace("[tune]\n", '[tune]\nobjective = "disturbance_rejection"\n'))
+    assert result.returncode == 0, result.stdout + result.stderr
+    data = json.loads(result.stdout)
+    before, after = data["before"]["worst"]["disturbance_iae"], data["after"]["worst"]["disturbance_iae"]
+    assert data["objective"] == "disturbance_rejection" and after < 0.7 * before
+    assert data["after"]["objective"] == pytest.approx(after, rel=1e-12)
+    assert run_cli("check", out).returncode == 0
+
+
+def test_the_gap_noise_objective_lowers_the_gap_noise(tmp_path):
+    """objective = "gap_noise" on the sensorless config (the estimate's noise from its current
+    noise): the gap's noise std as check computes it falls."""
+    text = (CONFIGS / "ahmed2016-sensorless.toml").read_text(encoding="utf-8")
+    result, out = _tuned(tmp_path, text + QUICK.replace("[tune]\n", '[tune]\nobjective = "gap_noise"\n'))
+    assert result.returncode == 0, result.stdout + result.stderr
+    data = json.loads(result.stdout)
+    before, after = data["before"]["worst"]["gap_noise_std"], data["after"]["worst"]["gap_noise_std"]
+    assert after < before
+    design = json.loads(run_cli("design", out, "--json").stdout)
+    assert design["noise"]["as_run"]["gap"] == pytest.approx(after, rel=1e-9)
+
+
+def test_the_gap_noise_objective_without_sensor_noise_is_refused_naming_the_key(tmp_path):
+    result, out = _tuned(tmp_path, PAPER + '\n[tune]\nobjective = "gap_noise"\n')
+    assert result.returncode == 2 and "tune.objective" in result.stderr and "sensors.gap.noise" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not out.exists() and result.stdout == ""
+
+
+def test_a_requirement_below_bodes_sensitivity_integral_is_refused_with_the_number(tmp_path):
+    """At 10 ms gap sampling the paper plant's unstable pole lies at |z| = 2.63 (the current loop
+    lifted to the gap-loop rate; e^(p dt) = 2.66 for the mechanics alone): Bode's integral, over
+    the finite band of a sampled loop, gives every stabilising controller Ms >= 2.63, where the
+    delay bound gives 1.67. With the current loop not tuned (the plant's pole fixed) Ms <= 2.2 is
+    refused before any search; with it tuned the bound is shown, not taken as a proof."""
+    text = PAPER.replace("sample_time = 1e-3                # s (Table 2)", "sample_time = 10e-3")
+    text = text.replace("max_peak_sensitivity = 3.1 ", "max_peak_sensitivity = 2.2 ")
+    gap_only = '[tune.bounds]\n"gap_loop.kc" = [2.5, 8.0]\n"gap_loop.tn_over_tv" = [3.0, 40.0]\n'
+    result, out = _tuned(tmp_path, text + QUICK + gap_only)
+    assert result.returncode == 1
+    data = json.loads(result.stdout)
+    bound = data["sensitivity_bound"]
+    assert bound["proof"] and bound["min_peak_sensitivity"] == pytest.approx(2.629, rel=1e-3)
+    assert bound["sample_time"] == pytest.approx(10e-3)
+    assert data["delay_bound"]["min_peak_sensitivity"] < 2.2 < bound["min_peak_sensitivity"]
+    assert "Ms >= prod |z_i| = 2.629" in data["proof"] and "Sung & Hara" in data["proof"]
+    assert data["runs"] == [] and not out.exists()
+    from levtune.tuning.limits import sensitivity_integral_bound
+
+    config = parse_config(text)
+    free = sensitivity_integral_bound(assemble(config).loop, proof=False)
+    assert free.refutes(config.requirements) == ""
+
+
+def test_bodes_bound_is_the_product_of_the_unstable_open_loop_poles():
+    """The plant's unstable poles as run are the open loop's (its characteristic polynomial), and
+    the tuned paper loop's sensitivity over the band keeps the integral: (dt/pi) int ln|S| dw =
+    ln prod |z_i| (Sung & Hara 1988), to the quadrature's accuracy."""
+    from levtune.loop import assembly, batch
+    from levtune.tuning.limits import sensitivity_integral_bound
+
+    loop = assemble(parse_config((CONFIGS / "rickwaertz2021-tuned.toml").read_text(encoding="utf-8"))).loop
+    bound = sensitivity_integral_bound(loop, proof=True)
+    polys = batch.loop_polynomials(loop)
+    z = np.roots(np.asarray(polys.open, dtype=float).ravel()) + 1.0
+    assert np.prod(np.abs(z[np.abs(z) > 1 + 1e-6])) == pytest.approx(bound.peak_sensitivity, rel=1e-9)
+    model = assembly.as_run_model(loop)
+    w = np.linspace(0.0, np.pi / model.dt, 400001)
+    log_s = -np.log(np.abs(1.0 + model.loop_gain(w[1:])))
+    integral = np.trapezoid(np.concatenate([[log_s[0]], log_s]), w) * model.dt / np.pi
+    assert integral == pytest.approx(np.log(bound.peak_sensitivity), abs=2e-3)
+
+
+def test_the_plot_shows_the_search_and_the_loop_before_and_after(tmp_path, monkeypatch):
+    """--plot: four panels (the search per generation with the worst constraint, |S|, |L| and
+    arg L before and after); the history records what binds the best of each generation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from levtune.report import tune as report
+
+    config = parse_config(PAPER.replace('min_phase_margin = "20 deg"', 'min_phase_margin = "55 deg"') + QUICK)
+    result = tune(config, seed=0)
+    bindings = {h[3] for h in result.best.history}
+    assert "min_phase_margin" in bindings and all(len(h) == 4 for h in result.best.history)
+    figures = []
+    monkeypatch.setattr(plt, "close", lambda fig: figures.append(fig))
+    path = tmp_path / "tune.png"
+    report.plot(config, result, path)
+    assert path.stat().st_size > 10_000
+    (fig,) = figures
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert any("|S|" in label for label in labels) and any("|L|" in label for label in labels)
+    assert any("arg L" in label for label in labels) and any("worst constraint" in label for label in labels)
+    legends = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    assert "min_phase_margin" in legends and "before" in legends and "after" in legends
