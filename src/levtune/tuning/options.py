@@ -123,11 +123,10 @@ def wider_bounds(config: Config, params: list[Parameter]) -> tuple[str, list[Par
     return f"every range x{WIDER:g} at both ends", out
 
 
-def study(config: Config, result, seed: int) -> list[OptionRun]:
+def study(config: Config, result, seed: int, run_once) -> list[OptionRun]:
     """Each structural option's short re-tune (module docstring) for the infeasible ``result``
-    (tuning.search.TuneResult)."""
-    from levtune.tuning.search import run_once
-
+    (tuning.search.TuneResult) by ``run_once`` (tuning.search.run_once, passed in: the search
+    calls this module)."""
     settings = config.tune if config.tune is not None else Tune()
     short = settings.model_copy(update={"generations": max(5, settings.generations // OPTION_GENERATIONS),
                                         "rounds": max(1, settings.rounds - 1)})

@@ -134,7 +134,7 @@ def tune(config: Config, seed: int = 0, progress: Progress | None = None,
     if best is not None and not result.feasible:
         from levtune.tuning.options import study
 
-        result = replace(result, options=study(config, result, seed))
+        result = replace(result, options=study(config, result, seed, run_once))
     return result
 
 
