@@ -414,3 +414,17 @@ def test_the_plot_shows_the_search_and_the_loop_before_and_after(tmp_path, monke
     assert any("arg L" in label for label in labels) and any("worst constraint" in label for label in labels)
     legends = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
     assert "min_phase_margin" in legends and "before" in legends and "after" in legends
+
+
+def test_offered_periods_alone_and_a_combination_the_config_rules_refuse(tmp_path):
+    """[tune.bounds] offering only periods leaves nothing to search: each offered period's
+    closed-form design is judged. A current-loop period longer than the gap loop's is refused as
+    the config would refuse it ("no design" in the table), never an internal error."""
+    bounds = '[tune.bounds]\n"current_loop.sample_time" = ["50 us", "2 ms"]\n'
+    result, out = _tuned(tmp_path, PAPER + QUICK + bounds)
+    assert result.returncode == 0, result.stderr
+    runs = json.loads(result.stdout)["runs"]
+    refused = [r for r in runs if r["refused"]]
+    assert len(runs) == 2 and len(refused) == 1
+    assert refused[0]["refused"].startswith("gap_loop.sample_time:") and "integer multiple" in refused[0]["refused"]
+    assert refused[0]["sample_times"] == {"current_loop.sample_time": 2e-3}

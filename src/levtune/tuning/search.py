@@ -25,7 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from levtune.config import Config, Requirements, Tune
+from levtune.config import Config, Requirements, Tune, consistency_problems
 from levtune.errors import ConfigError
 from levtune.pipeline.parts import assemble
 from levtune.tuning import judge as jd
@@ -189,6 +189,11 @@ def _grid_shapes(config: Config) -> dict[str, tuple[int, ...]]:
 def _run(config, option, params, sets, settings, req, seed, progress, done, planned, penalty=None,
          start=None) -> TuneRun:
     base = with_values(config, option)
+    # an offered combination of periods is a config of its own: the cross-section rules first
+    # (a gap loop faster than its current loop has no lifted model)
+    problem = next(iter(consistency_problems(base)), None)
+    if problem is not None:
+        return TuneRun(option, None, None, [], 0, 0, refused=f"{problem[0]}: {problem[1]}")
     try:
         assemble(base)
     except ConfigError as exc:
@@ -414,7 +419,9 @@ def _cma(fitness, x_start, active, settings: Tune, seed: int, history, generatio
     """One CMA-ES round from x_start (kept as the best so far, as the closed-form design is) on
     the points ``active``, step ``sigma`` of the unit box; returns the best point found and the
     generation count. The polish is the same with a small step: a local search whose every step
-    is one batch of the engine."""
+    is one batch of the engine. Nothing free (only sample times offered): nothing to search."""
+    if np.size(x_start) == 0:
+        return np.asarray(x_start, float), generation
     if np.size(x_start) == 1:
         return _zoom(fitness, x_start, active, settings, history, generation, progress, done, planned,
                      sigma, generations)
