@@ -116,13 +116,14 @@ def test_python_m_and_help():
 @pytest.mark.parametrize("argv", [["--help"], ["design", str(PAPER_CONFIG)]])
 def test_fast_commands_do_not_import_heavy_modules(argv):
     # DESIGN.md "Fast start": python-control, scipy.signal, scipy.optimize, matplotlib and pint
-    # (no unit strings in this config) stay off the path of --help and design.
+    # (no unit strings in this config) stay off the path of --help and design; so does
+    # importlib.metadata (pydantic's plugin loader imports it, and plugins are off: plugins_off).
     probe = (
         "import sys, runpy; sys.argv = ['levtune'] + sys.argv[1:]\n"
         "try:\n    runpy.run_module('levtune', run_name='__main__')\n"
         "except SystemExit:\n    pass\n"
-        "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib', 'pint')"
-        " if m in sys.modules]\n"
+        "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib', 'pint',"
+        " 'importlib.metadata') if m in sys.modules]\n"
         "print('HEAVY', heavy, file=sys.stderr)"
     )
     result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)

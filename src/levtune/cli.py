@@ -527,4 +527,9 @@ def main() -> None:
     # instrumentation levtune does not use. typer already builds its parameter validators with
     # plugins off; the user's value wins here too.
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+    # With every plugin off, pydantic's loader has nothing to find: spare its import of
+    # importlib.metadata (levtune.plugins_off; the real loader for anything else).
+    from levtune import plugins_off
+
+    plugins_off.install()
     sys.exit(run(sys.argv[1:]))
