@@ -149,8 +149,9 @@ def test_design_of_the_paper_cascade_imports_only_its_parts():
 
 
 def test_config_models_are_built_when_a_config_is_first_validated():
-    # Startup: the section models defer building their validators (the Config's holds them all,
-    # built once, when the first config is validated), and their field types are objects, not
+    # Startup: the section models defer building their validators (the first config's are built
+    # when it is validated, in the model of the sections it gives: config._validate; Config's own,
+    # holding them all, only where a command needs it), and their field types are objects, not
     # postponed annotations that pydantic would evaluate as strings.
     probe = (
         "import sys, pydantic, levtune.config as c\n"
@@ -159,11 +160,12 @@ def test_config_models_are_built_when_a_config_is_first_validated():
         "print('STRINGS', sorted(m.__name__ for m in models if any(isinstance(a, str) for a in "
         "m.__annotations__.values())))\n"
         "c.load_config(sys.argv[1])\n"
-        "print('CONFIG', c.Config.__pydantic_complete__)"
+        "print('CONFIG', c.Config.__pydantic_complete__, [m.__pydantic_complete__ for m, _ in "
+        "c._SECTIONS_MODELS.values()])"
     )
     result = subprocess.run([sys.executable, "-c", probe, str(PAPER_CONFIG)], capture_output=True, text=True)
     # Environment is built at import: the Config's default environment is an instance of it
-    assert "BUILT ['Environment']\nSTRINGS []\nCONFIG True" in result.stdout, result.stdout + result.stderr[-500:]
+    assert "BUILT ['Environment']\nSTRINGS []\nCONFIG False [True]" in result.stdout, result.stdout + result.stderr[-500:]
 
 
 @pytest.mark.parametrize("user", [None, "logfire"])

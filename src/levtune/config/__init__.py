@@ -16,7 +16,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, create_model, model_validator
 
 from levtune.config.actuator import (
     ACTUATOR_MODELS,
@@ -46,7 +46,7 @@ __all__ = [
     "Envelope", "Excitation", "Environment", "Export", "GapLoop", "GapSensor", "Inductance", "Linearized", "Magnet",
     "Observer", "Quantity", "Requirements", "Scenario", "Sensorless", "SensorlessInverse", "Sensors",
     "Simulate", "Tolerances", "Tune", "ZeroCurrent", "ZeroPower",
-    "consistency_problems", "json_schema", "load_config", "parse_config", "reference_markdown",
+    "consistency_problems", "dump", "json_schema", "load_config", "parse_config", "reference_markdown",
     "required",
 ]
 
@@ -148,7 +148,7 @@ def parse_config(text: str, *, file: str = "<config>") -> Config:
                           "from a config", file=file)
     data = _toml(text, file)
     try:
-        config = Config.model_validate(data)
+        config = _validate(data)
     except ValidationError as exc:
         raise translate(exc, file, Config) from None
     except RecursionError:
@@ -158,6 +158,48 @@ def parse_config(text: str, *, file: str = "<config>") -> Config:
     if problems:
         raise several(problems, file)
     return config
+
+
+_SECTIONS_MODELS: dict[frozenset[str], tuple[type["Config"], tuple[str, ...]]] = {}
+"""The validating model of each set of top-level keys given, with the optional sections it types
+None (see ``_validate``)."""
+
+
+def _validate(data: dict[str, Any]) -> Config:
+    """``Config.model_validate(data)``, its validator built for the sections ``data`` gives.
+
+    Config's validator holds every section's (about 25 ms to build, once a process, before the
+    first config is read); a config gives a few of the optional sections. Until the whole model
+    has been built, the first config's keys are validated by a subclass in which each optional
+    section it leaves out is typed None (its value, as in Config, since it is not given): the
+    same sections' validators, the same errors (an unknown top-level key goes to Config itself,
+    for its hints), half the build. The result is the Config of those values (``model_construct``
+    of what the subclass validated: a Config, equal to and pickled as the one Config.model_validate
+    gives). A config with other sections after that is validated by Config."""
+    if Config.__pydantic_complete__ or not (isinstance(data, dict) and data.keys() <= Config.model_fields.keys()):
+        return Config.model_validate(data)
+    given = frozenset(data)
+    if given not in _SECTIONS_MODELS:
+        if _SECTIONS_MODELS:
+            return Config.model_validate(data)
+        left_out = tuple(name for name, field in Config.model_fields.items()
+                         if name not in given and not field.is_required() and field.default is None)
+        model = create_model("Config", __base__=Config, __module__=__name__,
+                             **{name: (None, None) for name in left_out})  # type: ignore[call-overload]
+        _SECTIONS_MODELS[given] = model, left_out
+    validated = _SECTIONS_MODELS[given][0].model_validate(data)
+    return Config.model_construct(validated.model_fields_set, **dict(validated))
+
+
+def dump(config: Config, **options: Any) -> dict[str, Any]:
+    """``config.model_dump(**options)``: until Config's serializer is built, by that of the model
+    that validated the config (``_validate``) when the config leaves out the same sections (the
+    same values and defaults, so the same dump)."""
+    if not Config.__pydantic_complete__:
+        model, left_out = _SECTIONS_MODELS.get(frozenset(config.model_fields_set), (None, ()))
+        if model is not None and all(getattr(config, name) is None for name in left_out):
+            return model.model_construct(config.model_fields_set, **dict(config)).model_dump(**options)
+    return config.model_dump(**options)
 
 
 def _line(text: str, match: re.Match[str] | None) -> str:

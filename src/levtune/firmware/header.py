@@ -59,7 +59,9 @@ def config_sha256(config) -> str:
     written at its default do not change it; any value does."""
     import json
 
-    values = config.model_dump(mode="json", exclude_defaults=True)
+    from levtune.config import dump
+
+    values = dump(config, mode="json", exclude_defaults=True)
     canonical = json.dumps(values, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
     return sha256(canonical.encode("utf-8"))
 
