@@ -126,8 +126,16 @@ def test_fast_commands_do_not_import_heavy_modules(argv):
         " 'importlib.metadata') if m in sys.modules]\n"
         "print('HEAVY', heavy, file=sys.stderr)"
     )
+    if argv[0] == "design":  # levtune's consoles print no emoji codes: rich's table of them stays unread
+        probe = probe.replace("'importlib.metadata')", "'importlib.metadata', 'rich._emoji_codes')")
     result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)
     assert "HEAVY []" in result.stderr, result.stderr[-500:]
+
+
+def test_user_text_is_printed_as_given_not_as_emoji():
+    # ':x:' is rich's emoji code for a cross mark; a value the user gave is echoed verbatim.
+    result = run_cli("design", PAPER_CONFIG, "--step", "1 :x:")
+    assert result.returncode == 2 and "'1 :x:'" in result.stderr, result.stderr
 
 
 def test_design_of_the_paper_cascade_imports_only_its_parts():

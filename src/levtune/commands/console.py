@@ -4,10 +4,12 @@ from __future__ import annotations
 
 
 def console(stderr: bool = False):
-    """A rich console for tables (no highlighting of numbers: the tables colour what matters)."""
+    """A rich console for tables (no highlighting of numbers: the tables colour what matters; no
+    emoji codes: levtune writes none, and a name or path the user gave, such as ":x:.toml", is
+    printed as given; rich also skips loading its emoji table)."""
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False)
+    return Console(stderr=stderr, highlight=False, emoji=False)
 
 
 def warn(message: str) -> None:
