@@ -481,11 +481,13 @@ def _command(name: str | None = None):
 def run(argv: list[str]) -> int:
     """Run the CLI on ``argv`` (without the program name) and return the exit code: 0, 1 for
     findings (``check``), 2 for a user error, printed as one message, never a traceback."""
+    from levtune import collector
     from levtune.errors import ConfigError
 
     try:
         name = argv[0] if argv and argv[0] in {_name(info) for info in app.registered_commands} else None
-        _command(name).main(args=argv, prog_name="levtune")
+        with collector.paused(name):
+            _command(name).main(args=argv, prog_name="levtune")
     except SystemExit as done:
         code = done.code
         return code if isinstance(code, int) else (0 if code is None else 1)
@@ -532,4 +534,8 @@ def main() -> None:
     from levtune import plugins_off
 
     plugins_off.install()
-    sys.exit(run(sys.argv[1:]))
+    code = run(sys.argv[1:])
+    from levtune import collector  # the collector's last pass would only walk what the exit frees
+
+    collector.before_exit()
+    sys.exit(code)
