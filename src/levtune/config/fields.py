@@ -132,9 +132,9 @@ CurrentRange = Annotated[tuple[Current, Current], _min_below_max("A")]
 
 
 class Section(BaseModel):
-    # defer_build: a section's validator is built when it is first used (the sections of a
-    # Config as part of the Config's, when the first config is validated), not each on its own
-    # at import as well
+    # defer_build: a section's validator is built when it is first used (the sections a config
+    # gives as part of the validator of those sections, config._validate, when the first config
+    # is validated), not each on its own at import as well
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False, defer_build=True)
 
 
