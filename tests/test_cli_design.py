@@ -116,17 +116,26 @@ def test_python_m_and_help():
 @pytest.mark.parametrize("argv", [["--help"], ["design", str(PAPER_CONFIG)]])
 def test_fast_commands_do_not_import_heavy_modules(argv):
     # DESIGN.md "Fast start": python-control, scipy.signal, scipy.optimize, matplotlib and pint
-    # (no unit strings in this config) stay off the path of --help and design.
+    # (no unit strings in this config) stay off the path of --help and design; so does
+    # importlib.metadata (pydantic's plugin loader imports it, and plugins are off: plugins_off).
     probe = (
         "import sys, runpy; sys.argv = ['levtune'] + sys.argv[1:]\n"
         "try:\n    runpy.run_module('levtune', run_name='__main__')\n"
         "except SystemExit:\n    pass\n"
-        "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib', 'pint')"
-        " if m in sys.modules]\n"
+        "heavy = [m for m in ('control', 'scipy.signal', 'scipy.optimize', 'matplotlib', 'pint',"
+        " 'importlib.metadata') if m in sys.modules]\n"
         "print('HEAVY', heavy, file=sys.stderr)"
     )
+    if argv[0] == "design":  # levtune's consoles print no emoji codes: rich's table of them stays unread
+        probe = probe.replace("'importlib.metadata')", "'importlib.metadata', 'rich._emoji_codes')")
     result = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True)
     assert "HEAVY []" in result.stderr, result.stderr[-500:]
+
+
+def test_user_text_is_printed_as_given_not_as_emoji():
+    # ':x:' is rich's emoji code for a cross mark; a value the user gave is echoed verbatim.
+    result = run_cli("design", PAPER_CONFIG, "--step", "1 :x:")
+    assert result.returncode == 2 and "'1 :x:'" in result.stderr, result.stderr
 
 
 def test_design_of_the_paper_cascade_imports_only_its_parts():
@@ -148,8 +157,9 @@ def test_design_of_the_paper_cascade_imports_only_its_parts():
 
 
 def test_config_models_are_built_when_a_config_is_first_validated():
-    # Startup: the section models defer building their validators (the Config's holds them all,
-    # built once, when the first config is validated), and their field types are objects, not
+    # Startup: the section models defer building their validators (the first config's are built
+    # when it is validated, in the model of the sections it gives: config._validate; Config's own,
+    # holding them all, only where a command needs it), and their field types are objects, not
     # postponed annotations that pydantic would evaluate as strings.
     probe = (
         "import sys, pydantic, levtune.config as c\n"
@@ -158,11 +168,12 @@ def test_config_models_are_built_when_a_config_is_first_validated():
         "print('STRINGS', sorted(m.__name__ for m in models if any(isinstance(a, str) for a in "
         "m.__annotations__.values())))\n"
         "c.load_config(sys.argv[1])\n"
-        "print('CONFIG', c.Config.__pydantic_complete__)"
+        "print('CONFIG', c.Config.__pydantic_complete__, [m.__pydantic_complete__ for m, _ in "
+        "c._SECTIONS_MODELS.values()])"
     )
     result = subprocess.run([sys.executable, "-c", probe, str(PAPER_CONFIG)], capture_output=True, text=True)
     # Environment is built at import: the Config's default environment is an instance of it
-    assert "BUILT ['Environment']\nSTRINGS []\nCONFIG True" in result.stdout, result.stdout + result.stderr[-500:]
+    assert "BUILT ['Environment']\nSTRINGS []\nCONFIG False [True]" in result.stdout, result.stdout + result.stderr[-500:]
 
 
 @pytest.mark.parametrize("user", [None, "logfire"])

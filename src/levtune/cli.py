@@ -562,11 +562,13 @@ def _command(name: str | None = None):
 def run(argv: list[str]) -> int:
     """Run the CLI on ``argv`` (without the program name) and return the exit code: 0, 1 for
     findings (``check``), 2 for a user error, printed as one message, never a traceback."""
+    from levtune import collector
     from levtune.errors import ConfigError
 
     try:
         name = argv[0] if argv and argv[0] in {_name(info) for info in app.registered_commands} else None
-        _command(name).main(args=argv, prog_name="levtune")
+        with collector.paused(name):
+            _command(name).main(args=argv, prog_name="levtune")
     except SystemExit as done:
         code = done.code
         return code if isinstance(code, int) else (0 if code is None else 1)
@@ -608,4 +610,13 @@ def main() -> None:
     # instrumentation levtune does not use. typer already builds its parameter validators with
     # plugins off; the user's value wins here too.
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
-    sys.exit(run(sys.argv[1:]))
+    # With every plugin off, pydantic's loader has nothing to find: spare its import of
+    # importlib.metadata (levtune.plugins_off; the real loader for anything else).
+    from levtune import plugins_off
+
+    plugins_off.install()
+    code = run(sys.argv[1:])
+    from levtune import collector  # the collector's last pass would only walk what the exit frees
+
+    collector.before_exit()
+    sys.exit(code)
