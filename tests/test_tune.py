@@ -207,6 +207,20 @@ def test_a_structural_option_that_cannot_be_made_says_why(tmp_path):
     assert options["bounds x2"]["after"]["binding"] is not None
 
 
+def test_the_observer_option_on_a_loop_without_a_crossover_is_refused_naming_the_key():
+    """A coil of 1 uH leaves the tuned paper loop without a gain crossover: the observer option
+    has no crossover to place its time constant by, and says so (a NaN tau was an internal
+    error)."""
+    from levtune.errors import ConfigError
+    from levtune.tuning.options import with_observer
+
+    text = (CONFIGS / "rickwaertz2021-tuned.toml").read_text(encoding="utf-8")
+    config = parse_config(text.replace("inductance = 389e-6 ", "inductance = 1e-6 "))
+    with pytest.raises(ConfigError) as err:
+        with_observer(config)
+    assert err.value.key == "observer.tau" and "no gain crossover" in err.value.message
+
+
 @pytest.mark.parametrize("bounds, key, words", [
     ('"gap_loop.kc" = [5.0, 3.0]', "tune.bounds.gap_loop.kc", "must rise"),
     ('"gap_loop.kc" = [2.5, 2e4]', "tune.bounds.gap_loop.kc", "not a valid gap_loop.kc"),

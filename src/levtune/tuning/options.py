@@ -21,6 +21,7 @@ violation and objective (tuning.search.TuneRun).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from levtune.config import Config, Tune
@@ -84,6 +85,9 @@ def with_observer(config: Config):
         from levtune.pipeline.run import design
 
         crossover = design(config, reference_models=False, allow_unstable=True).closed_loop.crossover
+        if not math.isfinite(crossover) or crossover <= 0.0:
+            raise ConfigError("the loop as run has no gain crossover to place the observer's time "
+                              "constant by; give [observer] tau in the config", key="observer.tau")
         tau = OBSERVER_SHARE / crossover
     update: dict = {"observer": Observer(tau=tau)}
     if gap is not None and gap.method == "oscillator-pid":
