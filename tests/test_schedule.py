@@ -278,6 +278,20 @@ def test_a_schedule_over_a_variable_the_loop_does_not_have(config, words, tmp_pa
     assert len(lines) == 1 and "schedule.over" in lines[0] and words in lines[0], lines
 
 
+def test_a_bias_current_float64_cannot_carry_is_one_line_naming_the_loop(tmp_path):
+    """A bias current of 1e-308 A leaves the thesis electromagnet no force gain, so its CDM gains
+    are infinite: schedule says so in one line, as design does (it was a LinAlgError)."""
+    text = re.sub(r"(?m)^bias_current = .*$", "bias_current = 1e-308",
+                  (CONFIGS / "ahmed2016-pd-scheduled.toml").read_text(encoding="utf-8"))
+    path = tmp_path / "tiny.toml"
+    path.write_text(text, encoding="utf-8")
+    for command in (("schedule", "--no-simulate"), ("design",)):
+        result = run_cli(command[0], str(path), *command[1:])
+        assert result.returncode == 2, (command, result.stderr)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert len(lines) == 1 and "gap_loop: the loop cannot be analysed in float64" in lines[0], lines
+
+
 def test_a_breakpoint_that_cannot_hold_the_load_names_the_points(tmp_path):
     # at 0.5 mm (the stator stop) the magnets pull harder than the lower current limit can undo
     text = re.sub(r"\[schedule\].*?(?=\n\[\[simulate)", "[schedule]\npoints = [0.5e-3, 1.0e-3]\n",

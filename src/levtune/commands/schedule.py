@@ -28,14 +28,17 @@ def run(config_path: Path, *, json: bool = False, simulate: bool = True, console
     from levtune.report import schedule as report
     from levtune.schedule.analysis import analyse_schedule
 
+    from levtune.pipeline.parts import float64_guard
+
     config = load_schedule_config(config_path)
     try:
-        analysis = analyse_schedule(config)
-        motion = None
-        if simulate:
-            from levtune.schedule.simulate import motion as run_motion
+        with float64_guard(config):
+            analysis = analyse_schedule(config)
+            motion = None
+            if simulate:
+                from levtune.schedule.simulate import motion as run_motion
 
-            motion = run_motion(analysis)
+                motion = run_motion(analysis)
     except ConfigError as exc:
         raise exc.with_file(str(config_path)) from None
     if json:

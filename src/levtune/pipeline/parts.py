@@ -14,6 +14,8 @@ facts worth knowing (a solved bias current, a settling gap away from the configu
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -223,8 +225,31 @@ def check_sample_time(config: Config, op: OperatingPoint) -> None:
         f"{1.0 / pole:.3g} s", key=f"{section}.sample_time")
 
 
+@contextmanager
+def float64_guard(config: Config) -> Iterator[None]:
+    """What the config-boundary checks let through but float64 cannot carry (a bias current of
+    1e-308 A makes k_i vanish and the gains infinite): one ConfigError naming the loop whose
+    design or analysis failed, never a NumPy exception; float warnings silenced inside."""
+    try:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            yield
+    except (np.linalg.LinAlgError, OverflowError, ZeroDivisionError) as exc:
+        key = "gap_loop" if config.gap_loop is not None else "zero_power"
+        raise ConfigError(
+            f"the loop cannot be analysed in float64 ({exc}): the actuator's and the controller's "
+            "values together are beyond what its matrices can carry; check their magnitudes and units",
+            key=key) from None
+
+
 def assemble(config: Config) -> DesignedParts:
-    """Operating point, every loop's design and the LoopParts the models are built from."""
+    """Operating point, every loop's design and the LoopParts the models are built from
+    (float64_guard: a design float64 cannot carry is a ConfigError)."""
+    with float64_guard(config):
+        return _assemble(config)
+
+
+def _assemble(config: Config) -> DesignedParts:
+    """assemble's stages."""
     kind = design_kind(config)
     check_structure(config, kind)
     op = operating_point(config)

@@ -14,12 +14,12 @@ from __future__ import annotations
 import numpy as np
 
 from levtune.config import Config
-from levtune.errors import ConfigError, UnstableDesignError
+from levtune.errors import UnstableDesignError
 from levtune.loop import assembly, cascade
 from levtune.loop.analysis import analyse
 from levtune.pipeline import defaults, headroom, verdicts
 from levtune.pipeline.noise import delay_clause, noise_result, sensor_notes
-from levtune.pipeline.parts import assemble, dob_result
+from levtune.pipeline.parts import assemble, dob_result, float64_guard
 from levtune.pipeline.results import Design
 from levtune.synthesis.oscillator_pid import eq40_stability_limit
 
@@ -33,17 +33,8 @@ def design(config: Config, *, reference_models: bool = True, allow_unstable: boo
     (``export-header --force``, every design kind) returns an as-run unstable design with the
     refusal as a warning instead of raising UnstableDesignError.
     """
-    try:
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            return _design(config, reference_models=reference_models, allow_unstable=allow_unstable)
-    except (np.linalg.LinAlgError, OverflowError, ZeroDivisionError) as exc:
-        # What the config-boundary checks let through but float64 cannot carry: one message
-        # naming the loop whose analysis failed, never a NumPy exception.
-        key = "gap_loop" if config.gap_loop is not None else "zero_power"
-        raise ConfigError(
-            f"the loop cannot be analysed in float64 ({exc}): the actuator's and the controller's "
-            "values together are beyond what its matrices can carry; check their magnitudes and units",
-            key=key) from None
+    with float64_guard(config):
+        return _design(config, reference_models=reference_models, allow_unstable=allow_unstable)
 
 
 def _design(config: Config, *, reference_models: bool, allow_unstable: bool) -> Design:
