@@ -27,7 +27,10 @@ CONFIGS = sorted((ROOT / "configs").glob("*.toml"))
 EXAMPLES = sorted(ROOT.glob("examples/*.toml"))
 """Configs beside the bundled ones that hold sections the bundled ones leave out ([excitation])."""
 MUTATED = CONFIGS + EXAMPLES
-WATCHDOG_S = 60
+WATCHDOG_S = 150
+"""A bound on a hang, not a timing: the heaviest case (tune of a scheduled config, every breakpoint
+and the closing check's ramps) takes about 10 s alone, several times that on a loaded 2-core
+machine running the slow suite."""
 
 NEVER_A_NUMBER = [
     True, False, "30,0 V", "3,5", "mm", "9**9**9", "2**2**2**2**2**2 kg", "1/0", "(1 s", "10**400 s",
@@ -165,8 +168,9 @@ def short_measurement(text: str, mutated: tuple[str, ...]) -> str:
         return text
 
 
-class Hang(Exception):
-    pass
+class Hang(BaseException):
+    """The watchdog's alarm: a BaseException, so that levtune's own handler of unexpected
+    exceptions (an "internal error") does not take it for one."""
 
 
 @contextlib.contextmanager
