@@ -7,7 +7,9 @@ a representative part in the default run, so every code path is still run there:
 
 - ``split(values, fast)``: parametrize over all ``values``, those not in ``fast`` marked slow;
 - ``examples(fast, slow)`` with ``run_examples``: one hypothesis test at two example counts,
-  the small one by default, the large one marked slow.
+  the small one by default, the large one marked slow;
+- ``configs(paths)``: the bundled configs, those beyond one per design kind (REPRESENTATIVE)
+  marked slow, for a test that runs the same code on each.
 """
 
 from __future__ import annotations
@@ -26,6 +28,19 @@ def split(values: Iterable, fast: Iterable, ids: Callable | None = None) -> list
     assert not missing, f"not among the values: {missing}"
     return [pytest.param(v, id=None if ids is None else ids(v), marks=() if v in fast else pytest.mark.slow)
             for v in values]
+
+
+REPRESENTATIVE = ("rickwaertz2021", "ahmed2016-observer-dob", "ahmed2016-state-feedback", "ahmed2016-zero-power")
+"""One bundled config per design kind: the paper cascade with its zero-current loop, the CDM
+cascade with observer and DOB, state feedback, zero power."""
+
+
+def configs(paths: Iterable, also: Iterable[str] = ()) -> list:
+    """pytest params of the config ``paths`` (ids: their stems); those whose stem is neither in
+    REPRESENTATIVE nor in ``also`` carry the slow mark."""
+    paths = list(paths)
+    keep = {*REPRESENTATIVE, *also}
+    return split(paths, [p for p in paths if p.stem in keep], ids=lambda p: p.stem)
 
 
 def examples(fast: int, slow: int) -> list:

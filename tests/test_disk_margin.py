@@ -11,6 +11,7 @@ import math
 import control
 import numpy as np
 import pytest
+import slow
 from conftest import CONFIGS, PAPER_CONFIG, run_cli, without_envelope
 
 import levtune
@@ -30,7 +31,7 @@ MODELS = {"as-run": ("closed_loop", assembly.as_run_model),
           "continuous": ("closed_loop_continuous", assembly.continuous_model)}
 
 
-@pytest.fixture(scope="module", params=BUNDLED, ids=lambda p: p.stem)
+@pytest.fixture(scope="module", params=slow.configs(BUNDLED))
 def bundled(request):
     return levtune.design(request.param)
 

@@ -161,10 +161,17 @@ def test_documented_paper_envelope_is_the_run():
     from levtune.envelope.run import run_envelope
     from levtune.report.envelope import summary_markdown
 
+    result = run_envelope(parse_config(PAPER_TEXT))
     page = (DOCS / "envelope.md").read_text(encoding="utf-8")
     block = re.search(r"<!-- envelope-paper:start -->\n(.*?)<!-- envelope-paper:end -->", page, re.S)
     assert block, "docs/envelope.md lost its envelope-paper markers"
-    assert block.group(1) == summary_markdown(run_envelope(parse_config(PAPER_TEXT)))
+    assert block.group(1) == summary_markdown(result)
+    # the README's excerpt: the phase margin, the lower gain margin and Ms at the gap sensor
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"<!-- envelope-readme:start -->\n(.*?)<!-- envelope-readme:end -->", readme, re.S)
+    assert block, "README.md lost its envelope-readme markers"
+    assert block.group(1) == summary_markdown(result, ("phase_margin_deg", "gain_margin_lower_db",
+                                                       "iso_peak_sensitivity"))
 
 
 def test_a_config_without_envelope_is_refused():

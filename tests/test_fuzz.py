@@ -1,5 +1,6 @@
 """The bad-input contract under fuzzing: mutated bundled configs through every command,
-in-process (tests/fuzz.py). 10 examples per command in the default run, 100 in the slow run
+in-process (tests/fuzz.py). 6 examples per command in the default run (FAST_EXAMPLES: fewer for
+the costly ones), 100 in the slow run
 (``-m slow``; LEVTUNE_FUZZ_EXAMPLES=N runs N there, e.g. 5000 for a long run), and ``python
 tests/fuzz.py --runs N`` counts outcomes with a fresh seed."""
 
@@ -15,11 +16,22 @@ from hypothesis import strategies as st
 import fuzz
 
 EXAMPLES = int(os.environ.get("LEVTUNE_FUZZ_EXAMPLES", "100"))
-"""Examples per command in the slow run (10 in the default run)."""
+"""Examples per command in the slow run."""
 
 
-@pytest.mark.parametrize("examples", slow.examples(10, EXAMPLES))
-@pytest.mark.parametrize("command", fuzz.COMMANDS, ids=lambda c: " ".join(c).replace("{out}/", ""))
+FAST_EXAMPLES = {"tune": 3}
+"""Default-run examples of the commands whose one example costs seconds (tune searches, then
+check judges the written config: ~10 s on a scheduled config); DEFAULT_EXAMPLES for the others."""
+DEFAULT_EXAMPLES = 6
+
+
+def _command_examples() -> list:
+    return [pytest.param(command, *p.values, id=f"{' '.join(command).replace('{out}/', '')}-{p.id}", marks=p.marks)
+            for command in fuzz.COMMANDS
+            for p in slow.examples(FAST_EXAMPLES.get(command[0], DEFAULT_EXAMPLES), EXAMPLES)]
+
+
+@pytest.mark.parametrize("command, examples", _command_examples())
 def test_mutated_configs_keep_the_contract(command, examples, tmp_path_factory):
     slow.run_examples(_mutated_configs_keep_the_contract, examples, {"seed": st.integers(0, 2**32 - 1)},
                       fixed={"command": command, "tmp_path_factory": tmp_path_factory})

@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import CONFIGS
+import slow
 from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, target_missing
 
 from levtune.config import load_config
@@ -32,7 +33,8 @@ def require(target: str) -> None:
         pytest.skip(reason)
 
 
-@pytest.fixture(scope="module", params=BUNDLED, ids=lambda p: p.stem)
+# one config per design kind by default, every bundled one in the slow run (tests/slow.py)
+@pytest.fixture(scope="module", params=slow.configs(BUNDLED))
 def case(request):
     path = request.param
     d = design(load_config(path))

@@ -161,7 +161,8 @@ SCENARIOS = [Scenario(kind="step", step=1e-4, duration=0.02), Scenario(kind="lif
 
 
 @pytest.mark.skipif(not kernel.available(), reason="no C compiler: the numpy path runs alone")
-@pytest.mark.parametrize("file", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
+# the sensorless estimator and the schedule have code paths of their own
+@pytest.mark.parametrize("file", slow.configs(sorted(CONFIGS.glob("*.toml")), also=("ahmed2016-sensorless", "rickwaertz2021-scheduled")))
 def test_the_kernel_computes_what_the_numpy_path_computes(file):
     d = design(load_config(file))
     table = plant_table.design_table(d, shape=33)
@@ -304,7 +305,8 @@ def test_a_batch_of_variants_with_adc_and_noise_is_the_numpy_path_run_by_run():
     assert np.array_equal(c.gap, a.gap[3:])
 
 
-@pytest.mark.parametrize("file", sorted(CONFIGS.glob("*.toml")), ids=lambda p: p.stem)
+# the sensorless estimator and the schedule have code paths of their own
+@pytest.mark.parametrize("file", slow.configs(sorted(CONFIGS.glob("*.toml")), also=("ahmed2016-sensorless", "rickwaertz2021-scheduled")))
 def test_the_python_float_path_of_one_run_computes_what_the_numpy_path_computes(file):
     from levtune.simulation import scalar
 

@@ -64,6 +64,9 @@ def _requirement(text: str, line: str) -> str:
     return text.replace("step_gap = 0.1e-3", line + "\nstep_gap = 0.1e-3", 1)
 
 
+# ~20 s (every time-domain round runs out): slow; the default run keeps the time-domain rounds
+# (the next test) and the infeasible end with exit 1 (a merely very hard requirement)
+@pytest.mark.slow
 def test_an_unreachable_time_domain_goal_is_searched_for_then_named_with_exit_1(tmp_path):
     """max_overshoot is a goal of the search (the time-domain rounds lower the step's overshoot
     on the nonlinear plant from the frequency-domain optimum's), but 0.1 % is out of reach of

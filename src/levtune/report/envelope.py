@@ -102,12 +102,15 @@ def yield_line(result: EnvelopeResult) -> str:
     return text
 
 
-def summary_markdown(result: EnvelopeResult) -> str:
+def summary_markdown(result: EnvelopeResult, figures: tuple[str, ...] | None = None) -> str:
     """The worst cases (nominal, over the grid with nominal parts, including part tolerances,
-    each where it occurs) and the yield as the Markdown docs/envelope.md embeds."""
+    each where it occurs) and the yield as the Markdown docs/envelope.md embeds; ``figures``
+    (Worst.figure names) keeps those rows only, as the README's excerpt does."""
     lines = ["| figure | nominal | grid, nominal parts | where | including part tolerances | where |",
              "| --- | --- | --- | --- | --- | --- |"]
     for grid, parts in zip(result.worst, result.worst_with_tolerances):
+        if figures is not None and grid.figure not in figures:
+            continue
         lines.append(f"| {grid.label} | {_value(grid.nominal, grid.unit)} | {_value(grid.value, grid.unit)} | "
                      f"{grid.where} | {_value(parts.value, parts.unit)} | {parts.where} |")
     zones = (result.nominal.iso14839_zone, worst_zone(result.worst), worst_zone(result.worst_with_tolerances))
