@@ -9,6 +9,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import slow
 
 from levtune.config import parse_config
 from levtune.loop import assembly, batch, figures_kernel
@@ -127,7 +128,7 @@ sqrt(eps) (tests/golden_outputs.py compares peak locations at 1e-6, as here)."""
 
 
 @pytest.mark.skipif(not figures_kernel.available(), reason="no C compiler here: the numpy path runs alone")
-@pytest.mark.parametrize("combo", _kinds(), ids=lambda c: c.id)
+@pytest.mark.parametrize("combo", slow.split(_kinds(), _kinds()[:8]), ids=lambda c: c.id)
 def test_the_compiled_figures_equal_the_numpy_path(combo):
     """figures.c computes every figure of the numpy path (figures._figures): values to 1e-9,
     locations to 1e-6, on 200 random controllers x plants of each kind of loop."""

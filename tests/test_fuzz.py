@@ -1,5 +1,5 @@
 """The bad-input contract under fuzzing: mutated bundled configs through every command,
-in-process (tests/fuzz.py). 6 examples per command in the default run (FAST_EXAMPLES: fewer for
+in-process (tests/fuzz.py). 4 examples per command in the default run (FAST_EXAMPLES: fewer for
 the costly ones), 100 in the slow run
 (``-m slow``; LEVTUNE_FUZZ_EXAMPLES=N runs N there, e.g. 5000 for a long run), and ``python
 tests/fuzz.py --runs N`` counts outcomes with a fresh seed."""
@@ -19,10 +19,10 @@ EXAMPLES = int(os.environ.get("LEVTUNE_FUZZ_EXAMPLES", "100"))
 """Examples per command in the slow run."""
 
 
-FAST_EXAMPLES = {"tune": 3}
+FAST_EXAMPLES = {"tune": 2}
 """Default-run examples of the commands whose one example costs seconds (tune searches, then
 check judges the written config: ~10 s on a scheduled config); DEFAULT_EXAMPLES for the others."""
-DEFAULT_EXAMPLES = 6
+DEFAULT_EXAMPLES = 4
 
 
 def _command_examples() -> list:

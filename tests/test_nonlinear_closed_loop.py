@@ -117,7 +117,9 @@ def engine_run(design, inp_scenario):
     ("rickwaertz2021.toml", Scenario(kind="step", step=1e-4, duration=0.1)),
     # thesis 001 Fig. 5.6: 0.88 kg put on the zero-power loop; it swings from 10.2 mm to 1.3 mm
     # and settles 1.9 mm closer, at the magnets' new force balance: far outside the linear range
-    ("ahmed2016-zero-power.toml", Scenario(kind="payload", mass=0.88, at=0.02, duration=1.2)),
+    # (~6 s: in the slow run)
+    pytest.param("ahmed2016-zero-power.toml", Scenario(kind="payload", mass=0.88, at=0.02, duration=1.2),
+                 marks=pytest.mark.slow),
 ], ids=["paper-step", "zero-power-payload"])
 def test_python_control_nlsys_loop_agrees_with_the_engine(case, scenario):
     """About 4 s (paper) and 1 s (thesis): see the module docstring."""

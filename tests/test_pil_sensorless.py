@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import slow
 from conftest import CONFIGS
 from pil import build_and_run, c_float_array, parse_float32_lines, target_missing
 
@@ -199,7 +200,7 @@ def fixed_driver(f, duty_q, current_q, prefix="levtune_") -> str:
 
 @pytest.mark.parametrize("fmt", ["q31", "q15"])
 @pytest.mark.parametrize("target", ["cortex-m7", "host"])
-@pytest.mark.parametrize("name", ["weighted", "no-resistance-estimate"])
+@pytest.mark.parametrize("name", slow.split(["weighted", "no-resistance-estimate"], ["weighted"]))
 def test_integer_estimator_is_bit_exact_with_the_reference(name, fmt, target, tmp_path):
     from levtune.firmware.sensorless_q31 import fixed_plan
 

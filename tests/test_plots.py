@@ -105,12 +105,13 @@ _PROBE = (
 )
 
 
+# a process each: design without and with --plot by default, the others in the slow run
 @pytest.mark.parametrize("argv, imported", [
     (["design", str(PAPER_CONFIG)], False),
-    (["design", str(PAPER_CONFIG), "--json"], False),
-    (["sweep-kc", str(PAPER_CONFIG)], False),
-    (["sweep-kc", str(PAPER_CONFIG), "--retune", "--json"], False),
-    (["sweep-kc", str(PAPER_CONFIG), "--summary", "--plot", "{tmp}/pz.png"], True),
+    pytest.param(["design", str(PAPER_CONFIG), "--json"], False, marks=pytest.mark.slow),
+    pytest.param(["sweep-kc", str(PAPER_CONFIG)], False, marks=pytest.mark.slow),
+    pytest.param(["sweep-kc", str(PAPER_CONFIG), "--retune", "--json"], False, marks=pytest.mark.slow),
+    pytest.param(["sweep-kc", str(PAPER_CONFIG), "--summary", "--plot", "{tmp}/pz.png"], True, marks=pytest.mark.slow),
     (["design", str(PAPER_CONFIG), "--plot", "{tmp}/d.png"], True),
 ])
 def test_matplotlib_only_under_plot(argv, imported, tmp_path):
