@@ -95,10 +95,14 @@ def exponent_for(full_scale: float, bits: int) -> int:
 
 
 def quantity_exponents(design, fmt: str) -> dict[str, int]:
+    """LSB exponent per unit of ``design`` (``config_exponents`` of its config)."""
+    return config_exponents(design.config, fmt)
+
+
+def config_exponents(cfg, fmt: str) -> dict[str, int]:
     """LSB exponent per unit: "m" covers twice the largest gap, "A" twice the largest current
     limit, "V" the DC link (the clamp), "m/s" the gap range crossed in 10 ms."""
     bits, _ = _bits(fmt)
-    cfg = design.config
     low, high = cfg.actuator.gap_range
     return {
         "m": exponent_for(2.0 * max(abs(low), abs(high)), bits),
@@ -129,18 +133,28 @@ def to_q(value: float, exponent: int) -> int:
 
 def make_term(a: float, source_exp: int, dest_exp: int, variable, mult_bits: int, what: str) -> QTerm:
     scaled = a * 2.0 ** (source_exp - dest_exp)
-    if scaled == 1.0:
-        return QTerm(1, 0, variable, scaled)
+    (m,), shift = multipliers([scaled], [a], mult_bits, what)
+    return QTerm(m, shift, variable, scaled)
+
+
+def multipliers(scaled, values, mult_bits: int, what: str) -> tuple[tuple[int, ...], int]:
+    """Integer multipliers M_k and one shift F with M_k / 2^F = ``scaled`` (the coefficients in
+    integer units; ``values`` the same in physical units, for the message): (1, ..., 0) where every
+    one is exactly 1, else the largest F <= 62 at which every |M_k| fits ``mult_bits``."""
+    if all(v == 1.0 for v in scaled):
+        return tuple(1 for _ in scaled), 0
     limit = 2 ** (mult_bits - 1) - 1
-    if abs(scaled) > limit:
+    peak = max(abs(v) for v in scaled)
+    if peak > limit:
+        a = max(values, key=abs)
         raise ConfigError(f"fixed point: coefficient {what} = {a:.6g} does not fit the {mult_bits}-bit "
                           "multiplier at these signal scalings")
-    shift = max(0, min(62, int(math.floor(math.log2(limit / abs(scaled))))))
-    m = int(round(scaled * 2.0 ** shift))
-    while abs(m) > limit:
+    shift = max(0, min(62, int(math.floor(math.log2(limit / peak))))) if peak else 0
+    while True:
+        ms = tuple(int(round(v * 2.0 ** shift)) for v in scaled)
+        if max(abs(m) for m in ms) <= limit:
+            return ms, shift
         shift -= 1
-        m = int(round(scaled * 2.0 ** shift))
-    return QTerm(m, shift, variable, scaled)
 
 
 def _state_bounds(block: reference.Block, signal_fs: list[float]) -> list[float]:
@@ -176,8 +190,11 @@ def _state_bounds(block: reference.Block, signal_fs: list[float]) -> list[float]
     return bound
 
 
-def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) -> QBlock:
-    sig_bits, mult_bits = _bits(fmt)
+def signal_scaling(block: reference.Block, fmt: str, exponents: dict[str, int]):
+    """(argument exponents, signal exponents, signal offsets in integer units, signal full scales
+    [unit]) of ``block``: each signal in its argument's unit, a difference of two arguments
+    twice the full scale."""
+    sig_bits, _ = _bits(fmt)
     units = dict(block.args)
     arg_exp = tuple(exponents[u] for _, u in block.args)
     signal_exp, signal_offset, signal_fs = [], [], []
@@ -185,8 +202,13 @@ def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) 
         e = exponents[units[s.plus]]
         signal_exp.append(e)
         signal_offset.append(to_q(s.offset, e))
-        fs = (2 ** (sig_bits - 1)) * 2.0 ** e * (2 if s.minus else 1)
-        signal_fs.append(fs)
+        signal_fs.append((2 ** (sig_bits - 1)) * 2.0 ** e * (2 if s.minus else 1))
+    return arg_exp, signal_exp, signal_offset, signal_fs
+
+
+def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) -> QBlock:
+    _, mult_bits = _bits(fmt)
+    arg_exp, signal_exp, signal_offset, signal_fs = signal_scaling(block, fmt, exponents)
     bounds = _state_bounds(block, signal_fs)
     state_exp = tuple(exponent_for(b, STATE_BITS) for b in bounds)
     output_exp = tuple(exponents[o.unit] for o in block.outputs)

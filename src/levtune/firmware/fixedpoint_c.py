@@ -6,11 +6,11 @@ from __future__ import annotations
 from levtune.firmware.fixedpoint import FORMATS, QBlock, QTerm, Quantised, sensor_terms
 
 
-def _ctype(fmt: str) -> str:
+def ctype(fmt: str) -> str:
     return "int16_t" if FORMATS[fmt][0] == 16 else "int32_t"
 
 
-def _lit(v: int) -> str:
+def lit(v: int) -> str:
     return f"((int64_t){v})" if v < 0 else f"(int64_t){v}"
 
 
@@ -18,7 +18,7 @@ def emit(w, quantised: Quantised) -> None:
     """Helpers, scaling macros and integer blocks into the header Writer ``w``."""
     fmt = quantised.fmt
     p = w.prefix
-    t = _ctype(fmt)
+    t = ctype(fmt)
     sig_bits = FORMATS[fmt][0]
     exps = quantised.exponents
     w.comment(
@@ -36,6 +36,21 @@ def emit(w, quantised: Quantised) -> None:
          "The loop with quantised coefficients is not re-analysed for this design kind; the\n"
          "coefficient rounding of each block is stated with it."),
     )
+    emit_helpers(w, exps, sig_bits)
+    for q in quantised.blocks.values():
+        _emit_block(w, q)
+    term, half, top = quantised.duty
+    w.comment(f"Bipolar H-bridge duty in Q{sig_bits - 1} (2^{sig_bits - 1} = 1): duty = 0.5 + v / (2 V_dc), "
+              f"clamped to [0, {top}].")
+    w.line(f"static inline {t} {p}duty_from_voltage({t} v)\n{{\n"
+           f"    int64_t d = (int64_t){half} + {_term_c(w, term, 'v')};\n"
+           f"    return ({t})(d > {top} ? {top} : (d < 0 ? 0 : d));\n}}")
+    w.line()
+
+
+def emit_helpers(w, exps: dict[str, int], sig_bits: int) -> None:
+    """The exponent macros and the integer helpers: rounding right shift, saturation."""
+    p = w.prefix
     for unit, e in exps.items():
         name = {"m": "GAP", "A": "CURRENT", "V": "VOLTAGE", "m/s": "VELOCITY"}[unit]
         w.define(f"Q_{name}_EXP", f"({e})", f"{unit} = q * 2^E")
@@ -49,15 +64,6 @@ def emit(w, quantised: Quantised) -> None:
         w.line(f"static inline int16_t {p}q_sat16(int64_t v)\n{{\n"
                "    return v > INT16_MAX ? INT16_MAX : (v < INT16_MIN ? INT16_MIN : (int16_t)v);\n}")
     w.line()
-    for q in quantised.blocks.values():
-        _emit_block(w, q)
-    term, half, top = quantised.duty
-    w.comment(f"Bipolar H-bridge duty in Q{sig_bits - 1} (2^{sig_bits - 1} = 1): duty = 0.5 + v / (2 V_dc), "
-              f"clamped to [0, {top}].")
-    w.line(f"static inline {t} {p}duty_from_voltage({t} v)\n{{\n"
-           f"    int64_t d = (int64_t){half} + {_term_c(w, term, 'v')};\n"
-           f"    return ({t})(d > {top} ? {top} : (d < 0 ? 0 : d));\n}}")
-    w.line()
 
 
 def margins_text(a) -> str:
@@ -69,7 +75,7 @@ def margins_text(a) -> str:
 def _term_c(w, term: QTerm, var: str) -> str:
     if term.identity:
         return f"(int64_t){var}"
-    return f"{w.prefix}q_rshift({_lit(term.multiplier)} * {var}, {term.shift}u)"
+    return f"{w.prefix}q_rshift({lit(term.multiplier)} * {var}, {term.shift}u)"
 
 
 def _emit_block(w, q: QBlock) -> None:
@@ -78,7 +84,7 @@ def _emit_block(w, q: QBlock) -> None:
     b = q.block
     p, up = w.prefix, w.up
     B = b.name.upper()
-    t = _ctype(q.fmt)
+    t = ctype(q.fmt)
     sig_bits = FORMATS[q.fmt][0]
     sat = f"{p}q_sat16" if sig_bits == 16 else f"{p}q_sat32"
     w.comment(
@@ -113,36 +119,20 @@ def _emit_block(w, q: QBlock) -> None:
     if not n:
         w.line("    (void)s; /* no states */")
     used = {tt.variable[1] for rows in (q.outputs, q.states) for r in rows for tt in r if tt.variable[0] == "s"}
-    used_args = set()
-    for j, (sig, off) in enumerate(zip(b.signals, q.signal_offset)):
-        if j not in used:
-            continue
-        if sig.minus is not None:
-            rhs = f"(int64_t){sig.plus} - (int64_t){sig.minus}"
-            used_args |= {sig.plus, sig.minus}
-        elif off:
-            rhs = f"(int64_t){sig.plus} - {_lit(off)}"
-            used_args.add(sig.plus)
-        else:
-            rhs = f"(int64_t){sig.plus}"
-            used_args.add(sig.plus)
-        w.line(f"    const int64_t {sig.name} = {rhs};")
-    for a in b.arg_names:
-        if a not in used_args:
-            w.line(f"    (void){a};")
+    emit_signals(w, b, q.signal_offset, used)
 
     def var(v):
         return f"(int64_t)s->x[{v[1]}]" if v[0] == "x" else b.signals[v[1]].name
 
     def expr(terms):
         parts = [(var(tt.variable) if tt.identity else
-                  f"{p}q_rshift({_lit(tt.multiplier)} * {var(tt.variable)}, {tt.shift}u)") for tt in terms]
+                  f"{p}q_rshift({lit(tt.multiplier)} * {var(tt.variable)}, {tt.shift}u)") for tt in terms]
         return " + ".join(parts) if parts else "0"
 
     frozen = {out for _, out, _ in q.freeze}
     for i, terms in enumerate(q.outputs):
         o = b.outputs[i]
-        w.line(f"    int64_t y{i} = {expr(terms)}" + (f" + {_lit(q.output_offset[i])};" if q.output_offset[i] else ";"))
+        w.line(f"    int64_t y{i} = {expr(terms)}" + (f" + {lit(q.output_offset[i])};" if q.output_offset[i] else ";"))
         if q.output_clamp[i] is not None:
             emit_clamp(w, f"y{i}", f"{up}{B}_{o.name.upper()}_QMIN", f"{up}{B}_{o.name.upper()}_QMAX",
                        f"sat{i}" if i in frozen else None)
@@ -152,11 +142,33 @@ def _emit_block(w, q: QBlock) -> None:
     emit_return(w, [f"{sat}(y{i})" for i in range(len(b.outputs))], single)
 
 
+def emit_signals(w, b, signal_offset, used) -> None:
+    """The step function's int64 signals (those in ``used``, by index) from its integer
+    arguments, then a (void) for each argument none of them reads."""
+    used_args = set()
+    for j, (sig, off) in enumerate(zip(b.signals, signal_offset)):
+        if j not in used:
+            continue
+        if sig.minus is not None:
+            rhs = f"(int64_t){sig.plus} - (int64_t){sig.minus}"
+            used_args |= {sig.plus, sig.minus}
+        elif off:
+            rhs = f"(int64_t){sig.plus} - {lit(off)}"
+            used_args.add(sig.plus)
+        else:
+            rhs = f"(int64_t){sig.plus}"
+            used_args.add(sig.plus)
+        w.line(f"    const int64_t {sig.name} = {rhs};")
+    for a in b.arg_names:
+        if a not in used_args:
+            w.line(f"    (void){a};")
+
+
 def emit_sensors(w, scales: dict, fmt: str, design) -> None:
-    t = _ctype(fmt)
+    t = ctype(fmt)
     sat = f"{w.prefix}q_sat16" if FORMATS[fmt][0] == 16 else f"{w.prefix}q_sat32"
     for name, (term, off, e) in sensor_terms(scales, fmt, design).items():
         w.line(f"/* {name}: ADC counts -> q * 2^{e} */")
         w.line(f"static inline {t} {w.prefix}{name}_from_counts(uint32_t counts)\n{{\n"
-               f"    return {sat}({_term_c(w, term, '(int64_t)counts')} + {_lit(off)});\n}}")
+               f"    return {sat}({_term_c(w, term, '(int64_t)counts')} + {lit(off)});\n}}")
         w.line()
