@@ -117,8 +117,8 @@ def outputs(config: Path, only: Collection[str] | None = None) -> dict[str, str]
         assert code == 0, stderr
         out["design.json"] = stdout
     scheduled = "\n[schedule]" in (ROOT / config).read_text(encoding="utf-8")
-    for target in TARGETS[:1] if scheduled else TARGETS:  # a schedule's header: generic float32 only
-        for fixed in FIXED[:1] if scheduled else FIXED:
+    for target in TARGETS[:1] if scheduled else TARGETS:  # a schedule's header: the generic target only
+        for fixed in FIXED:
             name = f"{target}{'-' + fixed if fixed else ''}.h"
             if not wanted(name):
                 continue

@@ -133,10 +133,8 @@ def schedule_problems(config):
             yield "schedule", f"levtune does not schedule a loop with [{section}] yet; remove one of the two"
     ex = config.export
     if ex is not None and ex.target not in (None, "generic"):
-        yield "export.target", (f"a [schedule] exports the generic float32 header only (the {ex.target} vendor forms "
-                                "hold fixed coefficients)")
-    if ex is not None and ex.fixed is not None:
-        yield "export.fixed", "a [schedule] exports the float32 header only (no fixed-point variant interpolates yet)"
+        yield "export.target", (f"a [schedule] exports the generic header only, float32 or fixed point (the "
+                                f"{ex.target} vendor forms hold fixed coefficients)")
     if s.variable == "measured" and s.filter_tau is None:
         yield "schedule.filter_tau", 'variable "measured" needs filter_tau, the time constant of the gap filter'
     if s.variable != "measured" and s.filter_tau is not None:
