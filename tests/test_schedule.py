@@ -385,7 +385,9 @@ def test_tune_schedule_each_point_and_the_smoothness_penalty_holds_neighbours_to
     assert loose.frozen.worst("phase_margin_deg")[0] > closed.frozen.worst("phase_margin_deg")[0] + 5
 
 
-@pytest.mark.parametrize("export, key", [('target = "stm32"', "export.target"), ('fixed = "q15"', "export.fixed")])
+@pytest.mark.parametrize("export, key", [('target = "stm32"', "export.target"),
+                                         ('target = "c2000"\nfixed = "q15"', "export.target"),
+                                         ('fixed = "q7"', "export.fixed")])
 def test_a_schedule_refuses_an_export_it_cannot_write(export, key, tmp_path):
     path = tmp_path / "export.toml"
     path.write_text(PAPER.read_text(encoding="utf-8") + f"\n[export]\n{export}\n", encoding="utf-8")

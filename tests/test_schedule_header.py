@@ -114,7 +114,7 @@ def test_export_header_and_trace_cli(tmp_path):
     csv.write_text("gap_ref,gap_meas,sigma\n0.001,0.001,0.001\n0.001,0.00101,0.001025\n", encoding="utf-8")
     result = run_cli("trace", str(PAPER), "--loop", "gap", "--input", str(csv))
     assert result.returncode == 0 and result.stdout.splitlines()[0] == "gap_ref,gap_meas,sigma,i_ref"
-    for args, key in ((("--target", "stm32"), "--target"), (("--fixed", "q15"), "--fixed")):
+    for args, key in ((("--target", "stm32"), "--target"), (("--target", "c2000", "--fixed", "q15"), "--target")):
         result = run_cli("export-header", str(PAPER), *args, "-o", str(tmp_path / "x.h"))
         assert result.returncode == 2 and key in result.stderr and not (tmp_path / "x.h").exists()
 

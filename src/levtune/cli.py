@@ -426,12 +426,17 @@ def trace(
                                "for the whole measurement of \\[excitation])", show_default=False),
     output: Optional[str] = typer.Option(None, "--output", "-o", metavar=PATH, help="write the CSV to "
                                          "FILE instead of stdout ('-' = stdout)", show_default=False),
+    fixed: Optional[str] = typer.Option(
+        None, "--fixed", help="q15 or q31: the fixed-point header's integer arithmetic, on the integers its "
+        "step functions take and return (value = q 2^E, E in the header); default: \\[export] fixed, else "
+        "float32 (sensorless and excitation: float32 only)", show_default=False),
 ) -> None:
-    """Run levtune's reference difference equations (float32, exactly as the header computes)
-    on an input sequence; prints the inputs and the step function's outputs as CSV."""
+    """Run levtune's reference difference equations (float32 or the fixed-point integers, exactly
+    as the header computes) on an input sequence; prints the inputs and the step function's
+    outputs as CSV."""
     from levtune.commands import trace as command
 
-    command.run(config, loop=loop, input=input, output=output)
+    command.run(config, loop=loop, input=input, output=output, fixed=fixed)
 
 
 class PwmMode(str, Enum):

@@ -1,5 +1,6 @@
-"""``levtune trace``: levtune's float32 reference of one exported step function on an input
-sequence, to compare with the firmware's own log."""
+"""``levtune trace``: levtune's reference of one exported step function on an input sequence, to
+compare with the firmware's own log: float32, or with ``--fixed`` (or [export] fixed) the exact
+integer arithmetic of the fixed-point header, on the integers its step functions take."""
 
 from __future__ import annotations
 
@@ -9,10 +10,11 @@ from levtune.commands.console import echo
 from levtune.errors import in_file
 
 
-def run(config: Path, *, loop: str, input: Path | None, output: str | None) -> None:
+def run(config: Path, *, loop: str, input: Path | None, output: str | None, fixed: str | None = None) -> None:
     from levtune.config import load_config
     from levtune.files import STDOUT, check_output_path, read_text
-    from levtune.firmware import controllers, header, reference
+    from levtune.firmware import controllers, fixedpoint, header, reference
+    from levtune.schedule import fixedpoint as scheduled_fixed
 
     from levtune.errors import ConfigError
 
@@ -23,6 +25,10 @@ def run(config: Path, *, loop: str, input: Path | None, output: str | None) -> N
     output_path = None if output is None else check_output_path(output, "--output", example="trace.csv",
                                                                  stdout=True, inputs=inputs)
     cfg = load_config(config)
+    with in_file(config):
+        fmt = header.settings_for(cfg, fixed=fixed).fixed
+    if fixed is not None and loop in ("sensorless", "excitation"):
+        raise ConfigError(f"--loop {loop} traces the float32 plan only; leave out --fixed", key="--fixed")
     if input is None:
         from levtune.firmware import excitation
 
@@ -42,13 +48,20 @@ def run(config: Path, *, loop: str, input: Path | None, output: str | None) -> N
 
         with in_file(config):
             sched = scheduled_controller(cfg)
-        columns = reference.parse_trace_csv(read_text(input), scheduled.trace_block(sched, loop), str(input))
-        result = scheduled.trace(sched, loop, columns, cfg.drive.dc_link)
+            qs = None if fmt is None else scheduled_fixed.quantise(sched, cfg, fmt)
+        bits = None if fmt is None else fixedpoint.FORMATS[fmt][0]
+        columns = reference.parse_trace_csv(read_text(input), scheduled.trace_block(sched, loop), str(input), bits)
+        result = (scheduled.trace(sched, loop, columns, cfg.drive.dc_link) if qs is None else
+                  scheduled_fixed.trace(qs, loop, columns))
     else:
         with in_file(config):
-            block = controllers.block_for_loop(header.design_for_export(cfg), loop)
-        columns = reference.parse_trace_csv(read_text(input), block, str(input))
-        result = reference.trace(block, columns, cfg.drive.dc_link)
+            d = header.design_for_export(cfg)
+            block = controllers.block_for_loop(d, loop)
+            quantised = None if fmt is None or loop in ("sensorless", "excitation") else fixedpoint.quantise(d, fmt)
+        bits = None if quantised is None else fixedpoint.FORMATS[quantised.fmt][0]
+        columns = reference.parse_trace_csv(read_text(input), block, str(input), bits)
+        result = (reference.trace(block, columns, cfg.drive.dc_link) if quantised is None else
+                  fixedpoint.trace(quantised, block.name, columns))
     if input is not None:
         csv_text = reference.format_trace_csv(columns, result)
     if output_path is None or output == STDOUT:

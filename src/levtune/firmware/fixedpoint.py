@@ -350,6 +350,18 @@ class IntController:
         return np.array([self.step(*(int(d[k]) for d in data)) for k in range(n)], dtype=np.int64).reshape(n, -1)
 
 
+def trace(quantised: Quantised, name: str, columns: dict) -> dict[str, np.ndarray]:
+    """``levtune trace --fixed`` of block ``name``: integer input columns (its arguments) to the
+    integer output columns, from zero states (the header's init); the current loop's with its
+    duty cycle (``duty_q``)."""
+    q = quantised.blocks[name]
+    out = IntController(q).run(columns)
+    result = {o.name: out[:, i] for i, o in enumerate(q.block.outputs)}
+    if name == "current":
+        result["duty"] = np.array([duty_q(quantised, int(v)) for v in out[:, 0]], dtype=np.int64)
+    return result
+
+
 def _sum(terms, values) -> int:
     total = 0
     for t in terms:

@@ -20,6 +20,7 @@ A new block type (state feedback, observer, DOB) is one builder function returni
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -297,9 +298,11 @@ def trace_columns(block: Block) -> tuple[list[str], list[str]]:
     return list(block.arg_names), outputs
 
 
-def parse_trace_csv(text: str, block: Block, file: str) -> dict[str, np.ndarray]:
+def parse_trace_csv(text: str, block: Block, file: str, bits: int | None = None) -> dict[str, np.ndarray]:
     """Read the input columns of ``block`` from CSV text (a header row naming the columns; extra
-    columns are ignored). Raises ConfigError naming the file, line and column."""
+    columns are ignored): float32, or with ``bits`` the integers of a fixed-point step function
+    (int64 arrays, each value in the signed ``bits``-bit range). Raises ConfigError naming the
+    file, line and column."""
     import csv
 
     reader = csv.reader(text.splitlines())
@@ -328,10 +331,13 @@ def parse_trace_csv(text: str, block: Block, file: str) -> dict[str, np.ndarray]
             file=file,
         )
     index = {name: header.index(name) for name in needed}
-    data: dict[str, list[float]] = {name: [] for name in needed}
+    data: dict[str, list] = {name: [] for name in needed}
     for line, row in enumerate(rows[1:], start=2):
         for name, j in index.items():
             text_value = row[j].strip() if j < len(row) else ""
+            if bits is not None:
+                data[name].append(_integer_cell(text_value, bits, line, name, file))
+                continue
             try:
                 value = float(text_value)
             except ValueError:
@@ -342,7 +348,18 @@ def parse_trace_csv(text: str, block: Block, file: str) -> dict[str, np.ndarray]
             data[name].append(value)
     if len(rows) < 2:
         raise ConfigError("the CSV has a header but no data rows", file=file)
-    return {name: np.array(values, dtype=np.float32) for name, values in data.items()}
+    dtype = np.float32 if bits is None else np.int64
+    return {name: np.array(values, dtype=dtype) for name, values in data.items()}
+
+
+def _integer_cell(text: str, bits: int, line: int, name: str, file: str) -> int:
+    """One cell of a fixed-point trace: a decimal integer in the signed ``bits``-bit range."""
+    low, high = -(1 << (bits - 1)), (1 << (bits - 1)) - 1
+    value = int(text) if re.fullmatch(r"[+-]?[0-9]{1,20}", text) else None
+    if value is None or not low <= value <= high:
+        raise ConfigError(f"line {line}, column {name}: {text[:40]!r} is not an integer from {low} to {high} (the "
+                          f"int{bits}_t the fixed-point step function takes)", file=file)
+    return value
 
 
 def trace(block: Block, columns: dict[str, np.ndarray], dc_link: float | None = None,
@@ -357,13 +374,19 @@ def trace(block: Block, columns: dict[str, np.ndarray], dc_link: float | None = 
 
 
 def format_trace_csv(columns: dict[str, np.ndarray], outputs: dict[str, np.ndarray]) -> str:
-    """Inputs then outputs, one row per sample; each float32 in its shortest round-trip form."""
+    """Inputs then outputs, one row per sample; each float32 in its shortest round-trip form, each
+    integer (a fixed-point trace) as it is."""
     names = list(columns) + list(outputs)
     data = list(columns.values()) + list(outputs.values())
     lines = [",".join(names)]
+    text = [_integer_text if np.issubdtype(d.dtype, np.integer) else float32_text for d in data]
     for k in range(len(data[0]) if data else 0):
-        lines.append(",".join(float32_text(d[k]) for d in data))
+        lines.append(",".join(t(d[k]) for t, d in zip(text, data)))
     return "\n".join(lines) + "\n"
+
+
+def _integer_text(value) -> str:
+    return str(int(value))
 
 
 def float32_text(value) -> str:

@@ -132,29 +132,29 @@ class QSchedule:
 
 def quantise(sched: Schedule, config, fmt: str) -> QSchedule:
     """``sched`` in ``fmt`` with the scalings of ``config`` (module docstring); ConfigError naming
-    export.fixed where the table does not fit the format."""
+    export.fixed (--fixed when the format is not the config's) where the table does not fit it."""
+    key = "export.fixed" if config.export is not None and config.export.fixed == fmt else "--fixed"
     sig_bits, _ = _bits(fmt)
     exps = config_exponents(config, fmt)
     e = exps["m"]
     gaps = tuple(to_q(float(g), e) for g in sched.gaps)
     if any(abs(g) > (1 << (sig_bits - 1)) - 1 for g in gaps) or any(b <= a for a, b in zip(gaps, gaps[1:])):
         raise ConfigError(f"fixed point {fmt}: the breakpoints do not stay apart in the gap format (1 LSB = "
-                          f"{2.0 ** e:.3g} m); use fewer points or q31", key="export.fixed")
+                          f"{2.0 ** e:.3g} m); use fewer points or q31", key=key)
     spans = [b - a for a, b in zip(gaps, gaps[1:])]
-    shift = _reciprocal_shift(min(spans))
+    shift = _reciprocal_shift(min(spans), key)
     inverse = tuple(int(round(2.0 ** (FRACTION_BITS + shift) / d)) for d in spans)
     a = 0 if sched.variable != "measured" else int(round(float(sched.filter_coefficient) * 2.0 ** FILTER_BITS))
-    blocks = {name: quantise_block(sb, fmt, exps) for name, sb in sched.blocks.items()}
+    blocks = {name: quantise_block(sb, fmt, exps, key) for name, sb in sched.blocks.items()}
     return QSchedule(fmt, exps, gaps, inverse, shift, sched.interpolation, sched.variable, a, blocks)
 
 
-def _reciprocal_shift(smallest_span: int) -> int:
+def _reciprocal_shift(smallest_span: int, key: str) -> int:
     """The largest S <= 32 at which round(2^(30 + S) / span) fits int32 for every span."""
     for s in range(32, -1, -1):
         if round(2.0 ** (FRACTION_BITS + s) / smallest_span) <= 2 ** 31 - 1:
             return s
-    raise ConfigError("fixed point: the breakpoints are too close for the interpolation's reciprocal",
-                      key="export.fixed")
+    raise ConfigError("fixed point: the breakpoints are too close for the interpolation's reciprocal", key=key)
 
 
 def _at(sb: ScheduledBlock, k: int) -> reference.Block:
@@ -163,7 +163,7 @@ def _at(sb: ScheduledBlock, k: int) -> reference.Block:
     return replace(sb.block, A=sb.A[k], B=sb.B[k], C=sb.C[k], D=sb.D[k], outputs=outputs)
 
 
-def quantise_block(sb: ScheduledBlock, fmt: str, exponents: dict[str, int]) -> QScheduledBlock:
+def quantise_block(sb: ScheduledBlock, fmt: str, exponents: dict[str, int], key: str = "--fixed") -> QScheduledBlock:
     block = sb.block
     _, mult_bits = _bits(fmt)
     arg_exp, signal_exp, signal_offset, signal_fs = signal_scaling(block, fmt, exponents)
@@ -187,7 +187,7 @@ def quantise_block(sb: ScheduledBlock, fmt: str, exponents: dict[str, int]) -> Q
     trims = tuple(tuple(to_q(float(t), e) for t in sb.trim[:, i]) for i, e in enumerate(output_exp))
     for o, t in zip(block.outputs, trims):
         if max(abs(v) for v in t) > 2 ** 31 - 1:
-            raise ConfigError(f"fixed point: the {block.name} trim of {o.name} does not fit int32", key="export.fixed")
+            raise ConfigError(f"fixed point: the {block.name} trim of {o.name} does not fit int32", key=key)
     freeze = []
     for state, output in block.integrators:
         signs = set(np.sign(sb.C[:, output, state]).tolist())
