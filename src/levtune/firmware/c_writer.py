@@ -101,7 +101,6 @@ def method_text(method: str) -> str:
 
 def block_c(w: Writer, block: reference.Block) -> None:
     """Coefficient macros, state struct, init and step function of one block (float32)."""
-    p = w.prefix
     B = block.name.upper()
     plan = reference.plan(block)
     m32 = reference.coefficients32(block)
@@ -139,14 +138,7 @@ def block_c(w: Writer, block: reference.Block) -> None:
         _dob_biquads(w, block)
     w.line()
     n = block.n_states
-    state_type = f"{p}{block.name}_state"
-    w.line(f"typedef struct {{\n    float x[{max(n, 1)}]; /* states (see above) */\n}} {state_type};")
-    w.line()
-    w.line(f"static inline void {p}{block.name}_init({state_type} *s)\n{{")
-    for i in range(max(n, 1)):
-        w.line(f"    s->x[{i}] = 0.0f;")
-    w.line("}")
-    w.line()
+    state_type = emit_state(w, block.name, n, "float", "0.0f", "states (see above)")
 
     def macro(t):
         mat, i, j = t.key
@@ -156,12 +148,9 @@ def block_c(w: Writer, block: reference.Block) -> None:
     signals = [block.signals[j] for j in sorted(used)]
     used_args = {s.plus for s in signals} | {s.minus for s in signals if s.minus}
     single = len(block.outputs) == 1
-    args = ", ".join(f"float {a}" for a in block.arg_names)
-    ret = "float" if single else "void"
-    extra = "" if single else f", float out[{len(block.outputs)}]"
     w.line(f"/* {block.title}: absolute {', '.join(block.arg_names)} -> "
            + ", ".join(f"{o.name} [{o.unit}]" for o in block.outputs) + " */")
-    w.line(f"static inline {ret} {p}{block.name}_step({state_type} *s, {args}{extra})\n{{")
+    w.line(step_opening(w, block.name, state_type, "float", block.arg_names, len(block.outputs)))
     if not n:
         w.line("    (void)s; /* no states */")
     for a in block.arg_names:
@@ -197,6 +186,31 @@ def block_c(w: Writer, block: reference.Block) -> None:
                        f"sat{i}" if i in frozen_outputs else None)
     emit_state_update(w, [expr(terms) for terms in plan.states], plan.freeze, explain=True)
     emit_return(w, out_names, single)
+
+
+def emit_state(w: Writer, name: str, n_states: int, ctype: str, zero: str, note: str = "") -> str:
+    """The state struct of block ``name`` (at least one entry, ``ctype``; ``note`` a comment on
+    it) and its init function (every state ``zero``); returns the struct's type name."""
+    state_type = f"{w.prefix}{name}_state"
+    n = max(n_states, 1)
+    w.line(f"typedef struct {{\n    {ctype} x[{n}];{f' /* {note} */' if note else ''}\n}} {state_type};")
+    w.line()
+    w.line(f"static inline void {w.prefix}{name}_init({state_type} *s)\n{{")
+    for i in range(n):
+        w.line(f"    s->x[{i}] = {zero};")
+    w.line("}")
+    w.line()
+    return state_type
+
+
+def step_opening(w: Writer, name: str, state_type: str, ctype: str, arg_names, n_outputs: int, lead: str = "") -> str:
+    """The first lines of block ``name``'s step function: arguments and outputs of ``ctype``, a
+    single output returned, several written to out[] (``emit_return``); ``lead``: parameters
+    before the arguments (a schedule's ``at``)."""
+    single = n_outputs == 1
+    args = ", ".join(f"{ctype} {a}" for a in arg_names)
+    extra = "" if single else f", {ctype} out[{n_outputs}]"
+    return f"static inline {ctype if single else 'void'} {w.prefix}{name}_step({state_type} *s, {lead}{args}{extra})\n{{"
 
 
 def emit_return(w: Writer, values, single: bool) -> None:

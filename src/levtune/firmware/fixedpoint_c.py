@@ -79,7 +79,7 @@ def _term_c(w, term: QTerm, var: str) -> str:
 
 
 def _emit_block(w, q: QBlock) -> None:
-    from levtune.firmware.c_writer import emit_clamp, emit_return, emit_state_update
+    from levtune.firmware.c_writer import emit_clamp, emit_return, emit_state, emit_state_update, step_opening
 
     b = q.block
     p, up = w.prefix, w.up
@@ -103,19 +103,10 @@ def _emit_block(w, q: QBlock) -> None:
         if c is not None and o.clamp is not None:  # c is o.clamp in integer units: both or neither
             w.define(f"{B}_{o.name.upper()}_QMIN", f"({c[0]})", f"{o.clamp[0]:.6g} {o.unit}")
             w.define(f"{B}_{o.name.upper()}_QMAX", f"({c[1]})", f"{o.clamp[1]:.6g} {o.unit}")
-    state_type = f"{p}{b.name}_state"
     n = b.n_states
-    w.line(f"typedef struct {{\n    int32_t x[{max(n, 1)}];\n}} {state_type};")
-    w.line()
-    w.line(f"static inline void {p}{b.name}_init({state_type} *s)\n{{")
-    for i in range(max(n, 1)):
-        w.line(f"    s->x[{i}] = 0;")
-    w.line("}")
-    w.line()
+    state_type = emit_state(w, b.name, n, "int32_t", "0")
     single = len(b.outputs) == 1
-    args = ", ".join(f"{t} {a}" for a in b.arg_names)
-    extra = "" if single else f", {t} out[{len(b.outputs)}]"
-    w.line(f"static inline {t if single else 'void'} {p}{b.name}_step({state_type} *s, {args}{extra})\n{{")
+    w.line(step_opening(w, b.name, state_type, t, b.arg_names, len(b.outputs)))
     if not n:
         w.line("    (void)s; /* no states */")
     used = {tt.variable[1] for rows in (q.outputs, q.states) for r in rows for tt in r if tt.variable[0] == "s"}

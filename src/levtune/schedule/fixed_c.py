@@ -3,7 +3,15 @@ and interpolation, and the step functions, exactly as ``schedule.fixedpoint`` co
 
 from __future__ import annotations
 
-from levtune.firmware.c_writer import Writer, comment_text, emit_clamp, emit_return, emit_state_update
+from levtune.firmware.c_writer import (
+    Writer,
+    comment_text,
+    emit_clamp,
+    emit_return,
+    emit_state,
+    emit_state_update,
+    step_opening,
+)
 from levtune.firmware.fixedpoint import FORMATS
 from levtune.firmware.fixedpoint_c import ctype, emit_helpers, emit_signals, lit
 from levtune.schedule.fixedpoint import FILTER_BITS, FRACTION_BITS, ONE, QScheduledBlock, QSchedule, QTable
@@ -127,20 +135,10 @@ def _block(w: Writer, qs: QSchedule, q: QScheduledBlock) -> None:
     for i, (o, trims) in enumerate(zip(b.outputs, q.trims)):
         w.line(_array("int32_t", f"{p}{b.name}_trim_{i}", trims, f"{comment_text(o.name)} as q * 2^{q.output_exp[i]}"))
     w.line()
-    state_type = f"{p}{b.name}_state"
     n = b.n_states
-    w.line(f"typedef struct {{\n    int32_t x[{max(n, 1)}];\n}} {state_type};")
-    w.line()
-    w.line(f"static inline void {p}{b.name}_init({state_type} *s)\n{{")
-    for i in range(max(n, 1)):
-        w.line(f"    s->x[{i}] = 0;")
-    w.line("}")
-    w.line()
+    state_type = emit_state(w, b.name, n, "int32_t", "0")
     single = len(b.outputs) == 1
-    args = ", ".join(f"{t} {a}" for a in b.arg_names)
-    extra = "" if single else f", {t} out[{len(b.outputs)}]"
-    w.line(f"static inline {t if single else 'void'} {p}{b.name}_step({state_type} *s, {p}schedule_at_t at, "
-           f"{args}{extra})\n{{")
+    w.line(step_opening(w, b.name, state_type, t, b.arg_names, len(b.outputs), f"{p}schedule_at_t at, "))
     if not n:
         w.line("    (void)s; /* no states */")
     used = {tt.variable[1] for rows in (q.outputs, q.states) for r in rows for tt in r if tt.variable[0] == "s"}

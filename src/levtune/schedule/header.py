@@ -22,8 +22,17 @@ from __future__ import annotations
 import numpy as np
 
 from levtune.errors import ConfigError
-from levtune.firmware.c_writer import Writer, c_float, c_identifier, comment_text, emit_clamp, emit_return, \
-    emit_state_update
+from levtune.firmware.c_writer import (
+    Writer,
+    c_float,
+    c_identifier,
+    comment_text,
+    emit_clamp,
+    emit_return,
+    emit_state,
+    emit_state_update,
+    step_opening,
+)
 from levtune.firmware.header import Header, config_sha256
 from levtune.firmware.settings import Settings, check_prefix, options_text
 from levtune.schedule.controller import Schedule, ScheduledBlock
@@ -209,19 +218,9 @@ def _block(w: Writer, sched: Schedule, name: str, sb: ScheduledBlock) -> None:
         w.line(_array(f"{p}{name}_trim_{i}", m32["trim"][:, i]))
     w.line()
     n = block.n_states
-    state_type = f"{p}{name}_state"
-    w.line(f"typedef struct {{\n    float x[{max(n, 1)}]; /* states */\n}} {state_type};")
-    w.line()
-    w.line(f"static inline void {p}{name}_init({state_type} *s)\n{{")
-    for i in range(max(n, 1)):
-        w.line(f"    s->x[{i}] = 0.0f;")
-    w.line("}")
-    w.line()
+    state_type = emit_state(w, name, n, "float", "0.0f", "states")
     single = len(block.outputs) == 1
-    args = ", ".join(f"float {a}" for a in block.arg_names)
-    ret = "float" if single else "void"
-    extra = "" if single else f", float out[{len(block.outputs)}]"
-    w.line(f"static inline {ret} {p}{name}_step({state_type} *s, {p}schedule_at_t at, {args}{extra})\n{{")
+    w.line(step_opening(w, name, state_type, "float", block.arg_names, len(block.outputs), f"{p}schedule_at_t at, "))
     used_signals = sorted({j for i, j in terms["B"] + terms["D"]})
     used_args = {block.signals[j].plus for j in used_signals} | {block.signals[j].minus for j in used_signals
                                                               if block.signals[j].minus}
