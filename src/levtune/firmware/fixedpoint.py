@@ -50,8 +50,10 @@ class QTerm:
 
 
 @dataclass(frozen=True)
-class QBlock:
-    """A block in fixed point (see module docstring); exponents are value = q 2^E."""
+class QScaling:
+    """The integer formats of a block in fixed point: exponents (value = q 2^E) of its arguments,
+    signals, states and outputs, the signals' operating-point offsets in integer units and the
+    states' bounds [state units] the exponents cover."""
 
     block: reference.Block
     fmt: str
@@ -61,6 +63,12 @@ class QBlock:
     state_exp: tuple[int, ...]
     state_bound: tuple[float, ...]
     output_exp: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class QBlock(QScaling):
+    """A block in fixed point (see module docstring); exponents are value = q 2^E."""
+
     output_offset: tuple[int, ...]
     output_clamp: tuple[tuple[int, int] | None, ...]
     outputs: tuple[tuple[QTerm, ...], ...]

@@ -34,6 +34,7 @@ from levtune.firmware import reference
 from levtune.firmware.fixedpoint import (
     FORMATS,
     STATE_BITS,
+    QScaling,
     _bits,
     _state_bounds,
     config_exponents,
@@ -82,17 +83,10 @@ class QTable:
 
 
 @dataclass(frozen=True)
-class QScheduledBlock:
-    """One scheduled block in fixed point (module docstring); exponents are value = q 2^E."""
+class QScheduledBlock(QScaling):
+    """One scheduled block in fixed point (module docstring): the formats (``QScaling``), the
+    output clamps in integer units, the trims and the coefficient tables."""
 
-    block: reference.Block
-    fmt: str
-    arg_exp: tuple[int, ...]
-    signal_exp: tuple[int, ...]
-    signal_offset: tuple[int, ...]
-    state_exp: tuple[int, ...]
-    state_bound: tuple[float, ...]
-    output_exp: tuple[int, ...]
     output_clamp: tuple[tuple[int, int] | None, ...]
     trims: tuple[tuple[int, ...], ...]
     """Per output, its trim at every breakpoint in the output's format."""
