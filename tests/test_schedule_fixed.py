@@ -243,3 +243,12 @@ def test_breakpoints_closer_than_the_gap_format_are_refused_naming_export_fixed(
     assert not (tmp_path / "x.h").exists()
     result = run_cli("export-header", str(path), "--fixed", "q31", "--force", "-o", str(tmp_path / "x.h"))
     assert result.returncode == 0, result.stderr
+
+
+def test_a_filter_too_slow_for_its_q30_coefficient_is_refused_naming_filter_tau(tmp_path):
+    text = PAPER.read_text(encoding="utf-8").replace('variable = "set-point"', 'variable = "measured"\nfilter_tau = "1e9 s"')
+    path, _ = _variant(tmp_path, text)
+    result = run_cli("export-header", str(path), "--fixed", "q15", "--force", "-o", str(tmp_path / "x.h"))
+    line = _one_line(result)
+    assert "schedule.filter_tau" in line and "Q30" in line
+    assert not (tmp_path / "x.h").exists()

@@ -139,6 +139,10 @@ def quantise(sched: Schedule, config, fmt: str) -> QSchedule:
     shift = _reciprocal_shift(min(spans), key)
     inverse = tuple(int(round(2.0 ** (FRACTION_BITS + shift) / d)) for d in spans)
     a = 0 if sched.variable != "measured" else int(round(float(sched.filter_coefficient) * 2.0 ** FILTER_BITS))
+    if sched.variable == "measured" and a == 0:
+        raise ConfigError(f"fixed point: filter coefficient a = {float(sched.filter_coefficient):.3g} is 0 in "
+                          f"Q{FILTER_BITS} (the filter would never move); shorten filter_tau",
+                          key="schedule.filter_tau")
     blocks = {name: quantise_block(sb, fmt, exps, key) for name, sb in sched.blocks.items()}
     return QSchedule(fmt, exps, gaps, inverse, shift, sched.interpolation, sched.variable, a, blocks)
 
