@@ -5,6 +5,12 @@ closed-form design, recomputed at the operating point there) and the MCU interpo
 coefficients between the breakpoints with the scheduling variable: the gap set point, or the
 measured gap through a first-order filter. ``levtune schedule`` analyses the table as run at
 every breakpoint and midpoint and simulates the scheduled controller on ramps and staircases.
+
+``over = "settled-gap"``: the breakpoints are the gaps where a zero-current loop settles under
+payload (the magnets alone carry the load there), each point designed with the mass that
+settles there, and the MCU interpolates with the filtered measured gap; the runs are payload
+ramps and steps. The gaps a payload settles at need the force law, so the settled range and
+the reachability of the points are checked in ``levtune.schedule.points``.
 """
 
 # (no postponed annotations: pydantic takes the field types as objects, not strings to evaluate)
@@ -12,7 +18,7 @@ every breakpoint and midpoint and simulates the scheduled controller on ramps an
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BeforeValidator, Field
+from pydantic import BeforeValidator, Field, model_validator
 
 from levtune.config.fields import SI, Number, Positive, Section, refuse_bool, si_value
 
@@ -50,19 +56,24 @@ class Schedule(Section):
     """[schedule]: the controllers designed at breakpoints over the air gap and interpolated
     between them by the MCU (``levtune schedule``; ``levtune check`` judges the worst point)."""
 
-    over: Literal["gap"] = Field(
-        "gap", description='the scheduled operating condition: "gap" (the air gap where the loop runs)')
+    over: Literal["gap", "settled-gap"] = Field(
+        "gap", description='the scheduled operating condition: "gap" (the gap set point where the loop '
+        'runs) or "settled-gap" (the gap where a [zero_current] loop settles under payload, the '
+        'magnets alone carrying the load: each breakpoint designed with the mass that settles there)')
     variable: Literal["set-point", "measured"] = Field(
         "set-point", description='what the MCU interpolates with: "set-point" (the gap reference) or '
-        '"measured" (the measured gap through a first-order filter of time constant filter_tau)')
+        '"measured" (the measured gap through a first-order filter of time constant filter_tau); '
+        'over "settled-gap": "measured" (the default there; it has no set point to follow)')
     filter_tau: Annotated[float, SI("s", **Positive)] | None = Field(
-        None, description='variable "measured": time constant of the filter on the measured gap [s]')
+        None, description='variable "measured": time constant of the filter on the measured gap [s]; '
+        'over "settled-gap": default the zero-current loop\'s slowest time constant over the '
+        'breakpoints, 1 / |K_r k_x / k_i|')
     points: Annotated[int | list[float], BeforeValidator(_points, json_schema_input_type=int | list[float | str])] = Field(
         9, json_schema_extra={"unit": "m"}, description="the breakpoints: a count spread evenly across gap_range, or a list of gaps [m] in "
         "increasing order")
     gap_range: tuple[Gap, Gap] | None = Field(
         None, description="[min, max] gap a count of points spans [m], within actuator.gap_range; default "
-        "envelope.gap")
+        'envelope.gap (over "settled-gap": the gaps where envelope.payload\'s ends settle)')
     interpolation: Literal["linear", "nearest"] = Field(
         "linear", description='between breakpoints: "linear" (first-order hold of every coefficient) or '
         '"nearest" (the coefficients of the nearest breakpoint, zero-order)')
@@ -75,15 +86,22 @@ class Schedule(Section):
         "added to the objective: smoothness * sum (ln v - ln v_previous)^2 over the free keys [-]")
     max_rate: Annotated[float, SI("m/s", **Positive)] = Field(
         DEFAULT_RATE, description="set-point speed of the ramps across the range the schedule is simulated "
-        "on [m/s]")
+        'on [m/s] (over "settled-gap": the payload is ramped across its range in range / max_rate)')
     stair_step: Annotated[float, SI("m", **Positive)] = Field(
         DEFAULT_STAIR, description="step of the set-point staircases across the range the schedule is "
-        "simulated on [m]")
+        'simulated on [m] (over "settled-gap": not read, the payload steps across the whole range)')
+
+    @model_validator(mode="after")
+    def _settled_reads_the_measured_gap(self) -> "Schedule":
+        if self.over == "settled-gap" and "variable" not in self.model_fields_set:
+            self.__dict__["variable"] = "measured"
+        return self
 
 
 def breakpoints(config) -> tuple[float, ...]:
-    """The breakpoint gaps [m] of ``config.schedule`` (a validated config): the list, or the count
-    spread evenly across schedule.gap_range, else envelope.gap."""
+    """The breakpoint gaps [m] of ``config.schedule`` (a validated config, over "gap"): the list,
+    or the count spread evenly across schedule.gap_range, else envelope.gap (over "settled-gap":
+    ``levtune.schedule.points.breakpoint_gaps``)."""
     import numpy as np
 
     s = config.schedule
@@ -114,6 +132,9 @@ def schedule_problems(config):
         return
     a = config.actuator
     low, high = a.gap_range
+    if s.over == "settled-gap":
+        yield from _settled_problems(config)
+        return
     if config.zero_power is not None:
         yield "schedule.over", ("a zero-power loop has no gap set point: it settles where the magnets carry the "
                                 "load, so it has no gap to schedule over; remove [schedule]")
@@ -126,17 +147,7 @@ def schedule_problems(config):
         yield "schedule.over", ('a "linearized" actuator gives k_i and k_x at one gap only: there is nothing '
                                 "to schedule over the gap; give a physical model (hybrid-circuit, "
                                 "inductance-profile, c-core)")
-    if config.gap_loop is None or config.current_loop is None:
-        yield "schedule", "levtune schedules the cascades (a [current_loop] and a [gap_loop]) only"
-    for section in ("observer", "dob", "sensorless"):
-        if getattr(config, section) is not None:
-            yield "schedule", f"levtune does not schedule a loop with [{section}] yet; remove one of the two"
-    ex = config.export
-    if ex is not None and ex.target not in (None, "generic"):
-        yield "export.target", (f"a [schedule] exports the generic float32 header only (the {ex.target} vendor forms "
-                                "hold fixed coefficients)")
-    if ex is not None and ex.fixed is not None:
-        yield "export.fixed", "a [schedule] exports the float32 header only (no fixed-point variant interpolates yet)"
+    yield from _structure_problems(config)
     if s.variable == "measured" and s.filter_tau is None:
         yield "schedule.filter_tau", 'variable "measured" needs filter_tau, the time constant of the gap filter'
     if s.variable != "measured" and s.filter_tau is not None:
@@ -156,6 +167,61 @@ def schedule_problems(config):
     elif config.envelope is not None and config.envelope.gap is not None and s.gap_range is None \
             and not config.envelope.gap[0] < config.envelope.gap[1]:
         yield "schedule.points", "envelope.gap is a single gap: give schedule.gap_range to spread the points over"
+
+
+def _structure_problems(config):
+    """The loops and the export a schedule of either kind needs."""
+    if config.gap_loop is None or config.current_loop is None:
+        yield "schedule", "levtune schedules the cascades (a [current_loop] and a [gap_loop]) only"
+    for section in ("observer", "dob", "sensorless"):
+        if getattr(config, section) is not None:
+            yield "schedule", f"levtune does not schedule a loop with [{section}] yet; remove one of the two"
+    ex = config.export
+    if ex is not None and ex.target not in (None, "generic"):
+        yield "export.target", (f"a [schedule] exports the generic float32 header only (the {ex.target} vendor forms "
+                                "hold fixed coefficients)")
+    if ex is not None and ex.fixed is not None:
+        yield "export.fixed", "a [schedule] exports the float32 header only (no fixed-point variant interpolates yet)"
+
+
+def _settled_problems(config):
+    """over = "settled-gap": a zero-current loop to settle, the measured gap to schedule with, a
+    range for a count (the points' reachability under payload: ``schedule.points``)."""
+    s = config.schedule
+    a = config.actuator
+    low, high = a.gap_range
+    if config.zero_power is not None:
+        yield "schedule.over", ('"settled-gap" schedules a cascade with [zero_current]; the zero-power loop of '
+                                "[zero_power] is one four-state feedback block that levtune does not schedule yet")
+        return
+    if config.zero_current is None:
+        yield "schedule.over", ('"settled-gap" is the gap where a zero-current loop settles under payload, and '
+                                'this config has none: add [zero_current], or schedule over = "gap"')
+        return
+    if a.model == "linearized":
+        yield "schedule.over", ('a "linearized" actuator gives k_i and k_x at one gap only: no payload moves its '
+                                "settled gap; give a physical model (hybrid-circuit, inductance-profile, c-core)")
+    yield from _structure_problems(config)
+    if s.variable != "measured":
+        yield "schedule.variable", ('over = "settled-gap" has no gap set point to interpolate with (the '
+                                    'zero-current loop moves the gap off it): use "measured", its default')
+    if s.gap_range is not None:
+        if not s.gap_range[0] < s.gap_range[1]:
+            yield "schedule.gap_range", f"must be [min, max] with min < max, got [{s.gap_range[0]:g}, " \
+                f"{s.gap_range[1]:g}] m"
+        elif not (low <= s.gap_range[0] and s.gap_range[1] <= high):
+            yield "schedule.gap_range", (f"[{s.gap_range[0]:g}, {s.gap_range[1]:g}] m must lie within "
+                                         f"actuator.gap_range [{low:g}, {high:g}] m")
+    if isinstance(s.points, list):
+        yield from _list_problems(s, low, high)
+    elif s.gap_range is None:
+        payload = config.envelope.payload if config.envelope is not None else None
+        if payload is None:
+            yield "schedule.points", (f"a count of {s.points} settled gaps needs the payload range they settle "
+                                      "over: give envelope.payload (or schedule.gap_range), or list the gaps")
+        elif not payload[0] < payload[1]:
+            yield "schedule.points", ("envelope.payload is a single payload, one settled gap: give "
+                                      "schedule.gap_range to spread the points over")
 
 
 def _list_problems(s, low: float, high: float):

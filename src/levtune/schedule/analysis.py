@@ -7,6 +7,8 @@ A frozen point holds the scheduling variable still: the controller is the table'
 (``table.interpolated_loop``), the plant is linearised there (``envelope.points``: the holding
 current at the gap set-point). Whether the schedule still holds while the gap moves is the
 simulation's question (``schedule.simulate``); ``rate_check`` says how slow "still" has to be.
+Over the settled gap a frozen point is the payload that settles there, the zero-current loop
+running, as the envelope analyses its payload axis (``envelope.points`` without a gap set point).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from levtune.config import Config, required
 from levtune.envelope.points import OperatingPoints, Points, operating_points
 from levtune.loop.batch import PlantBatch, loop_polynomials, stack_loops, take_controllers
 from levtune.loop.figures import BatchAnalysis, analyse_batch
+from levtune.schedule.points import settled, settled_payload
 from levtune.schedule.table import GainTable, fixed_loop, gap_law, gain_table, in_output_units, interpolated_loop
 
 FIGURES = (("phase_margin_deg", min), ("gain_margin_lower_db", min), ("gain_margin_upper_db", min),
@@ -29,7 +32,8 @@ FIGURES = (("phase_margin_deg", min), ("gain_margin_lower_db", min), ("gain_marg
 @dataclass(frozen=True)
 class FrozenPoints:
     """The analysed points: gap [m], the lower breakpoint's index and the weight toward the next
-    (0 at a breakpoint), whether it is a breakpoint, the plants and their figures (BatchAnalysis)."""
+    (0 at a breakpoint), whether it is a breakpoint, the plants and their figures (BatchAnalysis);
+    payload [kg]: over the settled gap the payload that settles at each gap, else None."""
 
     gap: np.ndarray
     lower: np.ndarray
@@ -37,6 +41,7 @@ class FrozenPoints:
     at_breakpoint: np.ndarray
     ops: OperatingPoints
     figures: BatchAnalysis
+    payload: np.ndarray | None = None
 
     def worst(self, figure: str) -> tuple[float, int]:
         """(worst value, index) of ``figure`` over the points (NaN where a point is unstable:
@@ -94,9 +99,13 @@ def frozen_pairs(gaps: np.ndarray, interpolation: str) -> tuple[np.ndarray, np.n
 
 
 def plants_at(config: Config, gaps: np.ndarray) -> OperatingPoints:
-    """The plants linearised at the gap set-points ``gaps`` (the zero-current loop off)."""
+    """The plants linearised at the gap set-points ``gaps`` (the zero-current loop off); over the
+    settled gap, under the payloads that settle at ``gaps`` (the zero-current loop on, 0 A)."""
     n = gaps.size
-    points = Points(np.zeros(n), np.asarray(gaps, float), np.full(n, np.nan), zero_current=False)
+    if settled(config):
+        points = Points(settled_payload(config, gaps), np.full(n, np.nan), np.full(n, np.nan), zero_current=True)
+    else:
+        points = Points(np.zeros(n), np.asarray(gaps, float), np.full(n, np.nan), zero_current=False)
     return operating_points(config, points)
 
 
@@ -111,7 +120,8 @@ def analyse_schedule(config: Config) -> ScheduleAnalysis:
     controllers = [interpolated_loop(loops[k], loops[min(k + 1, last)], float(w)) for k, w in zip(lower, weight)]
     stacked = stack_loops(controllers)
     figures = _analysed(stacked, ops.plant)
-    frozen = FrozenPoints(gap, lower, weight, weight == 0.0, ops, figures)
+    payload = settled_payload(config, gap) if settled(config) else None
+    frozen = FrozenPoints(gap, lower, weight, weight == 0.0, ops, figures, payload)
     nominal_loop = fixed_loop(config)
     nominal_loop = replace(nominal_loop, law=in_output_units(gap_law(nominal_loop)))
     fixed = stack_loops([nominal_loop, *loops])

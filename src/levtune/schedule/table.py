@@ -4,6 +4,9 @@ Each breakpoint g_k is an operating point of its own (``envelope.point.perturbed
 gap set-point: the actuator linearised at g_k with the holding current there, the zero-current
 loop off), and gets the design ``levtune design`` would give a config whose actuator.gap is g_k
 and bias_current that holding current (``pipeline.parts.assemble``: same formulas, same keys).
+Over the settled gap (``over = "settled-gap"``) g_k is where a zero-current loop settles under
+the payload the magnets alone carry there: the design is that payload's, the coil at 0 A and
+the zero-current loop on (``schedule.points``).
 
 What the MCU interpolates is the discrete controller itself: the matrices of every block (the
 current PI, the gap law) in one realisation, with each integrator's state kept in output units
@@ -22,7 +25,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from levtune.config import Config, required
-from levtune.config.schedule import breakpoints
 from levtune.errors import ConfigError
 from levtune.firmware import controllers
 from levtune.firmware.reference import Block
@@ -30,7 +32,7 @@ from levtune.loop import assembly
 from levtune.loop.assembly import LoopParts
 from levtune.loop.lti import StateSpace
 from levtune.pipeline.parts import DesignedParts, assemble
-from levtune.schedule.points import point_config
+from levtune.schedule.points import breakpoint_gaps, point_config, settled
 from levtune.plant.operating_point import OperatingPoint
 
 
@@ -132,16 +134,17 @@ def gain_table(config: Config) -> GainTable:
         tuned = tuple(tuned_points(config))
         points = tuple(breakpoint(config, t.gap, t.values) for t in tuned)
     else:
-        points = tuple(breakpoint(config, g) for g in breakpoints(config))
+        points = tuple(breakpoint(config, g) for g in breakpoint_gaps(config))
     i0 = a.bias_current if a.bias_current is not None else points[0].parts.op.bias_current
     return GainTable(points, float(a.gap), float(i0), tuned)
 
 
 def fixed_loop(config: Config) -> LoopParts:
-    """The config's own design (at actuator.gap, without the zero-current loop), the controller a
-    schedule replaces: the fixed controller analysed over the same range."""
-    cfg = config.model_copy(update={"zero_current": None, "schedule": None})
-    return assemble(cfg).loop
+    """The config's own design (at actuator.gap, without the zero-current loop; over the settled
+    gap with it), the controller a schedule replaces: the fixed controller analysed over the
+    same range."""
+    update = {"schedule": None} if settled(config) else {"zero_current": None, "schedule": None}
+    return assemble(config.model_copy(update=update)).loop
 
 
 def current_gains(loop: LoopParts) -> tuple[float, float]:
@@ -168,7 +171,10 @@ def interpolated_loop(lower: LoopParts, upper: LoopParts, w: float) -> LoopParts
     (kp_a, ki_a), (kp_b, ki_b) = current_gains(lower), current_gains(upper)
     kp, ki = lerp(kp_a, kp_b, w), lerp(ki_a, ki_b, w)
     cascade = required(lower.cascade, "current_loop")
-    return replace(lower, law=law, cascade=replace(cascade, current_kp=kp, current_tn=kp / ki))
+    # the zero-current integrator (over the settled gap) is affine in K_r: its block's B = K_r T
+    kr = lerp(lower.zero_current_gain, upper.zero_current_gain, w)
+    return replace(lower, law=law, zero_current_gain=kr,
+                   cascade=replace(cascade, current_kp=kp, current_tn=kp / ki, zero_current_gain=kr))
 
 
 def lerp(a, b, w):

@@ -17,7 +17,6 @@ import math
 from dataclasses import dataclass
 
 from levtune.config import Config, required
-from levtune.config.schedule import breakpoints
 
 
 @dataclass(frozen=True)
@@ -44,13 +43,13 @@ def smoothness_penalty(previous: dict[str, float], weight: float):
 
 def tuned_points(config: Config, seed: int = 0) -> list[TunedPoint]:
     """Every breakpoint of ``config.schedule`` tuned (module docstring)."""
-    from levtune.schedule.points import point_config
+    from levtune.schedule.points import breakpoint_gaps, point_config
     from levtune.tuning.search import tune
 
     s = required(config.schedule, "schedule")
     out: list[TunedPoint] = []
     previous: dict[str, float] | None = None
-    for gap in breakpoints(config):
+    for gap in breakpoint_gaps(config):
         cfg = point_config(config, gap)
         penalty = smoothness_penalty(previous, s.smoothness) if previous is not None and s.smoothness > 0 else None
         result = tune(cfg, seed=seed, penalty=penalty)
