@@ -89,7 +89,7 @@ class Schedule(Section):
         'on [m/s] (over "settled-gap": the payload is ramped across its range in range / max_rate)')
     stair_step: Annotated[float, SI("m", **Positive)] = Field(
         DEFAULT_STAIR, description="step of the set-point staircases across the range the schedule is "
-        'simulated on [m] (over "settled-gap": not read, the payload steps across the whole range)')
+        'simulated on [m] (over "settled-gap": the payload stairs that move the settled gap by it)')
 
     @model_validator(mode="after")
     def _settled_reads_the_measured_gap(self) -> "Schedule":

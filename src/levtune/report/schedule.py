@@ -50,7 +50,11 @@ def _mm(gap: float) -> str:
 
 def title(a: ScheduleAnalysis) -> str:
     s = required(a.config.schedule, "schedule")
-    return (f"levtune schedule: {a.config.actuator.name} over the {s.over} ({s.variable}, {s.interpolation}, "
+    from levtune.schedule.simulate import filter_tau
+
+    tau = filter_tau(a.config, a.table)
+    variable = s.variable if tau is None else f"{s.variable} gap, filter_tau {eng(tau, 's')}"
+    return (f"levtune schedule: {a.config.actuator.name} over the {s.over} ({variable}, {s.interpolation}, "
             f"{len(a.table.points)} breakpoints {_mm(a.table.gaps[0])} to {_mm(a.table.gaps[-1])}, trims "
             f"{'scheduled' if s.trim else 'held at actuator.gap'})")
 
@@ -71,6 +75,9 @@ def gain_table(a: ScheduleAnalysis):
     rows = [gain_columns(p) for p in a.table.points]
     varying = [name for name in rows[0] if len({r[name][0] for r in rows}) > 1]
     table.add_column("gap mm", justify="right")
+    payload = a.frozen.payload
+    if payload is not None:  # over the settled gap: the payload that settles there
+        table.add_column("payload kg", justify="right")
     for name in varying:
         factor, unit = SCALE.get(rows[0][name][1], (1.0, rows[0][name][1]))
         table.add_column(f"{name} {unit}", justify="right")
@@ -79,7 +86,8 @@ def gain_table(a: ScheduleAnalysis):
     f = a.frozen.figures
     for k, (p, row) in enumerate(zip(a.table.points, rows)):
         gains = [_gain(row[name][0] * SCALE.get(row[name][1], (1.0, ""))[0]) for name in varying]
-        table.add_row(f"{p.gap * 1e3:.4g}", *gains, _value(f.phase_margin_deg[k], "deg1"),
+        load = [] if payload is None else [f"{payload[k]:.4g}"]
+        table.add_row(f"{p.gap * 1e3:.4g}", *load, *gains, _value(f.phase_margin_deg[k], "deg1"),
                       f"{f.gain_margin_lower_db[k]:.1f}/{f.gain_margin_upper_db[k]:.1f}",
                       f"{f.peak_sensitivity[k]:.2f}{f.zone[k]}", f"{f.zeta[k]:.3f}")
     return table, [name for name in rows[0] if name not in varying]
@@ -114,7 +122,8 @@ def _fixed(a: ScheduleAnalysis, fixed, figure: str, unit: str) -> str:
 def _point(a: ScheduleAnalysis, i: int) -> str:
     f = a.frozen
     kind = "breakpoint" if f.at_breakpoint[i] else "midpoint"
-    return f"{_mm(f.gap[i])} ({kind})"
+    load = "" if f.payload is None else f", {f.payload[i]:.3g} kg"
+    return f"{_mm(f.gap[i])}{load} ({kind})"
 
 
 def worst_table(a: ScheduleAnalysis):
@@ -147,9 +156,12 @@ def motion_table(m: Motion):
 
 
 def _short(name: str) -> str:
-    """"ramp 1.3 -> 0.8 mm at 10 mm/s" -> "ramp 1.3->0.8"."""
+    """"ramp 1.3 -> 0.8 mm at 10 mm/s" -> "ramp 1.3->0.8"; "payload 0 -> 2 kg ramp in ..." ->
+    "payload 0->2 kg ramp"."""
     kind, rest = name.split(" ", 1)
     start, _, end = rest.split(" ")[:3]
+    if kind == "payload":
+        return f"{kind} {start}->{end} kg {rest.split(' ')[4]}"
     return f"{kind} {start}->{end}"
 
 
@@ -203,11 +215,17 @@ def as_json(a: ScheduleAnalysis, m: Motion | None) -> dict:
         points.append({"gap": a.frozen.gap[i], "breakpoint": bool(a.frozen.at_breakpoint[i]),
                        "lower": int(a.frozen.lower[i]), "weight": a.frozen.weight[i], "stable": bool(f.stable[i]),
                        **{name: getattr(f, name)[i] for name, _ in FIGURES}, "iso14839_zone": f.zone[i]})
+        if a.frozen.payload is not None:
+            points[-1]["payload"] = a.frozen.payload[i]
+    from levtune.schedule.simulate import filter_tau
+
+    loads = a.frozen.payload
     out: dict = {
         "over": s.over, "variable": s.variable, "interpolation": s.interpolation, "trim": s.trim,
-        "filter_tau": s.filter_tau,
-        "breakpoints": [{"gap": p.gap, **{_key(k): v for k, (v, _) in gain_columns(p).items()}}
-                        for p in a.table.points],
+        "filter_tau": filter_tau(a.config, a.table),
+        "breakpoints": [{"gap": p.gap, **({} if loads is None else {"payload": loads[k]}),
+                         **{_key(name): v for name, (v, _) in gain_columns(p).items()}}
+                        for k, p in enumerate(a.table.points)],
         "points": points,
         "worst": {name: {"value": a.frozen.worst(name)[0], "gap": a.frozen.gap[a.frozen.worst(name)[1]]}
                   for name, _ in FIGURES},

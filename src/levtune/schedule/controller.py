@@ -106,6 +106,16 @@ def _scaled(block: Block) -> Block:
     return replace(block, A=block.A * t[:, None] / t[None, :], B=block.B * t[:, None], C=block.C / t[None, :])
 
 
+def _zero_current_about(block: Block, table: GainTable) -> Block:
+    """The zero-current integrator (paper 000 Fig. 5) as the table runs it: it drives the absolute
+    coil current to 0 A (its input keeps no offset), and its correction of the gap reference is
+    clamped so that the table's reference x0 plus the correction stays inside actuator.gap_range
+    (each breakpoint's own block clamps about its own gap)."""
+    low, high = table.points[0].config.actuator.gap_range
+    outputs = tuple(replace(o, clamp=(low - table.x0, high - table.x0)) for o in block.outputs)
+    return replace(block, outputs=outputs)
+
+
 def _about(block: Block, x0: float, i0: float) -> Block:
     """``block`` with its inputs' offsets at the table's operating point: a measured current
     about I_0 [A], a gap about x0 [m]; errors (ref - meas) and velocities as they are."""
@@ -129,7 +139,10 @@ def schedule(table: GainTable, interpolation: str = "linear", variable: str = "s
     blocks = {}
     for name in names:
         own = [p.blocks[name] for p in table.points]
-        scaled = [_about(_scaled(b), table.x0, table.i0) for b in own]
+        if name == "zero_current":  # over the settled gap: its input is the absolute current
+            scaled = [_zero_current_about(_scaled(b), table) for b in own]
+        else:
+            scaled = [_about(_scaled(b), table.x0, table.i0) for b in own]
         offsets = {s.name: s.offset for s in scaled[0].signals}
         shapes = {tuple(getattr(b, m).shape for m in "ABCD") for b in scaled}
         if len(shapes) > 1:

@@ -7,6 +7,12 @@ scheduling variable against the loop.
 Every run starts at rest (``simulation.start``): a ramp or staircase up at the range's low end
 with the coil at the holding current there, one down at the high end. Each stair is held for the
 design's settling time (``simulation.linear.default_duration``).
+
+Over the settled gap (``over = "settled-gap"``) the set point stays where the run starts and the
+payload moves instead: ramped across the payload range both ways (in the time the settled gap
+takes to cross its range at max_rate) and stepped across it both ways, each run from rest at
+the settled gap of its first payload with the coil at 0 A, and held long enough for the
+zero-current loop to settle (``settle_time``); the fixed controllers keep their zero-current loop.
 """
 
 from __future__ import annotations
@@ -17,11 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from levtune.config import Config, Scenario, required
-from levtune.config.schedule import span
 from levtune.envelope.point import force_model, holding_current
 from levtune.pipeline.run import design as run_design
 from levtune.schedule.analysis import ScheduleAnalysis
 from levtune.schedule.controller import Schedule, controllers, schedule
+from levtune.schedule.points import gap_span, settled, settled_payload
 from levtune.schedule.table import GainTable, gain_table
 from levtune.simulation import engine, linear, metrics, plant_table, scalar, scenarios
 from levtune.simulation.scenarios import Inputs
@@ -86,8 +92,104 @@ def rate_check(analysis: ScheduleAnalysis, rate: float) -> RateCheck:
 
 
 def base_config(config: Config) -> Config:
-    """The config without [schedule] and [zero_current]: the fixed design at its own gap."""
+    """The config without [schedule] and [zero_current]: the fixed design at its own gap (over
+    the settled gap with its zero-current loop, which the schedule keeps)."""
+    if settled(config):
+        return config.model_copy(update={"schedule": None})
     return config.model_copy(update={"schedule": None, "zero_current": None})
+
+
+ZERO_CURRENT_SETTLING = 5.0
+"""Time constants of the zero-current loop a payload run is held for after its event [-]."""
+
+
+def zero_current_time_constant(table: GainTable) -> float:
+    """The zero-current loop's slowest time constant over the breakpoints [s]: 1 / |K_r k_x / k_i|
+    (``synthesis.zero_current.zero_current_pole``), the default filter_tau over the settled gap."""
+    poles = [abs(p.parts.zc.pole_estimate) for p in table.points if p.parts.zc is not None]
+    if not poles:
+        raise ValueError("a settled-gap schedule without a zero-current loop")
+    return 1.0 / min(poles)
+
+
+def filter_tau(config: Config, table: GainTable) -> float | None:
+    """The measured gap's filter time constant [s]: schedule.filter_tau, over the settled gap by
+    default the zero-current loop's slowest time constant (``zero_current_time_constant``)."""
+    s = required(config.schedule, "schedule")
+    if s.filter_tau is not None or not settled(config):
+        return s.filter_tau
+    return zero_current_time_constant(table)
+
+
+def settle_time(design, table: GainTable) -> float:
+    """How long a payload run is held after its event [s]: the gap loop's settling time or
+    ZERO_CURRENT_SETTLING time constants of the zero-current loop, the longer."""
+    return max(linear.default_duration(design), ZERO_CURRENT_SETTLING * zero_current_time_constant(table))
+
+
+def payload_inputs(design, config: Config, start: float, end: float, duration: float, settle: float,
+                   lead: float) -> Inputs:
+    """The payload ramped from what settles at ``start`` [m] to what settles at ``end`` [m] over
+    ``duration`` [s] after ``lead`` [s] at rest, then ``settle`` [s]; the set point held at
+    ``start``, the run from rest there with the coil at 0 A."""
+    dt = linear.fast_dt(design)
+    samples = int(math.ceil((lead + duration + settle) / dt))
+    t = np.arange(samples) * dt
+    first, last = (float(v) for v in settled_payload(config, [start, end]))
+    payload = first + np.clip((t - lead) / duration, 0.0, 1.0) * (last - first)
+    name = (f"payload {first:.3g} -> {last:.3g} kg ramp in {duration * 1e3:.3g} ms (settled {start * 1e3:.4g} -> "
+            f"{end * 1e3:.4g} mm)")
+    return _payload_run(design, config, name, "payload ramp", payload, start, end, lead, lead + duration)
+
+
+def payload_stairs(design, config: Config, start: float, end: float, step: float, hold: float,
+                   lead: float) -> tuple[Inputs, list]:
+    """Payload stairs, each the payload that moves the settled gap by ``step`` [m], from what
+    settles at ``start`` to what settles at ``end``, the first after ``lead`` [s] at rest, each
+    held ``hold`` [s]; (inputs, [(sample, settled gap, travel) of each stair])."""
+    dt = linear.fast_dt(design)
+    count = max(int(round(abs(end - start) / step)), 1)
+    signed = (end - start) / count
+    first_at, per = int(math.ceil(lead / dt)), int(math.ceil(hold / dt))
+    samples = first_at + per * count
+    gaps = start + signed * np.arange(count + 1)
+    loads = settled_payload(config, gaps)
+    payload = np.full(samples, float(loads[0]))
+    stairs = []
+    for j in range(1, count + 1):
+        begin = first_at + (j - 1) * per
+        payload[begin:] = loads[j]
+        stairs.append((begin, float(gaps[j]), signed))
+    name = (f"payload {loads[0]:.3g} -> {loads[-1]:.3g} kg stairs of {abs(signed) * 1e6:.3g} um settled gap "
+            f"(settled {start * 1e3:.4g} -> {end * 1e3:.4g} mm)")
+    last = first_at + (count - 1) * per
+    return _payload_run(design, config, name, "payload staircase", payload, start, end, lead, last * dt), stairs
+
+
+def _payload_run(design, config: Config, name: str, kind: str, payload: np.ndarray, start: float, end: float,
+                 event: float, settle_from: float) -> Inputs:
+    n = payload.size
+    low, high = config.actuator.gap_range
+    return Inputs(name=name, kind=kind, dt=linear.fast_dt(design), gap_ref=np.full(n, start), payload=payload,
+                  force=np.zeros(n), start_gap=float(start), start_current=0.0, event=event,
+                  settle_from=settle_from, target=float(end), travel=float(end - start),
+                  stops=(float(low), float(high)))
+
+
+def settled_scenario_set(config: Config, design, table: GainTable) -> list[tuple[Inputs, list | None]]:
+    """Over the settled gap: the payload ramped across its range both ways (the settled gap at
+    max_rate) and in stairs that move the settled gap by stair_step, both ways."""
+    s = required(config.schedule, "schedule")
+    low, high = gap_span(config)
+    settle = settle_time(design, table)
+    lead = linear.default_duration(design) / 4
+    ramp = (high - low) / s.max_rate
+    out: list[tuple[Inputs, list | None]] = [(payload_inputs(design, config, a, b, ramp, settle, lead), None)
+                                             for a, b in ((high, low), (low, high))]
+    for a, b in ((high, low), (low, high)):
+        inp, stairs = payload_stairs(design, config, a, b, s.stair_step, settle, lead)
+        out.append((inp, stairs))
+    return out
 
 
 def at_rest(config: Config, gap: float) -> float:
@@ -173,7 +275,7 @@ class Motion:
 def scenario_set(config: Config, design) -> list[tuple[Inputs, list | None]]:
     """The ramps across the range both ways at max_rate and the staircases both ways."""
     s = required(config.schedule, "schedule")
-    low, high = span(config)
+    low, high = gap_span(config)
     settle = linear.default_duration(design)
     out: list[tuple[Inputs, list | None]] = [
         (ramp_inputs(design, config, high, low, s.max_rate, settle), None),
@@ -195,7 +297,8 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
     table = plant_table.design_table(base)
     runs: dict[str, dict[str, Run]] = {}
     nominal, best_at = f"fixed {config.actuator.gap * 1e3:.4g} mm", f"fixed {analysis.best_fixed.designed_at * 1e3:.4g} mm"
-    for inp, stairs in scenario_set(config, base):
+    runs_on = settled_scenario_set(config, base, analysis.table) if settled(config) else scenario_set(config, base)
+    for inp, stairs in runs_on:
         row = {}
         for name, traces in (("scheduled", scheduled_run(sched, base, table, inp)),
                              (nominal, fixed_run(base, table, inp)),
@@ -209,8 +312,8 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
 def scheduled_controller(config: Config, table: GainTable | None = None) -> Schedule:
     """The scheduled controller of ``config.schedule`` (its gain table designed unless given)."""
     s = required(config.schedule, "schedule")
-    return schedule(table if table is not None else gain_table(config), s.interpolation, s.variable, s.filter_tau,
-                    s.trim)
+    table = table if table is not None else gain_table(config)
+    return schedule(table, s.interpolation, s.variable, filter_tau(config, table), s.trim)
 
 
 def scenario_run(config: Config, analysis: ScheduleAnalysis, scenario: Scenario, key: str):
