@@ -301,7 +301,12 @@ def evaluate(config, *, file: str = "<config>", lines: dict[str, int] | None = N
             f" / gap-loop crossover {eng_text(loop.crossover / (2 * math.pi), 'Hz', 3)})",
             f"{req.min_bandwidth_separation:g}")
     place = where("max_step_current" if req.max_step_current is not None else "step_gap")
-    out.append(step_current_result(d, req, place, file))
+    try:  # with [schedule] the step runs the scheduled controller, whose table may be refused
+        out.append(step_current_result(d, req, place, file))
+    except ConfigError as exc:
+        if config.schedule is None:
+            raise
+        return [*out, *_error_results(exc.with_file(file), file, lines)], d
     for name, label, unit in (("max_gap_noise", "gap", "m"), ("max_current_noise", "current", "A")):
         limit = getattr(req, name)
         if limit is None:

@@ -156,7 +156,8 @@ class ScheduleCheck:
 
 def _where(f, i: int) -> str:
     kind = "breakpoint" if f.at_breakpoint[i] else "midpoint"
-    return f"gap {f.gap[i] * 1e3:.4g} mm ({kind})"
+    load = "" if f.payload is None else f", payload {f.payload[i]:.3g} kg"
+    return f"gap {f.gap[i] * 1e3:.4g} mm{load} ({kind})"
 
 
 def render_header(design, *, config_name: str, settings, failing: tuple[tuple[str, str], ...] = ()):
@@ -171,6 +172,11 @@ def render_header(design, *, config_name: str, settings, failing: tuple[tuple[st
     from levtune.schedule import header as scheduled
     from levtune.schedule.simulate import scheduled_controller
 
+    if config.schedule.over == "settled-gap":
+        raise ConfigError('the scheduled header runs the current PI and the gap law only: over = "settled-gap" also '
+                          "needs the zero-current integrator on the gap reference (clamped about actuator.gap), "
+                          "which it does not carry yet; levtune schedule, check and simulate run it",
+                          key="schedule.over")
     scheduled.check_settings(settings)
     warnings: list[str] = []
     if failing:
