@@ -166,6 +166,12 @@ def test_the_runs_and_the_report(config, analysis, tmp_path):
         assert list(row)[0] == "scheduled" and len(row) == 3
         for run in row.values():
             assert run.values["contacts"] == 0 and run.values["saturation_time"] == 0.0
+            assert run.values["away"] > 0  # the payload pushes the carrier before the loop moves it
+    # taking 2 kg off at the heavy end: the gains designed there push the carrier less toward the
+    # stator and with less current than the fixed design (docs/scheduling.md)
+    off = m.runs[next(n for n in names if n.startswith("payload 2 -> 0 kg ramp"))]
+    scheduled, fixed = off["scheduled"].values, off["fixed 1.1 mm"].values
+    assert scheduled["away"] < 0.85 * fixed["away"] and scheduled["peak_current"] < fixed["peak_current"]
     result = run_cli("schedule", str(EXAMPLE), "--json", "--no-simulate")
     data = json.loads(result.stdout)
     assert data["over"] == "settled-gap" and data["variable"] == "measured"

@@ -39,6 +39,8 @@ def _value(value: float, unit: str) -> str:
         return f"{value * 1e3:.1f}"
     if unit == "A":
         return f"{value:.3f}"
+    if unit == "um":
+        return f"{value * 1e6:.1f}"
     if unit == "s":
         return eng(value, unit, 4)
     return f"{value:.4g}"
@@ -145,12 +147,15 @@ def motion_table(m: Motion):
                   "clamped off the stops)")
     table.add_column("run")
     table.add_column("controller")
-    for _, label, _ in RUN_FIELDS:
+    fields = RUN_FIELDS
+    if any("away" in run.values for row in m.runs.values() for run in row.values()):
+        fields = RUN_FIELDS + (("away", "away [µm]", "um"),)  # payload runs: the push against the travel
+    for _, label, _ in fields:
         table.add_column(label, justify="right")
     for name, row in m.runs.items():
         for k, (controller, run) in enumerate(row.items()):
             values = run.values
-            cells = [_cell(values, field, unit, bool(run.metrics.hit_stop[0])) for field, _, unit in RUN_FIELDS]
+            cells = [_cell(values, field, unit, bool(run.metrics.hit_stop[0])) for field, _, unit in fields]
             table.add_row(_short(name) if k == 0 else "", controller, *cells)
     return table
 
@@ -166,6 +171,8 @@ def _short(name: str) -> str:
 
 
 def _cell(values: dict, field: str, unit: str, hit_stop: bool) -> str:
+    if field not in values:
+        return "n/a"
     if field == "contacts":
         return str(int(values[field]))
     text = _value(values[field], unit)

@@ -41,21 +41,35 @@ OPTIONS = engine.Options(noise=False)
 @dataclass(frozen=True)
 class Run:
     """One run of one controller: its scenario, metrics, and for a staircase the largest
-    overshoot of its stairs (relative to the stair; NaN for a ramp)."""
+    overshoot of its stairs (relative to the stair; NaN for a ramp); for a payload run the
+    carrier's largest excursion against its travel [m] (``away``: the payload's push before the
+    zero-current loop moves the gap; NaN otherwise)."""
 
     controller: str
     inputs: Inputs
     metrics: metrics.Metrics
     stair_overshoot: float
     traces: object = None
+    away: float = float("nan")
 
     @property
     def values(self) -> dict[str, float]:
         m = self.metrics.run(0)
         overshoot = m["overshoot"] if math.isnan(self.stair_overshoot) else self.stair_overshoot
-        return {"saturation_time": m["saturation_time"], "contacts": m["contacts"],
-                "time_on_low_stop": m["time_on_low_stop"], "time_on_high_stop": m["time_on_high_stop"],
-                "overshoot": overshoot, "peak_current": m["peak_current"], "settling_time": m["settling_time"]}
+        out = {"saturation_time": m["saturation_time"], "contacts": m["contacts"],
+               "time_on_low_stop": m["time_on_low_stop"], "time_on_high_stop": m["time_on_high_stop"],
+               "overshoot": overshoot, "peak_current": m["peak_current"], "settling_time": m["settling_time"]}
+        if not math.isnan(self.away):
+            out["away"] = self.away
+        return out
+
+
+def away_excursion(gap: np.ndarray, inp: Inputs) -> float:
+    """The largest excursion of ``gap`` [m] from the run's start against its travel [m] (0 where
+    it never moves that way); NaN for a run that is not a payload run."""
+    if not inp.kind.startswith("payload") or not inp.travel:
+        return float("nan")
+    return float(max(0.0, float(np.max(-(gap - inp.start_gap) * math.copysign(1.0, inp.travel)))))
 
 
 @dataclass(frozen=True)
@@ -304,7 +318,8 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
                              (nominal, fixed_run(base, table, inp)),
                              (best_at, fixed_run(best, table, inp))):
             over = stair_overshoot(traces.gap[0], stairs, inp.samples) if stairs else float("nan")
-            row[name] = Run(name, inp, metrics.measure(traces, inp), over, traces if keep_traces else None)
+            row[name] = Run(name, inp, metrics.measure(traces, inp), over, traces if keep_traces else None,
+                            away_excursion(traces.gap[0], inp))
         runs[inp.name] = row
     return Motion(runs, rate_check(analysis, s.max_rate), analysis.best_fixed.designed_at)
 
