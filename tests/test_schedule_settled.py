@@ -221,9 +221,10 @@ def test_bad_settled_schedule_is_one_line_naming_the_key(schedule, key, words, t
 
 
 @pytest.mark.parametrize("base, schedule, words", [
-    ("rickwaertz2021-scheduled.toml", "points = 5\ngap_range = [0.9e-3, 1.1e-3]", "this config has none"),
-    ("ahmed2016-zero-power.toml", "points = [6e-3, 7e-3]", "[zero_power] is one four-state feedback block"),
+    ("rickwaertz2021-scheduled.toml", "points = 5\ngap_range = [0.9e-3, 1.1e-3]", "this config has neither"),
+    ("ahmed2016-zero-power.toml", "points = [6e-3, 7e-3]\ntrim = true", "trims are held"),
     ("rickwaertz2021.toml", "points = 5", "needs the payload range"),
+    ("ahmed2016-zero-power.toml", "points = 5", "needs the payload range"),
 ])
 def test_a_settled_gap_schedule_needs_a_zero_current_loop_and_a_range(base, schedule, words, tmp_path):
     text = (CONFIGS / base).read_text(encoding="utf-8")
@@ -248,3 +249,85 @@ def test_export_header_is_refused_and_writes_nothing(tmp_path):
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert len(lines) == 1 and "schedule.over" in lines[0] and "zero-current integrator" in lines[0], lines
         assert not out.exists()
+
+
+ZERO_POWER = ROOT / "examples" / "schedule" / "ahmed2016-zero-power-settled-gap.toml"
+
+
+@pytest.fixture(scope="module")
+def zero_power():
+    return analyse_schedule(load_config(ZERO_POWER))
+
+
+def test_a_zero_power_breakpoint_is_levtune_design_of_its_config(zero_power):
+    """The thesis zero-power loop settles at the force balance at i0 = 0 under each payload:
+    each breakpoint's CDM design there, as run, is levtune design's of that config."""
+    for k, point in enumerate(zero_power.table.points):
+        d = design(point.config)
+        assert point.config.zero_power is not None and d.loop_parts.kind == "zero-power"
+        assert d.operating_point.gap == pytest.approx(point.gap, rel=1e-12)
+        assert point.config.actuator.mass == pytest.approx(1.165 + zero_power.frozen.payload[k], rel=1e-12)
+        for name in FIGURES:
+            mine, theirs = getattr(zero_power.frozen.figures, name)[k], getattr(d.closed_loop, name)
+            assert mine == pytest.approx(theirs, rel=1e-9, abs=1e-12), (point.gap, name)
+    k = [p.parts.zp.k for p in zero_power.table.points]
+    assert k[0][0] != k[-1][0]  # k1 recomputed at every settled gap
+
+
+def test_zero_power_midpoints_interpolate_the_four_gains(zero_power):
+    loops = [p.loop for p in zero_power.table.points]
+    mid = interpolated_loop(loops[0], loops[1], 0.5)
+    assert mid.gain == tuple(a + 0.5 * (b - a) for a, b in zip(loops[0].gain, loops[1].gain))
+    assert mid.ke == loops[0].ke + 0.5 * (loops[1].ke - loops[0].ke)
+    # the exported block is affine in the gains: the interpolated loop's block is the
+    # elementwise interpolation of the breakpoints' blocks (what the MCU would interpolate)
+    from levtune.schedule.simulate import scheduled_controller
+
+    sched = scheduled_controller(load_config(ZERO_POWER), zero_power.table)
+    sb = sched.blocks["state_feedback"]
+    for m in "CD":
+        table = getattr(sb, m)
+        assert not np.allclose(table[0], table[1])
+    assert np.array_equal(sb.A[0], sb.A[1])
+    # the current integral in output units (k_e x_e): its input column is k_e T, affine in k_e
+    ke = [p.parts.zp.ke for p in zero_power.table.points]
+    assert sb.B[1][0, 1] / sb.B[0][0, 1] == pytest.approx(ke[1] / ke[0], rel=1e-12)
+
+
+def test_zero_power_trims_are_held_and_a_small_payload_settles_like_the_breakpoint(zero_power):
+    """Scheduled on the filtered gap, the zero-power block's rest trims (about -k1 (g_k - x0))
+    would cancel its gap feedback below 1/filter_tau: a 1 um change of the settled gap then
+    oscillated by +-4 um. Held, the scheduled loop runs as the breakpoint's own design."""
+    from levtune.schedule.controller import controllers
+    from levtune.schedule.simulate import base_config, fixed_run, payload_inputs, scheduled_controller
+    from levtune.simulation import plant_table, scalar
+    from levtune.simulation.engine import Options
+
+    config = load_config(ZERO_POWER)
+    sched = scheduled_controller(config, zero_power.table)
+    assert sched.filter_coefficient == np.float32(-math.expm1(-2e-3 / 0.075))
+    for b in sched.blocks.values():
+        assert np.all(b.trim == b.trim[0])
+    base = design(base_config(config))
+    table = plant_table.design_table(base)
+    g = zero_power.table.gaps
+    inp = payload_inputs(base, config, g[0], g[0] + 1e-6, 0.01, 1.0, 0.05)
+    ctrl = controllers(sched, inp.start_gap, inp.start_current, float(table.resistance[0]))
+    mine = scalar.simulate(base, table, inp, Options(noise=False), scheduled=ctrl).gap[0]
+    own = fixed_run(design(zero_power.table.points[0].config), table, inp).gap[0]
+    assert abs(mine[-1] - (g[0] + 1e-6)) < 5e-8 and np.max(np.abs(mine - own)) < 2e-7
+
+
+def test_zero_power_runs_start_at_rest_and_beat_the_fixed_design_on_the_stairs(zero_power):
+    from levtune.schedule.simulate import motion
+
+    m = motion(zero_power)
+    for name, row in m.runs.items():
+        for controller, run in row.items():
+            v = run.values
+            assert v["contacts"] == 0 and v["saturation_time"] == 0.0, (name, controller)
+    stairs = [n for n in m.runs if "stairs" in n]
+    for name in stairs:
+        row = m.runs[name]
+        assert row["scheduled"].values["overshoot"] < 0.05
+        assert row["fixed 7.095 mm"].values["overshoot"] > 0.3

@@ -6,9 +6,9 @@ coefficients between the breakpoints with the scheduling variable: the gap set p
 measured gap through a first-order filter. ``levtune schedule`` analyses the table as run at
 every breakpoint and midpoint and simulates the scheduled controller on ramps and staircases.
 
-``over = "settled-gap"``: the breakpoints are the gaps where a zero-current loop settles under
-payload (the magnets alone carry the load there), each point designed with the mass that
-settles there, and the MCU interpolates with the filtered measured gap; the runs are payload
+``over = "settled-gap"``: the breakpoints are the gaps where a zero-current or zero-power loop
+settles under payload (the magnets alone carry the load there, at the zero-power loop's bias
+current), each point designed with the mass that settles there, and the MCU interpolates with the filtered measured gap; the runs are payload
 ramps and steps. The gaps a payload settles at need the force law, so the settled range and
 the reachability of the points are checked in ``levtune.schedule.points``.
 """
@@ -58,8 +58,9 @@ class Schedule(Section):
 
     over: Literal["gap", "settled-gap"] = Field(
         "gap", description='the scheduled operating condition: "gap" (the gap set point where the loop '
-        'runs) or "settled-gap" (the gap where a [zero_current] loop settles under payload, the '
-        'magnets alone carrying the load: each breakpoint designed with the mass that settles there)')
+        'runs) or "settled-gap" (the gap where a [zero_current] or [zero_power] loop settles under '
+        'payload, the magnets alone carrying the load: each breakpoint designed with the mass that '
+        'settles there)')
     variable: Literal["set-point", "measured"] = Field(
         "set-point", description='what the MCU interpolates with: "set-point" (the gap reference) or '
         '"measured" (the measured gap through a first-order filter of time constant filter_tau); '
@@ -67,7 +68,7 @@ class Schedule(Section):
     filter_tau: Annotated[float, SI("s", **Positive)] | None = Field(
         None, description='variable "measured": time constant of the filter on the measured gap [s]; '
         'over "settled-gap": default the zero-current loop\'s slowest time constant over the '
-        'breakpoints, 1 / |K_r k_x / k_i|')
+        'breakpoints, 1 / |K_r k_x / k_i| (a zero-power loop: zero_power.tau)')
     points: Annotated[int | list[float], BeforeValidator(_points, json_schema_input_type=int | list[float | str])] = Field(
         9, json_schema_extra={"unit": "m"}, description="the breakpoints: a count spread evenly across gap_range, or a list of gaps [m] in "
         "increasing order")
@@ -80,7 +81,7 @@ class Schedule(Section):
     trim: bool = Field(
         True, description="schedule the operating-point trims with the gains (the holding current on the gap "
         "controller's output, R times it on the coil voltage); false: the trims held at their value at "
-        "actuator.gap, the gains scheduled alone")
+        'actuator.gap, the gains scheduled alone (a zero-power loop over "settled-gap": always held)')
     smoothness: Annotated[float, Number(ge=0, le=1e6)] = Field(
         1.0, description="with [tune]: weight of the smoothness penalty between neighbouring breakpoints, "
         "added to the objective: smoothness * sum (ln v - ln v_previous)^2 over the free keys [-]")
@@ -185,23 +186,32 @@ def _structure_problems(config):
 
 
 def _settled_problems(config):
-    """over = "settled-gap": a zero-current loop to settle, the measured gap to schedule with, a
+    """over = "settled-gap": a zero-current or zero-power loop to settle, the measured gap to schedule with, a
     range for a count (the points' reachability under payload: ``schedule.points``)."""
     s = config.schedule
     a = config.actuator
     low, high = a.gap_range
-    if config.zero_power is not None:
-        yield "schedule.over", ('"settled-gap" schedules a cascade with [zero_current]; the zero-power loop of '
-                                "[zero_power] is one four-state feedback block that levtune does not schedule yet")
-        return
-    if config.zero_current is None:
-        yield "schedule.over", ('"settled-gap" is the gap where a zero-current loop settles under payload, and '
-                                'this config has none: add [zero_current], or schedule over = "gap"')
+    if config.zero_current is None and config.zero_power is None:
+        yield "schedule.over", ('"settled-gap" is the gap where a zero-current or zero-power loop settles under '
+                                'payload, and this config has neither: add [zero_current] (or [zero_power]), or '
+                                'schedule over = "gap"')
         return
     if a.model == "linearized":
         yield "schedule.over", ('a "linearized" actuator gives k_i and k_x at one gap only: no payload moves its '
                                 "settled gap; give a physical model (hybrid-circuit, inductance-profile, c-core)")
-    yield from _structure_problems(config)
+    if config.zero_power is not None:
+        if s.trim and "trim" in s.model_fields_set:
+            yield "schedule.trim", ("a zero-power loop's trims are held (the default there): its block reads the gap "
+                                    "itself, and trims scheduled on the filtered gap cancel its gap feedback below "
+                                    "1/filter_tau; remove trim = true")
+        for section in ("observer", "dob", "sensorless"):
+            if getattr(config, section) is not None:
+                yield "schedule", f"levtune does not schedule a loop with [{section}] yet; remove one of the two"
+        ex = config.export
+        if ex is not None and (ex.target not in (None, "generic") or ex.fixed is not None):
+            yield "export", "a [schedule] exports the generic float32 header only"
+    else:
+        yield from _structure_problems(config)
     if s.variable != "measured":
         yield "schedule.variable", ('over = "settled-gap" has no gap set point to interpolate with (the '
                                     'zero-current loop moves the gap off it): use "measured", its default')

@@ -52,13 +52,13 @@ def _mm(gap: float) -> str:
 
 def title(a: ScheduleAnalysis) -> str:
     s = required(a.config.schedule, "schedule")
-    from levtune.schedule.simulate import filter_tau
+    from levtune.schedule.simulate import filter_tau, trims_scheduled
 
     tau = filter_tau(a.config, a.table)
     variable = s.variable if tau is None else f"{s.variable} gap, filter_tau {eng(tau, 's')}"
     return (f"levtune schedule: {a.config.actuator.name} over the {s.over} ({variable}, {s.interpolation}, "
             f"{len(a.table.points)} breakpoints {_mm(a.table.gaps[0])} to {_mm(a.table.gaps[-1])}, trims "
-            f"{'scheduled' if s.trim else 'held at actuator.gap'})")
+            f"{'scheduled' if trims_scheduled(a.config) else 'held at actuator.gap'})")
 
 
 SCALE = {"s": (1e3, "ms"), "A": (1.0, "A"), "A/m": (1.0, "A/m"), "A s/m": (1.0, "A s/m"), "V/A": (1.0, "V/A")}
@@ -147,7 +147,7 @@ def motion_table(m: Motion):
                   "clamped off the stops)")
     table.add_column("run")
     table.add_column("controller")
-    fields = RUN_FIELDS
+    fields: tuple[tuple[str, str, str], ...] = RUN_FIELDS
     if any("away" in run.values for row in m.runs.values() for run in row.values()):
         fields = RUN_FIELDS + (("away", "away [µm]", "um"),)  # payload runs: the push against the travel
     for _, label, _ in fields:
@@ -224,11 +224,11 @@ def as_json(a: ScheduleAnalysis, m: Motion | None) -> dict:
                        **{name: getattr(f, name)[i] for name, _ in FIGURES}, "iso14839_zone": f.zone[i]})
         if a.frozen.payload is not None:
             points[-1]["payload"] = a.frozen.payload[i]
-    from levtune.schedule.simulate import filter_tau
+    from levtune.schedule.simulate import filter_tau, trims_scheduled
 
     loads = a.frozen.payload
     out: dict = {
-        "over": s.over, "variable": s.variable, "interpolation": s.interpolation, "trim": s.trim,
+        "over": s.over, "variable": s.variable, "interpolation": s.interpolation, "trim": trims_scheduled(a.config),
         "filter_tau": filter_tau(a.config, a.table),
         "breakpoints": [{"gap": p.gap, **({} if loads is None else {"payload": loads[k]}),
                          **{_key(name): v for name, (v, _) in gain_columns(p).items()}}

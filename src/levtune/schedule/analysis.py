@@ -21,7 +21,7 @@ from levtune.config import Config, required
 from levtune.envelope.points import OperatingPoints, Points, operating_points
 from levtune.loop.batch import PlantBatch, loop_polynomials, stack_loops, take_controllers
 from levtune.loop.figures import BatchAnalysis, analyse_batch
-from levtune.schedule.points import settled, settled_payload
+from levtune.schedule.points import own_gap, settled, settled_payload
 from levtune.schedule.table import GainTable, fixed_loop, gap_law, gain_table, in_output_units, interpolated_loop
 
 FIGURES = (("phase_margin_deg", min), ("gain_margin_lower_db", min), ("gain_margin_upper_db", min),
@@ -123,12 +123,13 @@ def analyse_schedule(config: Config) -> ScheduleAnalysis:
     payload = settled_payload(config, gap) if settled(config) else None
     frozen = FrozenPoints(gap, lower, weight, weight == 0.0, ops, figures, payload)
     nominal_loop = fixed_loop(config)
-    nominal_loop = replace(nominal_loop, law=in_output_units(gap_law(nominal_loop)))
+    if nominal_loop.kind != "zero-power":
+        nominal_loop = replace(nominal_loop, law=in_output_units(gap_law(nominal_loop)))
     fixed = stack_loops([nominal_loop, *loops])
     results = _fixed_figures(fixed, ops.plant)
     scores = [_score(f) for f in results[1:]]
     best = int(np.argmax(scores))
-    nominal = FixedResult("fixed: the config's design", float(config.actuator.gap), results[0])
+    nominal = FixedResult("fixed: the config's design", own_gap(config), results[0])
     best_fixed = FixedResult("fixed: best single breakpoint design", float(table.gaps[best]), results[1 + best])
     return ScheduleAnalysis(config, table, frozen, nominal, best_fixed, best)
 

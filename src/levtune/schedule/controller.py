@@ -269,6 +269,8 @@ class ScheduledController:
         values = [f32(a) for a in args]
         if self.name == "gap":
             self.scheduler.update(values[0], values[1])
+        elif self.name == "state_feedback":  # the zero-power loop: (gap_meas, i_meas), no reference
+            self.scheduler.update(None, values[0])
         return self.evaluate(values)
 
     def sample_at(self, sigma, *args) -> tuple[list, bool]:
@@ -324,7 +326,8 @@ def controllers(sched: Schedule, start_gap: float, start_current: float,
     scheduler = Scheduler(sched, start_gap)
     args = {"gap_meas": start_gap, "i_meas": start_current, "gap_ref": start_gap, "i_ref": start_current,
             "i_applied": start_current}
-    held = {"current": {"v": resistance * start_current}, "gap": {"i_ref": start_current}}
+    held = {"current": {"v": resistance * start_current}, "gap": {"i_ref": start_current},
+            "state_feedback": {"v": resistance * start_current}}
     out, states = {}, {}
     for name in sched.blocks:
         block = frozen_block(sched, name, start_gap)

@@ -21,26 +21,45 @@ from levtune.plant import profile as ind
 
 
 def settled(config: Config) -> bool:
-    """Whether ``config.schedule`` is over the settled gap of a zero-current loop."""
+    """Whether ``config.schedule`` is over the settled gap of a zero-current or zero-power loop."""
     return config.schedule is not None and config.schedule.over == "settled-gap"
 
 
+def settling_current(config: Config) -> float:
+    """The coil current [A] where the loop settles: 0 for a zero-current loop, the bias current
+    (default 0) for a zero-power loop (``plant.operating_point``)."""
+    if config.zero_power is not None:
+        return float(config.actuator.bias_current or 0.0)
+    return 0.0
+
+
 def settled_payload(config: Config, gap) -> np.ndarray:
-    """The payload [kg] (added to actuator.mass) that the magnets alone, the coil at 0 A, carry
-    at ``gap`` [m]: F(0, gap) / g_n - mass, where a zero-current loop settles with it."""
+    """The payload [kg] (added to actuator.mass) that the magnets carry at ``gap`` [m] with the
+    coil at ``settling_current``: F(i, gap) / g_n - mass, where the loop settles with it."""
     model = force_model(config)
     gap = np.asarray(gap, dtype=float)
+    current = settling_current(config)
     if isinstance(model, plant.HybridCircuit):
-        force = plant.hybrid_force(model, 0.0, gap)
+        force = plant.hybrid_force(model, current, gap)
     else:
-        force = ind.profile_force(model, gap, 0.0)
-    return np.asarray(force, dtype=float) / config.environment.gravity - config.actuator.mass
+        force = ind.profile_force(model, gap, current)
+    payload = np.asarray(force, dtype=float) / config.environment.gravity - config.actuator.mass
+    return np.where(np.abs(payload) < 1e-12 * config.actuator.mass, 0.0, payload)  # no -2e-16 kg
+
+
+def own_gap(config: Config) -> float:
+    """Where the config's own design runs [m]: actuator.gap, or for a zero-power loop the gap
+    where it settles with no payload (``plant.operating_point``)."""
+    if config.zero_power is not None:
+        return float(settled_gap(config, 0.0))
+    return float(config.actuator.gap)
 
 
 def settled_gap(config: Config, payload) -> np.ndarray:
-    """The gap [m] where a zero-current loop settles with ``payload`` [kg] on (NaN: nowhere)."""
+    """The gap [m] where the loop settles with ``payload`` [kg] on (NaN: nowhere)."""
     weight = (config.actuator.mass + np.asarray(payload, dtype=float)) * config.environment.gravity
-    return np.asarray(balance_gap(force_model(config), weight, np.zeros_like(weight)), dtype=float)
+    current = np.full_like(weight, settling_current(config))
+    return np.asarray(balance_gap(force_model(config), weight, current), dtype=float)
 
 
 def gap_span(config: Config) -> tuple[float, float]:

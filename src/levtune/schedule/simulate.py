@@ -27,7 +27,7 @@ from levtune.envelope.point import force_model, holding_current
 from levtune.pipeline.run import design as run_design
 from levtune.schedule.analysis import ScheduleAnalysis
 from levtune.schedule.controller import Schedule, controllers, schedule
-from levtune.schedule.points import gap_span, settled, settled_payload
+from levtune.schedule.points import gap_span, settled, settled_payload, settling_current
 from levtune.schedule.table import GainTable, gain_table
 from levtune.simulation import engine, linear, metrics, plant_table, scalar, scenarios
 from levtune.simulation.scenarios import Inputs
@@ -118,11 +118,16 @@ ZERO_CURRENT_SETTLING = 5.0
 
 
 def zero_current_time_constant(table: GainTable) -> float:
-    """The zero-current loop's slowest time constant over the breakpoints [s]: 1 / |K_r k_x / k_i|
-    (``synthesis.zero_current.zero_current_pole``), the default filter_tau over the settled gap."""
+    """The slow loop's time constant over the breakpoints [s], the default filter_tau over the
+    settled gap: the zero-current loop's slowest, 1 / |K_r k_x / k_i|
+    (``synthesis.zero_current.zero_current_pole``), or a zero-power loop's tau_z (its CDM
+    equivalent time constant, zero_power.tau)."""
+    zp = [p.parts.zp.tau for p in table.points if p.parts.zp is not None]
+    if zp:
+        return float(max(zp))
     poles = [abs(p.parts.zc.pole_estimate) for p in table.points if p.parts.zc is not None]
     if not poles:
-        raise ValueError("a settled-gap schedule without a zero-current loop")
+        raise ValueError("a settled-gap schedule without a zero-current or zero-power loop")
     return 1.0 / min(poles)
 
 
@@ -145,7 +150,7 @@ def payload_inputs(design, config: Config, start: float, end: float, duration: f
                    lead: float) -> Inputs:
     """The payload ramped from what settles at ``start`` [m] to what settles at ``end`` [m] over
     ``duration`` [s] after ``lead`` [s] at rest, then ``settle`` [s]; the set point held at
-    ``start``, the run from rest there with the coil at 0 A."""
+    ``start``, the run from rest there with the coil at the settling current (0 A)."""
     dt = linear.fast_dt(design)
     samples = int(math.ceil((lead + duration + settle) / dt))
     t = np.arange(samples) * dt
@@ -185,7 +190,7 @@ def _payload_run(design, config: Config, name: str, kind: str, payload: np.ndarr
     n = payload.size
     low, high = config.actuator.gap_range
     return Inputs(name=name, kind=kind, dt=linear.fast_dt(design), gap_ref=np.full(n, start), payload=payload,
-                  force=np.zeros(n), start_gap=float(start), start_current=0.0, event=event,
+                  force=np.zeros(n), start_gap=float(start), start_current=settling_current(config), event=event,
                   settle_from=settle_from, target=float(end), travel=float(end - start),
                   stops=(float(low), float(high)))
 
@@ -273,7 +278,28 @@ def scheduled_run(sched: Schedule, design, table, inp: Inputs, options=OPTIONS, 
 
 
 def fixed_run(design, table, inp: Inputs, options=OPTIONS):
-    return engine.simulate(design, table, inp, options)
+    """Traces of ``design``'s own controllers on ``inp``. A zero-power loop's payload run starts
+    from rest at a settled gap away from the design's: its current integral held where the
+    voltage holds the coil at rest (``simulation.start`` leaves it empty for a lift-off), as
+    the scheduled controller starts, in the Python-float path."""
+    if design.loop_parts.kind != "zero-power" or not inp.kind.startswith("payload"):
+        return engine.simulate(design, table, inp, options)
+    from levtune.firmware import controllers as exported
+    from levtune.firmware.reference import Controller
+    from levtune.simulation.start import Start, at_rest_states, start
+
+    begin = start(design, inp)
+    op = design.operating_point
+    blocks = exported.blocks(design)
+    block = blocks["state_feedback"]
+    args = {"gap_meas": inp.start_gap, "i_meas": inp.start_current, "gap_ref": inp.start_gap}
+    signals = np.array([args[g.plus] - (args[g.minus] if g.minus is not None else g.offset) for g in block.signals])
+    x = at_rest_states(block, signals, {"v": op.resistance * (inp.start_current - op.bias_current)})
+    states = dict(begin.states, state_feedback=(np.asarray(x, dtype=float) + 0.0).astype(np.float32))
+    ctrl = {name: Controller(b) for name, b in blocks.items()}
+    for name, c in ctrl.items():
+        c.reset(states[name])
+    return scalar.simulate(design, table, inp, options, scheduled=(ctrl, Start(states, begin.command, begin.voltage)))
 
 
 @dataclass(frozen=True)
@@ -310,7 +336,7 @@ def motion(analysis: ScheduleAnalysis, keep_traces: bool = False) -> Motion:
                       allow_unstable=True)
     table = plant_table.design_table(base)
     runs: dict[str, dict[str, Run]] = {}
-    nominal, best_at = f"fixed {config.actuator.gap * 1e3:.4g} mm", f"fixed {analysis.best_fixed.designed_at * 1e3:.4g} mm"
+    nominal, best_at = f"fixed {analysis.nominal.designed_at * 1e3:.4g} mm", f"fixed {analysis.best_fixed.designed_at * 1e3:.4g} mm"
     runs_on = settled_scenario_set(config, base, analysis.table) if settled(config) else scenario_set(config, base)
     for inp, stairs in runs_on:
         row = {}
@@ -328,7 +354,18 @@ def scheduled_controller(config: Config, table: GainTable | None = None) -> Sche
     """The scheduled controller of ``config.schedule`` (its gain table designed unless given)."""
     s = required(config.schedule, "schedule")
     table = table if table is not None else gain_table(config)
-    return schedule(table, s.interpolation, s.variable, filter_tau(config, table), s.trim)
+    return schedule(table, s.interpolation, s.variable, filter_tau(config, table), trims_scheduled(config))
+
+
+def trims_scheduled(config: Config) -> bool:
+    """Whether the trims are scheduled with the gains: schedule.trim, but never for a zero-power
+    loop. Its block reads the gap itself (no error to a set point), so each breakpoint's rest
+    trim is about -k1 (g_k - x0); scheduled on the filtered measured gap it cancels the gap
+    feedback below 1 / filter_tau, which the frozen analysis does not see (measured on the
+    thesis rig: a payload that moves the settled gap by 1 um then oscillates by +-4 um). Held
+    at the table's reference, the current integral takes the difference up instead."""
+    s = required(config.schedule, "schedule")
+    return bool(s.trim) and not (settled(config) and config.zero_power is not None)
 
 
 def scenario_run(config: Config, analysis: ScheduleAnalysis, scenario: Scenario, key: str):

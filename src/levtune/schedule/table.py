@@ -32,7 +32,7 @@ from levtune.loop import assembly
 from levtune.loop.assembly import LoopParts
 from levtune.loop.lti import StateSpace
 from levtune.pipeline.parts import DesignedParts, assemble
-from levtune.schedule.points import breakpoint_gaps, point_config, settled
+from levtune.schedule.points import breakpoint_gaps, own_gap, point_config, settled
 from levtune.plant.operating_point import OperatingPoint
 
 
@@ -119,7 +119,9 @@ def breakpoint(config: Config, gap: float, values: dict[str, float] | None = Non
         parts = assemble(cfg)
     except ConfigError as exc:
         raise ConfigError(f"the breakpoint at {gap * 1e3:.4g} mm: {exc.message}", key="schedule.points") from None
-    loop = replace(parts.loop, law=in_output_units(gap_law(parts.loop)))
+    # a cascade's gap law in the scheduled realisation; the zero-power feedback is one block of
+    # gains (k1, k2, k3, k_e) that its exported block is affine in
+    loop = parts.loop if parts.kind == "zero-power" else replace(parts.loop, law=in_output_units(gap_law(parts.loop)))
     exported = Exported(cfg, parts.op, loop, parts.gains, kind=parts.kind)
     return Breakpoint(float(gap), cfg, parts, loop, controllers.blocks(exported))
 
@@ -136,7 +138,9 @@ def gain_table(config: Config) -> GainTable:
     else:
         points = tuple(breakpoint(config, g) for g in breakpoint_gaps(config))
     i0 = a.bias_current if a.bias_current is not None else points[0].parts.op.bias_current
-    return GainTable(points, float(a.gap), float(i0), tuned)
+    # a zero-power loop runs where it settles, not at actuator.gap: its inputs about that gap
+    x0 = own_gap(config) if settled(config) else float(a.gap)
+    return GainTable(points, x0, float(i0), tuned)
 
 
 def fixed_loop(config: Config) -> LoopParts:
@@ -165,6 +169,10 @@ def interpolated_loop(lower: LoopParts, upper: LoopParts, w: float) -> LoopParts
         return lower
     if w == 1.0:
         return upper
+    if lower.kind == "zero-power":  # C and D of its block are linear in the gains, A and B fixed
+        (a1, a2, a3), (b1, b2, b3) = required(lower.gain, "zero_power"), required(upper.gain, "zero_power")
+        gain = (float(lerp(a1, b1, w)), float(lerp(a2, b2, w)), float(lerp(a3, b3, w)))
+        return replace(lower, gain=gain, ke=lerp(required(lower.ke, "zero_power"), required(upper.ke, "zero_power"), w))
     a, b = required(lower.law, "gap_loop"), required(upper.law, "gap_loop")
     law = StateSpace(lerp(a.A, b.A, w), lerp(a.B, b.B, w), lerp(a.C, b.C, w), lerp(a.D, b.D, w), a.dt, a.inputs,
                      a.outputs)
@@ -197,4 +205,7 @@ def gain_columns(point: Breakpoint) -> dict[str, tuple[float, str]]:
         out.update(k_P=(pd.k_p, "A/m"), k_D=(pd.k_d, "A s/m"), tau_D=(pd.tau_d, "s"), k_ref=(pd.k_ref, "A/m"))
     if parts.gains is not None:
         out.update({"current K_P": (parts.gains.current_kp, "V/A"), "current T_N": (parts.gains.current_tn, "s")})
+    if parts.zp is not None:  # thesis Eqs. 5.6-5.9
+        k1, k2, k3 = parts.zp.k
+        out.update(k1=(k1, "V/m"), k2=(k2, "V s/m"), k3=(k3, "V/A"), k_e=(parts.zp.ke, "V/(A s)"))
     return out
