@@ -297,7 +297,8 @@ def test_zero_power_midpoints_interpolate_the_four_gains(zero_power):
 def test_zero_power_trims_are_held_and_a_small_payload_settles_like_the_breakpoint(zero_power):
     """Scheduled on the filtered gap, the zero-power block's rest trims (about -k1 (g_k - x0))
     would cancel its gap feedback below 1/filter_tau: a 1 um change of the settled gap then
-    oscillated by +-4 um. Held, the scheduled loop runs as the breakpoint's own design."""
+    swings the carrier by about 4 um either way. Held, the scheduled loop runs as the breakpoint's
+    own design (docs/scheduling.md)."""
     from levtune.schedule.controller import controllers
     from levtune.schedule.simulate import base_config, fixed_run, payload_inputs, scheduled_controller
     from levtune.simulation import plant_table, scalar
@@ -316,6 +317,13 @@ def test_zero_power_trims_are_held_and_a_small_payload_settles_like_the_breakpoi
     mine = scalar.simulate(base, table, inp, Options(noise=False), scheduled=ctrl).gap[0]
     own = fixed_run(design(zero_power.table.points[0].config), table, inp).gap[0]
     assert abs(mine[-1] - (g[0] + 1e-6)) < 5e-8 and np.max(np.abs(mine - own)) < 2e-7
+    # the same table with its trims scheduled: the carrier swings by about 4 um either way
+    from levtune.schedule.controller import schedule
+
+    scheduled = schedule(zero_power.table, "linear", "measured", 0.075, trim=True)
+    ctrl = controllers(scheduled, inp.start_gap, inp.start_current, float(table.resistance[0]))
+    swung = scalar.simulate(base, table, inp, Options(noise=False), scheduled=ctrl).gap[0]
+    assert swung.max() - (g[0] + 1e-6) > 2e-6 and g[0] - swung.min() > 2e-6
 
 
 def test_zero_power_runs_start_at_rest_and_beat_the_fixed_design_on_the_stairs(zero_power):

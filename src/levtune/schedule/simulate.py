@@ -362,7 +362,7 @@ def trims_scheduled(config: Config) -> bool:
     loop. Its block reads the gap itself (no error to a set point), so each breakpoint's rest
     trim is about -k1 (g_k - x0); scheduled on the filtered measured gap it cancels the gap
     feedback below 1 / filter_tau, which the frozen analysis does not see (measured on the
-    thesis rig: a payload that moves the settled gap by 1 um then oscillates by +-4 um). Held
+    thesis rig: a payload that moves the settled gap by 1 um then swings it by about 4 um). Held
     at the table's reference, the current integral takes the difference up instead."""
     s = required(config.schedule, "schedule")
     return bool(s.trim) and not (settled(config) and config.zero_power is not None)
