@@ -339,3 +339,22 @@ def test_zero_power_runs_start_at_rest_and_beat_the_fixed_design_on_the_stairs(z
         row = m.runs[name]
         assert row["scheduled"].values["overshoot"] < 0.05
         assert row["fixed 7.095 mm"].values["overshoot"] > 0.3
+
+
+def test_tune_tunes_each_settled_breakpoint_under_its_payload():
+    text = EXAMPLE.read_text(encoding="utf-8").replace("points = 7 ", "points = 3 ")
+    text += "\n[tune]\npopulation = 6\ngenerations = 4\nrounds = 1\n"
+    from levtune.config import parse_config
+
+    a = analyse_schedule(parse_config(text))
+    assert len(a.table.tuned) == 3 and all(t.values and not t.note for t in a.table.tuned)
+    for k, point in enumerate(a.table.points):
+        assert point.config.zero_current is not None  # tuned with its zero-current loop on
+        assert point.config.actuator.mass == pytest.approx(5.3 + a.frozen.payload[k], rel=1e-12)
+        d = design(point.config)
+        for name in FIGURES:
+            mine, theirs = getattr(a.frozen.figures, name)[k], getattr(d.closed_loop, name)
+            assert mine == pytest.approx(theirs, rel=1e-9, abs=1e-12), (point.gap, name)
+        for key, value in a.table.tuned[k].values.items():
+            section, _, field = key.partition(".")
+            assert getattr(getattr(point.config, section), field) == value
