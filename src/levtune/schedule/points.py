@@ -2,10 +2,11 @@
 
 Over the gap set point (``over = "gap"``) a breakpoint is the config at that set point with the
 holding current there, the zero-current loop off. Over the settled gap (``over = "settled-gap"``)
-it is the config under the payload that a zero-current loop settles at that gap with: the mass
-the magnets alone carry there, F(0, g) / g_n, the coil at 0 A, [zero_current] kept (the envelope's
-payload point, ``envelope.point.perturbed_config`` without a gap set point). The settled gaps
-fall as the payload grows; the payload range (envelope.payload) gives the range a count spans.
+it is the config under the payload that a zero-current or zero-power loop settles at that gap
+with: the mass the magnets carry there, F(i, g) / g_n with the coil at 0 A (zero current) or at
+the bias current (zero power), the loop kept (the envelope's payload point,
+``envelope.point.perturbed_config`` without a gap set point). The settled gaps fall as the
+payload grows; the payload range (envelope.payload) gives the range a count spans.
 """
 
 from __future__ import annotations
@@ -58,8 +59,11 @@ def own_gap(config: Config) -> float:
 def settled_gap(config: Config, payload) -> np.ndarray:
     """The gap [m] where the loop settles with ``payload`` [kg] on (NaN: nowhere)."""
     weight = (config.actuator.mass + np.asarray(payload, dtype=float)) * config.environment.gravity
-    current = np.full_like(weight, settling_current(config))
-    return np.asarray(balance_gap(force_model(config), weight, current), dtype=float)
+    model = force_model(config)
+    current = settling_current(config)
+    if isinstance(model, plant.HybridCircuit) and current != 0.0:  # no closed form off I = 0
+        return np.vectorize(lambda w: float(plant.hybrid_balance_gap(model, w, current)))(weight)
+    return np.asarray(balance_gap(model, weight, np.full_like(weight, current)), dtype=float)
 
 
 def gap_span(config: Config) -> tuple[float, float]:
