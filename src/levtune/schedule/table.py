@@ -4,6 +4,9 @@ Each breakpoint g_k is an operating point of its own (``envelope.point.perturbed
 gap set-point: the actuator linearised at g_k with the holding current there, the zero-current
 loop off), and gets the design ``levtune design`` would give a config whose actuator.gap is g_k
 and bias_current that holding current (``pipeline.parts.assemble``: same formulas, same keys).
+Over the settled gap (``over = "settled-gap"``) g_k is where a zero-current loop settles under
+the payload the magnets alone carry there: the design is that payload's, the coil at 0 A and
+the zero-current loop on (``schedule.points``).
 
 What the MCU interpolates is the discrete controller itself: the matrices of every block (the
 current PI, the gap law) in one realisation, with each integrator's state kept in output units
@@ -22,7 +25,6 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from levtune.config import Config, required
-from levtune.config.schedule import breakpoints
 from levtune.errors import ConfigError
 from levtune.firmware import controllers
 from levtune.firmware.reference import Block
@@ -30,7 +32,7 @@ from levtune.loop import assembly
 from levtune.loop.assembly import LoopParts
 from levtune.loop.lti import StateSpace
 from levtune.pipeline.parts import DesignedParts, assemble
-from levtune.schedule.points import point_config
+from levtune.schedule.points import breakpoint_gaps, own_gap, point_config, settled
 from levtune.plant.operating_point import OperatingPoint
 
 
@@ -117,7 +119,9 @@ def breakpoint(config: Config, gap: float, values: dict[str, float] | None = Non
         parts = assemble(cfg)
     except ConfigError as exc:
         raise ConfigError(f"the breakpoint at {gap * 1e3:.4g} mm: {exc.message}", key="schedule.points") from None
-    loop = replace(parts.loop, law=in_output_units(gap_law(parts.loop)))
+    # a cascade's gap law in the scheduled realisation; the zero-power feedback is one block of
+    # gains (k1, k2, k3, k_e) that its exported block is affine in
+    loop = parts.loop if parts.kind == "zero-power" else replace(parts.loop, law=in_output_units(gap_law(parts.loop)))
     exported = Exported(cfg, parts.op, loop, parts.gains, kind=parts.kind)
     return Breakpoint(float(gap), cfg, parts, loop, controllers.blocks(exported))
 
@@ -132,16 +136,19 @@ def gain_table(config: Config) -> GainTable:
         tuned = tuple(tuned_points(config))
         points = tuple(breakpoint(config, t.gap, t.values) for t in tuned)
     else:
-        points = tuple(breakpoint(config, g) for g in breakpoints(config))
+        points = tuple(breakpoint(config, g) for g in breakpoint_gaps(config))
     i0 = a.bias_current if a.bias_current is not None else points[0].parts.op.bias_current
-    return GainTable(points, float(a.gap), float(i0), tuned)
+    # a zero-power loop runs where it settles, not at actuator.gap: its inputs about that gap
+    x0 = own_gap(config) if settled(config) else float(a.gap)
+    return GainTable(points, x0, float(i0), tuned)
 
 
 def fixed_loop(config: Config) -> LoopParts:
-    """The config's own design (at actuator.gap, without the zero-current loop), the controller a
-    schedule replaces: the fixed controller analysed over the same range."""
-    cfg = config.model_copy(update={"zero_current": None, "schedule": None})
-    return assemble(cfg).loop
+    """The config's own design (at actuator.gap, without the zero-current loop; over the settled
+    gap with it), the controller a schedule replaces: the fixed controller analysed over the
+    same range."""
+    update = {"schedule": None} if settled(config) else {"zero_current": None, "schedule": None}
+    return assemble(config.model_copy(update=update)).loop
 
 
 def current_gains(loop: LoopParts) -> tuple[float, float]:
@@ -162,13 +169,20 @@ def interpolated_loop(lower: LoopParts, upper: LoopParts, w: float) -> LoopParts
         return lower
     if w == 1.0:
         return upper
+    if lower.kind == "zero-power":  # C and D of its block are linear in the gains, A and B fixed
+        (a1, a2, a3), (b1, b2, b3) = required(lower.gain, "zero_power"), required(upper.gain, "zero_power")
+        gain = (float(lerp(a1, b1, w)), float(lerp(a2, b2, w)), float(lerp(a3, b3, w)))
+        return replace(lower, gain=gain, ke=lerp(required(lower.ke, "zero_power"), required(upper.ke, "zero_power"), w))
     a, b = required(lower.law, "gap_loop"), required(upper.law, "gap_loop")
     law = StateSpace(lerp(a.A, b.A, w), lerp(a.B, b.B, w), lerp(a.C, b.C, w), lerp(a.D, b.D, w), a.dt, a.inputs,
                      a.outputs)
     (kp_a, ki_a), (kp_b, ki_b) = current_gains(lower), current_gains(upper)
     kp, ki = lerp(kp_a, kp_b, w), lerp(ki_a, ki_b, w)
     cascade = required(lower.cascade, "current_loop")
-    return replace(lower, law=law, cascade=replace(cascade, current_kp=kp, current_tn=kp / ki))
+    # the zero-current integrator (over the settled gap) is affine in K_r: its block's B = K_r T
+    kr = lerp(lower.zero_current_gain, upper.zero_current_gain, w)
+    return replace(lower, law=law, zero_current_gain=kr,
+                   cascade=replace(cascade, current_kp=kp, current_tn=kp / ki, zero_current_gain=kr))
 
 
 def lerp(a, b, w):
@@ -191,4 +205,7 @@ def gain_columns(point: Breakpoint) -> dict[str, tuple[float, str]]:
         out.update(k_P=(pd.k_p, "A/m"), k_D=(pd.k_d, "A s/m"), tau_D=(pd.tau_d, "s"), k_ref=(pd.k_ref, "A/m"))
     if parts.gains is not None:
         out.update({"current K_P": (parts.gains.current_kp, "V/A"), "current T_N": (parts.gains.current_tn, "s")})
+    if parts.zp is not None:  # thesis Eqs. 5.6-5.9
+        k1, k2, k3 = parts.zp.k
+        out.update(k1=(k1, "V/m"), k2=(k2, "V s/m"), k3=(k3, "V/A"), k_e=(parts.zp.ke, "V/(A s)"))
     return out
