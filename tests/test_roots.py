@@ -62,3 +62,63 @@ def test_a_double_root_on_the_path_and_the_kernel_off(monkeypatch):
             real = np.abs(got[i].imag) == 0
             assert np.array_equal(np.sort(got[i][~real]), np.sort(got[i][~real].conj())), i
         monkeypatch.delenv("LEVTUNE_NO_KERNEL", raising=False)
+
+
+def _affine_reference(a, b, k, dt):
+    """The rows of affine_path by the numpy code it stands for: eigenvalues, poles_to_s,
+    pole_order, least_damped_mode and schur_stable."""
+    from levtune.loop import polynomial
+    from levtune.loop.analysis import pole_order
+    from levtune.loop.lti import poles_to_s
+    from levtune.pipeline.kc_sweep import least_damped_mode
+
+    c = a[:, None] + b[:, None] * k[None, :]
+    w = roots.companion_roots(c)
+    z = w + 1.0 if dt else w
+    s = poles_to_s(z, dt)
+    order = pole_order(s)
+    s, z = np.take_along_axis(s, order, axis=-1), np.take_along_axis(z, order, axis=-1)
+    return z, s, polynomial.schur_stable(c, dt), *least_damped_mode(s)
+
+
+def _affine_through_a_double_root():
+    """(w^2 + w + k)(w + 0.3)(w - 0.2)(w^2 + 0.4 w + 0.2) = a + k b: a real pair that meets on the
+    axis at k = 1/4 (a double root), two real roots and a fixed pair."""
+    fixed = np.polymul(np.polymul([1.0, 0.3], [1.0, -0.2]), [1.0, 0.4, 0.2])
+    return np.polymul([1.0, 1.0, 0.0], fixed), np.polymul([1.0], fixed)
+
+
+@pytest.mark.skipif(not roots._library(), reason="no C compiler here: affine_path is None")
+@pytest.mark.parametrize("dt", [0.0, 1e-3])
+def test_affine_path_equals_the_numpy_rows_and_not_the_threads(dt):
+    a, b = _affine_through_a_double_root()
+    b = np.concatenate([np.zeros(a.size - b.size), b])
+    k = np.linspace(0.05, 0.6, 3 * roots.SEGMENT + 17)  # segments, a double root at k = 1/4
+    index = np.random.default_rng(1).permutation(k.size + 5)[:k.size]  # rows in any order, 5 left out
+    got = roots.affine_path(a, b, k, dt, index, k.size + 5, threads=1)
+    expected = _affine_reference(a, b, k, dt)
+    for i in range(k.size):
+        row = index[i]
+        atol = 1e-7 if abs(k[i] - 0.25) < 1e-2 else 1e-12  # a double root: ~sqrt(eps)
+        np.testing.assert_allclose(got.poles_z[row], expected[0][i], rtol=1e-9, atol=atol)
+        np.testing.assert_allclose(got.poles_s[row], expected[1][i], rtol=1e-9, atol=atol / (dt or 1.0))
+        assert got.stable[row] == expected[2][i]
+        np.testing.assert_allclose([got.zeta[row], got.fn[row], got.fd[row]],
+                                   [expected[3][i], expected[4][i], expected[5][i]], rtol=1e-9, atol=atol)
+    missing = np.setdiff1d(np.arange(k.size + 5), index)
+    assert np.isnan(got.poles_z[missing]).all() and not got.stable[missing].any()
+    assert np.isnan(got.zeta[missing]).all()
+    for threads in (2, 3):
+        again = roots.affine_path(a, b, k, dt, index, k.size + 5, threads=threads)
+        for field, value in zip(got._fields, again):
+            assert getattr(got, field).tobytes() == value.tobytes(), (threads, field)
+
+
+def test_affine_path_without_the_kernel_is_none(monkeypatch):
+    monkeypatch.setenv("LEVTUNE_NO_KERNEL", "1")
+    roots._library.cache_clear()
+    try:
+        a, b = _affine_through_a_double_root()
+        assert roots.affine_path(a, np.concatenate([np.zeros(a.size - b.size), b]), [0.1, 0.2], 0.0, [0, 1], 2) is None
+    finally:
+        roots._library.cache_clear()

@@ -248,6 +248,35 @@ def test_held_as_run_rows_equal_the_model_built_per_row(sweeper, paper_design):
     assert rows.stable_as_run.tolist() == [False, True, True, True, True, False]
 
 
+def test_held_as_run_rows_compiled_equal_the_numpy_path(paper_design, monkeypatch):
+    """The compiled pass of the held as-run columns (loop.roots.affine_path) against the numpy
+    steps it stands for (roots_along without the kernel: eigenvalues, then poles_to_s,
+    pole_order, least_damped_mode, schur_stable), over stable and unstable rows and K_c <= 2."""
+    from levtune.loop import roots
+
+    from levtune.loop.lti import poles_to_s
+
+    kc = np.linspace(1.5, 8.0, 2_000)
+    if not roots._library():
+        pytest.skip("no C compiler here: the numpy path only")
+    sweeper = kc_sweep.Sweeper(paper_design)
+    fused = sweeper.rows(kc)
+    monkeypatch.setenv("LEVTUNE_NO_KERNEL", "1")
+    roots._library.cache_clear()
+    try:
+        plain = kc_sweep.Sweeper(paper_design).rows(kc)
+    finally:
+        roots._library.cache_clear()
+    assert plain.stable_as_run.tolist() == fused.stable_as_run.tolist()
+    assert 0 < fused.stable_as_run.sum() < kc.size
+    # w = z - 1 carries ~1e-11 absolute near z = 0 (see above), so the poles compare in z, and
+    # each row's s is ln(z)/T of its own z
+    np.testing.assert_allclose(fused.poles_as_run_z, plain.poles_as_run_z, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(fused.poles_as_run, poles_to_s(fused.poles_as_run_z, sweeper.model.dt), rtol=1e-12)
+    for name in ("zeta_as_run", "fn_as_run", "fd_as_run"):
+        np.testing.assert_allclose(getattr(fused, name), getattr(plain, name), rtol=1e-9, err_msg=name)
+
+
 def test_retuned_as_run_rows_are_what_design_says_at_that_kc(retuned):
     kc = np.array([2.5, 4.0, 6.0])
     rows = retuned.rows(kc)

@@ -143,6 +143,39 @@ static void conjugate_pairs(int n, cplx *r) {
     }
 }
 
+/* One polynomial of a path: the roots of the monic row[0..n] from r (the roots of the polynomial
+ * before it) and last (those of the one before that), into out; r and last move on. 1 when
+ * settled, 0 when the caller must find the roots otherwise (r and last are then unusable). */
+static int path_step(const double *row, int n, cplx *r, cplx *last, cplx *out) {
+    /* predicted: the roots' last step repeated (each keeps its identity along the path) */
+    cplx predicted[MAX_DEGREE];
+    for (int j = 0; j < n; ++j) {
+        predicted[j].re = 2.0 * r[j].re - last[j].re; predicted[j].im = 2.0 * r[j].im - last[j].im;
+        out[j] = predicted[j];
+        last[j] = r[j];
+    }
+    if (!newton(row, n, out, closest_pair(n, r))) {
+        for (int j = 0; j < n; ++j) out[j] = predicted[j];
+        if (!aberth(row, n, out)) {
+            for (int j = 0; j < n; ++j) out[j] = last[j];  /* no prediction */
+            if (!aberth(row, n, out)) return 0;
+        }
+    }
+    for (int j = 0; j < n; ++j) r[j] = out[j];
+    conjugate_pairs(n, out);  /* reported; the path goes on from the iterates */
+    return 1;
+}
+
+/* The row c[0..n] made monic into row; 0 when a coefficient is not finite or c[0] is 0. */
+static int monic(const double *c, int n, double *row) {
+    int ok = isfinite(c[0]) && c[0] != 0.0;
+    for (int k = 0; ok && k <= n; ++k) ok = isfinite(c[k]);
+    if (!ok) return 0;
+    for (int k = 1; k <= n; ++k) row[k] = c[k] / c[0];
+    row[0] = 1.0;
+    return 1;
+}
+
 /* The roots of the monic polynomials c (n+1 rows, row k at c + k * stride: c[k * stride + i]) in order i < count,
  * into roots (count x n, interleaved re/im), each started at the roots before it (start: those of
  * the polynomial before the first). Returns the number of polynomials done: it stops at the first
@@ -150,36 +183,172 @@ static void conjugate_pairs(int n, cplx *r) {
  * the caller; -1 for a degree beyond MAX_DEGREE. */
 int levtune_roots_along(int count, long stride, int n, const double *c, const double *start, double *roots) {
     if (n > MAX_DEGREE) return -1;
-    cplx r[MAX_DEGREE], last[MAX_DEGREE];
-    double row[MAX_DEGREE + 1];
+    cplx r[MAX_DEGREE], last[MAX_DEGREE], out[MAX_DEGREE];
+    double given[MAX_DEGREE + 1], row[MAX_DEGREE + 1];
     for (int j = 0; j < n; ++j) { r[j].re = start[2 * j]; r[j].im = start[2 * j + 1]; last[j] = r[j]; }
     for (int i = 0; i < count; ++i) {
-        for (int k = 0; k <= n; ++k) row[k] = c[k * stride + i];
-        int ok = isfinite(row[0]) && row[0] != 0.0;
-        for (int k = 0; ok && k <= n; ++k) ok = isfinite(row[k]);
-        if (!ok) return i;
-        for (int k = 1; k <= n; ++k) row[k] /= row[0];
-        row[0] = 1.0;
-        /* predicted: the roots' last step repeated (each keeps its identity along the path) */
-        cplx guess[MAX_DEGREE];
+        for (int k = 0; k <= n; ++k) given[k] = c[k * stride + i];
+        if (!monic(given, n, row) || !path_step(row, n, r, last, out)) return i;
         for (int j = 0; j < n; ++j) {
-            guess[j].re = 2.0 * r[j].re - last[j].re; guess[j].im = 2.0 * r[j].im - last[j].im;
-            last[j] = r[j];
-        }
-        cplx predicted[MAX_DEGREE];
-        for (int j = 0; j < n; ++j) predicted[j] = guess[j];
-        if (!newton(row, n, guess, closest_pair(n, r))) {
-            for (int j = 0; j < n; ++j) guess[j] = predicted[j];
-            if (!aberth(row, n, guess)) {
-                for (int j = 0; j < n; ++j) guess[j] = last[j];  /* no prediction */
-                if (!aberth(row, n, guess)) return i;
-            }
-        }
-        for (int j = 0; j < n; ++j) r[j] = guess[j];
-        conjugate_pairs(n, guess);  /* reported; the path goes on from the iterates */
-        for (int j = 0; j < n; ++j) {
-            roots[2 * (i * n + j)] = guess[j].re; roots[2 * (i * n + j) + 1] = guess[j].im;
+            roots[2 * (i * n + j)] = out[j].re; roots[2 * (i * n + j) + 1] = out[j].im;
         }
     }
     return count;
+}
+
+/* ---------------------------------------------------------------------------------------------
+ * The rows of a gain sweep of a loop whose characteristic polynomial is affine in the gain,
+ * a + K b (the delta variable w = z - 1 when sampled, s when continuous): for each K of the path,
+ * the roots tracked as above, the poles z = 1 + w and s = ln|z|/T + j arg(z)/T in the canonical
+ * order of loop.analysis.pole_order, the least-damped mode of report.sweep.least_damped_mode and
+ * the Routh verdict of loop.polynomial.schur_stable, each the same arithmetic as the numpy code it
+ * stands for. The path is cut into segments, each started at given roots (companion-matrix
+ * eigenvalues), so segments are independent: OpenMP threads take whole segments, and the numbers
+ * do not depend on how many threads there are. */
+
+#define ORDER_RESOLUTION 1e-10  /* loop.analysis.POLE_ORDER_RESOLUTION */
+#define TWO_PI 6.283185307179586
+
+typedef struct {
+    int n;
+    const double *a, *b, *k;   /* a, b: n+1 coefficients, highest power first; k: the path's gains */
+    const long long *index;    /* the output row of each path position */
+    double dt;                 /* > 0: sampled (w = z - 1); 0: continuous */
+    const double *bilinear;    /* (n+1) x (n+1), row-major: loop.polynomial._bilinear_matrix */
+    double *z, *s;             /* (rows, n) interleaved re/im, ordered */
+    unsigned char *stable;
+    double *zeta, *fn, *fd;
+} AffinePath;
+
+/* loop.polynomial.hurwitz_stable of c[0..n]: the Routh array's first column of one sign. */
+static int hurwitz(int n, const double *c) {
+    double sign = c[0] > 0.0 ? 1.0 : c[0] < 0.0 ? -1.0 : (c[0] == 0.0 ? 0.0 : NAN);
+    int ok = sign != 0.0;
+    if (n == 0) return ok;
+    double upper[MAX_DEGREE / 2 + 2], lower[MAX_DEGREE / 2 + 2], next[MAX_DEGREE / 2 + 2];
+    int n_upper = 0, n_lower = 0;
+    for (int k = 0; k <= n; k += 2) upper[n_upper++] = c[k] * sign;
+    for (int k = 1; k <= n; k += 2) lower[n_lower++] = c[k] * sign;
+    for (int step = 0; step < n && n_lower > 0; ++step) {
+        double pivot = lower[0];
+        ok &= pivot > 0.0;
+        double ratio = upper[0] / pivot;
+        int width = n_upper - 1, m = width < n_lower - 1 ? width : n_lower - 1;
+        for (int i = 0; i < width; ++i) next[i] = upper[1 + i];
+        for (int i = 0; i < m; ++i) next[i] -= ratio * lower[1 + i];
+        for (int i = 0; i < n_lower; ++i) upper[i] = lower[i];
+        n_upper = n_lower;
+        for (int i = 0; i < width; ++i) lower[i] = next[i];
+        n_lower = width;
+    }
+    for (int k = 0; k <= n; ++k) ok &= isfinite(c[k]) != 0;
+    return ok;
+}
+
+/* Whether a is before b in loop.analysis.pole_order (numpy's lexsort on these keys, stable):
+ * the larger rounded real part, then the smaller |imaginary part|, then the positive one. */
+static int before(const double *real, const double *imag, int a, int b) {
+    if (real[a] != real[b]) return real[a] > real[b];
+    if (fabs(imag[a]) != fabs(imag[b])) return fabs(imag[a]) < fabs(imag[b]);
+    return imag[a] > imag[b];
+}
+
+/* Everything of one row from the roots w of its polynomial c (not monic) at output row `at`. */
+static void finish_row(const AffinePath *P, const double *c, const cplx *w, long long at) {
+    int n = P->n;
+    double zr[MAX_DEGREE], zi[MAX_DEGREE], sr[MAX_DEGREE], si[MAX_DEGREE];
+    double real[MAX_DEGREE], imag[MAX_DEGREE];
+    unsigned char finite[MAX_DEGREE];
+    int order[MAX_DEGREE];
+    double scale = 0.0;
+    for (int j = 0; j < n; ++j) {
+        zr[j] = P->dt ? w[j].re + 1.0 : w[j].re;
+        zi[j] = w[j].im;
+        if (P->dt) {
+            sr[j] = log(hypot(zr[j], zi[j])) / P->dt;
+            si[j] = atan2(zi[j], zr[j]) / P->dt;
+        } else {
+            sr[j] = zr[j]; si[j] = zi[j];
+        }
+        finite[j] = isfinite(sr[j]) && isfinite(si[j]);
+        if (finite[j]) scale = fmax(scale, hypot(sr[j], si[j]));
+    }
+    if (!(scale > 0.0)) scale = 1.0;
+    double unit = scale * ORDER_RESOLUTION;
+    for (int j = 0; j < n; ++j) {
+        real[j] = finite[j] ? nearbyint(sr[j] / unit) : -INFINITY;
+        imag[j] = finite[j] ? si[j] : 0.0;
+    }
+    for (int j = 0; j < n; ++j) {  /* insertion sort: stable, as lexsort */
+        int i = j;
+        while (i > 0 && before(real, imag, j, order[i - 1])) { order[i] = order[i - 1]; --i; }
+        order[i] = j;
+    }
+    /* the least-damped oscillatory pole, else the slowest real one, in the sorted order */
+    int i_osc = -1, i_real = 0, any_finite = 0;
+    double zeta_osc = INFINITY, slowest = -INFINITY;
+    double *z = P->z + 2 * n * at, *s = P->s + 2 * n * at;
+    for (int q = 0; q < n; ++q) {
+        int j = order[q];
+        z[2 * q] = zr[j]; z[2 * q + 1] = zi[j];
+        s[2 * q] = sr[j]; s[2 * q + 1] = si[j];
+        if (!finite[j]) continue;
+        any_finite = 1;
+        double magnitude = hypot(sr[j], si[j]);
+        if (fabs(si[j]) > 1e-9 * fmax(magnitude, 1.0)) {
+            double zeta = -sr[j] / magnitude;
+            if (i_osc < 0 || zeta < zeta_osc) { zeta_osc = zeta; i_osc = q; }
+        }
+        if (sr[j] > slowest) { slowest = sr[j]; i_real = q; }
+    }
+    int i = i_osc >= 0 ? i_osc : i_real;
+    double pr = s[2 * i], pi = s[2 * i + 1], magnitude = hypot(pr, pi);
+    P->zeta[at] = any_finite && magnitude > 0.0 ? -pr / magnitude : NAN;
+    P->fn[at] = any_finite ? magnitude / TWO_PI : NAN;
+    P->fd[at] = any_finite ? fabs(pi) / TWO_PI : NAN;
+    /* the verdict: Routh on the bilinear image of c when sampled */
+    double q[MAX_DEGREE + 1];
+    if (P->dt) {
+        for (int r = 0; r <= n; ++r) {
+            double sum = 0.0;
+            for (int k = 0; k <= n; ++k) sum += P->bilinear[r * (n + 1) + k] * c[k];
+            q[r] = sum;
+        }
+    } else {
+        for (int r = 0; r <= n; ++r) q[r] = c[r];
+    }
+    P->stable[at] = (unsigned char)hurwitz(n, q);
+}
+
+/* One segment: the path positions begin .. end-1, the first with the given roots, the rest
+ * tracked. Returns the positions done after the first; it stops at one whose iteration does not
+ * settle, leaving it to the caller (eigenvalues there, and the segment goes on from it). */
+static long long affine_segment(const AffinePath *P, long long begin, long long end, const double *start) {
+    int n = P->n;
+    cplx r[MAX_DEGREE], last[MAX_DEGREE], out[MAX_DEGREE];
+    double c[MAX_DEGREE + 1], row[MAX_DEGREE + 1];
+    for (int j = 0; j < n; ++j) { r[j].re = start[2 * j]; r[j].im = start[2 * j + 1]; last[j] = r[j]; }
+    for (int k = 0; k <= n; ++k) c[k] = P->a[k] + P->b[k] * P->k[begin];
+    finish_row(P, c, r, P->index[begin]);
+    for (long long i = begin + 1; i < end; ++i) {
+        for (int k = 0; k <= n; ++k) c[k] = P->a[k] + P->b[k] * P->k[i];
+        if (!monic(c, n, row) || !path_step(row, n, r, last, out)) return i - begin - 1;
+        finish_row(P, c, out, P->index[i]);
+    }
+    return end - begin - 1;
+}
+
+/* The rows of the segments g < segments of the path (positions begin[g] .. end[g]-1, first roots
+ * start + 2 n g): done[g] the positions done after the first (end[g] - begin[g] - 1 when the whole
+ * segment is done). 0, or -1 for a degree beyond MAX_DEGREE. */
+int levtune_affine_path(int n, const double *a, const double *b, const double *k, const long long *index,
+                        double dt, const double *bilinear, long long segments, const long long *begin,
+                        const long long *end, const double *start, int threads, long long *done,
+                        double *z, double *s, unsigned char *stable, double *zeta, double *fn, double *fd) {
+    if (n < 1 || n > MAX_DEGREE) return -1;
+    AffinePath P = {n, a, b, k, index, dt, bilinear, z, s, stable, zeta, fn, fd};
+#pragma omp parallel for num_threads(threads > 0 ? threads : 1) schedule(dynamic, 1)
+    for (long long g = 0; g < segments; ++g)
+        done[g] = affine_segment(&P, begin[g], end[g], start + 2 * n * g);
+    return 0;
 }

@@ -17,7 +17,7 @@ from levtune.loop import assembly, batch
 from levtune.loop import polynomial as poly
 from levtune.loop.analysis import pole_order
 from levtune.loop.lti import poles_to_s
-from levtune.loop.roots import roots_along
+from levtune.loop.roots import affine_path, roots_along
 from levtune.synthesis.kc_sweep import KcSweep, kc_real_pair, sweep_eq40
 from levtune.synthesis.roots import bisect_boundary
 from levtune.synthesis.oscillator_pid import eq40_stability_limit_retuned, oscillator_pid
@@ -199,6 +199,7 @@ class Sweeper:
         self.kc_design = float(pid.kc)
         self.timing: _HeldTiming = {} if retune else {"tv_held": float(pid.tv), "tn_held": float(pid.tn)}
         self._model = None
+        self._affine: tuple | None = None
 
     @property
     def timing_name(self) -> str:
@@ -238,9 +239,8 @@ class Sweeper:
         n_states = self.model.closed_poles(np.array([1.0])).shape[-1]
         poles = np.full((n, n_states), np.nan + 0j)
         stable = np.zeros(n, dtype=bool)
-        ok = np.flatnonzero(np.isfinite(table.k_pid) & np.isfinite(table.tv) & (table.tv > 0.0)
-                            & np.isfinite(table.tn) & (table.tn > 0.0))
-        affine = None if self.retune else self._affine_in_k_pid()
+        ok = self._designed(table)
+        affine = self._affine_in_k_pid()
         if affine is not None and ok.size:
             closed = affine[0][:, None] + affine[1][:, None] * table.k_pid[ok][None, :]
             path = np.argsort(table.k_pid[ok], kind="stable")  # the roots move along K_PID
@@ -258,12 +258,38 @@ class Sweeper:
                 stable[rows] = loops.stable()
         return poles, stable
 
+    @staticmethod
+    def _designed(table: KcSweep) -> np.ndarray:
+        """The rows of ``table`` with a design (finite K_PID, positive T_V and T_N)."""
+        return np.flatnonzero(np.isfinite(table.k_pid) & np.isfinite(table.tv) & (table.tv > 0.0)
+                              & np.isfinite(table.tn) & (table.tn > 0.0))
+
+    def _as_run_path(self, table: KcSweep):
+        """The as-run columns of ``table`` in one compiled pass (``loop.roots.affine_path``: the
+        roots along the K_PID path, z and s in their canonical order, the least-damped mode and
+        the Routh verdict, the arithmetic of ``as_run`` and ``rows``' numpy steps); None at
+        retuned timing, for a loop not affine in K_PID, or without the compiled kernel."""
+        affine = self._affine_in_k_pid()
+        if affine is None:
+            return None
+        ok = self._designed(table)
+        k_pid = table.k_pid[ok]
+        path = np.argsort(k_pid, kind="stable")  # the roots move along K_PID
+        return affine_path(affine[0], affine[1], k_pid[path], self.model.dt, ok[path], len(table))
+
     def _affine_in_k_pid(self):
         """(A, B): the as-run closed-loop characteristic polynomial A + K_PID B at held T_V and
         T_N (the gap law's numerators scale with K_PID, its denominators do not: char = dP dK -
         K_PID sum nK_j nP_j), from the engine at K_PID and 2 K_PID; None where the loop is not
         affine in K_PID to 1e-12 of its coefficients (checked at 1.5 K_PID), for the per-row
-        engine instead."""
+        engine instead, and at retuned timing. Computed once per sweeper."""
+        if self.retune:
+            return None
+        if self._affine is None:
+            self._affine = (self._affine_from_engine(),)
+        return self._affine[0]
+
+    def _affine_from_engine(self):
         k = float(self.design.gains.k_pid)
         tv, tn = self.timing["tv_held"], self.timing["tn_held"]
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -292,6 +318,10 @@ class Sweeper:
         """The table for the K_c values ``kc`` (1-D)."""
         table = self.eq40(kc)
         n = len(table)
+        fused = self._as_run_path(table) if as_run else None
+        if fused is not None:
+            return SweepRows(table, True, fused.poles_s, fused.poles_z, fused.stable, fused.zeta, fused.fn,
+                             fused.fd)
         if as_run:
             z, verdict = self.as_run(table)
         else:
