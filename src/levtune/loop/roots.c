@@ -1,7 +1,9 @@
 /* levtune roots along a path: the roots of a sequence of monic polynomials whose coefficients
- * change little from one to the next (a gain swept along a table), each found by the
- * Aberth-Ehrlich iteration (Aberth 1973; Ehrlich 1967) started at the roots predicted from the
- * two polynomials before it (each root's last step repeated), else at the previous roots.
+ * change little from one to the next (a gain swept along a table), each found from the roots
+ * predicted from the polynomials before it (each root's path extrapolated through its last three
+ * points): by Newton's iteration on each root alone (the roots step together, one vector of
+ * evaluations), else by the Aberth-Ehrlich iteration (Aberth 1973; Ehrlich 1967) from the
+ * prediction, else from the previous roots,
  *
  *   r_j <- r_j - N_j / (1 - N_j sum_{k != j} 1/(r_j - r_k)),   N_j = p(r_j)/p'(r_j),
  *
@@ -22,15 +24,13 @@ typedef struct { double re, im; } cplx;
 
 static cplx mul(cplx a, cplx b) { cplx r = {a.re * b.re - a.im * b.im, a.re * b.im + a.im * b.re}; return r; }
 
-static cplx quotient(cplx a, cplx b) {  /* Smith's method */
-    cplx r;
-    if (fabs(b.re) >= fabs(b.im)) {
-        double rat = b.im / b.re, scl = 1.0 / (b.re + b.im * rat);
-        r.re = (a.re + a.im * rat) * scl; r.im = (a.im - a.re * rat) * scl;
-    } else {
-        double rat = b.re / b.im, scl = 1.0 / (b.im + b.re * rat);
-        r.re = (a.re * rat + a.im) * scl; r.im = (a.im * rat - a.re) * scl;
-    }
+static cplx quotient(cplx a, cplx b) {  /* Smith's method, the branch as selects */
+    int wide = fabs(b.re) >= fabs(b.im);
+    double x = wide ? b.re : b.im, y = wide ? b.im : b.re;  /* the larger part, the other */
+    double u = wide ? a.re : a.im, v = wide ? a.im : a.re;
+    double rat = y / x, scl = 1.0 / (x + y * rat);
+    double im = (v - u * rat) * scl;  /* b.re larger: (a.im - a.re rat) scl, else -(a.re - a.im rat) scl */
+    cplx r = {(u + v * rat) * scl, wide ? im : -im};
     return r;
 }
 
@@ -77,13 +77,14 @@ static int aberth(const double *c, int n, cplx *r) {
     return open == 0;
 }
 
-/* The smallest squared distance between two of the roots r (inf for fewer than two). */
+/* The smallest squared distance between two of the roots r (inf for fewer than two; a NaN
+ * distance is passed over, as fmin does). */
 static double closest_pair(int n, const cplx *r) {
     double best = INFINITY;
     for (int j = 0; j < n; ++j)
         for (int k = j + 1; k < n; ++k) {
-            double dr = r[j].re - r[k].re, di = r[j].im - r[k].im;
-            best = fmin(best, dr * dr + di * di);
+            double dr = r[j].re - r[k].re, di = r[j].im - r[k].im, d = dr * dr + di * di;
+            if (d < best) best = d;
         }
     return best;
 }
@@ -92,29 +93,52 @@ static double closest_pair(int n, const cplx *r) {
  * roots' differences), for a path whose steps are small against the roots' separation: 1 when
  * every root settled (as in aberth) and the roots stayed at least half as far apart as the
  * closest pair of the previous polynomial (no two converged onto one root), else 0 and the
- * caller runs aberth. */
-static int newton(const double *c, int n, cplx *r, double separation) {  /* separation squared */
-    for (int j = 0; j < n; ++j) {
-        int done = 0;
-        for (int step = 0; step < NEWTON_STEPS && !done; ++step) {
-            cplx p = {c[0], 0.0}, dp = {0.0, 0.0};
-            double size2 = r[j].re * r[j].re + r[j].im * r[j].im, size = sqrt(size2), bound = fabs(c[0]);
-            for (int k = 1; k <= n; ++k) {
-                dp = mul(dp, r[j]); dp.re += p.re; dp.im += p.im;
-                p = mul(p, r[j]); p.re += c[k];
-                bound = bound * size + fabs(c[k]);
-            }
-            if (p.re == 0.0 && p.im == 0.0) { done = 1; break; }
-            double limit = 8.0 * EPS * bound;
-            int rounding = p.re * p.re + p.im * p.im <= limit * limit;
-            cplx offset = quotient(p, dp);
+ * caller runs aberth. The roots step together (each root's arithmetic as if alone; the
+ * evaluations of all roots are one loop the compiler vectorises); *closest: the closest pair of
+ * the roots found (squared), when 1. */
+static int newton(const double *c, int n, cplx *r, double separation, double *closest) {  /* separation squared */
+    enum { LANES = 4 };  /* the roots still open, packed and padded to whole vectors (roots at 0) */
+    double xr[MAX_DEGREE + LANES], xi[MAX_DEGREE + LANES], pr[MAX_DEGREE + LANES], pi[MAX_DEGREE + LANES];
+    double dr[MAX_DEGREE + LANES], di[MAX_DEGREE + LANES], size[MAX_DEGREE + LANES], bound[MAX_DEGREE + LANES];
+    int open[MAX_DEGREE], n_open = n;
+    for (int j = 0; j < n; ++j) open[j] = j;
+    for (int step = 0; step < NEWTON_STEPS && n_open; ++step) {
+        int padded = (n_open + LANES - 1) / LANES * LANES;
+        for (int q = 0; q < n_open; ++q) { xr[q] = r[open[q]].re; xi[q] = r[open[q]].im; }
+        for (int q = n_open; q < padded; ++q) { xr[q] = 0.0; xi[q] = 0.0; }
+        for (int q = 0; q < padded; ++q) {
+            pr[q] = c[0]; pi[q] = 0.0; dr[q] = 0.0; di[q] = 0.0;
+            size[q] = sqrt(xr[q] * xr[q] + xi[q] * xi[q]); bound[q] = fabs(c[0]);
+        }
+        for (int k = 1; k <= n; ++k) {
+            double ck = c[k], ak = fabs(c[k]);
+            for (int block = 0; block < padded; block += LANES)
+                for (int lane = 0; lane < LANES; ++lane) {  /* dp = dp r + p, p = p r + c_k (numpy's complex products) */
+                    int q = block + lane;
+                    double nr = (dr[q] * xr[q] - di[q] * xi[q]) + pr[q];
+                    double ni = (dr[q] * xi[q] + di[q] * xr[q]) + pi[q];
+                    double qr = (pr[q] * xr[q] - pi[q] * xi[q]) + ck;
+                    double qi = pr[q] * xi[q] + pi[q] * xr[q];
+                    dr[q] = nr; di[q] = ni; pr[q] = qr; pi[q] = qi;
+                    bound[q] = bound[q] * size[q] + ak;
+                }
+        }
+        int still = 0;
+        for (int q = 0; q < n_open; ++q) {
+            int j = open[q];
+            if (pr[q] == 0.0 && pi[q] == 0.0) continue;  /* at a root: settled */
+            double limit = 8.0 * EPS * bound[q];
+            int rounding = pr[q] * pr[q] + pi[q] * pi[q] <= limit * limit;
+            cplx p = {pr[q], pi[q]}, dp = {dr[q], di[q]}, offset = quotient(p, dp);
             if (!isfinite(offset.re) || !isfinite(offset.im)) return 0;
             r[j].re -= offset.re; r[j].im -= offset.im;
-            done = rounding || settled_after(offset, r[j]);
+            if (!(rounding || settled_after(offset, r[j]))) open[still++] = j;
         }
-        if (!done) return 0;
+        n_open = still;
     }
-    return closest_pair(n, r) >= 0.25 * separation;  /* squared: half the distance */
+    if (n_open) return 0;
+    *closest = closest_pair(n, r);
+    return *closest >= 0.25 * separation;  /* squared: half the distance */
 }
 
 /* The roots of a real polynomial as conjugate pairs and real roots: an imaginary part below
@@ -143,25 +167,51 @@ static void conjugate_pairs(int n, cplx *r) {
     }
 }
 
-/* One polynomial of a path: the roots of the monic row[0..n] from r (the roots of the polynomial
- * before it) and last (those of the one before that), into out; r and last move on. 1 when
- * settled, 0 when the caller must find the roots otherwise (r and last are then unusable). */
-static int path_step(const double *row, int n, cplx *r, cplx *last, cplx *out) {
-    /* predicted: the roots' last step repeated (each keeps its identity along the path) */
+/* Where a path stands: the roots of the last three polynomials (r the last), how many of them
+ * are known (1 at a start), and the closest pair of r (squared; NaN when not known). */
+typedef struct {
+    cplx r[MAX_DEGREE], last[MAX_DEGREE], older[MAX_DEGREE];
+    int known;
+    double closest;
+} Track;
+
+static void track_start(Track *T, int n, const double *start) {
+    for (int j = 0; j < n; ++j) { T->r[j].re = start[2 * j]; T->r[j].im = start[2 * j + 1]; }
+    T->known = 1;
+    T->closest = NAN;
+}
+
+/* One polynomial of a path: the roots of the monic row[0..n] from those before (T), into out;
+ * the path moves on. 1 when settled, 0 when the caller must find the roots otherwise (T is then
+ * unusable). */
+static int path_step(const double *row, int n, Track *T, cplx *out) {
+    /* predicted: each root's path extrapolated through the roots before (a parabola through the
+     * last three, a line through two), so that each keeps its identity along the path */
     cplx predicted[MAX_DEGREE];
     for (int j = 0; j < n; ++j) {
-        predicted[j].re = 2.0 * r[j].re - last[j].re; predicted[j].im = 2.0 * r[j].im - last[j].im;
+        cplx r = T->r[j], l = T->last[j], o = T->older[j];
+        if (T->known >= 3) {
+            predicted[j].re = 3.0 * (r.re - l.re) + o.re; predicted[j].im = 3.0 * (r.im - l.im) + o.im;
+        } else if (T->known == 2) {
+            predicted[j].re = 2.0 * r.re - l.re; predicted[j].im = 2.0 * r.im - l.im;
+        } else {
+            predicted[j] = r;
+        }
         out[j] = predicted[j];
-        last[j] = r[j];
+        T->older[j] = l;
+        T->last[j] = r;
     }
-    if (!newton(row, n, out, closest_pair(n, r))) {
+    T->known = T->known < 3 ? T->known + 1 : 3;
+    double separation = isnan(T->closest) ? closest_pair(n, T->last) : T->closest;
+    if (!newton(row, n, out, separation, &T->closest)) {
+        T->closest = NAN;
         for (int j = 0; j < n; ++j) out[j] = predicted[j];
         if (!aberth(row, n, out)) {
-            for (int j = 0; j < n; ++j) out[j] = last[j];  /* no prediction */
+            for (int j = 0; j < n; ++j) out[j] = T->last[j];  /* no prediction */
             if (!aberth(row, n, out)) return 0;
         }
     }
-    for (int j = 0; j < n; ++j) r[j] = out[j];
+    for (int j = 0; j < n; ++j) T->r[j] = out[j];
     conjugate_pairs(n, out);  /* reported; the path goes on from the iterates */
     return 1;
 }
@@ -183,12 +233,13 @@ static int monic(const double *c, int n, double *row) {
  * the caller; -1 for a degree beyond MAX_DEGREE. */
 int levtune_roots_along(int count, long stride, int n, const double *c, const double *start, double *roots) {
     if (n > MAX_DEGREE) return -1;
-    cplx r[MAX_DEGREE], last[MAX_DEGREE], out[MAX_DEGREE];
+    Track T;
+    cplx out[MAX_DEGREE];
     double given[MAX_DEGREE + 1], row[MAX_DEGREE + 1];
-    for (int j = 0; j < n; ++j) { r[j].re = start[2 * j]; r[j].im = start[2 * j + 1]; last[j] = r[j]; }
+    track_start(&T, n, start);
     for (int i = 0; i < count; ++i) {
         for (int k = 0; k <= n; ++k) given[k] = c[k * stride + i];
-        if (!monic(given, n, row) || !path_step(row, n, r, last, out)) return i;
+        if (!monic(given, n, row) || !path_step(row, n, &T, out)) return i;
         for (int j = 0; j < n; ++j) {
             roots[2 * (i * n + j)] = out[j].re; roots[2 * (i * n + j) + 1] = out[j].im;
         }
@@ -220,12 +271,13 @@ typedef struct {
     double *zeta, *fn, *fd;
 } AffinePath;
 
-/* loop.polynomial.hurwitz_stable of c[0..n]: the Routh array's first column of one sign. */
+/* loop.polynomial.hurwitz_stable of c[0..n]: the Routh array's first column of one sign (the
+ * same rows, each the row two above less the pivot ratio times the row above). */
 static int hurwitz(int n, const double *c) {
     double sign = c[0] > 0.0 ? 1.0 : c[0] < 0.0 ? -1.0 : (c[0] == 0.0 ? 0.0 : NAN);
     int ok = sign != 0.0;
     if (n == 0) return ok;
-    double upper[MAX_DEGREE / 2 + 2], lower[MAX_DEGREE / 2 + 2], next[MAX_DEGREE / 2 + 2];
+    double rows[3][MAX_DEGREE / 2 + 2], *upper = rows[0], *lower = rows[1], *next = rows[2];
     int n_upper = 0, n_lower = 0;
     for (int k = 0; k <= n; k += 2) upper[n_upper++] = c[k] * sign;
     for (int k = 1; k <= n; k += 2) lower[n_lower++] = c[k] * sign;
@@ -234,12 +286,12 @@ static int hurwitz(int n, const double *c) {
         ok &= pivot > 0.0;
         double ratio = upper[0] / pivot;
         int width = n_upper - 1, m = width < n_lower - 1 ? width : n_lower - 1;
-        for (int i = 0; i < width; ++i) next[i] = upper[1 + i];
-        for (int i = 0; i < m; ++i) next[i] -= ratio * lower[1 + i];
-        for (int i = 0; i < n_lower; ++i) upper[i] = lower[i];
-        n_upper = n_lower;
-        for (int i = 0; i < width; ++i) lower[i] = next[i];
-        n_lower = width;
+        for (int i = 0; i < m; ++i) next[i] = upper[1 + i] - ratio * lower[1 + i];
+        for (int i = m; i < width; ++i) next[i] = upper[1 + i];
+        double *free_row = upper;
+        upper = lower; n_upper = n_lower;
+        lower = next; n_lower = width;
+        next = free_row;
     }
     for (int k = 0; k <= n; ++k) ok &= isfinite(c[k]) != 0;
     return ok;
@@ -260,18 +312,24 @@ static void finish_row(const AffinePath *P, const double *c, const cplx *w, long
     double real[MAX_DEGREE], imag[MAX_DEGREE];
     unsigned char finite[MAX_DEGREE];
     int order[MAX_DEGREE];
-    double scale = 0.0;
+    double magnitude[MAX_DEGREE], scale = 0.0;
     for (int j = 0; j < n; ++j) {
         zr[j] = P->dt ? w[j].re + 1.0 : w[j].re;
         zi[j] = w[j].im;
-        if (P->dt) {
-            sr[j] = log(hypot(zr[j], zi[j])) / P->dt;
-            si[j] = atan2(zi[j], zr[j]) / P->dt;
+        int k = 0;  /* a conjugate of a root before: its s conjugated (ln|z|, arg z odd in Im z) */
+        while (k < j && !(zi[j] != 0.0 && zr[k] == zr[j] && zi[k] == -zi[j])) ++k;
+        if (k < j) {
+            sr[j] = sr[k]; si[j] = -si[k]; magnitude[j] = magnitude[k];
+        } else if (P->dt) {  /* hypot(x, 0) = |x|, atan2(+-0, x > 0) = +-0 */
+            sr[j] = log(zi[j] == 0.0 ? fabs(zr[j]) : hypot(zr[j], zi[j])) / P->dt;
+            si[j] = (zi[j] == 0.0 && zr[j] > 0.0 ? zi[j] : atan2(zi[j], zr[j])) / P->dt;
+            magnitude[j] = si[j] == 0.0 ? fabs(sr[j]) : hypot(sr[j], si[j]);
         } else {
             sr[j] = zr[j]; si[j] = zi[j];
+            magnitude[j] = si[j] == 0.0 ? fabs(sr[j]) : hypot(sr[j], si[j]);
         }
         finite[j] = isfinite(sr[j]) && isfinite(si[j]);
-        if (finite[j]) scale = fmax(scale, hypot(sr[j], si[j]));
+        if (finite[j] && magnitude[j] > scale) scale = magnitude[j];
     }
     if (!(scale > 0.0)) scale = 1.0;
     double unit = scale * ORDER_RESOLUTION;
@@ -294,24 +352,23 @@ static void finish_row(const AffinePath *P, const double *c, const cplx *w, long
         s[2 * q] = sr[j]; s[2 * q + 1] = si[j];
         if (!finite[j]) continue;
         any_finite = 1;
-        double magnitude = hypot(sr[j], si[j]);
-        if (fabs(si[j]) > 1e-9 * fmax(magnitude, 1.0)) {
-            double zeta = -sr[j] / magnitude;
+        if (fabs(si[j]) > 1e-9 * (magnitude[j] > 1.0 ? magnitude[j] : 1.0)) {
+            double zeta = -sr[j] / magnitude[j];
             if (i_osc < 0 || zeta < zeta_osc) { zeta_osc = zeta; i_osc = q; }
         }
         if (sr[j] > slowest) { slowest = sr[j]; i_real = q; }
     }
     int i = i_osc >= 0 ? i_osc : i_real;
-    double pr = s[2 * i], pi = s[2 * i + 1], magnitude = hypot(pr, pi);
-    P->zeta[at] = any_finite && magnitude > 0.0 ? -pr / magnitude : NAN;
-    P->fn[at] = any_finite ? magnitude / TWO_PI : NAN;
+    double pr = s[2 * i], pi = s[2 * i + 1], size = magnitude[order[i]];
+    P->zeta[at] = any_finite && size > 0.0 ? -pr / size : NAN;
+    P->fn[at] = any_finite ? size / TWO_PI : NAN;
     P->fd[at] = any_finite ? fabs(pi) / TWO_PI : NAN;
     /* the verdict: Routh on the bilinear image of c when sampled */
     double q[MAX_DEGREE + 1];
     if (P->dt) {
         for (int r = 0; r <= n; ++r) {
-            double sum = 0.0;
-            for (int k = 0; k <= n; ++k) sum += P->bilinear[r * (n + 1) + k] * c[k];
+            double sum = 0.0;  /* the matrix is upper triangular */
+            for (int k = r; k <= n; ++k) sum += P->bilinear[r * (n + 1) + k] * c[k];
             q[r] = sum;
         }
     } else {
@@ -325,14 +382,15 @@ static void finish_row(const AffinePath *P, const double *c, const cplx *w, long
  * settle, leaving it to the caller (eigenvalues there, and the segment goes on from it). */
 static long long affine_segment(const AffinePath *P, long long begin, long long end, const double *start) {
     int n = P->n;
-    cplx r[MAX_DEGREE], last[MAX_DEGREE], out[MAX_DEGREE];
+    Track T;
+    cplx out[MAX_DEGREE];
     double c[MAX_DEGREE + 1], row[MAX_DEGREE + 1];
-    for (int j = 0; j < n; ++j) { r[j].re = start[2 * j]; r[j].im = start[2 * j + 1]; last[j] = r[j]; }
+    track_start(&T, n, start);
     for (int k = 0; k <= n; ++k) c[k] = P->a[k] + P->b[k] * P->k[begin];
-    finish_row(P, c, r, P->index[begin]);
+    finish_row(P, c, T.r, P->index[begin]);
     for (long long i = begin + 1; i < end; ++i) {
         for (int k = 0; k <= n; ++k) c[k] = P->a[k] + P->b[k] * P->k[i];
-        if (!monic(c, n, row) || !path_step(row, n, r, last, out)) return i - begin - 1;
+        if (!monic(c, n, row) || !path_step(row, n, &T, out)) return i - begin - 1;
         finish_row(P, c, out, P->index[i]);
     }
     return end - begin - 1;
