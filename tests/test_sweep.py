@@ -249,6 +249,26 @@ def test_chunking_does_not_change_the_table():
     assert len(sweep_eq40(MASS, K_I, K_X, [], RATIO, **HELD)) == 0
 
 
+@pytest.mark.parametrize("held", [True, False])
+def test_compiled_table_equals_the_numpy_table(held, monkeypatch):
+    """kc_sweep.c (the pole columns row by row) against the numpy code it stands for, over K_c
+    from -5 to 50 with a NaN K_c: the same operations, so the same numbers (to the
+    last digits numpy's SIMD kernels may change on another CPU)."""
+    from levtune.synthesis import kc_sweep
+
+    if kc_sweep._library() is None:
+        pytest.skip("no C compiler here: the numpy path only")
+    kc = np.concatenate([_random_kc(5000, RNG_SEED + 9), np.linspace(-5.0, 12.0, 3001), [np.nan, 1.0, 2.0]])
+    timing = HELD if held else {}
+    compiled = sweep_eq40(MASS, K_I, K_X, kc, RATIO, **timing)
+    monkeypatch.setattr(kc_sweep, "_library", lambda: None)
+    plain = sweep_eq40(MASS, K_I, K_X, kc, RATIO, **timing)
+    for name in ("stable", "all_real"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(plain, name), err_msg=name)
+    for name in ("poles", "dominant", "cl_zeta", "cl_fn", "cl_fd", "zeros", "k_pid"):
+        np.testing.assert_allclose(getattr(compiled, name), getattr(plain, name), rtol=1e-13, atol=0, err_msg=name)
+
+
 def test_held_timing_from_one_time_constant():
     kc = np.array([3.0, 4.0])
     both = sweep_eq40(MASS, K_I, K_X, kc, RATIO, **HELD)

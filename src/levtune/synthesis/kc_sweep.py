@@ -20,10 +20,14 @@ Signs follow the paper (ERRATA, common): k_delta < 0, K_PID < 0, d < 0, target z
 
 from __future__ import annotations
 
+import ctypes
+import functools
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
+from levtune import compiled
 from levtune.synthesis.roots import bisect_boundary, cubic_discriminant, cubic_roots, quadratic_roots
 from levtune.synthesis.oscillator_pid import (
     eq40_polynomials,
@@ -41,8 +45,9 @@ __all__ = [
     "sweep_eq40",
 ]
 
-CHUNK = 2**16
-"""Default number of K_c points processed at once by :func:`sweep_eq40` (bounds temporaries)."""
+CHUNK = 2**14
+"""Default number of K_c points processed at once by :func:`sweep_eq40` (bounds temporaries; a
+block of 16384 keeps numpy's temporaries in the cache, 2**16 made the table 1.5x slower)."""
 
 _TWO_PI = 2.0 * np.pi
 
@@ -114,12 +119,37 @@ def _timing(mass, k_i, k_x, kc, tn_over_tv, tv_held, tn_held):
     return pid, np.full_like(kc, tv), np.full_like(kc, tn)
 
 
-def _eq40_rows(mass, k_i, k_x, kc, tn_over_tv, tv_held, tn_held):
-    """All KcSweep columns for one chunk of K_c values (1-D), as a dict of arrays."""
-    pid, tv, tn = _timing(mass, k_i, k_x, kc, tn_over_tv, tv_held, tn_held)
-    num, den = eq40_polynomials(mass, k_i, k_x, pid.k_pid, tn, tv)
+FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-fno-fast-math", "-fPIC", "-shared", "-std=c99")
+
+
+@functools.cache
+def _library():
+    """kc_sweep.c, the pole columns of :func:`_eq40_rows` row by row (``levtune.compiled``); None
+    without a C compiler or with LEVTUNE_NO_KERNEL=1, where the numpy code runs."""
+    lib = compiled.load("kc_sweep", Path(__file__).with_name("kc_sweep.c").read_text(encoding="utf-8"), (FLAGS,))
+    if lib is not None:
+        lib.levtune_eq40_poles.restype = None
+        lib.levtune_eq40_poles.argtypes = [ctypes.c_long] + [ctypes.c_void_p] * 8
+    return lib
+
+
+_POLE_COLUMNS = {"poles": ((3,), complex), "cl_zeta": ((), float), "cl_fn": ((), float), "cl_fd": ((), float),
+                 "all_real": ((), bool), "dominant": ((), complex), "stable": ((), bool)}
+"""The columns of :func:`_pole_columns`: (shape of a row, dtype)."""
+
+
+def _pole_columns(den, out) -> None:
+    """The pole columns of Eq. (40) (``_POLE_COLUMNS``) from its denominators den (N, 4), written
+    into ``out`` (a dict of C-contiguous arrays of N rows): poles (Fig. 11's branch order),
+    all_real, dominant, stable, cl_zeta, cl_fn, cl_fd. By kc_sweep.c where it is built (the same
+    operations as the numpy code below, row by row), else by numpy."""
+    lib = _library()
+    if lib is not None:
+        den = np.ascontiguousarray(den, dtype=float)
+        lib.levtune_eq40_poles(den.shape[0], den.ctypes.data, *(out[k].ctypes.data for k in (
+            "poles", "all_real", "dominant", "stable", "cl_zeta", "cl_fn", "cl_fd")))
+        return
     poles = cubic_roots(den[:, 0], den[:, 1], den[:, 2], den[:, 3])
-    zeros = quadratic_roots(num[:, 0], num[:, 1], num[:, 2])
 
     p0, p1, p2 = (poles[:, k].real.copy() for k in range(3))
     im = poles[:, 1].imag
@@ -134,15 +164,26 @@ def _eq40_rows(mass, k_i, k_x, kc, tn_over_tv, tv_held, tn_held):
     dominant = np.take_along_axis(poles, dom[:, None], axis=1)[:, 0]
     pair = poles[:, 1]
     wn = np.where(all_real, np.nan, np.abs(pair))
-    with np.errstate(invalid="ignore"):
-        stable = np.max(re, axis=1) < 0.0
-    return dict(
-        kc=kc, c=pid.c, d=pid.d,
-        k_pid=pid.k_pid, tv=tv, tn=tn, target_zeta=pid.target_zeta, target_f0=pid.target_f0,
-        target_fd=pid.target_fd, poles=poles, zeros=zeros, cl_zeta=-pair.real / wn,
-        cl_fn=wn / _TWO_PI, cl_fd=np.where(all_real, np.nan, im / _TWO_PI),
-        all_real=all_real, dominant=dominant, stable=stable,
-    )
+    stable = np.max(re, axis=1) < 0.0
+    columns = dict(poles=poles, cl_zeta=-pair.real / wn, cl_fn=wn / _TWO_PI,
+                   cl_fd=np.where(all_real, np.nan, im / _TWO_PI), all_real=all_real, dominant=dominant,
+                   stable=stable)
+    for k, v in columns.items():
+        out[k][...] = v
+
+
+def _eq40_rows(mass, k_i, k_x, kc, tn_over_tv, tv_held, tn_held, out, rows: slice) -> None:
+    """All KcSweep columns for one chunk of K_c values (1-D), written into ``out`` (a dict of
+    arrays over the whole table) at ``rows``."""
+    pid, tv, tn = _timing(mass, k_i, k_x, kc, tn_over_tv, tv_held, tn_held)
+    num, den = eq40_polynomials(mass, k_i, k_x, pid.k_pid, tn, tv)
+    out["zeros"][rows] = quadratic_roots(num[:, 0], num[:, 1], num[:, 2])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        _pole_columns(den, {k: out[k][rows] for k in _POLE_COLUMNS})
+    columns = dict(kc=kc, c=pid.c, d=pid.d, k_pid=pid.k_pid, tv=tv, tn=tn, target_zeta=pid.target_zeta,
+                   target_f0=pid.target_f0, target_fd=pid.target_fd)
+    for k, v in columns.items():
+        out[k][rows] = v
 
 
 def sweep_eq40(mass, k_i, k_x, kc, tn_over_tv, *, tv_held=None, tn_held=None,
@@ -177,14 +218,11 @@ def sweep_eq40(mass, k_i, k_x, kc, tn_over_tv, *, tv_held=None, tn_held=None,
     kc = np.asarray(kc, dtype=float).reshape(-1)
     chunk = max(int(chunk), 1)
     n = kc.shape[0]
-    out = None
-    for start in range(0, max(n, 1), chunk):
-        rows = _eq40_rows(mass, k_i, k_x, kc[start:start + chunk], tn_over_tv, tv_held, tn_held)
-        if out is None:
-            out = {k: np.empty((n,) + v.shape[1:], dtype=v.dtype) for k, v in rows.items()}
-        for k, v in rows.items():
-            out[k][start:start + chunk] = v
-    assert out is not None  # range(0, max(n, 1), chunk) runs at least once, even for no K_c
+    shapes = {k: ((), float) for k in _ROW_FIELDS} | {"zeros": ((2,), complex)} | _POLE_COLUMNS
+    out = {k: np.empty((n,) + shape, dtype=dtype) for k, (shape, dtype) in shapes.items()}
+    for start in range(0, n, chunk):
+        _eq40_rows(mass, k_i, k_x, kc[start:start + chunk], tn_over_tv, tv_held, tn_held, out,
+                   slice(start, start + chunk))
     for v in out.values():
         v.setflags(write=False)
     return KcSweep(**{k: out[k] for k in _ROW_FIELDS},
