@@ -252,8 +252,9 @@ int levtune_roots_along(int count, long stride, int n, const double *c, const do
  * a + K b (the delta variable w = z - 1 when sampled, s when continuous): for each K of the path,
  * the roots tracked as above, the poles z = 1 + w and s = ln|z|/T + j arg(z)/T in the canonical
  * order of loop.analysis.pole_order, the least-damped mode of report.sweep.least_damped_mode and
- * the Routh verdict of loop.polynomial.schur_stable, each the same arithmetic as the numpy code it
- * stands for. The path is cut into segments, each started at given roots (companion-matrix
+ * the Routh verdict of loop.polynomial.schur_stable, each the numpy code's operations but for the
+ * magnitudes (ln|z| as ln(x^2 + y^2)/2, |s| as sqrt(x^2 + y^2): within an ulp of hypot), and a
+ * conjugate's s taken from its partner's (ln|z| and arg z are odd in Im z). The path is cut into segments, each started at given roots (companion-matrix
  * eigenvalues), so segments are independent: OpenMP threads take whole segments, and the numbers
  * do not depend on how many threads there are. */
 
@@ -320,10 +321,12 @@ static void finish_row(const AffinePath *P, const double *c, const cplx *w, long
         while (k < j && !(zi[j] != 0.0 && zr[k] == zr[j] && zi[k] == -zi[j])) ++k;
         if (k < j) {
             sr[j] = sr[k]; si[j] = -si[k]; magnitude[j] = magnitude[k];
-        } else if (P->dt) {  /* hypot(x, 0) = |x|, atan2(+-0, x > 0) = +-0 */
-            sr[j] = log(zi[j] == 0.0 ? fabs(zr[j]) : hypot(zr[j], zi[j])) / P->dt;
-            si[j] = (zi[j] == 0.0 && zr[j] > 0.0 ? zi[j] : atan2(zi[j], zr[j])) / P->dt;
-            magnitude[j] = si[j] == 0.0 ? fabs(sr[j]) : hypot(sr[j], si[j]);
+        } else if (P->dt) {  /* ln|z| = ln(x^2 + y^2)/2 where that neither overflows nor underflows */
+            double size2 = zr[j] * zr[j] + zi[j] * zi[j];
+            sr[j] = (zi[j] == 0.0 ? log(fabs(zr[j])) : size2 > 1e-300 && size2 < 1e300 ? 0.5 * log(size2)
+                     : log(hypot(zr[j], zi[j]))) / P->dt;
+            si[j] = (zi[j] == 0.0 && zr[j] > 0.0 ? zi[j] : atan2(zi[j], zr[j])) / P->dt;  /* atan2(+-0, x > 0) */
+            magnitude[j] = si[j] == 0.0 ? fabs(sr[j]) : sqrt(sr[j] * sr[j] + si[j] * si[j]);
         } else {
             sr[j] = zr[j]; si[j] = zi[j];
             magnitude[j] = si[j] == 0.0 ? fabs(sr[j]) : hypot(sr[j], si[j]);

@@ -103,8 +103,9 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
     along a path, position i written at row index[i] of ``count`` rows: the roots by the compiled
     path iteration (as :func:`roots_along`, restarted from eigenvalues every :data:`SEGMENT`
     positions and wherever it does not settle), z = 1 + w, s = ln|z|/dt + j arg(z)/dt, their
-    canonical order, the least-damped mode and the Routh verdict, each the arithmetic of the numpy
-    code it stands for (``poles_to_s``, ``pole_order``, ``least_damped_mode``, ``schur_stable``).
+    canonical order, the least-damped mode and the Routh verdict, each the operations of the numpy
+    code it stands for (``poles_to_s``, ``pole_order``, ``least_damped_mode``, ``schur_stable``;
+    magnitudes within an ulp of numpy's).
     Threads (default ``compiled.threads``) take whole segments: the numbers do not depend on them.
     None without the compiled kernel."""
     lib = _library()
@@ -116,10 +117,15 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
     k = np.ascontiguousarray(k, dtype=float)
     index = np.ascontiguousarray(index, dtype=np.int64)
     bilinear = np.ascontiguousarray(poly._bilinear_matrix(n))
-    z = np.full((count, n), np.nan + 0j)
-    s = np.full((count, n), np.nan + 0j)
-    stable = np.zeros(count, dtype=np.uint8)
-    zeta, fn, fd = (np.full(count, np.nan) for _ in range(3))
+    z, s = np.empty((count, n), dtype=complex), np.empty((count, n), dtype=complex)
+    stable = np.empty(count, dtype=bool)  # the kernel writes 0 or 1
+    zeta, fn, fd = np.empty(count), np.empty(count), np.empty(count)
+    if index.size < count:  # rows no position writes
+        missing = np.ones(count, dtype=bool)
+        missing[index] = False
+        for column in (z, s, zeta, fn, fd):
+            column[missing] = np.nan
+        stable[missing] = False
     begin = np.arange(0, k.size, SEGMENT, dtype=np.int64)
     end = np.minimum(begin + SEGMENT, k.size)
     while begin.size:
@@ -140,4 +146,4 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
         begin = begin + 1 + done
         going = begin < end
         begin, end = np.ascontiguousarray(begin[going]), np.ascontiguousarray(end[going])
-    return PathRows(z, s, stable.astype(bool), zeta, fn, fd)
+    return PathRows(z, s, stable, zeta, fn, fd)

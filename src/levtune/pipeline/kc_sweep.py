@@ -267,7 +267,7 @@ class Sweeper:
     def _as_run_path(self, table: KcSweep):
         """The as-run columns of ``table`` in one compiled pass (``loop.roots.affine_path``: the
         roots along the K_PID path, z and s in their canonical order, the least-damped mode and
-        the Routh verdict, the arithmetic of ``as_run`` and ``rows``' numpy steps); None at
+        the Routh verdict, the operations of ``as_run`` and ``rows``' numpy steps); None at
         retuned timing, for a loop not affine in K_PID, or without the compiled kernel."""
         affine = self._affine_in_k_pid()
         if affine is None:
