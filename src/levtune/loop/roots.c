@@ -282,7 +282,7 @@ static int hurwitz(int n, const double *c) {
     int n_upper = 0, n_lower = 0;
     for (int k = 0; k <= n; k += 2) upper[n_upper++] = c[k] * sign;
     for (int k = 1; k <= n; k += 2) lower[n_lower++] = c[k] * sign;
-    for (int step = 0; step < n && n_lower > 0; ++step) {
+    for (int step = 0; step < n && n_lower > 0 && ok; ++step) {  /* one pivot not > 0 decides */
         double pivot = lower[0];
         ok &= pivot > 0.0;
         double ratio = upper[0] / pivot;
