@@ -9,12 +9,22 @@ stability), best of --repeat runs. python-control side: control.tf(num, den).pol
 subsample, scaled to points per second. Both measured in the same run; prints the ratio.
 Goals: >= 2e6 points/s and >= 500x python-control. No asserts (timing goals are not tests).
 
-As-run model (c) of configs/rickwaertz2021.toml, as ``levtune sweep-kc`` computes it: every row a
-controller on the batch engine's K_c axis (--as-run-points rows, blocks of kc_sweep.AS_RUN_CHUNK),
-its verdict from the characteristic polynomial (affine in K_PID at held timing) and its poles
-along the K_c path (loop.roots: Aberth-Ehrlich from the rows before), including ordering and the
-least-damped mode; held timing, and --retune (T_V, T_N per row, --retune-points rows, poles by
-eigenvalues).
+As-run model (c) of configs/rickwaertz2021.toml, as ``levtune sweep-kc`` computes it, the whole
+``Sweeper.rows`` call (the Eq. 40 columns included): at held timing the characteristic polynomial
+is affine in K_PID, and one compiled pass (loop.roots.affine_path) takes every row along the K_c
+path: its 9 roots (Newton from each root's extrapolated path, Aberth-Ehrlich where that does not
+settle, eigenvalues at the start of every segment of loop.roots.SEGMENT rows), z and s in their
+canonical order, the least-damped mode and the Routh verdict; --as-run-points rows. Goal: >= 1e6
+rows/s. Baseline: python-control's tf(1, char).poles() per row (the roots alone, no ordering, mode
+or verdict) on --control-points rows. And --retune (T_V, T_N per row, --retune-points rows, the
+engine batch, poles by eigenvalues).
+
+Threads: OPENBLAS/OMP/MKL_NUM_THREADS are set to 1 below as levtune.cli.main sets them (BLAS
+threads only add synchronisation on levtune's small matrices). The compiled kernels take their
+threads from levtune.compiled.threads instead, as in the CLI: $LEVTUNE_THREADS, else one per CPU
+(an OpenMP num_threads clause, which OMP_NUM_THREADS does not override); the numbers do not
+depend on it. The machine's load average is printed with the figures: on a machine shared with
+other work the as-run figure follows the cores it gets.
 """
 
 from __future__ import annotations
@@ -100,23 +110,48 @@ def main(argv=None) -> int:
 
 def as_run(args) -> None:
     """Rows per second of the as-run columns of levtune sweep-kc (model (c), 9 states here)."""
+    from levtune import compiled
     from levtune.config import load_config
+    from levtune.loop import roots
     from levtune.pipeline.run import design as run_design
     from levtune.report.sweep import Sweeper
 
     d = run_design(load_config(Path(__file__).resolve().parents[1] / "configs" / "rickwaertz2021.toml"))
     held, retuned = Sweeper(d), Sweeper(d, retune=True)
     kc = np.linspace(1.5, 10.0, args.as_run_points)
-    held.rows(kc[:100])  # warm-up, builds the model
-    t, rows = _best_of(lambda: held.rows(kc), max(1, args.repeat // 2))
+    held.rows(kc[:100])  # warm-up, builds the model and the kernels
+    t, rows = _best_of(lambda: held.rows(kc), args.repeat)
     n = rows.poles_as_run.shape[1]
-    print(f"as-run rows (held timing: the characteristic polynomial affine in K_PID, its verdict by the "
-          f"Routh test, its {n} poles along the K_c path (loop.roots), + Eq. 40): {kc.size:.0e} K_c in {t * 1e3:.0f} ms = "
-          f"{kc.size / t:.2e} rows/s  [{int(rows.stable_as_run.sum())} stable as run] (goal 1e6 rows/s)")
+    threads = compiled.threads(kc.size // roots.SEGMENT + 1)
+    kernel = "one compiled pass (loop.roots.affine_path)" if roots._library() else "numpy (no C compiler)"
+    rate = kc.size / t
+    print(f"as-run rows (held timing ... the characteristic polynomial affine in K_PID, {kernel}: its {n} "
+          f"poles along the K_c path, z and s in order, least-damped mode, Routh verdict; + Eq. 40): "
+          f"{kc.size:.0e} K_c in {t * 1e3:.0f} ms = {rate:.2e} rows/s  [{int(rows.stable_as_run.sum())} "
+          f"stable as run; {threads} thread(s); load average {_load()}] (goal 1e6 rows/s)")
+
+    import control  # noqa: E402  (import cost not counted)
+
+    a, b = held._affine_in_k_pid()
+    sub = held.eq40(kc[:: max(1, kc.size // args.control_points)][: args.control_points]).k_pid
+    chars = a[None, :] + b[None, :] * sub[:, None]
+    control.tf([1.0], chars[0]).poles()  # warm-up
+    t_ctrl, _ = _best_of(lambda: [control.tf([1.0], c).poles() for c in chars], max(1, args.repeat // 2))
+    ctrl_rate = sub.size / t_ctrl
+    print(f"python-control (tf(1, char).poles() per as-run row, the roots alone, {sub.size} rows): "
+          f"{ctrl_rate:.2e} rows/s; as-run rows {rate:.2e} rows/s; ratio {rate / ctrl_rate:.0f}x")
     sub = np.linspace(2.3, 8.0, args.retune_points)
     t, rows = _best_of(lambda: retuned.rows(sub), 1)
     print(f"as-run rows (--retune, the same engine batch with T_V, T_N per row): {sub.size} K_c in "
           f"{t * 1e3:.0f} ms = {sub.size / t:.2e} rows/s")
+
+
+def _load() -> str:
+    """The 1-, 5- and 15-minute load averages (the cores other work takes)."""
+    try:
+        return "{:.2f}, {:.2f}, {:.2f}".format(*os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 if __name__ == "__main__":

@@ -251,12 +251,13 @@ int levtune_roots_along(int count, long stride, int n, const double *c, const do
  * The rows of a gain sweep of a loop whose characteristic polynomial is affine in the gain,
  * a + K b (the delta variable w = z - 1 when sampled, s when continuous): for each K of the path,
  * the roots tracked as above, the poles z = 1 + w and s = ln|z|/T + j arg(z)/T in the canonical
- * order of loop.analysis.pole_order, the least-damped mode of report.sweep.least_damped_mode and
- * the Routh verdict of loop.polynomial.schur_stable, each the numpy code's operations but for the
- * magnitudes (ln|z| as ln(x^2 + y^2)/2, |s| as sqrt(x^2 + y^2): within an ulp of hypot), and a
- * conjugate's s taken from its partner's (ln|z| and arg z are odd in Im z). The path is cut into segments, each started at given roots (companion-matrix
- * eigenvalues), so segments are independent: OpenMP threads take whole segments, and the numbers
- * do not depend on how many threads there are. */
+ * order of loop.analysis.pole_order and the least-damped mode of report.sweep.least_damped_mode
+ * (levtune_affine_path), and the Routh verdict of loop.polynomial.schur_stable
+ * (levtune_affine_verdicts), each the numpy code's operations but for the magnitudes (ln|z| as
+ * ln(x^2 + y^2)/2, |s| as sqrt(x^2 + y^2): within an ulp of hypot), with a conjugate's s taken from
+ * its partner's (ln|z| and arg z are odd in Im z). The path is cut into segments, each started at
+ * given roots (companion-matrix eigenvalues), so segments are independent: OpenMP threads take
+ * whole segments, and the numbers do not depend on how many threads there are. */
 
 #define ORDER_RESOLUTION 1e-10  /* loop.analysis.POLE_ORDER_RESOLUTION */
 #define TWO_PI 6.283185307179586
@@ -266,36 +267,53 @@ typedef struct {
     const double *a, *b, *k;   /* a, b: n+1 coefficients, highest power first; k: the path's gains */
     const long long *index;    /* the output row of each path position */
     double dt;                 /* > 0: sampled (w = z - 1); 0: continuous */
-    const double *bilinear;    /* (n+1) x (n+1), row-major: loop.polynomial._bilinear_matrix */
     double *z, *s;             /* (rows, n) interleaved re/im, ordered */
-    unsigned char *stable;
     double *zeta, *fn, *fd;
 } AffinePath;
 
-/* loop.polynomial.hurwitz_stable of c[0..n]: the Routh array's first column of one sign (the
- * same rows, each the row two above less the pivot ratio times the row above). */
-static int hurwitz(int n, const double *c) {
-    double sign = c[0] > 0.0 ? 1.0 : c[0] < 0.0 ? -1.0 : (c[0] == 0.0 ? 0.0 : NAN);
-    int ok = sign != 0.0;
-    if (n == 0) return ok;
-    double rows[3][MAX_DEGREE / 2 + 2], *upper = rows[0], *lower = rows[1], *next = rows[2];
+enum { VERDICT_LANES = 4 };  /* polynomials judged at once, one per vector lane */
+
+/* loop.polynomial.hurwitz_stable of VERDICT_LANES polynomials, c[k][lane] (highest power first):
+ * the Routh array's first column of one sign, each lane the scalar test's operations (the rows,
+ * each the row two above less the pivot ratio times the row above); stops once every lane has
+ * met a pivot that is not positive (its verdict is then decided). */
+static void hurwitz_lanes(int n, double c[][VERDICT_LANES], unsigned char *verdict) {
+    enum { L = VERDICT_LANES };
+    double sign[L], ratio[L], rows[3][MAX_DEGREE / 2 + 2][L];
+    double (*upper)[L] = rows[0], (*lower)[L] = rows[1], (*next)[L] = rows[2];
+    int ok[L];
+    for (int l = 0; l < L; ++l) {
+        sign[l] = c[0][l] > 0.0 ? 1.0 : c[0][l] < 0.0 ? -1.0 : (c[0][l] == 0.0 ? 0.0 : NAN);
+        ok[l] = sign[l] != 0.0;
+    }
     int n_upper = 0, n_lower = 0;
-    for (int k = 0; k <= n; k += 2) upper[n_upper++] = c[k] * sign;
-    for (int k = 1; k <= n; k += 2) lower[n_lower++] = c[k] * sign;
-    for (int step = 0; step < n && n_lower > 0 && ok; ++step) {  /* one pivot not > 0 decides */
-        double pivot = lower[0];
-        ok &= pivot > 0.0;
-        double ratio = upper[0] / pivot;
+    for (int k = 0; k <= n; k += 2, ++n_upper)
+        for (int l = 0; l < L; ++l) upper[n_upper][l] = c[k][l] * sign[l];
+    for (int k = 1; k <= n; k += 2, ++n_lower)
+        for (int l = 0; l < L; ++l) lower[n_lower][l] = c[k][l] * sign[l];
+    for (int step = 0; step < n && n_lower > 0; ++step) {
+        int open = 0;
+        for (int l = 0; l < L; ++l) {
+            double pivot = lower[0][l];
+            ok[l] &= pivot > 0.0;
+            ratio[l] = upper[0][l] / pivot;
+            open |= ok[l];
+        }
+        if (!open) break;
         int width = n_upper - 1, m = width < n_lower - 1 ? width : n_lower - 1;
-        for (int i = 0; i < m; ++i) next[i] = upper[1 + i] - ratio * lower[1 + i];
-        for (int i = m; i < width; ++i) next[i] = upper[1 + i];
-        double *free_row = upper;
+        for (int i = 0; i < m; ++i)
+            for (int l = 0; l < L; ++l) next[i][l] = upper[1 + i][l] - ratio[l] * lower[1 + i][l];
+        for (int i = m; i < width; ++i)
+            for (int l = 0; l < L; ++l) next[i][l] = upper[1 + i][l];
+        double (*free_row)[L] = upper;
         upper = lower; n_upper = n_lower;
         lower = next; n_lower = width;
         next = free_row;
     }
-    for (int k = 0; k <= n; ++k) ok &= isfinite(c[k]) != 0;
-    return ok;
+    for (int l = 0; l < L; ++l) {
+        for (int k = 0; k <= n; ++k) ok[l] &= isfinite(c[k][l]) != 0;
+        verdict[l] = (unsigned char)ok[l];
+    }
 }
 
 /* Whether a is before b in loop.analysis.pole_order (numpy's lexsort on these keys, stable):
@@ -306,8 +324,9 @@ static int before(const double *real, const double *imag, int a, int b) {
     return imag[a] > imag[b];
 }
 
-/* Everything of one row from the roots w of its polynomial c (not monic) at output row `at`. */
-static void finish_row(const AffinePath *P, const double *c, const cplx *w, long long at) {
+/* The poles and the least-damped mode of one row from the roots w of its polynomial, at output
+ * row `at` (the verdict: affine_verdicts). */
+static void finish_row(const AffinePath *P, const cplx *w, long long at) {
     int n = P->n;
     double zr[MAX_DEGREE], zi[MAX_DEGREE], sr[MAX_DEGREE], si[MAX_DEGREE];
     double real[MAX_DEGREE], imag[MAX_DEGREE];
@@ -366,18 +385,6 @@ static void finish_row(const AffinePath *P, const double *c, const cplx *w, long
     P->zeta[at] = any_finite && size > 0.0 ? -pr / size : NAN;
     P->fn[at] = any_finite ? size / TWO_PI : NAN;
     P->fd[at] = any_finite ? fabs(pi) / TWO_PI : NAN;
-    /* the verdict: Routh on the bilinear image of c when sampled */
-    double q[MAX_DEGREE + 1];
-    if (P->dt) {
-        for (int r = 0; r <= n; ++r) {
-            double sum = 0.0;  /* the matrix is upper triangular */
-            for (int k = r; k <= n; ++k) sum += P->bilinear[r * (n + 1) + k] * c[k];
-            q[r] = sum;
-        }
-    } else {
-        for (int r = 0; r <= n; ++r) q[r] = c[r];
-    }
-    P->stable[at] = (unsigned char)hurwitz(n, q);
 }
 
 /* One segment: the path positions begin .. end-1, the first with the given roots, the rest
@@ -390,11 +397,11 @@ static long long affine_segment(const AffinePath *P, long long begin, long long 
     double c[MAX_DEGREE + 1], row[MAX_DEGREE + 1];
     track_start(&T, n, start);
     for (int k = 0; k <= n; ++k) c[k] = P->a[k] + P->b[k] * P->k[begin];
-    finish_row(P, c, T.r, P->index[begin]);
+    finish_row(P, T.r, P->index[begin]);
     for (long long i = begin + 1; i < end; ++i) {
         for (int k = 0; k <= n; ++k) c[k] = P->a[k] + P->b[k] * P->k[i];
         if (!monic(c, n, row) || !path_step(row, n, &T, out)) return i - begin - 1;
-        finish_row(P, c, out, P->index[i]);
+        finish_row(P, out, P->index[i]);
     }
     return end - begin - 1;
 }
@@ -403,13 +410,50 @@ static long long affine_segment(const AffinePath *P, long long begin, long long 
  * start + 2 n g): done[g] the positions done after the first (end[g] - begin[g] - 1 when the whole
  * segment is done). 0, or -1 for a degree beyond MAX_DEGREE. */
 int levtune_affine_path(int n, const double *a, const double *b, const double *k, const long long *index,
-                        double dt, const double *bilinear, long long segments, const long long *begin,
-                        const long long *end, const double *start, int threads, long long *done,
-                        double *z, double *s, unsigned char *stable, double *zeta, double *fn, double *fd) {
+                        double dt, long long segments, const long long *begin, const long long *end,
+                        const double *start, int threads, long long *done, double *z, double *s,
+                        double *zeta, double *fn, double *fd) {
     if (n < 1 || n > MAX_DEGREE) return -1;
-    AffinePath P = {n, a, b, k, index, dt, bilinear, z, s, stable, zeta, fn, fd};
+    AffinePath P = {n, a, b, k, index, dt, z, s, zeta, fn, fd};
 #pragma omp parallel for num_threads(threads > 0 ? threads : 1) schedule(dynamic, 1)
     for (long long g = 0; g < segments; ++g)
         done[g] = affine_segment(&P, begin[g], end[g], start + 2 * n * g);
     return 0;
+}
+
+/* The verdicts of the path positions i < count (a + k[i] b, at output rows index[i]) by
+ * loop.polynomial.schur_stable: the Routh test of the bilinear image when sampled (dt > 0), of the
+ * polynomial itself when continuous; VERDICT_LANES positions at a time, OpenMP threads over them
+ * (each verdict its own: the numbers do not depend on the threads). */
+void levtune_affine_verdicts(int n, const double *a, const double *b, const double *k, const long long *index,
+                             double dt, const double *bilinear, long long count, int threads,
+                             unsigned char *stable) {
+    enum { L = VERDICT_LANES };
+    long long blocks = (count + L - 1) / L;
+#pragma omp parallel for num_threads(threads > 0 ? threads : 1) schedule(dynamic, 256)
+    for (long long block = 0; block < blocks; ++block) {
+        double c[MAX_DEGREE + 1][L], q[MAX_DEGREE + 1][L];
+        unsigned char verdict[L];
+        long long at[L];
+        for (int l = 0; l < L; ++l) {
+            long long i = block * L + l;
+            at[l] = i < count ? i : count - 1;  /* the last block padded with the last position */
+        }
+        for (int r = 0; r <= n; ++r)
+            for (int l = 0; l < L; ++l) c[r][l] = a[r] + b[r] * k[at[l]];
+        if (dt) {
+            for (int r = 0; r <= n; ++r)
+                for (int l = 0; l < L; ++l) {
+                    double sum = 0.0;  /* the matrix is upper triangular */
+                    for (int j = r; j <= n; ++j) sum += bilinear[r * (n + 1) + j] * c[j][l];
+                    q[r][l] = sum;
+                }
+        } else {
+            for (int r = 0; r <= n; ++r)
+                for (int l = 0; l < L; ++l) q[r][l] = c[r][l];
+        }
+        hurwitz_lanes(n, q, verdict);
+        for (int l = 0; l < L; ++l)
+            if (block * L + l < count) stable[index[at[l]]] = verdict[l];
+    }
 }

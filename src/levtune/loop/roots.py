@@ -42,12 +42,13 @@ def _library():
         lib.levtune_roots_along.restype = ctypes.c_int
         lib.levtune_roots_along.argtypes = [ctypes.c_int, ctypes.c_long, ctypes.c_int, ctypes.c_void_p,
                                             ctypes.c_void_p, ctypes.c_void_p]
+        p = ctypes.c_void_p
         lib.levtune_affine_path.restype = ctypes.c_int
-        lib.levtune_affine_path.argtypes = [
-            ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_double,
-            ctypes.c_void_p, ctypes.c_longlong, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-            ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-            ctypes.c_void_p, ctypes.c_void_p]
+        lib.levtune_affine_path.argtypes = [ctypes.c_int, p, p, p, p, ctypes.c_double, ctypes.c_longlong, p, p, p,
+                                            ctypes.c_int, p, p, p, p, p, p]
+        lib.levtune_affine_verdicts.restype = None
+        lib.levtune_affine_verdicts.argtypes = [ctypes.c_int, p, p, p, p, ctypes.c_double, p, ctypes.c_longlong,
+                                                ctypes.c_int, p]
     return lib
 
 
@@ -112,7 +113,7 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
     a = np.ascontiguousarray(a, dtype=float)
     b = np.ascontiguousarray(b, dtype=float)
     n = a.shape[0] - 1
-    if lib is None or n < 1:
+    if lib is None or not 1 <= n <= 64:  # roots.c MAX_DEGREE
         return None
     k = np.ascontiguousarray(k, dtype=float)
     index = np.ascontiguousarray(index, dtype=np.int64)
@@ -126,6 +127,10 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
         for column in (z, s, zeta, fn, fd):
             column[missing] = np.nan
         stable[missing] = False
+    lib.levtune_affine_verdicts(n, a.ctypes.data, b.ctypes.data, k.ctypes.data, index.ctypes.data, float(dt),
+                                bilinear.ctypes.data, k.size,
+                                compiled.threads(k.size // SEGMENT + 1) if threads is None else int(threads),
+                                stable.ctypes.data)
     begin = np.arange(0, k.size, SEGMENT, dtype=np.int64)
     end = np.minimum(begin + SEGMENT, k.size)
     while begin.size:
@@ -137,10 +142,10 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
         start[finite] = companion_roots(c[:, finite])
         done = np.empty(begin.size, dtype=np.int64)
         failed = lib.levtune_affine_path(
-            n, a.ctypes.data, b.ctypes.data, k.ctypes.data, index.ctypes.data, float(dt), bilinear.ctypes.data,
-            begin.size, begin.ctypes.data, end.ctypes.data, start.ctypes.data,
+            n, a.ctypes.data, b.ctypes.data, k.ctypes.data, index.ctypes.data, float(dt), begin.size,
+            begin.ctypes.data, end.ctypes.data, start.ctypes.data,
             compiled.threads(begin.size) if threads is None else int(threads), done.ctypes.data,
-            z.ctypes.data, s.ctypes.data, stable.ctypes.data, zeta.ctypes.data, fn.ctypes.data, fd.ctypes.data)
+            z.ctypes.data, s.ctypes.data, zeta.ctypes.data, fn.ctypes.data, fd.ctypes.data)
         if failed:
             return None
         begin = begin + 1 + done
