@@ -19,8 +19,9 @@ rows/s. Baseline: python-control's tf(1, char).poles() per row (the roots alone,
 or verdict) on --control-points rows. And --retune (T_V, T_N per row, --retune-points rows, the
 engine batch, poles by eigenvalues).
 
-Threads: OPENBLAS/OMP/MKL_NUM_THREADS are set to 1 below as levtune.cli.main sets them (BLAS
-threads only add synchronisation on levtune's small matrices). The compiled kernels take their
+Threads: OPENBLAS/OMP/MKL_NUM_THREADS are set to 1 and OMP_WAIT_POLICY to PASSIVE below, as
+levtune.cli.main sets them (BLAS threads only add synchronisation on levtune's small matrices;
+OpenMP threads sleep between the kernels' parallel regions). The compiled kernels take their
 threads from levtune.compiled.threads instead, as in the CLI: $LEVTUNE_THREADS, else one per CPU
 (an OpenMP num_threads clause, which OMP_NUM_THREADS does not override); the numbers do not
 depend on it. The machine's load average is printed with the figures: on a machine shared with
@@ -37,6 +38,7 @@ from pathlib import Path
 
 for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_variable, "1")  # as levtune.cli.main does: measure what the CLI runs
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as levtune.cli.main does too
 
 import numpy as np  # noqa: E402
 

@@ -605,6 +605,11 @@ def main() -> None:
     # 40 s instead of 7 s with two cores busy). Set before numpy loads; the user's value wins.
     for variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(variable, "1")
+    # The compiled kernels' OpenMP threads (levtune.compiled.threads, their own num_threads) sleep
+    # between parallel regions instead of spinning: a spinning thread takes the core the Python
+    # code between the regions runs on when other work holds the rest (sweep-kc rows: 10-20%
+    # slower with two busy cores). Set before a kernel loads libgomp; the user's value wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     # pydantic looks for plugins (the "pydantic" entry points of every installed distribution)
     # when it builds the first config model: a scan of site-packages on every run, for
     # instrumentation levtune does not use. typer already builds its parameter validators with

@@ -76,7 +76,7 @@ def roots_along(c: np.ndarray) -> np.ndarray:
     return out
 
 
-SEGMENT = 256
+SEGMENT = 512
 """Polynomials per segment of :func:`affine_path`: each segment starts at companion-matrix
 eigenvalues and is tracked on its own, so threads can take whole segments; the cut points depend
 on the path alone (every SEGMENT positions), never on the number of threads, and so do the
