@@ -100,8 +100,16 @@ static int newton(const double *c, int n, cplx *r, double separation, double *cl
     enum { LANES = 4 };  /* the roots still open, packed and padded to whole vectors (roots at 0) */
     double xr[MAX_DEGREE + LANES], xi[MAX_DEGREE + LANES], pr[MAX_DEGREE + LANES], pi[MAX_DEGREE + LANES];
     double dr[MAX_DEGREE + LANES], di[MAX_DEGREE + LANES], size[MAX_DEGREE + LANES], bound[MAX_DEGREE + LANES];
-    int open[MAX_DEGREE], n_open = n;
-    for (int j = 0; j < n; ++j) open[j] = j;
+    /* A root that is the exact conjugate of one before it steps as its mirror image (the
+     * iteration of a real polynomial is exactly symmetric: IEEE negation and rounding are), so
+     * only the other is iterated, and the mirror copied at the end. */
+    int open[MAX_DEGREE], mirror[MAX_DEGREE], n_open = 0;
+    for (int j = 0; j < n; ++j) {
+        mirror[j] = -1;
+        for (int k = 0; k < j && r[j].im != 0.0; ++k)
+            if (mirror[k] < 0 && r[k].re == r[j].re && r[k].im == -r[j].im) { mirror[j] = k; break; }
+        if (mirror[j] < 0) open[n_open++] = j;
+    }
     for (int step = 0; step < NEWTON_STEPS && n_open; ++step) {
         int padded = (n_open + LANES - 1) / LANES * LANES;
         for (int q = 0; q < n_open; ++q) { xr[q] = r[open[q]].re; xi[q] = r[open[q]].im; }
@@ -137,6 +145,8 @@ static int newton(const double *c, int n, cplx *r, double separation, double *cl
         n_open = still;
     }
     if (n_open) return 0;
+    for (int j = 0; j < n; ++j)
+        if (mirror[j] >= 0) { r[j].re = r[mirror[j]].re; r[j].im = -r[mirror[j]].im; }
     *closest = closest_pair(n, r);
     return *closest >= 0.25 * separation;  /* squared: half the distance */
 }
