@@ -248,15 +248,21 @@ def test_held_as_run_rows_equal_the_model_built_per_row(sweeper, paper_design):
     assert rows.stable_as_run.tolist() == [False, True, True, True, True, False]
 
 
-def test_held_as_run_rows_compiled_equal_the_numpy_path(paper_design, monkeypatch):
+@pytest.mark.parametrize("grid", ["even", "scattered"])
+def test_held_as_run_rows_compiled_equal_the_numpy_path(paper_design, monkeypatch, grid):
     """The compiled pass of the held as-run columns (loop.roots.affine_path) against the numpy
     steps it stands for (roots_along without the kernel: eigenvalues, then poles_to_s,
-    pole_order, least_damped_mode, schur_stable), over stable and unstable rows and K_c <= 2."""
+    pole_order, least_damped_mode, schur_stable), over stable and unstable rows and K_c <= 2;
+    on an even grid and on K_c in no order with repeats and uneven steps (the path sorts them)."""
     from levtune.loop import roots
-
     from levtune.loop.lti import poles_to_s
 
-    kc = np.linspace(1.5, 8.0, 2_000)
+    if grid == "even":
+        kc = np.linspace(1.5, 8.0, 2_000)
+    else:
+        rng = np.random.default_rng(RNG_SEED)
+        kc = np.concatenate([rng.uniform(1.5, 8.0, 1_500), rng.uniform(3.0, 3.001, 200), [4.0] * 20])
+        kc = rng.permutation(kc)
     if not roots._library():
         pytest.skip("no C compiler here: the numpy path only")
     sweeper = kc_sweep.Sweeper(paper_design)
