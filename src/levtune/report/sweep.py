@@ -7,7 +7,9 @@ controller (K_PID, T_V, T_N of its K_c) on the K_c axis, :data:`AS_RUN_CHUNK` ro
 verdict from the characteristic polynomial and the poles as its roots:
 
 * held timing (default): T_N, T_V stay at the configured design, so K_PID is proportional to
-  (K_c - 1) (Eq. 38 with c = K_c k_delta);
+  (K_c - 1) (Eq. 38 with c = K_c k_delta), the characteristic polynomial is affine in K_PID, and
+  one compiled pass takes the rows along the K_c path (``loop.roots.affine_path``: the roots from
+  the rows before, the poles in order, the least-damped mode, the Routh verdict);
 * ``--retune``: T_V, T_N change with K_c too; what each row shows is what ``levtune design``
   would say with ``gap_loop.kc`` set to that K_c.
 
