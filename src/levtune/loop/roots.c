@@ -96,7 +96,7 @@ static double closest_pair(int n, const cplx *r) {
  * caller runs aberth. The roots step together (each root's arithmetic as if alone; the
  * evaluations of all roots are one loop the compiler vectorises); *closest: the closest pair of
  * the roots found (squared), when 1. */
-static int newton(const double *c, int n, cplx *r, double separation, double *closest) {  /* separation squared */
+static int newton(const double *c, int n, cplx *r, double separation, double *closest, int *exact) {  /* separation squared */
     enum { LANES = 4 };  /* the roots still open, packed and padded to whole vectors (roots at 0) */
     double xr[MAX_DEGREE + LANES], xi[MAX_DEGREE + LANES], pr[MAX_DEGREE + LANES], pi[MAX_DEGREE + LANES];
     double dr[MAX_DEGREE + LANES], di[MAX_DEGREE + LANES], size[MAX_DEGREE + LANES], bound[MAX_DEGREE + LANES];
@@ -145,8 +145,12 @@ static int newton(const double *c, int n, cplx *r, double separation, double *cl
         n_open = still;
     }
     if (n_open) return 0;
-    for (int j = 0; j < n; ++j)
-        if (mirror[j] >= 0) { r[j].re = r[mirror[j]].re; r[j].im = -r[mirror[j]].im; }
+    int complex_roots = 0, mirrored = 0;
+    for (int j = 0; j < n; ++j) {
+        if (mirror[j] >= 0) { r[j].re = r[mirror[j]].re; r[j].im = -r[mirror[j]].im; ++mirrored; }
+        complex_roots += r[j].im != 0.0;
+    }
+    *exact = complex_roots == 2 * mirrored;  /* every complex root in an exact conjugate pair */
     *closest = closest_pair(n, r);
     return *closest >= 0.25 * separation;  /* squared: half the distance */
 }
@@ -154,13 +158,14 @@ static int newton(const double *c, int n, cplx *r, double separation, double *cl
 /* The roots of a real polynomial as conjugate pairs and real roots: an imaginary part below
  * REAL_ROOT of the root's size is rounding (0), and each root above the real axis and its nearest
  * partner below become exact conjugates (their mean), as the eigenvalues of a real matrix are. */
-static void conjugate_pairs(int n, cplx *r) {
+static void conjugate_pairs(int n, cplx *r, int exact) {  /* exact: the complex roots are exact pairs */
     unsigned char paired[MAX_DEGREE] = {0};
     for (int j = 0; j < n; ++j)
         if (r[j].im * r[j].im <= REAL_ROOT * REAL_ROOT * (r[j].re * r[j].re + r[j].im * r[j].im)) {
             r[j].im = 0.0;
             paired[j] = 1;
         }
+    if (exact) return;  /* each is its partner's nearest, and their mean is each of them */
     for (int j = 0; j < n; ++j) {
         if (paired[j] || r[j].im < 0) continue;
         int best = -1;
@@ -213,8 +218,10 @@ static int path_step(const double *row, int n, Track *T, cplx *out) {
     }
     T->known = T->known < 3 ? T->known + 1 : 3;
     double separation = isnan(T->closest) ? closest_pair(n, T->last) : T->closest;
-    if (!newton(row, n, out, separation, &T->closest)) {
+    int exact = 0;
+    if (!newton(row, n, out, separation, &T->closest, &exact)) {
         T->closest = NAN;
+        exact = 0;  /* Aberth-Ehrlich's roots are paired by their distances */
         for (int j = 0; j < n; ++j) out[j] = predicted[j];
         if (!aberth(row, n, out)) {
             for (int j = 0; j < n; ++j) out[j] = T->last[j];  /* no prediction */
@@ -222,7 +229,7 @@ static int path_step(const double *row, int n, Track *T, cplx *out) {
         }
     }
     for (int j = 0; j < n; ++j) T->r[j] = out[j];
-    conjugate_pairs(n, out);  /* reported; the path goes on from the iterates */
+    conjugate_pairs(n, out, exact);  /* reported; the path goes on from the iterates */
     return 1;
 }
 
