@@ -15,9 +15,10 @@ is affine in K_PID, and one compiled pass (loop.roots.affine_path) takes every r
 path: its 9 roots (Newton from each root's extrapolated path, Aberth-Ehrlich where that does not
 settle, eigenvalues at the start of every segment of loop.roots.SEGMENT rows), z and s in their
 canonical order, the least-damped mode and the Routh verdict; --as-run-points rows. Goal: >= 1e6
-rows/s; measured 1.2-1.3e6 rows/s on the development machine (2 cores shared with other work, load
-average 2.5-2.8; 1 or 2 threads alike there), about 500x python-control (numpy steps and roots
-from the previous rows before the compiled pass: 3.6-3.8e5 rows/s in the same conditions). Baseline: python-control's tf(1, char).poles() per row (the roots alone, no ordering, mode
+rows/s; measured on the development machine (2 cores shared with other work) 2.0e6 rows/s with 2
+threads at load average 1.7 (1.3e6 with LEVTUNE_THREADS=1; 1.2e6 at load average 2.8, where other
+work held a core), about 800x python-control; before the compiled pass (numpy steps, roots along
+the path in C) 5.1e5 rows/s at load average 1.7 and 3.6-3.8e5 at 2.8. Baseline: python-control's tf(1, char).poles() per row (the roots alone, no ordering, mode
 or verdict) on --control-points rows. And --retune (T_V, T_N per row, --retune-points rows, the
 engine batch, poles by eigenvalues).
 
