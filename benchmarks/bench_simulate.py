@@ -1,4 +1,4 @@
-"""Benchmark: ``levtune simulate`` (issue 11, Speed), all figures from one run.
+"""Benchmark: ``levtune simulate``, all figures from one run.
 
 Run from the repository root:
 

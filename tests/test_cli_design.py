@@ -1,4 +1,4 @@
-"""`levtune design`, `schema`, `init` as a user runs them (issue 2, sections 2 and 5)."""
+"""`levtune design`, `schema`, `init` as a user runs them."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Parts compose (issue 9): the observer and the DOB with the oscillator PID of paper 000,
+"""Parts compose: the observer and the DOB with the oscillator PID of paper 000,
 cross-checked against an independent python-control model, exported and refused by rule.
 
 The independent model steps the multi-rate loop sample by sample as the MCU runs it: the coil

@@ -1,6 +1,5 @@
-"""A config is untrusted input: bad input never crashes, hangs or passes silently (issue "Bad
-input never crashes, hangs or passes silently"). Each reproducer gives one ConfigError naming the
-file and the key (exit 2 through the CLI, one "error:" line, no traceback, no output file)."""
+"""A config is untrusted input: bad input never crashes, hangs or passes silently. Each
+reproducer gives one ConfigError naming the file and the key (exit 2 through the CLI, one "error:" line, no traceback, no output file)."""
 
 from __future__ import annotations
 

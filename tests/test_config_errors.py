@@ -1,5 +1,5 @@
 """Bad input never produces a traceback: one clear message naming the file and the key, exit 2,
-and no partial output file (issue 2, section 6)."""
+and no partial output file."""
 
 from __future__ import annotations
 

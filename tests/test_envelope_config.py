@@ -1,4 +1,4 @@
-"""[envelope] (issue 10): the section's validation, the perturbed config of one envelope point and
+"""[envelope]: the section's validation, the perturbed config of one envelope point and
 the seeded Monte Carlo draw."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``levtune fit-inductance DATA.csv [-o FILE.toml]`` (issue 3, section 5) and measured points
+"""``levtune fit-inductance DATA.csv [-o FILE.toml]`` and measured points
 in ``[actuator.inductance]``: the rational profile of thesis Eq. 2.23 with ERRATA 001-1's p2."""
 
 from __future__ import annotations

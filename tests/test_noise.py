@@ -152,7 +152,7 @@ CASES = {  # path, gap delay, parts left out, gap samples, runs, sigma_x, sigma_
 # paper-M20 (~3 s) in the slow run: its current-noise twin runs the same 20-samples-per-gap-sample path
 @pytest.mark.parametrize("case", slow.split(CASES, set(CASES) - {"paper-M20"}))
 def test_lyapunov_matches_long_simulation(case):
-    """Issue 12, "the noise analysis matches simulation": within 5 % (statistical error of the
+    """The noise analysis matches simulation within 5 % (statistical error of the
     simulation about 1 %)."""
     path, delay, without, periods, runs, sigma_x, sigma_i = CASES[case]
     p = _loop(path, delay, without)

@@ -1,4 +1,4 @@
-"""Against an independent model (issue 11, correctness tests): a python-control ``nlsys``
+"""Against an independent model: a python-control ``nlsys``
 simulation of the same nonlinear plant and controllers agrees with levtune's simulation engine.
 
 The independent side shares nothing with the engine but the exported controllers:

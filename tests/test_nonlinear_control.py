@@ -1,4 +1,4 @@
-"""The nonlinear plant against an independent model (issue 11, part 1 (d)): python-control's
+"""The nonlinear plant against an independent model: python-control's
 ``nlsys`` of each actuator, written here from the config's numbers and the documents' equations
 (paper 000 Eqs. 6-8 and 9; thesis 001 Eqs. 2.3, 2.6, 2.16, 2.23, 5.3-5.4; the derivatives by
 complex step, not by levtune's closed forms), under the same prescribed voltage, simulated by

@@ -1,4 +1,4 @@
-"""Energy balance of the nonlinear plant (issue 11, correctness test "Energy balance"): with the
+"""Energy balance of the nonlinear plant: with the
 controller replaced by a prescribed voltage v(t), integrated by scipy's solve_ivp at tight
 tolerance, the electrical input energy is the resistive loss plus the change of magnetic, kinetic
 and potential energy:

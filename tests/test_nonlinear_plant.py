@@ -1,4 +1,4 @@
-"""The nonlinear plant of every actuator model (issue 11, part 1): the invariant (linearised at the
+"""The nonlinear plant of every actuator model: the invariant (linearised at the
 operating point it is exactly the linear plant the analysis uses), the force balance, the energy
 function's consistency with the voltage equation, the end stops.
 

@@ -1,4 +1,4 @@
-"""Output files (issue "Bad input never crashes, hangs or passes silently"): a bad output path
+"""Output files: a bad output path
 is one message naming the option or config key and what would be valid, exit 2, no traceback
 and no file left behind; a run writes all of its outputs or none; bad CSV input is a message
 naming the file and line; large fit-inductance inputs are summarised."""

@@ -1,4 +1,4 @@
-"""Processor in the loop for the sensorless estimator (issue 12 part 5): the exported header's
+"""Processor in the loop for the sensorless estimator: the exported header's
 sensorless_begin_period / sample / end_period on a Cortex-M7 (QEMU mps2-an500, semihosting) and
 on the host, bit for bit against levtune's float32 reference (what `levtune trace --loop
 sensorless` runs), on noisy exact R-L ripple with changing duty and resistance cycles; and the

@@ -1,4 +1,4 @@
-"""[sensorless] at the config boundary (issue 12): bad input is one line naming the file and the
+"""[sensorless] at the config boundary: bad input is one line naming the file and the
 key, exit 2, nothing written; the defaults and the sample grid."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The sensorless estimator in the exported header and in `levtune trace --loop sensorless`
-(issue 12 part 5): emitted only with [sensorless], the trace is the header's reference, bad trace
+"""The sensorless estimator in the exported header and in `levtune trace --loop sensorless`:
+emitted only with [sensorless], the trace is the header's reference, bad trace
 input is one line and exit 2."""
 
 from __future__ import annotations

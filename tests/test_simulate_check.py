@@ -1,4 +1,4 @@
-"""``levtune check``'s simulation requirements (issue 11, part 6): max_overshoot,
+"""``levtune check``'s simulation requirements: max_overshoot,
 max_settling_time, lift_off and max_energy on the config's [[simulate.scenario]], measured as
 ``levtune simulate`` measures them."""
 

@@ -1,5 +1,5 @@
 """``levtune simulate``: zero power under a payload (thesis Fig. 5.6), lift-off, the outputs, and
-bad scenarios refused with the key named and nothing written (issue 11)."""
+bad scenarios refused with the key named and nothing written."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Against an independent model (issue 11): the same sampled-data loop as a python-control
+"""Against an independent model: the same sampled-data loop as a python-control
 discrete ``nlsys`` (``input_output_response``) whose update runs the reference controllers
 (``firmware.reference.Controller``, scalar float32) and an RK4 step of ``plant.nonlinear``'s own
 equations (no table, no batch axis); levtune simulate's engine agrees with it. The benchmark

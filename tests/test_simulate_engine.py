@@ -1,4 +1,4 @@
-"""levtune.simulation.engine: the loop as it runs on the nonlinear plant (issue 11).
+"""levtune.simulation.engine: the loop as it runs on the nonlinear plant.
 
 Small signal: a 1 um step matches the closed form of the linear as-run model (linear_gap_step)
 to 1e-3 relative; the controllers are the reference's, bit for bit (levtune trace); the

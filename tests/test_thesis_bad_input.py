@@ -1,4 +1,4 @@
-"""Bad input on the thesis models and methods (issue 3, section 8): one clear message naming the
+"""Bad input on the thesis models and methods: one clear message naming the
 file and the key, exit 2, no partial output; rule-of-thumb violations warn and exit 0."""
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ CASES = [
      ["unstable as run", "designs with", "< tau <", "are stable as run"]),
     ("state-feedback-tau-unstable", SF, [("tau = 0.035 ", "tau = 0.004 ")], "gap_loop.tau",
      ["unstable as run", "designs with tau > 0.01"]),
-    # An observer feeds the oscillator PID's derivative path (issue 9); the derivative of the
+    # An observer feeds the oscillator PID's derivative path; the derivative of the
     # error is then not what it estimates.
     ("observer-on-pid-derivative-of-error", (CONFIGS / "rickwaertz2021.toml").read_text(encoding="utf-8"),
      [("[zero_current]", "[observer]\ntau = 0.01\n\n[zero_current]"),
@@ -180,7 +180,7 @@ def test_rule_violations_warn_and_exit_zero(tmp_path, case):
         limit = run_cli("design", at_limit)
         assert limit.returncode == 2 and "unstable as run" in limit.stderr
     if name == "bias-omitted-is-solved":
-        # Issue 3, section 1: the force balance is solved (4.72 A, ERRATA 001-9) and the note says so.
+        # The force balance is solved (4.72 A, ERRATA 001-9) and the note says so.
         op = data["operating_point"]
         assert op["bias_current_source"] == "force balance" and op["equilibrium"] is True
         assert op["bias_current"] == pytest.approx(4.72, rel=0.01)

@@ -1,5 +1,5 @@
 """Thesis 001 (Ahmed 2016) tables reproduced from the bundled configs, through load_config +
-design and through ``levtune design --json`` (issue 3, sections 6-7).
+design and through ``levtune design --json``.
 
 Each assertion names the table row it reproduces and the erratum it relies on; "within 1 %" is
 the issue's tolerance. The printed value is the reference, except where docs/errata.md corrects it.
@@ -79,7 +79,7 @@ def test_table_3_1_bias_is_close_to_but_not_an_equilibrium(designs):
 
 
 def test_table_3_1_cli_json(cli_json):
-    # Issue 3, section 7: gap_loop.{kp, kd, tau_d, k_ref} and a cdm object for cdm-pd;
+    # gap_loop.{kp, kd, tau_d, k_ref} and a cdm object for cdm-pd;
     # current_loop.{kp, ki} and its cdm object for the CDM PI (Table 4.3's tau_c, ERRATA 001-3).
     data, stderr = cli_json["ahmed2016-pd.toml"]
     gap, cur = data["gap_loop"], data["current_loop"]
@@ -137,7 +137,7 @@ def test_table_4_3_observer_and_dob(designs, cli_json):
     assert set(ob) >= {"l1", "l2", "poles"} and set(dob) >= {"tau", "q_num", "q_den"}
     assert dob["tau"] == 0.01 and dob["q_num"] == [1.0]
     assert set(dob["effect"]) == {"with_dob", "without_dob"}
-    # Both observers run at the gap loop's rate (issue 3, section 3).
+    # Both observers run at the gap loop's rate.
     assert ob["sample_time"] == dob["sample_time"] == data["gap_loop"]["sample_time"] == 2e-3
 
 
@@ -158,7 +158,7 @@ def test_sec_3_2_state_feedback_gains(designs, cli_json):
 
 
 def test_sec_3_2_report_shows_target_and_achieved_poles():
-    # Issue 3, section 4: the achieved continuous poles beside the CDM roots, and the discrete
+    # The achieved continuous poles beside the CDM roots, and the discrete
     # ones at the configured sample time.
     result = run_cli("design", STATE_FEEDBACK)
     assert result.returncode == 0, result.stderr
@@ -223,7 +223,7 @@ def test_table_5_1_printed_k_e_as_override(tmp_path):
 
 @pytest.mark.parametrize("path", ALL, ids=[p.name for p in ALL])
 def test_config_states_table_inputs_and_errata(path):
-    # Issue 3, section 6: each bundled config says which table it reproduces, with which inputs.
+    # Each bundled config says which table it reproduces, with which inputs.
     header = "".join(line for line in path.read_text(encoding="utf-8").splitlines(True)
                      if line.startswith("#"))
     assert "Ahmed" in header and ("Table" in header or "Sec." in header)
@@ -233,7 +233,7 @@ def test_config_states_table_inputs_and_errata(path):
 
 @pytest.mark.parametrize("path", ALL, ids=[p.name for p in ALL])
 def test_as_run_verdict_is_reported_plainly(path, designs, cli_json):
-    # Issue 3, section 4: model (c) decides; the thesis gains are stable as run at 2 ms but
+    # Model (c) decides; the thesis gains are stable as run at 2 ms but
     # below levtune's default margins, which the design says in a warning, and which each
     # config records in its commented [requirements].
     d = designs[path.name]

@@ -1,4 +1,4 @@
-"""Thesis 001 closed loops as run, cross-checked against python-control (issue 3, section 4).
+"""Thesis 001 closed loops as run, cross-checked against python-control.
 
 Each as-run loop is rebuilt independently: the plant of thesis Eq. 2.22 written out here, every
 controller discretised by python-control's c2d (zoh / tustin), the observer from its printed
@@ -285,7 +285,7 @@ def test_pd_phase_margin_matches_control():
     assert d.closed_loop.phase_margin_deg == pytest.approx(pm[0], abs=0.01)
     assert d.closed_loop.phase_margin_deg == pytest.approx(pm_grid[0], abs=0.01)
     assert d.closed_loop.crossover == pytest.approx(wc[0], rel=1e-3)
-    # The published PD comes out lightly damped as run at 2 ms (issue 3: about 10 deg).
+    # The published PD comes out lightly damped as run at 2 ms (about 10 deg).
     assert 5.0 < d.closed_loop.phase_margin_deg < 15.0
     assert d.closed_loop.phase_margin_deg < d.closed_loop_paper.phase_margin_deg
     assert any(w.startswith("marginal as run") for w in d.warnings)
@@ -331,7 +331,7 @@ def test_gain_margins_bracket_the_stability_boundary(case):
     assert checked >= 2
 
 
-# ---- the current loop: tau_c at 2 ms (issue 3, section 3) ------------------------------------
+# ---- the current loop: tau_c at 2 ms -----------------------------------------------------------
 
 
 def _current_loop_poles(kp, ki, L, R, dt):

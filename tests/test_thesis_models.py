@@ -1,5 +1,5 @@
 """The thesis 001 actuator models beside "hybrid-circuit" and the thesis controllers on any
-actuator (issue 3, sections 1 and 4): every combination designs and is analysed as run."""
+actuator: every combination designs and is analysed as run."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Extreme numbers never crash, hang or allocate without bound (issue 13, classes 5-7 and 11):
+"""Extreme numbers never crash, hang or allocate without bound:
 sample times and time constants are validated against each other and against the plant's own
 time scale at the config boundary, the lifted model is computed by repeated squaring, two sample
 times one rounding step apart are one, every command handles every design kind, and a bug is one
@@ -88,7 +88,7 @@ def test_tau_rule_names_every_loop(tmp_path):
 
 
 def test_sample_times_one_rounding_step_apart_are_one(tmp_path):
-    # ERRATA-free reproducer of issue 13 class 6: "50 us" is 4.9999999999999996e-05 after pint,
+    # A reproducer: "50 us" is 4.9999999999999996e-05 after pint,
     # the gap loop's 50e-6 is 5e-05; every block must run at one period.
     from levtune.config import load_config
 

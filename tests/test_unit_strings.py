@@ -1,4 +1,4 @@
-"""Unit strings are untrusted input (issue "Bad input never crashes, hangs or passes silently"):
+"""Unit strings are untrusted input:
 every value levtune reads through levtune.config.units is checked against the grammar of a value
 before pint sees it, so a string either converts to the float pint gives for it, or is refused
 with one line saying what is wrong, never an exception of another type, a wrong value or a hang.
