@@ -190,11 +190,12 @@ def _closed_loop_matrices(loop, plants):
     return batch.loop_polynomials(loop, plants).closed_matrix
 
 
-def test_verdict_equals_eigenvalues_on_1e5_loops(paper_loop):
-    """10^5 random controllers on random plants of the paper cascade, gains spread so that about
-    half are unstable: the polynomial verdict equals all |z| < 1 of the closed-loop matrix."""
+@pytest.mark.parametrize("n", slow.split([20_000, 100_000], [20_000]))
+def test_verdict_equals_eigenvalues_on_random_loops(paper_loop, n):
+    """n random controllers on random plants of the paper cascade (10^5 in the slow run), gains
+    spread so that about half are unstable: the polynomial verdict equals all |z| < 1 of the
+    closed-loop matrix."""
     rng = np.random.default_rng(11)
-    n = 100_000
     controllers, _ = _random_controllers(paper_loop, rng, n, spread=0.9)
     plants = _random_plants(paper_loop, rng, n, spread=0.3)
     verdict = batch.verdicts(controllers, plants)
