@@ -241,16 +241,6 @@ def test_a_settled_gap_schedule_needs_a_zero_current_loop_and_a_range(base, sche
         assert not out.exists()
 
 
-def test_export_header_is_refused_and_writes_nothing(tmp_path):
-    out = tmp_path / "levtune_schedule.h"
-    for extra in ((), ("--force",)):
-        result = run_cli("export-header", str(EXAMPLE), "-o", str(out), *extra)
-        assert result.returncode == 2, result.stderr
-        lines = [line for line in result.stderr.splitlines() if line.strip()]
-        assert len(lines) == 1 and "schedule.over" in lines[0] and "zero-current integrator" in lines[0], lines
-        assert not out.exists()
-
-
 ZERO_POWER = ROOT / "examples" / "schedule" / "ahmed2016-zero-power-settled-gap.toml"
 
 

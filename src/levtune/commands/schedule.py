@@ -172,16 +172,31 @@ def render_header(design, *, config_name: str, settings, failing: tuple[tuple[st
     from levtune.schedule import header as scheduled
     from levtune.schedule.simulate import scheduled_controller
 
-    if config.schedule.over == "settled-gap":
-        raise ConfigError('the scheduled header runs the current PI and the gap law only: over = "settled-gap" also '
-                          "needs the zero-current integrator on the gap reference (clamped about actuator.gap), "
-                          "which it does not carry yet; levtune schedule, check and simulate run it",
-                          key="schedule.over")
     scheduled.check_settings(settings)
+    sched = scheduled_controller(config)
+    if config.schedule.over == "settled-gap":
+        check_settled(config, sched, settings)
     warnings: list[str] = []
     if failing:
         if not settings.force:
             raise ConfigError(header.refusal_message(failing), key=failing[0][0])
         warnings += [f"FORCED EXPORT: fails {key}: {finding}" for key, finding in failing]
-    return scheduled.render(scheduled_controller(config), config, config_name=config_name, settings=settings,
+    return scheduled.render(sched, config, config_name=config_name, settings=settings,
                             warnings=tuple(warnings), forced=bool(failing))
+
+
+def check_settled(config, sched, settings) -> None:
+    """ConfigError naming the key where a header over the settled gap cannot be written: fixed
+    point (the integer schedule carries the current PI and the gap law only), or a zero-current
+    K_r that moves over the breakpoints ([tune]: the header runs the integrator unscheduled)."""
+    from levtune.schedule.controller import held_block
+
+    if settings.fixed is not None:
+        key = "export.fixed" if config.export is not None and config.export.fixed == settings.fixed else "--fixed"
+        raise ConfigError(f'over = "settled-gap" exports in float32 only: the {settings.fixed} integer schedule '
+                          "is made and verified for the current PI and the gap law, not for the zero-current "
+                          "integrator or the zero-power feedback", key=key)
+    if "zero_current" in sched.blocks and held_block(sched, "zero_current") is None:
+        raise ConfigError('over = "settled-gap": the tuned zero-current integrator (K_r or its clamp) moves over '
+                          "the breakpoints; the header runs one K_r for the whole table (leave zero_current.gain "
+                          "out of [tune])", key="zero_current.gain")

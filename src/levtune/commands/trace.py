@@ -42,17 +42,25 @@ def run(config: Path, *, loop: str, input: Path | None, output: str | None, fixe
         columns = sensorless.parse_trace_csv(read_text(input), str(input))
         with in_file(input):
             result = sensorless.trace(plan, columns)
-    elif cfg.schedule is not None and loop in ("gap", "current"):
+    elif cfg.schedule is not None and loop in controllers.LOOPS:
         from levtune.schedule import controller as scheduled
         from levtune.schedule.simulate import scheduled_controller
 
         with in_file(config):
             sched = scheduled_controller(cfg)
+            name = controllers.LOOPS[loop]
+            if name not in sched.blocks:
+                have = ", ".join(k for k, v in controllers.LOOPS.items() if v in sched.blocks)
+                raise ConfigError(f"this schedule has no {loop} loop (it has: {have})", key="--loop")
+            if fmt is not None and cfg.schedule.over == "settled-gap":
+                from levtune.commands.schedule import check_settled
+
+                check_settled(cfg, sched, header.settings_for(cfg, fixed=fixed))
             qs = None if fmt is None else scheduled_fixed.quantise(sched, cfg, fmt)
         bits = None if fmt is None else fixedpoint.FORMATS[fmt][0]
-        columns = reference.parse_trace_csv(read_text(input), scheduled.trace_block(sched, loop), str(input), bits)
-        result = (scheduled.trace(sched, loop, columns, cfg.drive.dc_link) if qs is None else
-                  scheduled_fixed.trace(qs, loop, columns))
+        columns = reference.parse_trace_csv(read_text(input), scheduled.trace_block(sched, name), str(input), bits)
+        result = (scheduled.trace(sched, name, columns, cfg.drive.dc_link) if qs is None else
+                  scheduled_fixed.trace(qs, name, columns))
     else:
         with in_file(config):
             d = header.design_for_export(cfg)

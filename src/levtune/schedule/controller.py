@@ -14,6 +14,10 @@ current PI) use the coefficients of the last gap-loop sample. Each output is the
 trim + C x + D s, summed left to right as ``firmware.reference.plan`` orders it (states, then
 signals), clamped, with conditional integration of the integrators.
 
+Over the settled gap the zero-current integrator has the same coefficients at every breakpoint
+(``held_block``): it runs unscheduled, ``firmware.reference.Controller`` as the unscheduled
+header's step function, the same float32 numbers as the interpolation of equal values.
+
 Bumpless: an integrator's state is the output it contributes (C = 1), so a change of its
 coefficients under a running integrator moves nothing but the proportional and derivative
 terms, which vanish at rest; the inputs keep one operating point for the whole table (no
@@ -27,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from levtune.firmware.reference import Block, Signal, clamp, conditional_integration
+from levtune.firmware.reference import Block, Controller, Signal, clamp, conditional_integration
 from levtune.schedule.table import GainTable
 from levtune.simulation.start import Start
 
@@ -193,6 +197,24 @@ def interpolate(table32: np.ndarray, k: int, w: np.float32, nearest: bool = Fals
     return (lower + w * (upper - lower)).astype(np.float32)
 
 
+HELD = ("zero_current",)
+"""Blocks run unscheduled where the table holds them fixed (``held_block``)."""
+
+
+def held_block(sched: Schedule, name: str) -> Block | None:
+    """Block ``name`` as the unscheduled header runs it (``firmware.reference.Controller``, no
+    lookup) when the table holds it fixed: the zero-current integrator over the settled gap,
+    whose K_r, clamp and zero trim are the same at every breakpoint (the config's, unless [tune]
+    moves them); None for any other block, or where its float32 coefficients move."""
+    if name not in HELD:
+        return None
+    sb = sched.blocks[name]
+    table = sb.coefficients32()
+    if any(np.any(t != t[0]) for t in table.values()) or np.any(table["trim"] != 0):
+        return None
+    return sb.block
+
+
 def frozen_block(sched: Schedule, name: str, sigma: float) -> Block:
     """Block ``name`` frozen at the float64 gap ``sigma`` [m] (float64 interpolation of the
     analysis, its trims as output offsets): what ``simulation.start`` puts at rest."""
@@ -316,11 +338,12 @@ def _sum(state_row, signal_row, states, signals, x, s):
 
 
 def controllers(sched: Schedule, start_gap: float, start_current: float,
-                resistance: float) -> tuple[dict[str, ScheduledController], Start]:
+                resistance: float) -> tuple[dict[str, ScheduledController | Controller], Start]:
     """The scheduled controllers at rest with the carrier at ``start_gap`` [m] and the coil at
     ``start_current`` [A] (``simulation.start``'s rule: every state at the fixed point of its
     difference equation, each integrator where its output holds the rest; the coil's voltage
-    R i), with their Start (states, command, voltage)."""
+    R i), with their Start (states, command, voltage). A ``held_block`` runs unscheduled
+    (``firmware.reference.Controller``), as the header prints it."""
     from levtune.simulation.start import at_rest_states
 
     scheduler = Scheduler(sched, start_gap)
@@ -328,7 +351,8 @@ def controllers(sched: Schedule, start_gap: float, start_current: float,
             "i_applied": start_current}
     held = {"current": {"v": resistance * start_current}, "gap": {"i_ref": start_current},
             "state_feedback": {"v": resistance * start_current}}
-    out, states = {}, {}
+    out: dict[str, ScheduledController | Controller] = {}
+    states = {}
     for name in sched.blocks:
         block = frozen_block(sched, name, start_gap)
         signals = np.array([args[sig.plus] - (args[sig.minus] if sig.minus is not None else sig.offset)
@@ -337,7 +361,12 @@ def controllers(sched: Schedule, start_gap: float, start_current: float,
                       if o.name in held.get(name, {})}
         x = (np.asarray(at_rest_states(block, signals, deviations), dtype=float) + 0.0).astype(np.float32)
         states[name] = x
-        out[name] = ScheduledController(sched, name, scheduler, x)
+        fixed = held_block(sched, name)
+        if fixed is None:
+            out[name] = ScheduledController(sched, name, scheduler, x)
+        else:
+            out[name] = Controller(fixed)
+            out[name].reset(x)
     return out, Start(states, f32(start_current), f32(resistance * start_current))
 
 
@@ -348,7 +377,11 @@ SIGMA = ("sigma", "m")
 
 
 def trace_block(sched: Schedule, name: str) -> Block:
-    """Block ``name`` as ``levtune trace`` reads it: its arguments and the scheduling variable."""
+    """Block ``name`` as ``levtune trace`` reads it: its arguments and the scheduling variable
+    (a ``held_block``: its arguments only, as the unscheduled trace)."""
+    held = held_block(sched, name)
+    if held is not None:
+        return held
     block = sched.blocks[name].block
     return replace(block, args=block.args + (SIGMA,))
 
@@ -360,6 +393,11 @@ def trace(sched: Schedule, name: str, columns: dict[str, np.ndarray], dc_link: f
     with its duty cycle, as ``firmware.reference.trace``)."""
     from levtune.firmware.reference import duty_from_voltage
 
+    held = held_block(sched, name)
+    if held is not None:
+        from levtune.firmware import reference
+
+        return reference.trace(held, columns, states=states)
     block = sched.blocks[name].block
     data = [np.asarray(columns[a], dtype=np.float32) for a in block.arg_names]
     sigma = np.asarray(columns[SIGMA[0]], dtype=np.float32)

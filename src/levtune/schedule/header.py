@@ -11,6 +11,13 @@ trim + C x + D s summed left to right, the clamps and the conditional integratio
 header prints ``schedule.fixedpoint.IntScheduledController``'s integer arithmetic (a Q30
 weight, int64 products, rounding half away from zero), which ``levtune trace`` runs too.
 
+Over the settled gap (``over = "settled-gap"``) the float32 header also carries the
+zero-current integrator, whose K_r, clamp and zero trim are the same at every breakpoint, as the
+unscheduled header prints it (``controller.held_block``: no lookup, ``firmware.c_writer.block_c``),
+or the zero-power four-state feedback, scheduled like the gap law with its trim held; both on
+the filtered measured gap, and a calling sequence that says which sample runs what. Fixed point
+is refused there (``commands.schedule.check_settled``).
+
 The integrators are kept in output units (their C entry 1 at every breakpoint), so the
 coefficients change under them without a bump; the inputs are taken about one operating point
 for the whole table. The generic target only: the vendor forms (CMSIS arm_pid, TI DCL) hold
@@ -24,6 +31,7 @@ import numpy as np
 from levtune.errors import ConfigError
 from levtune.firmware.c_writer import (
     Writer,
+    block_c,
     c_float,
     c_identifier,
     comment_text,
@@ -35,7 +43,7 @@ from levtune.firmware.c_writer import (
 )
 from levtune.firmware.header import Header, config_sha256
 from levtune.firmware.settings import Settings, check_prefix, options_text
-from levtune.schedule.controller import Schedule, ScheduledBlock
+from levtune.schedule.controller import Schedule, ScheduledBlock, held_block
 
 
 def check_settings(settings: Settings) -> None:
@@ -94,7 +102,8 @@ def render(sched: Schedule, config, *, config_name: str, settings: Settings, ver
         "for the whole table; each output's trim puts the block at rest at breakpoint k where that\n"
         "breakpoint's own design rests (the holding current, R times it on the coil voltage).",
         "",
-        ("`levtune trace CONFIG --loop gap|current` runs the same equations (input column sigma:\n"
+        *([_timing_text(sched, p), ""] if s.over == "settled-gap" else []),
+        (f"`levtune trace CONFIG --loop {_loops(sched)}` runs the same equations (input column sigma:\n"
          "the value passed to the lookup); compiled with -std=c99 (or -ffp-contract=off) they agree\n"
          "bit for bit. States start at 0 in init; at rest elsewhere, set them as levtune simulate\n"
          "does (levtune.schedule.controller.controllers)." if fixed is None else
@@ -110,7 +119,11 @@ def render(sched: Schedule, config, *, config_name: str, settings: Settings, ver
     if fixed is None:
         _lookup(w, sched)
         for name, sb in sched.blocks.items():
-            _block(w, sched, name, sb)
+            held = held_block(sched, name)
+            if held is None:
+                _block(w, sched, name, sb)
+            else:  # the same at every breakpoint: as the unscheduled header emits it
+                block_c(w, held)
     else:
         from levtune.schedule import fixed_c
 
@@ -121,12 +134,39 @@ def render(sched: Schedule, config, *, config_name: str, settings: Settings, ver
     return Header(w.text(), tuple(warnings))
 
 
+def _loops(sched: Schedule) -> str:
+    """The ``levtune trace --loop`` names of the schedule's blocks, in the header's order."""
+    from levtune.firmware.controllers import LOOPS
+
+    names = {block: loop for loop, block in LOOPS.items()}
+    order = [b for b in ("gap", "current") if b in sched.blocks] + [b for b in sched.blocks if b not in ("gap", "current")]
+    return "|".join(names[b] for b in order)
+
+
+def _timing_text(sched: Schedule, p: str) -> str:
+    """The calling sequence over the settled gap, as ``levtune simulate`` runs it."""
+    if "state_feedback" in sched.blocks:
+        return ("Each sample (the zero-power loop, no gap set point):\n"
+                f"  at = {p}schedule_at({p}schedule_filter(&sigma, gap_meas));\n"
+                f"  v = {p}state_feedback_step(&ss, at, gap_meas, i_meas);\n"
+                "Its trim is held (the same at every breakpoint, docs/scheduling.md); k1, k2, k3 and k_e\n"
+                "are interpolated, as the entries of C and D they are linear in.")
+    return ("Each gap sample (the zero-current loop corrects the gap reference; its K_r is the same at\n"
+            "every breakpoint, so it runs unscheduled, as in the unscheduled header):\n"
+            f"  corr = {p}zero_current_step(&zs, i_meas);\n"
+            f"  at = {p}schedule_at({p}schedule_filter(&sigma, gap_meas));\n"
+            f"  i_ref = {p}gap_step(&gs, at, gap_ref + corr, gap_meas);  -> i_cmd at the next gap sample\n"
+            f"and every current sample v = {p}current_step(&cs, at, i_cmd, i_meas). (levtune trace --loop\n"
+            "zero-current takes i_meas alone, no sigma.)")
+
+
 def _lookup_text(sched: Schedule, p: str) -> str:
     return ("Each gap-loop sample: at = " + p + "schedule_at(sigma) finds k (g[k] <= sigma < g[k+1],\n"
             "sigma held to the table's ends) and w = (sigma - g[k]) * inv_span[k] in float32; every\n"
             "step function then takes each coefficient as t[k] + w * (t[k+1] - t[k])"
             + (" (nearest: t[k] or\nt[k+1], whichever breakpoint is nearer)" if sched.interpolation == "nearest" else "")
-            + ". The current loop, sampled\nfaster, reuses the last gap sample's `at`.")
+            + (". The current loop, sampled\nfaster, reuses the last gap sample's `at`." if "current" in sched.blocks
+               else "."))
 
 
 def _lookup_text_fixed(qs, p: str) -> str:
