@@ -42,27 +42,20 @@ def header_text(path) -> str:
                                    settings=settings_for(config)).text
 
 
-def unscheduled_driver(name: str, n: int, columns: dict[str, np.ndarray], args: tuple[str, ...]) -> str:
-    """A driver of a block the header runs without the lookup (the held zero-current loop)."""
+def step_driver(name: str, n: int, columns: dict[str, np.ndarray], args: tuple[str, ...], filtered: bool) -> str:
+    """A driver of block ``name`` on input columns ``args``: ``filtered``, scheduled on the
+    measured gap through the header's filter each sample, as the firmware does; else a block
+    the header runs without the lookup (the held zero-current loop)."""
     arrays = "".join(pil.c_float_array(f"in_{c}", columns[c]) for c in args)
-    call = ", ".join(f"in_{a}[k]" for a in args)
+    call = ", ".join(["at"] * filtered + [f"in_{a}[k]" for a in args])
+    start = "    float sigma = in_gap_meas[0];\n" if filtered else ""
+    lookup = (f"        {PREFIX}schedule_at_t at = {PREFIX}schedule_at({PREFIX}schedule_filter(&sigma, "
+              "in_gap_meas[k]));\n" if filtered else "")
     return (f'#include "pil_io.h"\n#include "scheduled.h"\n{arrays}'
-            f"int main(void)\n{{\n    {PREFIX}{name}_state s;\n    size_t k;\n    {PREFIX}{name}_init(&s);\n"
-            f"    for (k = 0; k < {n}; ++k) {{\n        float out[1];\n"
+            f"int main(void)\n{{\n    {PREFIX}{name}_state s;\n    size_t k;\n{start}    {PREFIX}{name}_init(&s);\n"
+            f"    for (k = 0; k < {n}; ++k) {{\n{lookup}        float out[1];\n"
             f"        out[0] = {PREFIX}{name}_step(&s, {call});\n        pil_emit(out, 1);\n    }}\n"
             "    return 0;\n}\n")
-
-
-def filtered_driver(name: str, n: int, columns: dict[str, np.ndarray], args: tuple[str, ...]) -> str:
-    """A driver that schedules on the filtered measured gap, as the firmware does each sample."""
-    arrays = "".join(pil.c_float_array(f"in_{c}", columns[c]) for c in args)
-    call = ", ".join(f"in_{a}[k]" for a in args)
-    return (f'#include "pil_io.h"\n#include "scheduled.h"\n{arrays}'
-            f"int main(void)\n{{\n    {PREFIX}{name}_state s;\n    size_t k;\n    float sigma = in_gap_meas[0];\n"
-            f"    {PREFIX}{name}_init(&s);\n    for (k = 0; k < {n}; ++k) {{\n"
-            f"        {PREFIX}schedule_at_t at = {PREFIX}schedule_at({PREFIX}schedule_filter(&sigma, in_gap_meas[k]));\n"
-            f"        float out[1];\n        out[0] = {PREFIX}{name}_step(&s, at, {call});\n"
-            "        pil_emit(out, 1);\n    }\n    return 0;\n}\n")
 
 
 def zero_current_currents(n: int, rng: np.random.Generator) -> np.ndarray:
@@ -76,19 +69,22 @@ def bits(values: np.ndarray) -> list[int]:
     return np.asarray(values, dtype=np.float32).view(np.uint32).tolist()
 
 
+def on_target(target: str, path):
+    """(schedule, header text) of ``path`` for a PIL run on ``target`` (skipped without its tools)."""
+    missing = pil.target_missing(target)
+    if missing:
+        pytest.skip(missing)
+    return scheduled_controller(load_config(path)), header_text(path)
+
+
 def run_on(target: str, text: str, main: str, workdir) -> np.ndarray:
     return pil.parse_float32_lines(pil.build_and_run(target, {"scheduled.h": text}, main, workdir))[:, 0]
 
 
 @pytest.mark.parametrize("target", pil.TARGETS)
 def test_zero_current_header_is_the_reference_bit_for_bit_across_every_breakpoint(target, tmp_path):
-    missing = pil.target_missing(target)
-    if missing:
-        pytest.skip(missing)
-    config = load_config(ZERO_CURRENT)
-    sched = scheduled_controller(config)
+    sched, text = on_target(target, ZERO_CURRENT)
     assert list(sched.blocks) == ["current", "gap", "zero_current"] and sched.variable == "measured"
-    text = header_text(ZERO_CURRENT)
     rng = np.random.default_rng(3)
     columns = crossing_inputs(sched.gaps, rng)
     n = columns["sigma"].size
@@ -102,28 +98,23 @@ def test_zero_current_header_is_the_reference_bit_for_bit_across_every_breakpoin
     ctrl = sc.ScheduledController(sched, "gap", sc.Scheduler(sched, float(columns["gap_meas"][0])))
     expected = np.array([ctrl.sample(r, m)[0][0] for r, m in zip(columns["gap_ref"], columns["gap_meas"])],
                         dtype=np.float32)
-    got = run_on(target, text, filtered_driver("gap", n, columns, ("gap_ref", "gap_meas")), tmp_path / "filtered")
+    got = run_on(target, text, step_driver("gap", n, columns, ("gap_ref", "gap_meas"), True), tmp_path / "filtered")
     assert bits(got) == bits(expected), target
     # the zero-current integrator, unscheduled, through both clamps of its correction
     m = 600
     zc = {"i_meas": zero_current_currents(m, rng)}
     expected = trace(sched, "zero_current", zc)["gap_corr"]
     assert expected.min() == f32(-6e-4) and expected.max() == f32(4e-4)
-    got = run_on(target, text, unscheduled_driver("zero_current", m, zc, ("i_meas",)), tmp_path / "zc")
+    got = run_on(target, text, step_driver("zero_current", m, zc, ("i_meas",), False), tmp_path / "zc")
     assert bits(got) == bits(expected), target
 
 
 @pytest.mark.parametrize("target", pil.TARGETS)
 def test_zero_power_header_is_the_reference_bit_for_bit_across_every_breakpoint(target, tmp_path):
-    missing = pil.target_missing(target)
-    if missing:
-        pytest.skip(missing)
-    config = load_config(ZERO_POWER)
-    sched = scheduled_controller(config)
+    sched, text = on_target(target, ZERO_POWER)
     assert list(sched.blocks) == ["state_feedback"]
     sb = sched.blocks["state_feedback"]
     assert np.all(sb.trim == sb.trim[0])  # held
-    text = header_text(ZERO_POWER)
     rng = np.random.default_rng(9)
     columns = crossing_inputs(sched.gaps, rng)
     n = columns["sigma"].size
@@ -136,7 +127,7 @@ def test_zero_power_header_is_the_reference_bit_for_bit_across_every_breakpoint(
     ctrl = sc.ScheduledController(sched, "state_feedback", sc.Scheduler(sched, float(columns["gap_meas"][0])))
     expected = np.array([ctrl.sample(g, i)[0][0] for g, i in zip(columns["gap_meas"], columns["i_meas"])],
                         dtype=np.float32)
-    got = run_on(target, text, filtered_driver("state_feedback", n, columns, args), tmp_path / "filtered")
+    got = run_on(target, text, step_driver("state_feedback", n, columns, args, True), tmp_path / "filtered")
     assert bits(got) == bits(expected), target
 
 
