@@ -33,6 +33,7 @@ typedef struct {
     double k_lo, k_hi;
     int golden_steps, disk_steps, max_iter;
     double rtol;
+    int peak_only;       /* the peak of |1/(1 + L)| alone (the other rows NaN) */
 } Block;
 
 static cplx mul(cplx a, cplx b) { cplx r = {a.re * b.re - a.im * b.im, a.re * b.im + a.im * b.re}; return r; }
@@ -145,6 +146,16 @@ static double mod_2pi(double a) {
  * Ms, where, disk margin alpha, where */
 static double norm2(cplx a) { return a.re * a.re + a.im * a.im; }
 
+/* the peak of |1/(1 + L)|: golden section around the grid's maximum (index peak), or at w = 0
+ * where the loop has no integrator and 1/|1 + L(0)| is larger */
+static void peak_sensitivity(const Block *B, int i, int peak, int integrator, double dc, double *w_ms, double *ms) {
+    const int F = B->grid_size;
+    golden(B, i, INV_RETURN, log(B->omega[peak > 0 ? peak - 1 : 0]), log(B->omega[peak + 1 < F ? peak + 1 : F - 1]),
+           B->golden_steps, w_ms, ms, 0);
+    double at_dc = integrator ? 0.0 : 1.0 / fabs(1.0 + dc);
+    if (at_dc > *ms) { *ms = at_dc; *w_ms = 0.0; }
+}
+
 static void one_loop(const Block *B, int i, cplx *G, double *W, double *out) {
     const int F = B->grid_size, n = B->n;
     const double *omega = B->omega;
@@ -191,6 +202,15 @@ static void one_loop(const Block *B, int i, cplx *G, double *W, double *out) {
         double b2 = (isinf(L.re) || isinf(L.im)) ? 0.25 : norm2(minus) / norm2(plus);
         if (b2 > worst_value) { worst_value = b2; worst = f; }
     }
+    double dc = integrator ? NAN : scale * B->closed[(B->n_closed - 1) * n + i] / B->open[(B->n_open - 1) * n + i] - 1.0;
+    if (B->peak_only) {
+        double w_ms, ms;
+        peak_sensitivity(B, i, peak, integrator, dc, &w_ms, &ms);
+        for (int r = 0; r < 9; ++r) out[r * n + i] = NAN;
+        out[5 * n + i] = ms;
+        out[6 * n + i] = w_ms;
+        return;
+    }
 #define L_AT(f) ((cplx){G[f].re - 1.0, G[f].im})
     /* gain crossovers */
     double pm = INFINITY, wc = NAN, dm = INFINITY, best = INFINITY;
@@ -218,15 +238,10 @@ static void one_loop(const Block *B, int i, cplx *G, double *W, double *out) {
     cplx end;
     if (B->dt) end = loop_gain_at(B, i, PI / B->dt); else { end.re = scale - 1.0; end.im = 0.0; }
     if (isfinite(end.re) && isfinite(end.im) && end.re < 0) GAIN(-1.0 / end.re);
-    double dc = integrator ? NAN : scale * B->closed[(B->n_closed - 1) * n + i] / B->open[(B->n_open - 1) * n + i] - 1.0;
     if (isfinite(dc) && dc < 0) GAIN(-1.0 / dc);
 #undef GAIN
-    /* peak sensitivity */
     double w_ms, ms;
-    golden(B, i, INV_RETURN, log(omega[peak > 0 ? peak - 1 : 0]), log(omega[peak + 1 < F ? peak + 1 : F - 1]),
-           B->golden_steps, &w_ms, &ms, 0);
-    double at_dc = integrator ? 0.0 : 1.0 / fabs(1.0 + dc);
-    if (at_dc > ms) { ms = at_dc; w_ms = 0.0; }
+    peak_sensitivity(B, i, peak, integrator, dc, &w_ms, &ms);
     /* disk margin */
     double w_dm, peak_dm;
     golden(B, i, BALANCED, log(omega[worst > 0 ? worst - 1 : 0]), log(omega[worst + 1 < F ? worst + 1 : F - 1]),
@@ -245,12 +260,12 @@ static void one_loop(const Block *B, int i, cplx *G, double *W, double *out) {
 int levtune_figures(int n, int n_closed, const double *closed, int n_open, const double *open,
                     const double *scale, const unsigned char *integrator, double dt, int grid_size,
                     const double *omega, double k_lo, double k_hi, int golden_steps, int disk_steps,
-                    int max_iter, double rtol, int threads, double *out) {
+                    int max_iter, double rtol, int peak_only, int threads, double *out) {
     double *X = malloc(sizeof(double) * 2 * (size_t)grid_size);
     if (!X) return 1;
     for (int f = 0; f < grid_size; ++f) { cplx x = point_at(omega[f], dt); X[f] = x.re; X[grid_size + f] = x.im; }
     Block B = {n, n_closed, n_open, closed, open, scale, integrator, dt, grid_size, omega, X, X + grid_size, k_lo,
-               k_hi, golden_steps, disk_steps, max_iter, rtol};
+               k_hi, golden_steps, disk_steps, max_iter, rtol, peak_only};
     int failed = 0;
 #pragma omp parallel num_threads(threads > 0 ? threads : 1) reduction(|:failed)
     {

@@ -314,7 +314,7 @@ def _compiled_peak(sensor: _Gains, block, omega) -> tuple[np.ndarray, np.ndarray
     peak sensitivity (the same golden section as ``_peak_sensitivity``)."""
     out = figures_kernel.block_figures(sensor.closed[:, block], sensor.open[:, block], sensor.scale[block],
                                        sensor.integrator[block], sensor.dt, omega, GAIN_SCAN, GOLDEN_STEPS,
-                                       DISK_STEPS)
+                                       DISK_STEPS, peak_only=True)
     return out["peak_sensitivity"], out["peak_sensitivity_freq"]
 
 

@@ -38,11 +38,13 @@ def available() -> bool:
 
 
 def block_figures(closed, opened, scale, integrator, dt: float, omega, gain_scan, golden_steps: int,
-                  disk_steps: int, max_iter: int = 100, rtol: float = 1e-14) -> dict[str, np.ndarray]:
+                  disk_steps: int, max_iter: int = 100, rtol: float = 1e-14,
+                  peak_only: bool = False) -> dict[str, np.ndarray]:
     """The figures (``ROWS``) of the loops whose polynomials are the columns of ``closed`` and
     ``opened`` (highest power first), each with its 1 + L(inf) ``scale`` and integrator flag,
     on the log grid ``omega`` [rad/s]; the regula falsi's ``max_iter`` and ``rtol`` are those of
-    ``frequency.refine_sign_changes``."""
+    ``frequency.refine_sign_changes``. ``peak_only``: the peak sensitivity and its frequency
+    alone, computed as in the whole set (the other rows NaN)."""
     lib = _library()
     closed = np.ascontiguousarray(closed, dtype=float)
     opened = np.ascontiguousarray(opened, dtype=float)
@@ -55,7 +57,8 @@ def block_figures(closed, opened, scale, integrator, dt: float, omega, gain_scan
         n, closed.shape[0], closed.ctypes.data_as(_double_p), opened.shape[0], opened.ctypes.data_as(_double_p),
         scale.ctypes.data_as(_double_p), flags.ctypes.data_as(ctypes.POINTER(ctypes.c_ubyte)), ctypes.c_double(dt),
         omega.size, omega.ctypes.data_as(_double_p), ctypes.c_double(gain_scan[0]), ctypes.c_double(gain_scan[1]),
-        golden_steps, disk_steps, max_iter, ctypes.c_double(rtol), compiled.threads(n), out.ctypes.data_as(_double_p))
+        golden_steps, disk_steps, max_iter, ctypes.c_double(rtol), int(peak_only), compiled.threads(n),
+        out.ctypes.data_as(_double_p))
     if failed:
         raise MemoryError("the figures kernel could not allocate its frequency grid")
     return dict(zip(ROWS, out))
