@@ -42,12 +42,18 @@ def test_roots_along_a_path_equal_the_companion_eigenvalues(seed):
         assert np.all(pairs <= 1e3 * eps * condition + 1e-14), (i, pairs.max())
 
 
+def _double_root_path() -> np.ndarray:
+    """Coefficients (5, 401) of a quartic whose two real roots meet at t = 1/2 (a double root at
+    -0.5, row 200) and part as a pair."""
+    t = np.linspace(0.0, 1.0, 401)
+    return np.array([np.poly([-0.5 + np.sqrt(complex(0.01 * (0.5 - v))), -0.5 - np.sqrt(complex(0.01 * (0.5 - v))),
+                              -0.2, 0.3]) for v in t]).real.T
+
+
 def test_a_double_root_on_the_path_and_the_kernel_off(monkeypatch):
     """Two real roots meet at t = 1/2 (a double root, where the iteration converges slowly and
     the path restarts from eigenvalues) and part as a pair; the same with LEVTUNE_NO_KERNEL."""
-    t = np.linspace(0.0, 1.0, 401)
-    c = np.array([np.poly([-0.5 + np.sqrt(complex(0.01 * (0.5 - v))), -0.5 - np.sqrt(complex(0.01 * (0.5 - v))),
-                           -0.2, 0.3]) for v in t]).real.T
+    c = _double_root_path()
     expected = roots.companion_roots(c)
     for off in (False, True):
         if off:
@@ -57,11 +63,25 @@ def test_a_double_root_on_the_path_and_the_kernel_off(monkeypatch):
             got = roots.roots_along(c)
         finally:
             roots._library.cache_clear()
-        for i in range(t.size):
+        for i in range(c.shape[1]):
             assert_same_roots(got[i], expected[i], rtol=0, atol=1e-7)  # a double root: ~sqrt(eps)
             real = np.abs(got[i].imag) == 0
             assert np.array_equal(np.sort(got[i][~real]), np.sort(got[i][~real].conj())), i
         monkeypatch.delenv("LEVTUNE_NO_KERNEL", raising=False)
+
+
+def test_a_double_root_is_the_eigenvalues_whatever_the_last_bits():
+    """The iteration's stopping rule holds anywhere within a few 1e-7 of a double root, so where
+    it stops hangs on the coefficients' last bits; the path hands a near-multiple root (roots.c
+    MULTIPLE) to the eigenvalues instead. Coefficients a few ulps apart: the double root each
+    time within 1e-7 of the eigenvalues'."""
+    rng = np.random.default_rng(3)
+    c = _double_root_path()
+    for _ in range(40):
+        noisy = c * (1.0 + rng.integers(-4, 5, c.shape) * np.finfo(float).eps)
+        got, expected = roots.roots_along(noisy), roots.companion_roots(noisy)
+        for i in (199, 200, 201):
+            assert_same_roots(got[i], expected[i], rtol=0, atol=1e-7)
 
 
 def _affine_reference(a, b, k, dt):
@@ -122,3 +142,21 @@ def test_affine_path_without_the_kernel_is_none(monkeypatch):
         assert roots.affine_path(a, np.concatenate([np.zeros(a.size - b.size), b]), [0.1, 0.2], 0.0, [0, 1], 2) is None
     finally:
         roots._library.cache_clear()
+
+
+@pytest.mark.skipif(not roots._library(), reason="no C compiler here: roots_along is companion_roots")
+def test_a_path_of_real_roots_is_tracked_from_its_start(monkeypatch):
+    """Every root real: eigvals gives a real array, and the path starts from it as complex (read
+    as interleaved pairs, it was half the roots and memory beyond them: every polynomial
+    restarted from eigenvalues, and a double root landed where that memory said). One
+    eigenvalue solve, the start, for the whole path."""
+    t = np.linspace(0.0, 0.4, 400)
+    c = np.array([np.poly([-0.6 - 0.1 * v, -0.4 + 0.1 * v, -0.2 - 0.1 * v, 0.3 + 0.01 * v]) for v in t]).T
+    solves = []
+    companion = roots.companion_roots
+    monkeypatch.setattr(roots, "companion_roots", lambda cc: (solves.append(cc.shape[1]), companion(cc))[1])
+    along = roots.roots_along(c)
+    assert solves == [1]
+    assert along.dtype == complex
+    for i in range(t.size):
+        assert_same_roots(along[i], companion(c[:, i:i + 1])[0], rtol=1e-12)

@@ -8,8 +8,9 @@
  *   r_j <- r_j - N_j / (1 - N_j sum_{k != j} 1/(r_j - r_k)),   N_j = p(r_j)/p'(r_j),
  *
  * in place (Gauss-Seidel), cubically convergent to simple roots. A polynomial whose iteration has
- * not settled within MAX_STEPS (a double root, a jump) is flagged; the caller finds its roots
- * otherwise (companion-matrix eigenvalues) and restarts the path there.
+ * not settled within MAX_STEPS (a jump), or has settled on a multiple root (two roots within
+ * MULTIPLE), is flagged; the caller finds its roots otherwise (companion-matrix eigenvalues) and
+ * restarts the path there.
  */
 #include <math.h>
 
@@ -19,6 +20,7 @@
 #define EPS 2.220446049250313e-16
 #define REAL_ROOT 1e-12 /* an imaginary part this small (relative) is rounding: a real root */
 #define SETTLE 1e-10  /* a correction this small (relative): the next would be below eps */
+#define MULTIPLE 1e-5  /* two roots this close (relative): a multiple root, to be found otherwise */
 
 typedef struct { double re, im; } cplx;
 
@@ -87,6 +89,20 @@ static double closest_pair(int n, const cplx *r) {
             if (d < best) best = d;
         }
     return best;
+}
+
+/* Whether two of the roots r are within MULTIPLE of the larger one's size: a multiple root, which
+ * the iteration settles only to about the square root of the rounding (its stopping rule is met
+ * anywhere within that distance, and where depends on the last bits of the start), while the
+ * companion-matrix eigenvalues give it to about sqrt(eps) and the pair's mean to eps. */
+static int near_multiple(int n, const cplx *r) {
+    for (int j = 0; j < n; ++j)
+        for (int k = j + 1; k < n; ++k) {
+            double dr = r[j].re - r[k].re, di = r[j].im - r[k].im;
+            double sj = r[j].re * r[j].re + r[j].im * r[j].im, sk = r[k].re * r[k].re + r[k].im * r[k].im;
+            if (dr * dr + di * di <= MULTIPLE * MULTIPLE * (sj > sk ? sj : sk)) return 1;
+        }
+    return 0;
 }
 
 /* Newton's iteration on each root alone from the prediction (no coupling: no divisions by the
@@ -228,6 +244,7 @@ static int path_step(const double *row, int n, Track *T, cplx *out) {
             if (!aberth(row, n, out)) return 0;
         }
     }
+    if (near_multiple(n, out)) return 0;
     for (int j = 0; j < n; ++j) T->r[j] = out[j];
     conjugate_pairs(n, out, exact);  /* reported; the path goes on from the iterates */
     return 1;

@@ -54,24 +54,27 @@ def _library():
 
 def roots_along(c: np.ndarray) -> np.ndarray:
     """Roots (N, n) of the polynomials c (n+1, N) taken in order, each from the roots of the one
-    before (roots.c); a polynomial where the iteration does not settle (a double root, a jump)
-    gets companion-matrix eigenvalues, and the path restarts there. Every root to about 4 eps
-    of its size, as the eigenvalues."""
+    before (roots.c); a polynomial where the iteration does not settle (a jump) or settles on a
+    multiple root (two roots within 1e-5 of their size, roots.c MULTIPLE) gets companion-matrix
+    eigenvalues, and the path restarts there. Every simple root to about 4 eps of its size, as
+    the eigenvalues."""
     c = np.ascontiguousarray(c, dtype=float)
     n, count = c.shape[0] - 1, c.shape[1]
     lib = _library()
     if lib is None or n == 0 or count == 0:
-        return companion_roots(c)
+        return companion_roots(c).astype(complex)
     out = np.empty((count, n), dtype=complex)
     i = 0
     while i < count:
-        start = np.ascontiguousarray(companion_roots(c[:, i:i + 1])[0])
+        # complex whatever the roots: eigvals gives a real array when every root is real, and
+        # the kernel reads n interleaved (re, im) pairs
+        start = np.ascontiguousarray(companion_roots(c[:, i:i + 1])[0], dtype=complex)
         out[i] = start
         rest = count - i - 1
         done = lib.levtune_roots_along(rest, count, n, c.ctypes.data + 8 * (i + 1), start.ctypes.data,
                                        out.ctypes.data + 16 * n * (i + 1)) if rest else 0
         if done < 0:
-            return companion_roots(c)
+            return companion_roots(c).astype(complex)
         i += 1 + done
     return out
 
