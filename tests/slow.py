@@ -9,7 +9,10 @@ a representative part in the default run, so every code path is still run there:
 - ``examples(fast, slow)`` with ``run_examples``: one hypothesis test at two example counts,
   the small one by default, the large one marked slow;
 - ``configs(paths)``: the bundled configs, those beyond one per design kind (REPRESENTATIVE)
-  marked slow, for a test that runs the same code on each.
+  marked slow, for a test that runs the same code on each;
+- a single long scenario (seconds of simulation, a PIL build and run, a measurement round trip,
+  a search) whose code a shorter test runs by default: marked ``@pytest.mark.slow`` where it
+  stands.
 """
 
 from __future__ import annotations
@@ -44,9 +47,9 @@ def configs(paths: Iterable, also: Iterable[str] = ()) -> list:
 
 
 def examples(fast: int, slow: int) -> list:
-    """The ``examples`` params of a hypothesis test: ``fast`` examples in the default run,
-    ``slow`` examples marked slow."""
-    return [pytest.param(fast, id=f"{fast}-examples"),
+    """The ``examples`` params of a hypothesis test: ``fast`` examples in the default run (none
+    when ``fast`` is 0), ``slow`` examples marked slow."""
+    return [*([pytest.param(fast, id=f"{fast}-examples")] if fast else []),
             pytest.param(slow, id=f"{slow}-examples", marks=pytest.mark.slow)]
 
 

@@ -133,6 +133,7 @@ def test_design_and_check_print_the_same_defaults(tmp_path):
                                             "min_voltage_reserve": 0.2, "step_gap": 1e-4}
 
 
+@pytest.mark.slow
 def test_every_bundled_config_passes_its_requirements():
     """.ci/run gates on this: every bundled config must pass (those that miss the defaults record
     their real margins in an explicit [requirements] section)."""

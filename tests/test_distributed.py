@@ -91,6 +91,7 @@ def test_simulate_monte_carlo_is_the_same_bytes_on_the_cluster(cluster, small, m
     assert there.stdout == here.stdout and '"monte_carlo"' in here.stdout
 
 
+@pytest.mark.slow
 def test_the_environment_variable_names_the_scheduler(cluster, small, monkeypatch):
     here = run_cli("envelope", small, "--json")
     monkeypatch.setenv(chunks.ENV, cluster.scheduler_address)

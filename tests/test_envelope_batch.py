@@ -257,6 +257,7 @@ def test_verdicts_equal_the_full_analysis(paper):
     np.testing.assert_array_equal(quick, s.stable)
 
 
+@pytest.mark.slow
 def test_a_payload_beyond_the_actuator_is_reported(paper, tmp_path):
     """20 kg: the magnets carry it at no gap (zero-current loop on) and the holding current lies
     beyond current_limits (gap set-points): every such point is reported, none dropped."""

@@ -61,6 +61,7 @@ def test_small_multisine_at_the_gap_sensor_measures_the_as_run_sensitivity():
     assert np.abs(x.model).max() == pytest.approx(x.design.closed_loop.peak_sensitivity, rel=0.05)
 
 
+@pytest.mark.slow
 def test_small_multisine_at_the_current_command_measures_the_plant_with_the_zero_current_loop():
     # the zero-current loop moves the carrier to its own gap (1.109 mm); 3 s are 6 of its time constants
     # up to 200 Hz: at 300 Hz the gap moves 5 nm, 40 steps of the float32 gap reading at 1.1 mm
@@ -76,6 +77,7 @@ def test_small_multisine_at_the_current_command_measures_the_plant_with_the_zero
     np.testing.assert_allclose(measured_quantity(loop, w), loop.response("measured", w) / loop.response("total", w))
 
 
+@pytest.mark.slow
 def test_small_log_chirp_measures_the_as_run_sensitivity_where_coherent():
     # settle 1.1 s: the half Welch segment (1.024 s) before the sweep lies in it
     x = measured(with_excitation('signal = "log_chirp"\nf_min = "2 Hz"\nf_max = "250 Hz"\namplitude = "2 um"\n'
@@ -86,6 +88,7 @@ def test_small_log_chirp_measures_the_as_run_sensitivity_where_coherent():
     assert np.median(db) < 0.05 and db.max() < 1.0 and deg.max() < 2.0, (np.median(db), db.max(), deg.max())
 
 
+@pytest.mark.slow
 def test_prediction_matches_the_simulated_peaks_and_warns_before_saturation():
     body = 'f_min = "2 Hz"\nf_max = "300 Hz"\namplitude = "{a}"\nlines = 24\nsettle_time = "0.5 s"\nperiods = 1\n'
     x = measured(with_excitation(body.format(a="2 um")))
@@ -117,6 +120,7 @@ def test_design_shows_the_prediction_in_tables_and_json(tmp_path):
     assert len(data["lines_hz"]) == 20 and data["settle_s"] == 2.5
 
 
+@pytest.mark.slow
 def test_simulate_excite_writes_the_canonical_csv(tmp_path):
     out = tmp_path / "measured.csv"
     result = run_cli("simulate", EXAMPLE, "--excite", "-o", out)

@@ -19,9 +19,11 @@ EXAMPLES = int(os.environ.get("LEVTUNE_FUZZ_EXAMPLES", "100"))
 """Examples per command in the slow run."""
 
 
-FAST_EXAMPLES = {"tune": 2}
+FAST_EXAMPLES = {"tune": 0, "export-header": 2, "check": 2}
 """Default-run examples of the commands whose one example costs seconds (tune searches, then
-check judges the written config: ~10 s on a scheduled config); DEFAULT_EXAMPLES for the others."""
+check judges the written config: up to 20 s on a scheduled config, so tune is fuzzed in the slow
+run only and tests/test_tune.py holds its bad-input contract by default; export-header and check
+judge the loop over the envelope); DEFAULT_EXAMPLES for the others."""
 DEFAULT_EXAMPLES = 4
 
 

@@ -59,6 +59,7 @@ def identified():
     return d, data, r, names, x
 
 
+@pytest.mark.slow
 def test_a_scipy_signal_rational_fit_gives_the_identified_response(identified):
     from scipy.signal import freqz
     from scipy.stats import norm

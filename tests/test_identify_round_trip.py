@@ -107,6 +107,7 @@ MS_EXCITATION = {"f_min": '"1 Hz"', "lines": "200"}
 1 s period, 37 Hz beside model (c)'s 37.21 Hz peak)."""
 
 
+@pytest.mark.slow
 def test_the_simulated_iso_measurement_gives_the_design_s_ms():
     from levtune.commissioning.frf import compare
 

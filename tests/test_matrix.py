@@ -245,6 +245,7 @@ def _sections(text: str) -> dict[str, str]:
     return {k: "\n".join(v) for k, v in sections.items()}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("plant", slow.split(M.PLANTS, ["hybrid-circuit"]))
 def test_stable_combinations_pass_the_cortex_m7_pil_check(plant, tmp_path):
     missing = target_missing("cortex-m7")

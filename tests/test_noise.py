@@ -150,6 +150,7 @@ CASES = {  # path, gap delay, parts left out, gap samples, runs, sigma_x, sigma_
 
 
 # paper-M20 (~3 s) in the slow run: its current-noise twin runs the same 20-samples-per-gap-sample path
+@pytest.mark.slow
 @pytest.mark.parametrize("case", slow.split(CASES, set(CASES) - {"paper-M20"}))
 def test_lyapunov_matches_long_simulation(case):
     """The noise analysis matches simulation within 5 % (statistical error of the
@@ -361,6 +362,7 @@ def test_readme_figures():
     assert round(_pm(replace(p, gap_delay=1)).phase_margin_deg, 1) == 9.9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", [OBSERVER_DOB, STATE_FEEDBACK], ids=lambda p: p.stem)
 def test_float32_reference_simulation_has_the_lyapunov_noise(path):
     """The exported float32 controllers (simulation.linear.run, the reference of the header) on

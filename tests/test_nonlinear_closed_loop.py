@@ -121,6 +121,7 @@ def engine_run(design, inp_scenario):
     pytest.param("ahmed2016-zero-power.toml", Scenario(kind="payload", mass=0.88, at=0.02, duration=1.2),
                  marks=pytest.mark.slow),
 ], ids=["paper-step", "zero-power-payload"])
+@pytest.mark.slow
 def test_python_control_nlsys_loop_agrees_with_the_engine(case, scenario):
     """About 4 s (paper) and 1 s (thesis): see the module docstring."""
     config = config_of(case)

@@ -309,6 +309,7 @@ def _settle_at_far_stop(plant, current, duration=0.02, dt=2e-6):
 # RK4 in plain Python, 4-7 s a case: the paper's actuator by default, the thesis's in the slow run
 @pytest.mark.parametrize("case", slow.split(["rickwaertz2021.toml", "ahmed2016-zero-power.toml", "ahmed2016-pd.toml"],
                                             ["rickwaertz2021.toml"]))
+@pytest.mark.slow
 def test_carrier_on_the_far_stop_stays_until_the_force_lifts_it(case):
     plant = nonlinear_plant(config_of(case))
     high = plant.gap_range[1]

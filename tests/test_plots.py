@@ -45,6 +45,7 @@ def test_sweep_plot_png_is_a_valid_image_of_the_expected_size(tmp_path, retune):
     assert again.read_bytes() == path.read_bytes()
 
 
+@pytest.mark.slow
 def test_sweep_plot_svg_and_summary(tmp_path):
     path = tmp_path / "pz.svg"
     result = run_cli("sweep-kc", PAPER_CONFIG, "--from", "2", "--to", "20", "--points", "5000",

@@ -177,6 +177,7 @@ def test_fig13_ramps_with_the_schedule_stay_off_both_stops():
         assert m.overshoot[0] < 0.25
 
 
+@pytest.mark.slow
 def test_the_schedule_beats_the_fixed_controllers_on_the_paper_ramps(paper):
     m = motion(paper)
     assert m.rate.slow and m.rate.ratio < 0.1
@@ -222,6 +223,7 @@ def test_check_judges_the_worst_point_and_the_scheduled_ramps():
     assert "scheduled controller on the nonlinear plant" in text
 
 
+@pytest.mark.slow
 def test_check_fails_a_requirement_the_schedule_misses(tmp_path):
     text = PAPER.read_text(encoding="utf-8").replace('min_phase_margin = "19.5 deg"', 'min_phase_margin = "20 deg"')
     path = tmp_path / "tight.toml"

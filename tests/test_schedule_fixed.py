@@ -149,6 +149,7 @@ def test_nearest_and_measured_fixed_headers_are_the_reference_bit_for_bit(tmp_pa
         assert got.tolist() == expected, fmt
 
 
+@pytest.mark.slow
 def test_export_header_trace_and_check_headers_with_fixed(tmp_path):
     path, config = _variant(tmp_path, PAPER.read_text(encoding="utf-8") + '\n[export]\nfixed = "q31"\n',
                             "rickwaertz2021-scheduled.toml")
@@ -232,6 +233,7 @@ def test_trace_fixed_refuses_an_unknown_format_and_the_float_only_loops(tmp_path
     assert "--fixed" in _one_line(run_cli("trace", str(PAPER), "--loop", "excitation", "--fixed", "q15"))
 
 
+@pytest.mark.slow
 def test_breakpoints_closer_than_the_gap_format_are_refused_naming_export_fixed(tmp_path):
     text = PAPER.read_text(encoding="utf-8").replace('points = 11 ', 'points = 3 ').replace(
         'gap_range = ["0.8 mm", "1.3 mm"]', 'gap_range = ["1.1 mm", "1.10005 mm"]')

@@ -119,6 +119,7 @@ def test_export_header_and_trace_cli(tmp_path):
         assert result.returncode == 2 and key in result.stderr and not (tmp_path / "x.h").exists()
 
 
+@pytest.mark.slow
 def test_check_headers_compares_the_scheduled_header(tmp_path):
     folder = tmp_path / "include"
     folder.mkdir()

@@ -155,7 +155,8 @@ def test_a_payload_ramp_with_the_schedule_settles_and_the_variable_follows(confi
     assert float(scheduler.w) < 0.5
 
 
-def test_the_runs_and_the_report(config, analysis, tmp_path):
+@pytest.mark.slow
+def test_the_payload_runs(analysis):
     from levtune.schedule.simulate import motion
 
     m = motion(analysis)
@@ -172,6 +173,9 @@ def test_the_runs_and_the_report(config, analysis, tmp_path):
     off = m.runs[next(n for n in names if n.startswith("payload 2 -> 0 kg ramp"))]
     scheduled, fixed = off["scheduled"].values, off["fixed 1.1 mm"].values
     assert scheduled["away"] < 0.85 * fixed["away"] and scheduled["peak_current"] < fixed["peak_current"]
+
+
+def test_the_json_report():
     result = run_cli("schedule", str(EXAMPLE), "--json", "--no-simulate")
     data = json.loads(result.stdout)
     assert data["over"] == "settled-gap" and data["variable"] == "measured"

@@ -157,6 +157,7 @@ def _simulation(path, heavy_first: bool = True):
     return config, sched, base, table, inp
 
 
+@pytest.mark.slow
 def test_a_zero_current_payload_run_is_the_headers_trace():
     # the commands the simulation applied, sample for sample, are what the header's step
     # functions (levtune trace) compute from the same inputs, in the header's calling sequence
@@ -197,6 +198,7 @@ def test_a_zero_power_payload_run_is_the_headers_trace():
     assert {interval(sched, s)[0] for s in sigma} == set(range(sched.gaps.size - 1))
 
 
+@pytest.mark.slow
 def test_the_held_zero_current_block_runs_what_the_scheduled_one_ran(monkeypatch):
     # K_r is the same at every breakpoint: the unscheduled evaluation the header prints gives
     # the simulation the very numbers the interpolated one gave

@@ -96,6 +96,7 @@ def test_the_streamed_csv_is_the_definition_in_chunks(monkeypatch, file, decimat
     assert len(text.splitlines()) == 1 + report.csv_rows(result, decimate)
 
 
+@pytest.mark.slow
 def test_the_csv_memory_stays_flat_in_the_duration():
     import tracemalloc
 

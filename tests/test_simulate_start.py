@@ -84,6 +84,7 @@ def test_the_dob_command_starts_at_the_initial_current():
     assert tr.contact[0, 0] and not tr.contact[0, -1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("file", ["rickwaertz2021.toml", "ahmed2016-observer-dob.toml", "ahmed2016-zero-power.toml"])
 def test_the_paths_start_alike_bit_for_bit(file):
     d = design(load_config(CONFIGS / file))

@@ -291,6 +291,7 @@ def test_pd_phase_margin_matches_control():
     assert any(w.startswith("marginal as run") for w in d.warnings)
 
 
+@pytest.mark.slow
 def test_state_feedback_phase_margin_matches_control():
     # Sec. 3.2 as run, broken at the coil voltage: L = K x(z)/v(z) with the backward-difference
     # velocity and one sample of delay, python-control transfer functions.

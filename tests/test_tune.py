@@ -169,6 +169,7 @@ def test_a_requirement_beyond_the_delay_bound_is_refused_with_the_bound(tmp_path
     assert data["runs"] == [] and not out.exists()
 
 
+@pytest.mark.slow
 def test_a_merely_very_hard_requirement_ends_with_the_best_compromise(tmp_path):
     text = PAPER.replace('min_phase_margin = "20 deg"', 'min_phase_margin = "80 deg"')
     result, out = _tuned(tmp_path, text + QUICK)
@@ -191,6 +192,7 @@ def test_a_merely_very_hard_requirement_ends_with_the_best_compromise(tmp_path):
     assert "structural options" in text_out.stdout and "[tune.bounds]" in text_out.stdout
 
 
+@pytest.mark.slow
 def test_a_structural_option_that_cannot_be_made_says_why(tmp_path):
     """A gap noise of 10 um is out of reach of the sensorless loop at 2 ms: at 1 ms (its current
     loop halved too, to keep a whole number of current samples per gap sample) the noise falls
@@ -343,6 +345,7 @@ def test_the_disturbance_objective_lowers_the_iae_of_a_load_step(tmp_path):
     assert run_cli("check", out).returncode == 0
 
 
+@pytest.mark.slow
 def test_the_gap_noise_objective_lowers_the_gap_noise(tmp_path):
     """objective = "gap_noise" on the sensorless config (the estimate's noise from its current
     noise): the gap's noise std as check computes it falls."""
@@ -406,6 +409,7 @@ def test_bodes_bound_is_the_product_of_the_unstable_open_loop_poles():
     assert integral == pytest.approx(np.log(bound.peak_sensitivity), abs=2e-3)
 
 
+@pytest.mark.slow
 def test_the_plot_shows_the_search_and_the_loop_before_and_after(tmp_path, monkeypatch):
     """--plot: four panels (the search per generation with the worst constraint, |S|, |L| and
     arg L before and after); the history records what binds the best of each generation."""
