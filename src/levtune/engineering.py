@@ -33,7 +33,13 @@ def eng(value, unit: str = "", digits: int = 4) -> str:
     if text.lstrip("-") == "1000" and exponent < 9:  # rounding pushed it into the next prefix
         exponent += 3
         text = significant(value / 10**exponent, digits)
-    return f"{text} {_PREFIXES[exponent]}{unit}".strip()
+    return f"{text} {prefixed(exponent, unit)}".strip()
+
+
+def prefixed(exponent: int, unit: str) -> str:
+    """The unit with the SI prefix of 10^exponent (a multiple of 3 from -15 to 9):
+    prefixed(-6, "m") -> "µm"."""
+    return _PREFIXES[exponent] + unit
 
 
 def significant(value: float, digits: int) -> str:

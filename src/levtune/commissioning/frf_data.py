@@ -65,7 +65,8 @@ DEFAULT_UNITS = {
 """The unit a role takes where its header names none (reported): frequency in Hz (rad/s for
 omega, w), phase in degrees."""
 TO_HZ = {"Hz": 1.0, "kHz": 1e3, "rad/s": 1.0 / (2.0 * math.pi)}
-_BRACKET = re.compile(r"^(?P<name>.*?)\s*[\[\(]\s*(?P<unit>[^\]\)]*?)\s*[\]\)]\s*$")
+HEADER_UNIT = re.compile(r"^(?P<name>.*?)\s*[\[\(]\s*(?P<unit>[^\]\)]*?)\s*[\]\)]\s*$")
+"""A header as its name and the unit in brackets or parentheses after it: "frequency [rad/s]"."""
 EXPECTED = ("expected frequency_hz (or frequency [rad/s]), magnitude_db and phase_deg (or magnitude [abs], "
             "phase [rad]), or real and imag, and optionally coherence")
 
@@ -96,7 +97,7 @@ class FRFData:
     choices: tuple[str, ...]
 
 
-def _fail(file: str, line: int, message: str, column: Column | None = None, index: int | None = None) -> ConfigError:
+def csv_error(file: str, line: int, message: str, column: Column | None = None, index: int | None = None) -> ConfigError:
     """The one error of a bad CSV: file, line and (where known) column."""
     if column is not None:
         where = f"line {line}, column {column.index + 1} ({column.header!r})"
@@ -111,7 +112,7 @@ def classify(header: str) -> tuple[str, str] | None:
     """(role, unit) of a header cell (module docstring; unit '' where it names none, as given
     where the role does not know it), or None for a header that names no role."""
     text = header.strip().lower()
-    match = _BRACKET.match(text)
+    match = HEADER_UNIT.match(text)
     unit = None
     if match:
         text, unit = match.group("name"), match.group("unit").strip()
@@ -132,7 +133,7 @@ def _columns(cells: list[str], file: str, line: int) -> dict[str, Column]:
     for i, cell in enumerate(cells):
         kind = classify(cell)
         if kind is None:
-            raise _fail(file, line, f"unknown column {cell.strip()!r}; {EXPECTED}", index=i)
+            raise csv_error(file, line, f"unknown column {cell.strip()!r}; {EXPECTED}", index=i)
         role, unit = kind
         assumed = not unit and role in DEFAULT_UNITS
         if assumed:
@@ -140,26 +141,26 @@ def _columns(cells: list[str], file: str, line: int) -> dict[str, Column]:
         known = UNITS[role]
         if unit not in known:
             units = ", ".join(sorted({u for u in known.values() if u})) or "none"
-            raise _fail(file, line, f"unknown unit {unit!r} for the {role}; units: {units}", index=i)
+            raise csv_error(file, line, f"unknown unit {unit!r} for the {role}; units: {units}", index=i)
         column = Column(role, i, cell.strip(), known[unit], assumed)
         if role in found:
-            raise _fail(file, line, f"a second {role} column (the first is column {found[role].index + 1}, "
+            raise csv_error(file, line, f"a second {role} column (the first is column {found[role].index + 1}, "
                         f"{found[role].header!r})", column)
         found[role] = column
     if "frequency" not in found:
-        raise _fail(file, line, f"no frequency column; {EXPECTED}")
+        raise csv_error(file, line, f"no frequency column; {EXPECTED}")
     polar, cartesian = {"magnitude", "phase"} & found.keys(), {"real", "imag"} & found.keys()
     if polar and cartesian:
-        raise _fail(file, line, "both magnitude/phase and real/imag columns; give one form", found[min(cartesian)])
+        raise csv_error(file, line, "both magnitude/phase and real/imag columns; give one form", found[min(cartesian)])
     for pair in (("magnitude", "phase"), ("phase", "magnitude"), ("real", "imag"), ("imag", "real")):
         if pair[0] in found and pair[1] not in found:
-            raise _fail(file, line, f"a {pair[0]} column without a {pair[1]} column; {EXPECTED}", found[pair[0]])
+            raise csv_error(file, line, f"a {pair[0]} column without a {pair[1]} column; {EXPECTED}", found[pair[0]])
     if not polar and not cartesian:
-        raise _fail(file, line, f"no response columns; {EXPECTED}")
+        raise csv_error(file, line, f"no response columns; {EXPECTED}")
     return found
 
 
-def _records(text: str, file: str):
+def csv_records(text: str, file: str):
     """(line number, cells) of every CSV record that is not empty or a '#' comment."""
     reader = csv.reader(io.StringIO(text))
     try:
@@ -168,10 +169,10 @@ def _records(text: str, file: str):
                 continue
             yield reader.line_num, row
     except csv.Error as exc:
-        raise _fail(file, reader.line_num, f"not a valid CSV record ({exc})") from None
+        raise csv_error(file, reader.line_num, f"not a valid CSV record ({exc})") from None
 
 
-def _number(cell: str, file: str, line: int, column: Column) -> float:
+def cell_number(cell: str, file: str, line: int, column: Column) -> float:
     """A cell as a finite decimal number."""
     from levtune.config.number import plain_number
 
@@ -180,14 +181,14 @@ def _number(cell: str, file: str, line: int, column: Column) -> float:
         shown = cell.strip()[:40]
         lowered = shown.lower().lstrip("+-")
         what = "is not a finite number" if lowered in ("nan", "inf", "infinity") else "is not a number"
-        raise _fail(file, line, f"{shown!r} {what}", column)
+        raise csv_error(file, line, f"{shown!r} {what}", column)
     return value
 
 
 def parse_frf(text: str, file: str = "<csv>") -> FRFData:
     """The measured response in ``text`` (module docstring); ConfigError naming ``file``, the
     line and the column on any mistake."""
-    records = _records(text, file)
+    records = csv_records(text, file)
     first = next(records, None)
     if first is None:
         raise ConfigError(f"line 1: no header; {EXPECTED}", file=file)
@@ -197,16 +198,16 @@ def parse_frf(text: str, file: str = "<csv>") -> FRFData:
     lines: list[int] = []
     for line, cells in records:
         if len(cells) != len(header):
-            raise _fail(file, line, f"{len(cells)} cells, the header has {len(header)} columns",
+            raise csv_error(file, line, f"{len(cells)} cells, the header has {len(header)} columns",
                         index=min(len(cells), len(header) - 1))
         for role, column in columns.items():
-            value = _number(cells[column.index], file, line, column)
+            value = cell_number(cells[column.index], file, line, column)
             _check_value(value, role, column, file, line)
             values[role].append(value)
         lines.append(line)
     if len(lines) < 2:
         where = lines[0] if lines else header_line
-        raise _fail(file, where, f"{len(lines)} row{'s' if len(lines) != 1 else ''} of data; a frequency response "
+        raise csv_error(file, where, f"{len(lines)} row{'s' if len(lines) != 1 else ''} of data; a frequency response "
                     "needs at least two frequencies", columns["frequency"])
     freq_column = columns["frequency"]
     frequency = np.array(values["frequency"]) * TO_HZ[freq_column.unit]
@@ -231,12 +232,12 @@ def parse_frf(text: str, file: str = "<csv>") -> FRFData:
 
 def _check_value(value: float, role: str, column: Column, file: str, line: int) -> None:
     if role == "frequency" and value <= 0:
-        raise _fail(file, line, f"frequency {value:g} must be positive", column)
+        raise csv_error(file, line, f"frequency {value:g} must be positive", column)
     if role == "magnitude" and column.unit == "abs" and value < 0:
-        raise _fail(file, line, f"magnitude {value:g} is negative; an absolute magnitude is >= 0 (a sign "
+        raise csv_error(file, line, f"magnitude {value:g} is negative; an absolute magnitude is >= 0 (a sign "
                     "belongs in the phase; a magnitude in dB needs a 'db' unit in the header)", column)
     if role == "coherence" and not 0.0 <= value <= 1.0:
-        raise _fail(file, line, f"coherence {value:g} is outside [0, 1]", column)
+        raise csv_error(file, line, f"coherence {value:g} is outside [0, 1]", column)
 
 
 def _check_rising(frequency: np.ndarray, lines: list[int], column: Column, file: str) -> None:
@@ -245,7 +246,7 @@ def _check_rising(frequency: np.ndarray, lines: list[int], column: Column, file:
     if bad.size:
         i = int(bad[0]) + 1
         what = "repeats" if frequency[i] == frequency[i - 1] else "is below"
-        raise _fail(file, lines[i], f"frequency {frequency[i]:.6g} Hz {what} the one on line {lines[i - 1]} "
+        raise csv_error(file, lines[i], f"frequency {frequency[i]:.6g} Hz {what} the one on line {lines[i - 1]} "
                     f"({frequency[i - 1]:.6g} Hz); frequencies must rise strictly, one row per frequency", column)
 
 
@@ -267,7 +268,7 @@ def _check_finite(values, column: Column, lines, file: str, what: str, why: str)
     if bad.size:
         i = int(bad[0])
         reason = "is zero: no response to compare" if np.isfinite(values[i]) else f"is {why}"
-        raise _fail(file, int(lines[i]), f"the {what} {reason}", column)
+        raise csv_error(file, int(lines[i]), f"the {what} {reason}", column)
 
 
 def _polar(magnitude, phase, columns, frequency, lines, file):

@@ -118,7 +118,7 @@ def _nominal(parts, name: str) -> float:
     return float(getattr(parts, name))
 
 
-def _values(parts, names, x) -> dict[str, float]:
+def parameter_values(parts, names, x) -> dict[str, float]:
     """The parameters of one row x (module docstring's x) by name, SI (the delay in s)."""
     return {name: float(v * parts.dt if name == "delay" else _nominal(parts, name) * np.exp(v))
             for name, v in zip(names, x)}
@@ -132,7 +132,7 @@ def _parts_model(parts, names, what: str, omega: np.ndarray):
     def respond(x: np.ndarray) -> np.ndarray:
         out = np.empty((x.shape[0], omega.size), dtype=complex)
         for row, values in enumerate(x):
-            p = _values(parts, names, values)
+            p = parameter_values(parts, names, values)
             gain = p.pop("gap_sensor", 1.0)
             out[row] = gain * parts_response(identified_loop(parts, p), what).evaluate(omega)
         return out

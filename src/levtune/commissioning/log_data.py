@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.commissioning.frf_data import _BRACKET, Column, _fail, _number, _records
+from levtune.commissioning.frf_data import HEADER_UNIT, Column, cell_number, csv_error, csv_records
 from levtune.errors import ConfigError
 
 NAMES = {
@@ -73,7 +73,7 @@ class LogData:
 def classify(header: str) -> tuple[str, str, int] | None:
     """(role, unit ('' for none), rank of the name: 0 preferred) of a header cell, or None."""
     text = header.strip().lower()
-    match = _BRACKET.match(text)
+    match = HEADER_UNIT.match(text)
     unit = None
     if match:
         text, unit = match.group("name"), match.group("unit").strip()
@@ -99,10 +99,10 @@ def _columns(cells: list[str], file: str, line: int) -> tuple[dict[str, Column],
             continue
         role, unit, rank = kind
         if unit and unit.lower() not in UNITS[role]:
-            raise _fail(file, line, f"unknown unit {unit!r} for the {role}; units: {', '.join(UNITS[role])}", index=i)
+            raise csv_error(file, line, f"unknown unit {unit!r} for the {role}; units: {', '.join(UNITS[role])}", index=i)
         column = Column(role, i, cell.strip(), unit.lower(), assumed=not unit)
         if role in found and found[role][0] == rank:
-            raise _fail(file, line, f"a second {role} column (the first is column {found[role][1].index + 1}, "
+            raise csv_error(file, line, f"a second {role} column (the first is column {found[role][1].index + 1}, "
                         f"{found[role][1].header!r})", column)
         if role not in found or rank < found[role][0]:
             if role in found:
@@ -112,13 +112,13 @@ def _columns(cells: list[str], file: str, line: int) -> tuple[dict[str, Column],
             ignored.append(cell.strip())
     columns = {role: c for role, (_, c) in found.items()}
     if "reference" in columns and "injection" in columns:
-        raise _fail(file, line, "both a set point and an injection column; give the one the log's test drove",
+        raise csv_error(file, line, "both a set point and an injection column; give the one the log's test drove",
                     columns["injection"])
     for role in ("time", "gap", "current"):
         if role not in columns:
-            raise _fail(file, line, f"no {role} column; {EXPECTED}")
+            raise csv_error(file, line, f"no {role} column; {EXPECTED}")
     if "reference" not in columns and "injection" not in columns:
-        raise _fail(file, line, f"no input column (gap_ref or injection); {EXPECTED}")
+        raise csv_error(file, line, f"no input column (gap_ref or injection); {EXPECTED}")
     return columns, ignored
 
 
@@ -130,7 +130,7 @@ def _choice(c: Column) -> str:
 def parse_log(text: str, file: str = "<csv>") -> LogData:
     """The logged response in ``text`` (module docstring); ConfigError naming ``file``, the line
     and the column on any mistake."""
-    records = _records(text, file)
+    records = csv_records(text, file)
     first = next(records, None)
     if first is None:
         raise ConfigError(f"line 1: no header; {EXPECTED}", file=file)
@@ -140,11 +140,11 @@ def parse_log(text: str, file: str = "<csv>") -> LogData:
     lines: list[int] = []
     for line, cells in records:
         if len(cells) != len(header):
-            raise _fail(file, line, f"{len(cells)} cells, the header has {len(header)} columns",
+            raise csv_error(file, line, f"{len(cells)} cells, the header has {len(header)} columns",
                         index=min(len(cells), len(header) - 1))
         for role, column in columns.items():
             factor = UNITS[role][column.unit] if column.unit else 1.0
-            values[role].append(_number(cells[column.index], file, line, column) * factor)
+            values[role].append(cell_number(cells[column.index], file, line, column) * factor)
         lines.append(line)
     if len(lines) < 3:
         raise ConfigError(f"line {header_line}: {len(lines)} rows; a log needs at least 3", file=file)
@@ -153,7 +153,7 @@ def parse_log(text: str, file: str = "<csv>") -> LogData:
     for k in range(1, time.size):
         dt = time[k] - time[k - 1]
         if not dt > 0 or abs(dt - step) > STEP_TOLERANCE * abs(step):
-            raise _fail(file, lines[k], f"time step {dt:.6g} s; the log's first step is {step:.6g} s: the time must "
+            raise csv_error(file, lines[k], f"time step {dt:.6g} s; the log's first step is {step:.6g} s: the time must "
                         "rise in one constant step", columns["time"])
     kind = "reference" if "reference" in columns else "injection"
     choices = [_choice(columns[r]) for r in ("time", kind, "gap", "current")]

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from levtune.commissioning.identify import PLANT_FIELDS, Identification, _values, fit, identified_loop
+from levtune.commissioning.identify import PLANT_FIELDS, Identification, fit, identified_loop, parameter_values
 from levtune.commissioning.log_data import LogData
 from levtune.errors import ConfigError
 
@@ -107,7 +107,7 @@ def identify_log(design, data: LogData, free: tuple[str, ...]) -> Identification
         raise ConfigError(f"{u.size} gap samples cannot fix {len(free)} parameters", file=data.file)
 
     def residual(x):
-        loop = identified_loop(parts, _values(parts, free, np.asarray(x)))
+        loop = identified_loop(parts, parameter_values(parts, free, np.asarray(x)))
         with np.errstate(all="ignore"):
             model = simulate(closed_loop(loop, data.kind), u)
         return ((y - model) / scale[:, None]).ravel()

@@ -91,7 +91,9 @@ class Quantised:
     warnings: tuple[str, ...] = field(default=())
 
 
-def _bits(fmt: str) -> tuple[int, int]:
+def format_bits(fmt: str) -> tuple[int, int]:
+    """(signal bits, multiplier bits) of the fixed-point format ``fmt`` (FORMATS); an unknown
+    one is refused naming --fixed."""
     if fmt not in FORMATS:
         raise ConfigError(f"unknown fixed-point format {fmt!r}; valid: {', '.join(FORMATS)}", key="--fixed")
     return FORMATS[fmt]
@@ -110,7 +112,7 @@ def quantity_exponents(design, fmt: str) -> dict[str, int]:
 def config_exponents(cfg, fmt: str) -> dict[str, int]:
     """LSB exponent per unit: "m" covers twice the largest gap, "A" twice the largest current
     limit, "V" the DC link (the clamp), "m/s" the gap range crossed in 10 ms."""
-    bits, _ = _bits(fmt)
+    bits, _ = format_bits(fmt)
     low, high = cfg.actuator.gap_range
     return {
         "m": exponent_for(2.0 * max(abs(low), abs(high)), bits),
@@ -165,7 +167,7 @@ def multipliers(scaled, values, mult_bits: int, what: str) -> tuple[tuple[int, .
         shift -= 1
 
 
-def _state_bounds(block: reference.Block, signal_fs: list[float]) -> list[float]:
+def state_bounds(block: reference.Block, signal_fs: list[float]) -> list[float]:
     """|x_i| bounds [state units]: integrators from their output clamp (x STATE_HEADROOM), other
     states from the l1 norm of their impulse response to the signals and integrators."""
     n = block.n_states
@@ -202,7 +204,7 @@ def signal_scaling(block: reference.Block, fmt: str, exponents: dict[str, int]):
     """(argument exponents, signal exponents, signal offsets in integer units, signal full scales
     [unit]) of ``block``: each signal in its argument's unit, a difference of two arguments
     twice the full scale."""
-    sig_bits, _ = _bits(fmt)
+    sig_bits, _ = format_bits(fmt)
     units = dict(block.args)
     arg_exp = tuple(exponents[u] for _, u in block.args)
     signal_exp, signal_offset, signal_fs = [], [], []
@@ -215,9 +217,9 @@ def signal_scaling(block: reference.Block, fmt: str, exponents: dict[str, int]):
 
 
 def quantise_block(block: reference.Block, fmt: str, exponents: dict[str, int]) -> QBlock:
-    _, mult_bits = _bits(fmt)
+    _, mult_bits = format_bits(fmt)
     arg_exp, signal_exp, signal_offset, signal_fs = signal_scaling(block, fmt, exponents)
-    bounds = _state_bounds(block, signal_fs)
+    bounds = state_bounds(block, signal_fs)
     state_exp = tuple(exponent_for(b, STATE_BITS) for b in bounds)
     output_exp = tuple(exponents[o.unit] for o in block.outputs)
 
@@ -285,7 +287,7 @@ def quantise(design, fmt: str) -> Quantised:
     from levtune.loop.assembly import as_run_model
     from levtune.loop.lti import StateSpace
 
-    sig_bits, mult_bits = _bits(fmt)
+    sig_bits, mult_bits = format_bits(fmt)
     exps = quantity_exponents(design, fmt)
     blocks = {name: quantise_block(b, fmt, exps) for name, b in controllers.blocks(design).items()}
     duty_exp = -(sig_bits - 1)
@@ -390,7 +392,7 @@ def duty_q(quantised: Quantised, v: int) -> int:
 
 def sensor_terms(scales: dict, fmt: str, design) -> dict:
     """counts -> q per sensor: (term, offset_q, exponent)."""
-    sig_bits, mult_bits = _bits(fmt)
+    sig_bits, mult_bits = format_bits(fmt)
     exps = quantity_exponents(design, fmt)
     out = {}
     for name, (scale, offset, unit) in scales.items():

@@ -141,11 +141,11 @@ def bilinear_image(c: np.ndarray) -> np.ndarray:
     variable: |z| < 1 (z = 1 + w) exactly where Re s < 0, and a root near z = 1 maps to a small
     root in s without cancellation, so a Hurwitz test of q is a Schur test of p.
     q = sum_i c_i 2^(n-i) s^(n-i) (1 - s)^i: one exact integer matrix applied to the coefficients."""
-    return np.tensordot(_bilinear_matrix(c.shape[0] - 1), c, axes=1)
+    return np.tensordot(bilinear_matrix(c.shape[0] - 1), c, axes=1)
 
 
 @functools.lru_cache(maxsize=None)
-def _bilinear_matrix(n: int) -> np.ndarray:
+def bilinear_matrix(n: int) -> np.ndarray:
     """T with q = T c (``bilinear_image``), both highest power first: the term c_i 2^(n-i)
     s^(n-i) (-s)^j C(i, j) lands on the power n - i + j."""
     T = np.zeros((n + 1, n + 1))

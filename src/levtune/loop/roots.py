@@ -120,7 +120,7 @@ def affine_path(a, b, k, dt: float, index, count: int, threads: int | None = Non
         return None
     k = np.ascontiguousarray(k, dtype=float)
     index = np.ascontiguousarray(index, dtype=np.int64)
-    bilinear = np.ascontiguousarray(poly._bilinear_matrix(n))
+    bilinear = np.ascontiguousarray(poly.bilinear_matrix(n))
     z, s = np.empty((count, n), dtype=complex), np.empty((count, n), dtype=complex)
     stable = np.empty(count, dtype=bool)  # the kernel writes 0 or 1
     zeta, fn, fd = np.empty(count), np.empty(count), np.empty(count)

@@ -7,6 +7,7 @@ import itertools
 
 import numpy as np
 
+from levtune.engineering import prefixed
 from levtune.report.format import eng, jsonable
 
 ROWS = (
@@ -118,13 +119,6 @@ def row_scale(values, unit: str) -> tuple[float, str, int]:
         scale, shown = 10.0**exponent, prefixed(exponent, unit)
     digits = 0 if largest == 0 else int(np.floor(np.log10(largest / scale)))
     return scale, shown, max(0, 3 - digits)
-
-
-def prefixed(exponent: int, unit: str) -> str:
-    """The unit with the SI prefix of 10^exponent (a multiple of 3): prefixed(-6, "m") -> "µm"."""
-    from levtune.engineering import _PREFIXES
-
-    return _PREFIXES[exponent] + unit
 
 
 def batch_notes(batch) -> list[str]:

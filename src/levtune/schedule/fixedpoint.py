@@ -9,7 +9,7 @@ two. Here one coefficient has a multiplier M_k at every breakpoint and one shift
 table (the largest at which every |M_k| fits the multiplier: 16 bits for q15, 32 for q31), so a
 term is rshift_round(M * v, F) in int64 with M interpolated between breakpoints; the trims are
 int32 tables in the output's format. A state's exponent covers its bound at every breakpoint
-(``fixedpoint._state_bounds`` of each breakpoint's block); the integrators stay in output units
+(``fixedpoint.state_bounds`` of each breakpoint's block); the integrators stay in output units
 (bumpless, as in float32: ``schedule.controller``).
 
 The lookup: the scheduling variable sigma is an integer in the gap format (E of "m"), the
@@ -35,14 +35,14 @@ from levtune.firmware.fixedpoint import (
     FORMATS,
     STATE_BITS,
     QScaling,
-    _bits,
-    _state_bounds,
     config_exponents,
     exponent_for,
+    format_bits,
     multipliers,
     rshift_round,
     saturate,
     signal_scaling,
+    state_bounds,
     to_q,
 )
 from levtune.schedule.controller import Schedule, ScheduledBlock
@@ -128,7 +128,7 @@ def quantise(sched: Schedule, config, fmt: str) -> QSchedule:
     """``sched`` in ``fmt`` with the scalings of ``config`` (module docstring); ConfigError naming
     export.fixed (--fixed when the format is not the config's) where the table does not fit it."""
     key = "export.fixed" if config.export is not None and config.export.fixed == fmt else "--fixed"
-    sig_bits, _ = _bits(fmt)
+    sig_bits, _ = format_bits(fmt)
     exps = config_exponents(config, fmt)
     e = exps["m"]
     gaps = tuple(to_q(float(g), e) for g in sched.gaps)
@@ -163,9 +163,9 @@ def _at(sb: ScheduledBlock, k: int) -> reference.Block:
 
 def quantise_block(sb: ScheduledBlock, fmt: str, exponents: dict[str, int], key: str = "--fixed") -> QScheduledBlock:
     block = sb.block
-    _, mult_bits = _bits(fmt)
+    _, mult_bits = format_bits(fmt)
     arg_exp, signal_exp, signal_offset, signal_fs = signal_scaling(block, fmt, exponents)
-    bounds = np.max([_state_bounds(_at(sb, k), signal_fs) for k in range(sb.A.shape[0])], axis=0) \
+    bounds = np.max([state_bounds(_at(sb, k), signal_fs) for k in range(sb.A.shape[0])], axis=0) \
         if block.n_states else np.zeros(0)
     state_exp = tuple(exponent_for(float(b), STATE_BITS) for b in bounds)
     output_exp = tuple(exponents[o.unit] for o in block.outputs)
