@@ -8,8 +8,6 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-import pytest
-
 SRC = Path(__file__).resolve().parents[1] / "src" / "levtune"
 
 
@@ -54,9 +52,10 @@ def _dotted(node: ast.AST) -> str | None:
     return None
 
 
-@pytest.mark.parametrize("path", sorted(SRC.rglob("*.py")), ids=lambda p: str(p.relative_to(SRC)))
-def test_no_module_uses_another_s_private_names(path):
-    assert uses_of_private_names(ast.parse(path.read_text(encoding="utf-8"))) == []
+def test_no_module_uses_another_s_private_names():
+    found = [f"{path.relative_to(SRC)}: {use}" for path in sorted(SRC.rglob("*.py"))
+             for use in uses_of_private_names(ast.parse(path.read_text(encoding="utf-8")))]
+    assert found == []
 
 
 def test_the_check_finds_both_forms():
