@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Mapping, NoReturn
 
 import numpy as np
+import pytest
 
 FIRMWARE_DIR = Path(__file__).resolve().parent / "firmware"
 STARTUP_C = FIRMWARE_DIR / "startup.c"
@@ -151,6 +152,14 @@ def target_missing(target: str) -> str | None:
     """Return why `target` (one of TARGETS) cannot be used, or None."""
     checks = {"host": host_compiler_missing, "cortex-m7": toolchain_missing}
     return checks[target]()
+
+
+def require(target: str) -> None:
+    """Skip the calling test, naming the target and the missing tool, when `target`'s tools are
+    not installed."""
+    reason = target_missing(target)
+    if reason is not None:
+        pytest.skip(f"PIL on {target}: {reason}")
 
 
 def _arm_file_exists(name: str) -> bool:

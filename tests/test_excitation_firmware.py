@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import PAPER_CONFIG, run_cli
-from pil import build_and_run, parse_float32_lines, target_missing
+from pil import build_and_run, parse_float32_lines, require
 
 from levtune.config import parse_config
 from levtune.firmware import excitation as fw
@@ -50,9 +50,7 @@ def test_header_generator_is_bit_exact_with_trace(case, target, vendor, tmp_path
     if target == "cortex-m7" and vendor != "generic":
         pytest.skip("the vendor sections and the integer controllers do not touch the float32 generator; the host "
                     "build checks they compile with it")
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
+    require(target)
     name, cfg, d = case
     kind, _, fixed = vendor.partition("-")
     settings = header.Settings(target=kind, fixed=fixed or None, force=True)

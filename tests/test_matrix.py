@@ -23,7 +23,7 @@ import matrix as M  # before numpy: it keeps BLAS single-threaded (see tests/mat
 import numpy as np
 import pytest
 import slow
-from pil import c_float_array, compile_cortex_m7, parse_float32_lines, run_qemu, target_missing
+from pil import c_float_array, compile_cortex_m7, parse_float32_lines, run_qemu, require
 from rich.console import Console
 from test_pil_controllers import expected, pil_inputs
 
@@ -248,9 +248,7 @@ def _sections(text: str) -> dict[str, str]:
 @pytest.mark.slow
 @pytest.mark.parametrize("plant", slow.split(M.PLANTS, ["hybrid-circuit"]))
 def test_stable_combinations_pass_the_cortex_m7_pil_check(plant, tmp_path):
-    missing = target_missing("cortex-m7")
-    if missing is not None:
-        pytest.skip(reason=f"QEMU Cortex-M7 PIL check: {missing}")
+    require("cortex-m7")
     cases, sources, runners, calls = [], {}, [], []
     for i, combo in enumerate(c for c in VALID if c.plant == plant):
         d = header.design_for_export(config(combo), force=True)  # what export-header exports

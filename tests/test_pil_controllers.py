@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from conftest import CONFIGS
 import slow
-from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, target_missing
+from pil import build_and_run, c_float_array, c_float_literal, parse_float32_lines, require
 
 from levtune.config import load_config
 from levtune.firmware import controllers, fixedpoint, header, reference
@@ -26,11 +26,6 @@ REL = 1e-5
 FLOOR_FRACTION = 2.0 ** -20
 STEPS = 600
 
-
-def require(target: str) -> None:
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
 
 
 # one config per design kind by default, every bundled one in the slow run (tests/slow.py)

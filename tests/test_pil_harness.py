@@ -16,7 +16,7 @@ from pil import (
     c_float_literal,
     compile_cortex_m7,
     parse_float32_lines,
-    target_missing,
+    require,
 )
 
 IIR_A = np.float32(0.9512294)
@@ -56,12 +56,6 @@ int main(void)
 }
 """
 
-
-def require(target: str) -> None:
-    """Skip the calling test when `target`'s tools are not installed."""
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
 
 
 def iir_inputs() -> np.ndarray:

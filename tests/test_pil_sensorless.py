@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import slow
 from conftest import CONFIGS
-from pil import build_and_run, c_float_array, parse_float32_lines, target_missing
+from pil import build_and_run, c_float_array, parse_float32_lines, require
 
 from levtune.config import parse_config
 from levtune.firmware import header
@@ -99,9 +99,7 @@ def case(request):
 
 @pytest.mark.parametrize("target", ["cortex-m7", "host"])
 def test_estimator_is_bit_exact_with_the_reference(case, target, tmp_path):
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
+    require(target)
     cfg, p, text, duties, samples = case
     out = build_and_run(target, {"controller.h": text}, driver(p, duties, samples), tmp_path)
     actual = parse_float32_lines(out)
@@ -204,9 +202,7 @@ def fixed_driver(f, duty_q, current_q, prefix="levtune_") -> str:
 def test_integer_estimator_is_bit_exact_with_the_reference(name, fmt, target, tmp_path):
     from levtune.firmware.sensorless_q31 import fixed_plan
 
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
+    require(target)
     cfg = parse_config(VARIANTS[name])
     text = header.render(design(cfg, reference_models=False), config_name="sensorless.toml",
                          settings=header.Settings(fixed=fmt)).text
@@ -246,9 +242,7 @@ def test_integer_sums_shift_where_int64_could_overflow(target, tmp_path):
     difference drops bits first (sum_shift), rounded like the header's q_rshift."""
     from levtune.firmware.sensorless_q31 import fixed_plan
 
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
+    require(target)
     text_config = variant(adc_sample_time="2e-8")
     cfg = parse_config(text_config)
     f = fixed_plan(cfg, "q31")

@@ -59,9 +59,7 @@ def fixed_header(path, config, fmt: str) -> str:
 @pytest.mark.parametrize("fmt", FORMATS)
 @pytest.mark.parametrize("path", [PAPER, THESIS], ids=lambda p: p.stem)
 def test_fixed_header_is_the_integer_reference_bit_for_bit_across_every_breakpoint(path, fmt, target, tmp_path):
-    missing = pil.target_missing(target)
-    if missing:
-        pytest.skip(missing)
+    pil.require(target)
     config = load_config(path)
     sched = scheduled_controller(config)
     qs = fixedpoint.quantise(sched, config, fmt)
@@ -106,9 +104,7 @@ def _variant(tmp_path, text: str, name: str = "variant.toml"):
 
 
 def test_nearest_and_measured_fixed_headers_are_the_reference_bit_for_bit(tmp_path):
-    missing = pil.target_missing("host")
-    if missing:
-        pytest.skip(missing)
+    pil.require("host")
     base = PAPER.read_text(encoding="utf-8")
     path, config = _variant(tmp_path, base.replace('variable = "set-point"',
                                                    'variable = "set-point"\ninterpolation = "nearest"'))

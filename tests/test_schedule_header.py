@@ -57,9 +57,7 @@ def header_text(path) -> str:
 @pytest.mark.parametrize("target", pil.TARGETS)
 @pytest.mark.parametrize("path", [PAPER, THESIS], ids=lambda p: p.stem)
 def test_header_is_the_reference_bit_for_bit_across_every_breakpoint(path, target, tmp_path):
-    missing = pil.target_missing(target)
-    if missing:
-        pytest.skip(missing)
+    pil.require(target)
     config = load_config(path)
     sched = scheduled_controller(config)
     text = header_text(path)
@@ -139,9 +137,7 @@ def _variant(tmp_path, old: str, new: str):
 
 
 def test_nearest_header_is_the_reference_bit_for_bit(tmp_path):
-    missing = pil.target_missing("host")
-    if missing:
-        pytest.skip(missing)
+    pil.require("host")
     path, config = _variant(tmp_path, 'variable = "set-point"', 'variable = "set-point"\ninterpolation = "nearest"')
     sched = scheduled_controller(config)
     text = scheduled_header.render(sched, config, config_name=path.name, settings=settings_for(config)).text
@@ -159,9 +155,7 @@ def test_nearest_header_is_the_reference_bit_for_bit(tmp_path):
 def test_measured_variable_filter_in_the_header_is_the_simulations(tmp_path):
     from levtune.schedule.controller import ScheduledController, Scheduler
 
-    missing = pil.target_missing("host")
-    if missing:
-        pytest.skip(missing)
+    pil.require("host")
     path, config = _variant(tmp_path, 'variable = "set-point"', 'variable = "measured"\nfilter_tau = "5 ms"')
     sched = scheduled_controller(config)
     text = scheduled_header.render(sched, config, config_name=path.name, settings=settings_for(config)).text

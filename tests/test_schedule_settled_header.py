@@ -71,9 +71,7 @@ def bits(values: np.ndarray) -> list[int]:
 
 def on_target(target: str, path):
     """(schedule, header text) of ``path`` for a PIL run on ``target`` (skipped without its tools)."""
-    missing = pil.target_missing(target)
-    if missing:
-        pytest.skip(missing)
+    pil.require(target)
     return scheduled_controller(load_config(path)), header_text(path)
 
 

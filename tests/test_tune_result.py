@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from conftest import CONFIGS, run_cli
-from pil import build_and_run, parse_float32_lines, target_missing
+from pil import build_and_run, parse_float32_lines, require
 from slow import split
 from test_pil_controllers import driver, expected, pil_inputs
 
@@ -102,9 +102,7 @@ def test_the_tuned_config_meets_min_yield_in_simulate_monte_carlo(tuned):
 
 @pytest.mark.parametrize("target", ["cortex-m7", "host"])
 def test_the_tuned_header_exports_and_runs_bit_for_bit(tuned, target, tmp_path):
-    reason = target_missing(target)
-    if reason is not None:
-        pytest.skip(reason)
+    require(target)
     _, out = tuned("rickwaertz2021")
     header_path = tmp_path / "controller.h"
     exported = run_cli("export-header", out, "-o", header_path)
