@@ -153,13 +153,7 @@ def schedule_problems(config):
         yield "schedule.filter_tau", 'variable "measured" needs filter_tau, the time constant of the gap filter'
     if s.variable != "measured" and s.filter_tau is not None:
         yield "schedule.filter_tau", 'is read with variable = "measured" only'
-    if s.gap_range is not None:
-        if not s.gap_range[0] < s.gap_range[1]:
-            yield "schedule.gap_range", f"must be [min, max] with min < max, got [{s.gap_range[0]:g}, " \
-                f"{s.gap_range[1]:g}] m"
-        elif not (low <= s.gap_range[0] and s.gap_range[1] <= high):
-            yield "schedule.gap_range", (f"[{s.gap_range[0]:g}, {s.gap_range[1]:g}] m must lie within "
-                                         f"actuator.gap_range [{low:g}, {high:g}] m")
+    yield from _gap_range_problems(s, low, high)
     if isinstance(s.points, list):
         yield from _list_problems(s, low, high)
     elif s.gap_range is None and (config.envelope is None or config.envelope.gap is None):
@@ -213,13 +207,7 @@ def _settled_problems(config):
     if s.variable != "measured":
         yield "schedule.variable", ('over = "settled-gap" has no gap set point to interpolate with (the '
                                     'zero-current loop moves the gap off it): use "measured", its default')
-    if s.gap_range is not None:
-        if not s.gap_range[0] < s.gap_range[1]:
-            yield "schedule.gap_range", f"must be [min, max] with min < max, got [{s.gap_range[0]:g}, " \
-                f"{s.gap_range[1]:g}] m"
-        elif not (low <= s.gap_range[0] and s.gap_range[1] <= high):
-            yield "schedule.gap_range", (f"[{s.gap_range[0]:g}, {s.gap_range[1]:g}] m must lie within "
-                                         f"actuator.gap_range [{low:g}, {high:g}] m")
+    yield from _gap_range_problems(s, low, high)
     if isinstance(s.points, list):
         yield from _list_problems(s, low, high)
     elif s.gap_range is None:
@@ -230,6 +218,19 @@ def _settled_problems(config):
         elif not payload[0] < payload[1]:
             yield "schedule.points", ("envelope.payload is a single payload, one settled gap: give "
                                       "schedule.gap_range to spread the points over")
+
+
+def _gap_range_problems(s, low: float, high: float):
+    """The problems of [schedule] gap_range, when given: ordered, and within actuator.gap_range
+    [low, high]."""
+    if s.gap_range is None:
+        return
+    if not s.gap_range[0] < s.gap_range[1]:
+        yield "schedule.gap_range", f"must be [min, max] with min < max, got [{s.gap_range[0]:g}, " \
+            f"{s.gap_range[1]:g}] m"
+    elif not (low <= s.gap_range[0] and s.gap_range[1] <= high):
+        yield "schedule.gap_range", (f"[{s.gap_range[0]:g}, {s.gap_range[1]:g}] m must lie within "
+                                     f"actuator.gap_range [{low:g}, {high:g}] m")
 
 
 def _list_problems(s, low: float, high: float):
