@@ -65,7 +65,7 @@ DEFAULT_UNITS = {
 """The unit a role takes where its header names none (reported): frequency in Hz (rad/s for
 omega, w), phase in degrees."""
 TO_HZ = {"Hz": 1.0, "kHz": 1e3, "rad/s": 1.0 / (2.0 * math.pi)}
-HEADER_UNIT = re.compile(r"^(?P<name>.*?)\s*[\[\(]\s*(?P<unit>[^\]\)]*?)\s*[\]\)]\s*$")
+_HEADER_UNIT = re.compile(r"^(?P<name>.*?)\s*[\[\(]\s*(?P<unit>[^\]\)]*?)\s*[\]\)]\s*$")
 """A header as its name and the unit in brackets or parentheses after it: "frequency [rad/s]"."""
 EXPECTED = ("expected frequency_hz (or frequency [rad/s]), magnitude_db and phase_deg (or magnitude [abs], "
             "phase [rad]), or real and imag, and optionally coherence")
@@ -108,15 +108,21 @@ def csv_error(file: str, line: int, message: str, column: Column | None = None, 
     return ConfigError(f"{where}: {message}", file=file)
 
 
-def classify(header: str) -> tuple[str, str] | None:
-    """(role, unit) of a header cell (module docstring; unit '' where it names none, as given
-    where the role does not know it), or None for a header that names no role."""
+def header_name(header: str) -> tuple[str, str | None]:
+    """(name, unit) of a header cell: lower case, runs of spaces and dashes as one underscore, the
+    unit in brackets or parentheses after it (_HEADER_UNIT; None where there is none)."""
     text = header.strip().lower()
-    match = HEADER_UNIT.match(text)
+    match = _HEADER_UNIT.match(text)
     unit = None
     if match:
         text, unit = match.group("name"), match.group("unit").strip()
-    text = re.sub(r"[\s\-]+", "_", text.strip()).strip("_")
+    return re.sub(r"[\s\-]+", "_", text.strip()).strip("_"), unit
+
+
+def classify(header: str) -> tuple[str, str] | None:
+    """(role, unit) of a header cell (module docstring; unit '' where it names none, as given
+    where the role does not know it), or None for a header that names no role."""
+    text, unit = header_name(header)
     for role, names in NAMES.items():
         for name in names:
             if text == name:

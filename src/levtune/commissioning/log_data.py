@@ -20,12 +20,11 @@ naming the file, the line and the column. Lines starting with '#' and empty line
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
 
-from levtune.commissioning.frf_data import HEADER_UNIT, Column, cell_number, csv_error, csv_records
+from levtune.commissioning.frf_data import Column, cell_number, csv_error, csv_records, header_name
 from levtune.errors import ConfigError
 
 NAMES = {
@@ -72,12 +71,7 @@ class LogData:
 
 def classify(header: str) -> tuple[str, str, int] | None:
     """(role, unit ('' for none), rank of the name: 0 preferred) of a header cell, or None."""
-    text = header.strip().lower()
-    match = HEADER_UNIT.match(text)
-    unit = None
-    if match:
-        text, unit = match.group("name"), match.group("unit").strip()
-    text = re.sub(r"[\s\-]+", "_", text.strip()).strip("_")
+    text, unit = header_name(header)
     for role, names in NAMES.items():
         for rank, name in enumerate(names):
             if text == name:
