@@ -15,24 +15,16 @@ The commands run this checkout's levtune (its src/ first on PYTHONPATH).
 from __future__ import annotations
 
 import argparse
-import os
-import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from wholeprocess import median_walls, source_environment
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_CONFIG = ROOT / "configs" / "rickwaertz2021.toml"
 GOAL = 2.0
 """`levtune frf` over one `levtune design`, whole process."""
-
-
-def wall(argv, env) -> float:
-    start = time.perf_counter()
-    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
-    return time.perf_counter() - start
 
 
 def measurement(path: Path, what: str, points: int) -> None:
@@ -56,8 +48,7 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=400)
     parser.add_argument("--what", default="sensitivity", choices=("sensitivity", "loop", "plant", "current-loop"))
     args = parser.parse_args()
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
+    env = source_environment()
     with tempfile.TemporaryDirectory() as folder:
         measured = Path(folder) / "measured.csv"
         measurement(measured, args.what, args.points)
@@ -66,17 +57,9 @@ def main() -> None:
             "levtune frf": [sys.executable, "-m", "levtune", "frf", str(PAPER_CONFIG), str(measured),
                             "--what", args.what],
         }
-        for argv in commands.values():  # warm the file cache and the bytecode, fail early
-            wall(argv, env)
-        times: dict[str, list[float]] = {name: [] for name in commands}
-        load = [os.getloadavg()[0]]
-        for _ in range(args.repeat):
-            for name, argv in commands.items():
-                times[name].append(wall(argv, env))
-            load.append(os.getloadavg()[0])
-    print(f"load average (1 min) during the run: {min(load):.2f} to {max(load):.2f} on {os.cpu_count()} CPUs")
-    design_s = statistics.median(times["levtune design"])
-    frf_s = statistics.median(times["levtune frf"])
+        medians = median_walls(commands, args.repeat, env)
+    design_s = medians["levtune design"]
+    frf_s = medians["levtune frf"]
     ratio = frf_s / design_s
     print(f"levtune design: {design_s * 1e3:.0f} ms (median of {args.repeat})")
     print(f"levtune frf --what {args.what} ({args.points} points): {frf_s * 1e3:.0f} ms = {ratio:.2f}x design "

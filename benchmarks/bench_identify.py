@@ -19,12 +19,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from wholeprocess import median_walls, source_environment
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_CONFIG = ROOT / "configs" / "rickwaertz2021.toml"
@@ -33,12 +33,6 @@ GOAL = 3.0
 FREE = ("k_i", "k_x", "delay", "gap_sensor", "inductance")
 TRUTH = (math.log(1.1), math.log(0.8), 0.15, math.log(1.05), math.log(1.1))
 """The measurement's parameters as identify fits them (ln p/p0; the delay in samples)."""
-
-
-def wall(argv, env) -> float:
-    start = time.perf_counter()
-    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
-    return time.perf_counter() - start
 
 
 def measurement(path: Path, points: int) -> None:
@@ -70,8 +64,7 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=500)
     parser.add_argument("--log", action="store_true", help="time identify --log on a logged step instead")
     args = parser.parse_args()
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
+    env = source_environment()
     with tempfile.TemporaryDirectory() as folder:
         measured = Path(folder) / ("log.csv" if args.log else "measured.csv")
         if args.log:
@@ -84,17 +77,9 @@ def main() -> None:
             "levtune design": [sys.executable, "-m", "levtune", "design", str(PAPER_CONFIG)],
             "levtune identify": [sys.executable, "-m", "levtune", "identify", str(PAPER_CONFIG), str(measured), *what],
         }
-        for argv in commands.values():  # warm the file cache and the bytecode, fail early
-            wall(argv, env)
-        times: dict[str, list[float]] = {name: [] for name in commands}
-        load = [os.getloadavg()[0]]
-        for _ in range(args.repeat):
-            for name, argv in commands.items():
-                times[name].append(wall(argv, env))
-            load.append(os.getloadavg()[0])
-    print(f"load average (1 min) during the run: {min(load):.2f} to {max(load):.2f} on {os.cpu_count()} CPUs")
-    design_s = statistics.median(times["levtune design"])
-    identify_s = statistics.median(times["levtune identify"])
+        medians = median_walls(commands, args.repeat, env)
+    design_s = medians["levtune design"]
+    identify_s = medians["levtune identify"]
     ratio = identify_s / design_s
     print(f"levtune design: {design_s * 1e3:.0f} ms (median of {args.repeat})")
     shown = "--log (a 0.05 mm step, k_i, k_x, delay)" if args.log else f"({len(FREE)} parameters, {args.points} points)"

@@ -18,13 +18,11 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
-import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from wholeprocess import median_walls, source_environment
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_CONFIG = ROOT / "configs" / "rickwaertz2021.toml"
@@ -54,17 +52,10 @@ def unit_string_config(folder: Path) -> Path:
     return path
 
 
-def wall(argv, env) -> float:
-    start = time.perf_counter()
-    subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, env=env)
-    return time.perf_counter() - start
-
-
 def environment(folder: Path, bytecode_cache: bool) -> tuple[dict, str]:
     """The commands' environment (this checkout's src/ first on PYTHONPATH) and a line saying
     where levtune's bytecode comes from."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT / "src"), env.get("PYTHONPATH")]))
+    env = source_environment()
     if bytecode_cache:
         env.pop("PYTHONDONTWRITEBYTECODE", None)
         env["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
@@ -91,20 +82,12 @@ def main() -> None:
             "levtune design (unit strings)": [sys.executable, "-m", "levtune", "design",
                                               str(unit_string_config(Path(folder)))],
         }
-        for argv in commands.values():  # warm the file cache, write any bytecode, fail early on a bad config
-            wall(argv, env)
-        times: dict[str, list[float]] = {name: [] for name in commands}
-        load = [os.getloadavg()[0]]
-        for _ in range(args.repeat):
-            for name, argv in commands.items():
-                times[name].append(wall(argv, env))
-            load.append(os.getloadavg()[0])
-    print(bytecode)
-    print(f"load average (1 min) during the run: {min(load):.2f} to {max(load):.2f} on {os.cpu_count()} CPUs")
-    base = statistics.median(times["import numpy"])
+        print(bytecode)
+        medians = median_walls(commands, args.repeat, env)
+    base = medians["import numpy"]
     print(f"baseline `python -c \"import numpy\"`: {base * 1e3:.0f} ms (median of {args.repeat})")
     for name, goal in GOALS.items():
-        t = statistics.median(times[name])
+        t = medians[name]
         verdict = "meets" if t / base <= goal else "MISSES"
         print(f"{name}: {t * 1e3:.0f} ms = {t / base:.2f}x numpy ({verdict} the goal of <= {goal:g}x)")
 
