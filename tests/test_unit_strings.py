@@ -377,13 +377,14 @@ def test_the_check_needs_no_pint():
     assert result.stdout.strip() == "False"  # refused before pint is even imported
 
 
-def test_a_config_in_unit_strings_designs_exactly_as_in_si(tmp_path):
+def test_a_config_in_unit_strings_designs_exactly_as_in_si(tmp_path, monkeypatch):
     # The startup benchmark's copy of the paper config, with mass, gap, remanence, R, L, the PWM
     # frequency, the sample time and a gain written as unit strings: the exact reader gives the
     # SI numbers themselves, so the design is the same to the last byte (pint's float registry
     # gave "389 uH" and "50 us" one ulp off).
     import importlib.util
 
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))  # as when run as a script: its helpers beside it
     spec = importlib.util.spec_from_file_location("bench_startup", ROOT / "benchmarks" / "bench_startup.py")
     assert spec is not None and spec.loader is not None
     bench = importlib.util.module_from_spec(spec)
